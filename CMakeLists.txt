@@ -1,0 +1,72 @@
+cmake_minimum_required(VERSION 3.18)
+project(sdcp LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)  # the static core is linked into the Python module
+
+option(SDCP_BUILD_TESTS "Build the C++ unit tests (needs doctest)" OFF)
+option(SDCP_BUILD_PYTHON "Build the pybind11 module sdcp._core" ON)
+option(SDCP_WERROR "Treat warnings as errors (CI)" OFF)
+
+# Strict warnings everywhere. -ffp-contract=off: the interval code relies on each + - * being one
+# IEEE operation (an FMA contraction would change the rounding it reasons about).
+set(SDCP_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+if(SDCP_WERROR)
+  list(APPEND SDCP_WARNINGS -Werror)
+endif()
+
+# JSON: header-only nlohmann_json, from the PyPI package in build-system.requires (it ships no
+# CMake config), else from a system install.
+find_package(Python COMPONENTS Interpreter Development.Module)
+if(Python_Interpreter_FOUND)
+  execute_process(COMMAND "${Python_EXECUTABLE}" -c "import nlohmann_json; print(nlohmann_json.get_include())"
+                  OUTPUT_VARIABLE NLOHMANN_PY_INCLUDE OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+endif()
+find_path(NLOHMANN_JSON_INCLUDE nlohmann/json.hpp HINTS "${NLOHMANN_PY_INCLUDE}")
+if(NOT NLOHMANN_JSON_INCLUDE)
+  message(FATAL_ERROR "nlohmann/json.hpp not found: please install nlohmann-json (pip) or nlohmann-json3-dev (apt)")
+endif()
+
+# The C++ core: a static library with no Python in it.
+file(GLOB SDCP_CORE_SOURCES CONFIGURE_DEPENDS cpp/src/*.cpp)
+add_library(sdcp_core STATIC ${SDCP_CORE_SOURCES})
+target_include_directories(sdcp_core PUBLIC cpp/include)
+target_include_directories(sdcp_core SYSTEM PUBLIC "${NLOHMANN_JSON_INCLUDE}")
+target_compile_options(sdcp_core PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
+find_package(Threads REQUIRED)
+target_link_libraries(sdcp_core PUBLIC Threads::Threads)
+
+# The standalone verifier: JSON problem in, JSON result out.
+add_executable(sdcp-verify cpp/apps/sdcp_verify.cpp)
+target_link_libraries(sdcp-verify PRIVATE sdcp_core)
+target_compile_options(sdcp-verify PRIVATE ${SDCP_WARNINGS})
+
+# The Python module: binding files only convert.
+if(SDCP_BUILD_PYTHON)
+  find_package(pybind11 CONFIG REQUIRED)
+  file(GLOB SDCP_BINDING_SOURCES CONFIGURE_DEPENDS cpp/python/*.cpp)
+  pybind11_add_module(_core ${SDCP_BINDING_SOURCES})
+  target_link_libraries(_core PRIVATE sdcp_core)
+  target_compile_options(_core PRIVATE ${SDCP_WARNINGS})
+  install(TARGETS _core DESTINATION sdcp)
+endif()
+
+# pip install puts the verifier on PATH (the environment's scripts folder).
+if(DEFINED SKBUILD_SCRIPTS_DIR)
+  install(TARGETS sdcp-verify DESTINATION "${SKBUILD_SCRIPTS_DIR}")
+else()
+  install(TARGETS sdcp-verify DESTINATION bin)
+endif()
+
+if(SDCP_BUILD_TESTS)
+  find_package(doctest REQUIRED)  # Debian: doctest-dev
+  enable_testing()
+  file(GLOB SDCP_TEST_SOURCES CONFIGURE_DEPENDS cpp/tests/*.cpp)
+  add_executable(sdcp_tests ${SDCP_TEST_SOURCES})
+  target_link_libraries(sdcp_tests PRIVATE sdcp_core doctest::doctest)
+  target_compile_options(sdcp_tests PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
+  target_compile_definitions(sdcp_tests PRIVATE SDCP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  include(doctest)
+  doctest_discover_tests(sdcp_tests)
+endif()

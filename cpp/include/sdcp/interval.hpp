@@ -1,0 +1,202 @@
+// Rigorous interval arithmetic on doubles.
+//
+// What:   closed intervals [lo, hi] with outward-rounded + - * / sqrt and integer powers, and proven
+//         enclosures of exp, log, sin, cos, tanh, sigmoid (see elementary.cpp).
+// How:    the FPU stays in round-to-nearest. Each operation computes the nearest result and its
+//         exact rounding error with an error-free transformation (TwoSum, or an FMA residual); the
+//         sign of the error says which way to step one ulp, so every bound is the correctly
+//         directed rounding of the true value (the tightest double bound).
+// Sound:  assumes IEEE-754 binary64 with round-to-nearest, no x87 excess precision, no FMA
+//         contraction (-ffp-contract=off) and no -ffast-math. Tiny results (near the subnormal
+//         range, where the residual itself may round) are widened by one ulp unconditionally.
+// Domain: sqrt and log of an interval reaching below 0 use its part inside the domain; an interval
+//         wholly outside the domain throws std::domain_error. Division by an interval containing 0
+//         gives the whole line [-inf, inf].
+#pragma once
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+namespace sdcp {
+
+namespace rounding {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kMax = std::numeric_limits<double>::max();
+// Below this magnitude an FMA/TwoSum residual may itself be inexact: widen unconditionally.
+constexpr double kTiny = 0x1p-960;
+
+inline double next_up(double x) { return std::nextafter(x, kInf); }
+inline double next_down(double x) { return std::nextafter(x, -kInf); }
+
+// Rounding of an exact real value r = s + err (s the nearest double, err its exact residual).
+// `exact_err`: the residual is exact (TwoSum always is; an FMA residual is only when s is not tiny).
+inline double down_from(double s, double err, bool exact_err) {
+  if (std::isinf(s)) return s > 0 ? kMax : s;  // s = +inf came from a finite overflow
+  if (!exact_err && std::fabs(s) < kTiny) return next_down(s);
+  return err < 0 ? next_down(s) : s;
+}
+inline double up_from(double s, double err, bool exact_err) {
+  if (std::isinf(s)) return s < 0 ? -kMax : s;
+  if (!exact_err && std::fabs(s) < kTiny) return next_up(s);
+  return err > 0 ? next_up(s) : s;
+}
+
+inline double two_sum_err(double a, double b, double s) {
+  const double bb = s - a;
+  return (a - (s - bb)) + (b - bb);
+}
+
+// Each op: x, y finite or infinite; an infinite operand gives the IEEE result (exact).
+inline double add_down(double x, double y) {
+  const double s = x + y;
+  if (!std::isfinite(x) || !std::isfinite(y)) return s;
+  return down_from(s, two_sum_err(x, y, s), true);
+}
+inline double add_up(double x, double y) {
+  const double s = x + y;
+  if (!std::isfinite(x) || !std::isfinite(y)) return s;
+  return up_from(s, two_sum_err(x, y, s), true);
+}
+inline double sub_down(double x, double y) { return add_down(x, -y); }
+inline double sub_up(double x, double y) { return add_up(x, -y); }
+
+// Products with the convention 0 * inf = 0 (the interval endpoint inf stands for "unbounded",
+// and a zero factor that is exact makes the product exactly 0).
+inline double mul_down(double x, double y) {
+  if (x == 0 || y == 0) return 0.0;
+  const double p = x * y;
+  if (!std::isfinite(x) || !std::isfinite(y)) return p;
+  return down_from(p, std::fma(x, y, -p), false);
+}
+inline double mul_up(double x, double y) {
+  if (x == 0 || y == 0) return 0.0;
+  const double p = x * y;
+  if (!std::isfinite(x) || !std::isfinite(y)) return p;
+  return up_from(p, std::fma(x, y, -p), false);
+}
+// x / y for y != 0: the residual x - q y has the sign of (x/y - q) times sign(y).
+inline double div_down(double x, double y) {
+  const double q = x / y;
+  if (!std::isfinite(x) || !std::isfinite(y) || x == 0) return q == 0 ? 0.0 : q;
+  const double r = std::fma(-q, y, x);
+  return down_from(q, y > 0 ? r : -r, false);
+}
+inline double div_up(double x, double y) {
+  const double q = x / y;
+  if (!std::isfinite(x) || !std::isfinite(y) || x == 0) return q == 0 ? 0.0 : q;
+  const double r = std::fma(-q, y, x);
+  return up_from(q, y > 0 ? r : -r, false);
+}
+inline double sqrt_down(double x) {
+  const double s = std::sqrt(x);
+  if (!std::isfinite(x) || x == 0) return s;
+  return down_from(s, std::fma(-s, s, x), false);
+}
+inline double sqrt_up(double x) {
+  const double s = std::sqrt(x);
+  if (!std::isfinite(x) || x == 0) return s;
+  return up_from(s, std::fma(-s, s, x), false);
+}
+
+}  // namespace rounding
+
+class Interval {
+ public:
+  Interval() : lo_(0.0), hi_(0.0) {}
+  Interval(double x) : lo_(x), hi_(x) {  // NOLINT: a double is the point interval
+    if (std::isnan(x)) throw std::domain_error("interval from NaN");
+  }
+  Interval(double lo, double hi) : lo_(lo), hi_(hi) {
+    if (std::isnan(lo) || std::isnan(hi)) throw std::domain_error("interval with a NaN endpoint");
+    if (lo > hi) throw std::domain_error("interval with lo > hi: [" + std::to_string(lo) + ", " +
+                                         std::to_string(hi) + "]");
+  }
+  static Interval entire() { return Interval(-rounding::kInf, rounding::kInf); }
+  // [-r, r] for r >= 0.
+  static Interval symmetric(double r) { return Interval(-r, r); }
+
+  double lo() const { return lo_; }
+  double hi() const { return hi_; }
+  // Width rounded up, so it never understates the interval.
+  double width() const { return rounding::sub_up(hi_, lo_); }
+  // Midpoint (rounded; the midpoint is a choice of point inside, not a bound).
+  double mid() const {
+    if (std::isinf(lo_) || std::isinf(hi_)) return std::isinf(lo_) && std::isinf(hi_) ? 0.0
+                                                   : (std::isinf(lo_) ? hi_ : lo_);
+    return lo_ + 0.5 * (hi_ - lo_);
+  }
+  // Largest |x| over the interval.
+  double mag() const { return std::fmax(std::fabs(lo_), std::fabs(hi_)); }
+  bool contains(double x) const { return lo_ <= x && x <= hi_; }
+  bool contains(const Interval& o) const { return lo_ <= o.lo_ && o.hi_ <= hi_; }
+  bool contains_zero() const { return lo_ <= 0 && 0 <= hi_; }
+  bool is_finite() const { return std::isfinite(lo_) && std::isfinite(hi_); }
+
+  Interval operator-() const { return Interval(-hi_, -lo_); }
+  Interval& operator+=(const Interval& o);
+  Interval& operator-=(const Interval& o);
+  Interval& operator*=(const Interval& o);
+  Interval& operator/=(const Interval& o);
+
+ private:
+  double lo_, hi_;
+};
+
+inline Interval operator+(const Interval& a, const Interval& b) {
+  return Interval(rounding::add_down(a.lo(), b.lo()), rounding::add_up(a.hi(), b.hi()));
+}
+inline Interval operator-(const Interval& a, const Interval& b) {
+  return Interval(rounding::sub_down(a.lo(), b.hi()), rounding::sub_up(a.hi(), b.lo()));
+}
+inline Interval operator*(const Interval& a, const Interval& b) {
+  using namespace rounding;
+  // Sign-case split: fewer products than the four-corner rule, same result.
+  if (a.lo() >= 0 && b.lo() >= 0) return Interval(mul_down(a.lo(), b.lo()), mul_up(a.hi(), b.hi()));
+  const double l = std::fmin(std::fmin(mul_down(a.lo(), b.lo()), mul_down(a.lo(), b.hi())),
+                             std::fmin(mul_down(a.hi(), b.lo()), mul_down(a.hi(), b.hi())));
+  const double h = std::fmax(std::fmax(mul_up(a.lo(), b.lo()), mul_up(a.lo(), b.hi())),
+                             std::fmax(mul_up(a.hi(), b.lo()), mul_up(a.hi(), b.hi())));
+  return Interval(l, h);
+}
+inline Interval operator/(const Interval& a, const Interval& b) {
+  using namespace rounding;
+  if (b.contains_zero()) return Interval::entire();
+  const double l = std::fmin(std::fmin(div_down(a.lo(), b.lo()), div_down(a.lo(), b.hi())),
+                             std::fmin(div_down(a.hi(), b.lo()), div_down(a.hi(), b.hi())));
+  const double h = std::fmax(std::fmax(div_up(a.lo(), b.lo()), div_up(a.lo(), b.hi())),
+                             std::fmax(div_up(a.hi(), b.lo()), div_up(a.hi(), b.hi())));
+  return Interval(l, h);
+}
+inline Interval& Interval::operator+=(const Interval& o) { return *this = *this + o; }
+inline Interval& Interval::operator-=(const Interval& o) { return *this = *this - o; }
+inline Interval& Interval::operator*=(const Interval& o) { return *this = *this * o; }
+inline Interval& Interval::operator/=(const Interval& o) { return *this = *this / o; }
+
+inline bool operator==(const Interval& a, const Interval& b) { return a.lo() == b.lo() && a.hi() == b.hi(); }
+inline bool operator!=(const Interval& a, const Interval& b) { return !(a == b); }
+
+// Smallest interval containing both.
+inline Interval hull(const Interval& a, const Interval& b) {
+  return Interval(std::fmin(a.lo(), b.lo()), std::fmax(a.hi(), b.hi()));
+}
+// Intersection; throws std::domain_error when empty.
+Interval intersect(const Interval& a, const Interval& b);
+// Whether the intersection is nonempty.
+inline bool overlaps(const Interval& a, const Interval& b) { return a.lo() <= b.hi() && b.lo() <= a.hi(); }
+
+Interval sqr(const Interval& x);
+Interval pow(const Interval& x, int n);  // integer power; n < 0 is 1 / x^|n|
+Interval sqrt(const Interval& x);
+Interval exp(const Interval& x);
+Interval log(const Interval& x);
+Interval sin(const Interval& x);
+Interval cos(const Interval& x);
+Interval tanh(const Interval& x);
+Interval sigmoid(const Interval& x);
+
+std::string to_string(const Interval& x);
+
+}  // namespace sdcp
