@@ -1,0 +1,62 @@
+"""`sdcp verify`: reach tubes of the Mountain Car closed loop under perception bounds."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..io import write_json
+from .problem import MERGES, MODELS, mountain_car_problem
+from .reach import reach
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "verify",
+        help="compute reachable sets under perception bounds (C++ Taylor-model engine)",
+        description="Reach tubes of the Mountain Car closed loop: the initial set [LO, HI] x {0} split into K "
+        "equal position subsets, perception noise within BOUNDS.json (by region or by time), the controller "
+        "from a Verisig YAML file. Writes REACH.json (per-step hulls, per-subset results, branch counts, timings).",
+    )
+    p.add_argument("--controller", required=True, help="controller network: Verisig DNN YAML, or ONNX (.onnx)")
+    p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind)")
+    p.add_argument("--initial", nargs=2, type=float, metavar=("LO", "HI"), default=(-0.51, -0.49), help="initial position interval (default -0.51 -0.49)")
+    p.add_argument("--subsets", type=int, default=200, help="number of equal initial subsets K (default 200)")
+    p.add_argument("--steps", type=int, default=90, help="horizon T (default 90)")
+    p.add_argument("--out", required=True, help="REACH.json to write")
+    p.add_argument("--merge", choices=MERGES, default="opp", help="branch merge policy (default opp)")
+    p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
+    p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator)")
+    p.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
+    p.add_argument("--lower-bound", action="store_true", help="also search adversarial trajectories (an under-approximation) and report the gap")
+    p.add_argument("--seed", type=int, default=0, help="seed of the lower-bound search (default 0)")
+    p.add_argument("--problem-out", help="also write the generated problem JSON (input of sdcp-verify)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    problem = mountain_car_problem(
+        args.controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
+        semantics=args.semantics, model=args.model, merge=args.merge,
+    )
+    if args.problem_out:
+        write_json(args.problem_out, problem)
+    result = reach(problem, threads=args.threads)
+    if args.lower_bound:
+        from .lower_bound import lower_bound
+
+        lb = lower_bound(args.controller, args.bounds, initial=tuple(args.initial), subsets=args.subsets,
+                         steps=args.steps, seed=args.seed, semantics=args.semantics)
+        for step, (lo, hi) in zip(result.raw["steps"], zip(lb.lo, lb.hi)):
+            step["lower"] = [float(lo), float(hi)]
+        result.extra["lower_max_set_size"] = lb.max_set_size
+        result.extra["gap"] = result.max_set_size() / lb.max_set_size if lb.max_set_size > 0 else None
+    result.extra["max_set_size"] = result.max_set_size()
+    write_json(Path(args.out), result.to_json())
+    msg = (f"{result.raw.get('subset_count', args.subsets)} subsets x {args.steps} steps ({result.raw.get('model', args.model)} model): "
+           f"max set size {result.max_set_size():.4g}, max branches {result.max_branches}, {result.time_s:.2f} s, "
+           f"verdict {result.verdict}")
+    if args.lower_bound:
+        msg += f", lower bound {result.extra['lower_max_set_size']:.4g} (gap {result.extra['gap']:.3f})"
+    print(msg)
+    return 0 if result.status == "ok" else 1

@@ -1,0 +1,106 @@
+"""Feed-forward controllers from ONNX, as `sdcp.mountain_car.Controller` (then inlined in problems).
+
+What: `load_onnx(path)` reads a chain of Gemm (or MatMul + Add) nodes with Sigmoid / Tanh / Relu
+activations between them, the form `torch.onnx.export` gives for an nn.Sequential of Linear layers.
+Inputs: an .onnx file with one input and one output. Outputs: a Controller (weights out x in,
+float64). Anything else (convolutions, branches, unknown operators) raises InputError naming the
+node. Needs the `onnx` package (`pip install onnx`).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..mountain_car import Controller, Layer
+
+_ACTIVATIONS = {"Sigmoid": "sigmoid", "Tanh": "tanh", "Relu": "relu", "Identity": "linear"}
+
+
+def _attr(node: Any, name: str, default: Any) -> Any:
+    import onnx
+
+    for a in node.attribute:
+        if a.name == name:
+            return onnx.helper.get_attribute_value(a)
+    return default
+
+
+def load_onnx(path: str | os.PathLike[str]) -> Controller:
+    try:
+        import onnx
+        from onnx import numpy_helper
+    except ImportError:
+        raise InputError("reading ONNX networks needs the onnx package: please install onnx (pip install onnx)") from None
+    try:
+        model = onnx.load(os.fspath(path))
+    except FileNotFoundError:
+        raise InputError(f"ONNX file {path}: no such file") from None
+    except Exception as e:  # onnx raises DecodeError and friends for a corrupt file
+        raise InputError(f"ONNX file {path}: cannot be parsed ({e})") from None
+    graph = model.graph
+    consts = {t.name: numpy_helper.to_array(t).astype(np.float64) for t in graph.initializer}
+    for node in graph.node:  # Constant nodes carry weights in some exporters
+        if node.op_type == "Constant":
+            consts[node.output[0]] = numpy_helper.to_array(_attr(node, "value", None)).astype(np.float64)
+    inputs = [i.name for i in graph.input if i.name not in consts]
+    if len(inputs) != 1 or len(graph.output) != 1:
+        raise InputError(f"ONNX file {path}: expected one input and one output, got {len(inputs)} and {len(graph.output)}")
+
+    layers: list[Layer] = []
+    pending: list[np.ndarray] | None = None  # [weights (out x in), biases] awaiting an activation
+    current = inputs[0]
+
+    def flush(activation: str) -> None:
+        nonlocal pending
+        if pending is None:
+            raise InputError(f"ONNX file {path}: activation {activation} without a preceding linear layer")
+        layers.append(Layer(pending[0], pending[1], activation))
+        pending = None
+
+    for i, node in enumerate(n for n in graph.node if n.op_type != "Constant"):
+        where = f"ONNX file {path}: node {i} ({node.op_type} {node.name!r})"
+        data = [x for x in node.input if x not in consts]
+        if data != [current]:
+            raise InputError(f"{where}: not a simple chain (reads {list(node.input)})")
+        if node.op_type == "Gemm":
+            if pending is not None:
+                flush("linear")
+            w = consts[node.input[1]]
+            if _attr(node, "transB", 0) == 0:
+                w = w.T  # Gemm computes x @ B (+ C); we store weights out x in
+            if _attr(node, "transA", 0) != 0:
+                raise InputError(f"{where}: transA is not supported")
+            w = w * float(_attr(node, "alpha", 1.0))
+            b = consts[node.input[2]] * float(_attr(node, "beta", 1.0)) if len(node.input) > 2 else np.zeros(w.shape[0])
+            pending = [w, np.broadcast_to(b, (w.shape[0],)).copy()]
+        elif node.op_type == "MatMul":
+            if pending is not None:
+                flush("linear")
+            w = consts[node.input[1]].T
+            pending = [w, np.zeros(w.shape[0])]
+        elif node.op_type == "Add":
+            if pending is None:
+                raise InputError(f"{where}: Add without a preceding MatMul")
+            b = next(consts[x] for x in node.input if x in consts)
+            pending[1] = pending[1] + np.broadcast_to(b, pending[1].shape)
+        elif node.op_type in _ACTIVATIONS:
+            flush(_ACTIVATIONS[node.op_type])
+        else:
+            raise InputError(f"{where}: unsupported operator (supported: Gemm, MatMul, Add, {', '.join(_ACTIVATIONS)})")
+        current = node.output[0]
+    if pending is not None:
+        flush("linear")
+    if current != graph.output[0].name:
+        raise InputError(f"ONNX file {path}: the chain does not end at the graph output {graph.output[0].name!r}")
+    return Controller(tuple(layers), source=os.fspath(path))
+
+
+def load_any_controller(path: str | os.PathLike[str]) -> Controller:
+    """A controller from Verisig YAML or, by the .onnx suffix, from ONNX."""
+    from ..mountain_car import load_controller
+
+    return load_onnx(path) if os.fspath(path).lower().endswith(".onnx") else load_controller(path)

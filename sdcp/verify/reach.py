@@ -1,0 +1,102 @@
+"""Run the C++ engine on a problem and read its result into NumPy arrays.
+
+What: `reach(problem, threads)` -> `ReachResult` (hulls per step, per subset, branch counts,
+timings, verdict); `ReachResult.to_json()` is REACH.json (the engine's `sdcp-result/1` object, which
+holds `steps[k].hull`, `subsets`, `max_branches`, `time_s`, plus what the caller adds).
+Metric: `max_set_size()` is the paper's "max reachable set size": for every step the width of the
+hull of the position intervals of all branches of all subsets, maximised over the steps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def _hull_array(hulls: list[Any], n_vars: int) -> np.ndarray:
+    """A list of per-step hulls ([[lo, hi], ...] or null) as an array (steps, n_vars, 2), NaN for null."""
+    out = np.full((len(hulls), n_vars, 2), np.nan)
+    for k, h in enumerate(hulls):
+        if h is not None:
+            out[k] = np.asarray(h, dtype=np.float64)
+    return out
+
+
+@dataclass
+class ReachResult:
+    """The engine's result; arrays are (T+1, n_vars, 2) [lo, hi] boxes (NaN where a subset failed)."""
+
+    raw: dict[str, Any]
+    variables: list[str]
+    hull: np.ndarray
+    subset_hulls: np.ndarray  # (K, T+1, n_vars, 2)
+    branches: np.ndarray  # (T+1,) total branch count per step
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> "ReachResult":
+        variables = list(raw["variables"])
+        n = len(variables)
+        hull = _hull_array([s["hull"] for s in raw["steps"]], n)
+        subsets = raw.get("subsets") or []
+        subset_hulls = np.stack([_hull_array([s["hull"] for s in sub["steps"]], n) for sub in subsets]) if subsets else np.empty((0, len(hull), n, 2))
+        branches = np.array([s.get("branches", 0) for s in raw["steps"]], dtype=np.int64)
+        return cls(raw, variables, hull, subset_hulls, branches)
+
+    @property
+    def status(self) -> str:
+        return str(self.raw.get("status", "ok"))
+
+    @property
+    def verdict(self) -> str:
+        return str(self.raw.get("verdict", "none"))
+
+    @property
+    def time_s(self) -> float:
+        return float(self.raw["time_s"])
+
+    @property
+    def max_branches(self) -> int:
+        return int(self.raw["max_branches"])
+
+    def index(self, variable: str) -> int:
+        if variable not in self.variables:
+            raise InputError(f"unknown variable {variable!r}; the result has {self.variables}")
+        return self.variables.index(variable)
+
+    def width(self, variable: str = "position") -> np.ndarray:
+        """(T+1,) width of the hull over all branches and subsets of `variable` at every step."""
+        i = self.index(variable)
+        return self.hull[:, i, 1] - self.hull[:, i, 0]
+
+    def max_set_size(self, variable: str = "position") -> float:
+        """Max over steps of the hull width (inf when some step failed: the set is unbounded)."""
+        w = self.width(variable)
+        return float("inf") if np.isnan(w).any() else float(w.max())
+
+    def avg_time_per_subset(self) -> float:
+        subsets = self.raw.get("subsets") or []
+        times = [s["time_s"] for s in subsets if s.get("time_s") is not None]
+        return float(np.mean(times)) if times else self.time_s
+
+    def to_json(self) -> dict[str, Any]:
+        out = dict(self.raw)
+        out.update(self.extra)
+        return out
+
+
+def reach(problem: dict[str, Any], threads: int = 0, base_dir: str | os.PathLike[str] = ".") -> ReachResult:
+    """Run the engine; an inconsistent problem raises InputError with the engine's message."""
+    from .. import _core
+
+    try:
+        text = _core.verify(json.dumps(problem, allow_nan=False), str(base_dir), int(threads))
+    except ValueError as e:  # the engine reports bad problems as ValueError naming the field
+        raise InputError(str(e)) from None
+    return ReachResult.from_json(json.loads(text))
