@@ -8,6 +8,7 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)  # the static core is linked into the Py
 option(SDCP_BUILD_TESTS "Build the C++ unit tests (needs doctest)" OFF)
 option(SDCP_BUILD_PYTHON "Build the pybind11 module sdcp._core" ON)
 option(SDCP_WERROR "Treat warnings as errors (CI)" OFF)
+option(SDCP_BUILD_BENCHMARKS "Build the C++ benchmark programs in benchmarks/" OFF)
 
 # Strict warnings everywhere. -ffp-contract=off: the interval code relies on each + - * being one
 # IEEE operation (an FMA contraction would change the rounding it reasons about).
@@ -69,4 +70,10 @@ if(SDCP_BUILD_TESTS)
   target_compile_definitions(sdcp_tests PRIVATE SDCP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   include(doctest)
   doctest_discover_tests(sdcp_tests)
+endif()
+
+if(SDCP_BUILD_BENCHMARKS)
+  add_executable(bench_interval benchmarks/bench_interval.cpp)
+  target_link_libraries(bench_interval PRIVATE sdcp_core)
+  target_compile_options(bench_interval PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
 endif()

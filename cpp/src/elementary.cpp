@@ -29,19 +29,30 @@ const Interval kPio2_3(next_down(0x1.3198a2e037073p-69), next_up(0x1.3198a2e0370
 const Interval kPio2(0x1.921fb54442d18p+0, 0x1.921fb54442d19p+0);
 constexpr double kMaxReduction = 0x1p19;  // |x| / (pi/2) beyond this: sin, cos return [-1, 1]
 
-// 1 / n! as intervals (n! is exact in double up to 22!).
-struct InverseFactorials {
-  std::array<Interval, 23> c;
-  InverseFactorials() {
+// Series coefficients as intervals, computed once: 1/n! (n! is exact in double up to 22!) and
+// 1/(2n+1) for the log series.
+struct Coefficients {
+  std::array<Interval, 23> inv_fact;
+  std::array<Interval, 16> inv_odd;
+  Coefficients() {
     double f = 1.0;
     for (int n = 0; n < 23; ++n) {
       if (n > 0) f *= n;
-      c[static_cast<std::size_t>(n)] = Interval(1.0) / Interval(f);
+      inv_fact[static_cast<std::size_t>(n)] = Interval(1.0) / Interval(f);
     }
+    for (int n = 0; n < 16; ++n) inv_odd[static_cast<std::size_t>(n)] = Interval(1.0) / Interval(2.0 * n + 1);
   }
 };
-const InverseFactorials kInvFact;
-inline const Interval& inv_fact(int n) { return kInvFact.c[static_cast<std::size_t>(n)]; }
+const Coefficients kCoef;
+inline const Interval& inv_fact(int n) { return kCoef.inv_fact[static_cast<std::size_t>(n)]; }
+inline const Interval& inv_odd(int n) { return kCoef.inv_odd[static_cast<std::size_t>(n)]; }
+
+// m^n rounded up, m >= 0.
+double pow_up(double m, int n) {
+  double p = 1.0;
+  for (int i = 0; i < n; ++i) p = rounding::mul_up(p, m);
+  return p;
+}
 
 // sum_{n=first}^{last} c_n r^n for c_n = 1/n!, by Horner, plus the Lagrange remainder of the
 // exponential series: |R| <= e^|r| |r|^(last+1) / (last+1)!, with e^|r| <= 3 for |r| <= 1.09
@@ -50,9 +61,7 @@ Interval exp_series(const Interval& r, int first, int last) {
   Interval acc = inv_fact(last);
   for (int n = last - 1; n >= first; --n) acc = acc * r + inv_fact(n);
   for (int n = 0; n < first; ++n) acc = acc * r;
-  const double m = r.mag();
-  double bound = rounding::mul_up(3.0, inv_fact(last + 1).hi());
-  for (int n = 0; n <= last; ++n) bound = rounding::mul_up(bound, m);
+  const double bound = rounding::mul_up(rounding::mul_up(3.0, inv_fact(last + 1).hi()), pow_up(r.mag(), last + 1));
   return acc + Interval::symmetric(bound);
 }
 
@@ -61,28 +70,30 @@ Interval scale2(const Interval& x, int k) {
   const double lo = std::ldexp(x.lo(), k), hi = std::ldexp(x.hi(), k);
   const bool tiny = std::fabs(lo) < 0x1p-1021 || std::fabs(hi) < 0x1p-1021;
   if (!tiny) return Interval(std::isinf(lo) ? rounding::kMax : lo, hi);
-  return Interval(std::fmax(0.0, next_down(lo)), next_up(hi));
+  return Interval(rounding::max(0.0, next_down(lo)), next_up(hi));
 }
 
-// exp at a point.
+// exp at a point (x may be +-inf).
 Interval exp_point(double x) {
-  if (x > 709.79) return Interval(rounding::kMax, rounding::kInf);
-  if (x < -745.2) return Interval(0.0, std::numeric_limits<double>::denorm_min());
+  if (x > 709.79) return Interval(rounding::kMax, rounding::kInf);  // e^709.79 > max double
+  if (x < -745.2) return Interval(0.0, rounding::kMinSub);           // e^-745.2 < min subnormal
   const int k = static_cast<int>(std::nearbyint(x / 0.6931471805599453));
-  // r = x - k ln2, |r| <= 0.35 (+ a hair). k * kLn2Hi is exact; the subtraction is outward.
+  // r = x - k ln2, |r| <= 0.347. k * kLn2Hi is exact; the subtraction is outward.
   const Interval r = (Interval(x) - Interval(k * kLn2Hi)) - Interval(k) * kLn2Lo;
-  return scale2(exp_series(r, 0, 16), k);
+  // Terms to r^14: remainder 3 |r|^15 / 15! < 3e-19, a few thousandths of an ulp of e^r.
+  return scale2(exp_series(r, 0, 14), k);
 }
 
 // exp(x) - 1 at a point with |x| <= 1 (series without the leading 1: no cancellation).
-Interval expm1_point(double x) { return exp_series(Interval(x), 1, 20); }
+// Terms to x^18: remainder 3 |x|^19 / 19! < |x| 3e-17 for |x| <= 1, below an ulp of e^x - 1 >= 0.63 |x|.
+Interval expm1_point(double x) { return exp_series(Interval(x), 1, 18); }
 
 // log at a point x > 0: x = m 2^e, m in [sqrt(1/2), sqrt(2)); log m = 2 atanh(s), s = (m-1)/(m+1),
 // 2 atanh(s) = 2 sum s^(2n+1)/(2n+1); remainder of the tail <= 2 |s|^(2N+3) / ((2N+3)(1 - s^2)).
 Interval log_point(double x) {
   if (std::isinf(x)) return Interval(rounding::kMax, rounding::kInf);
   int e = 0;
-  double m = std::frexp(x, &e);  // m in [0.5, 1), exact
+  double m = std::frexp(x, &e);  // m in [0.5, 1), exact (subnormals too)
   if (m < 0.7071067811865476) {
     m *= 2;
     --e;
@@ -90,15 +101,14 @@ Interval log_point(double x) {
   const Interval mi(m);
   const Interval s = (mi - Interval(1.0)) / (mi + Interval(1.0));  // m - 1 is exact (Sterbenz)
   const Interval t = sqr(s);
-  constexpr int N = 14;  // |s| <= 0.172: tail < 1e-23 relative
-  Interval acc = Interval(1.0) / Interval(2 * N + 1);
-  for (int n = N - 1; n >= 0; --n) acc = acc * t + Interval(1.0) / Interval(2 * n + 1);
-  double tail = s.mag();
-  for (int n = 0; n < 2 * N + 2; ++n) tail = rounding::mul_up(tail, s.mag());
-  tail = rounding::div_up(rounding::mul_up(2.0, tail),
-                          rounding::mul_down(2 * N + 3, rounding::sub_down(1.0, t.hi())));
+  constexpr int N = 11;  // |s| <= 0.1716: tail / |2 s| < 0.1716^24 / 27 < 2e-20
+  Interval acc = inv_odd(N);
+  for (int n = N - 1; n >= 0; --n) acc = acc * t + inv_odd(n);
+  const double tail = rounding::div_up(rounding::mul_up(2.0, pow_up(s.mag(), 2 * N + 3)),
+                                       rounding::mul_down(2 * N + 3, rounding::sub_down(1.0, t.hi())));
   const Interval log_m = Interval(2.0) * s * acc + Interval::symmetric(tail);
-  return Interval(e * kLn2Hi) + Interval(e) * kLn2Lo + log_m;  // e * kLn2Hi is exact
+  if (e == 0) return log_m;
+  return Interval(e * kLn2Hi) + (Interval(e) * kLn2Lo + log_m);  // e * kLn2Hi is exact
 }
 
 // sin and cos of a point with |x| / (pi/2) < kMaxReduction; quadrant q = k mod 4.
@@ -108,25 +118,26 @@ struct Reduced {
 };
 Reduced reduce_pio2(double x) {
   const double kd = std::nearbyint(x / 1.5707963267948966);
+  if (kd == 0) return {Interval(x), 0};
   const Interval r = ((Interval(x) - Interval(kd * kPio2_1)) - Interval(kd * kPio2_2)) - Interval(kd) * kPio2_3;
   const auto k = static_cast<std::int64_t>(kd);
   return {r, static_cast<int>(((k % 4) + 4) % 4)};
 }
-// sin r = r (1 - r^2/3! + ...), cos r = 1 - r^2/2! + ...; |r| <= pi/4 + tiny, terms to r^21.
+// sin r = r (1 - r^2/3! + ...) to r^17, remainder |r|^19 / 19! (the r^18 term is 0);
+// cos r = 1 - r^2/2! + ... to r^16, remainder |r|^18 / 18!. For |r| <= pi/4 (+ a hair) both are
+// below 0.03 ulp of the result.
 Interval sin_series(const Interval& r) {
   const Interval t = sqr(r);
-  Interval acc = inv_fact(21);
-  for (int n = 19; n >= 1; n -= 2) acc = acc * t * Interval(-1.0) + inv_fact(n);
-  double rem = inv_fact(22).hi();  // |remainder| <= |r|^22 / 22!
-  for (int n = 0; n < 22; ++n) rem = rounding::mul_up(rem, r.mag());
+  Interval acc = inv_fact(17);
+  for (int n = 15; n >= 1; n -= 2) acc = inv_fact(n) - acc * t;
+  const double rem = rounding::mul_up(inv_fact(19).hi(), pow_up(r.mag(), 19));
   return r * acc + Interval::symmetric(rem);
 }
 Interval cos_series(const Interval& r) {
   const Interval t = sqr(r);
-  Interval acc = inv_fact(20);
-  for (int n = 18; n >= 0; n -= 2) acc = acc * t * Interval(-1.0) + inv_fact(n);
-  double rem = inv_fact(21).hi();
-  for (int n = 0; n < 21; ++n) rem = rounding::mul_up(rem, r.mag());
+  Interval acc = inv_fact(16);
+  for (int n = 14; n >= 0; n -= 2) acc = inv_fact(n) - acc * t;
+  const double rem = rounding::mul_up(inv_fact(18).hi(), pow_up(r.mag(), 18));
   return acc + Interval::symmetric(rem);
 }
 // phase 0: sin, phase 1: cos (cos x = sin(x + pi/2): one quadrant further).
@@ -139,7 +150,7 @@ Interval sincos_point(double x, int phase) {
     default: return -cos_series(red.r);
   }
 }
-Interval clamp_unit(const Interval& y) { return Interval(std::fmax(y.lo(), -1.0), std::fmin(y.hi(), 1.0)); }
+Interval clamp_unit(const Interval& y) { return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0)); }
 
 // Range of sin (phase 0) or cos (phase 1) over [a, b]: the endpoint values plus every extremum
 // that may lie inside. Extrema of sin(x + phase pi/2) sit at x = j pi/2 with j + phase odd; the
@@ -149,6 +160,7 @@ Interval sincos(const Interval& x, int phase) {
   if (!x.is_finite() || x.mag() / 1.5707963267948966 >= kMaxReduction || x.width() >= 6.3) {
     return Interval(-1.0, 1.0);
   }
+  if (x.lo() == x.hi()) return clamp_unit(sincos_point(x.lo(), phase));
   Interval y = hull(sincos_point(x.lo(), phase), sincos_point(x.hi(), phase));
   const double qa = (Interval(x.lo()) / kPio2).lo(), qb = (Interval(x.hi()) / kPio2).hi();
   for (double j = std::ceil(qa); j <= qb; j += 1.0) {
@@ -160,39 +172,50 @@ Interval sincos(const Interval& x, int phase) {
   return clamp_unit(y);
 }
 
-// tanh at a point: x/|x| small: expm1(2x) / (expm1(2x) + 2); else 1 - 2 / (e^{2x} + 1).
+// e / (e + d) for the interval e, d = 1 or 2: increasing in e (for e > -d), so each bound comes from
+// one endpoint with the numerator and denominator rounded the right way (no dependency widening).
+Interval ratio_increasing(const Interval& e, double d) {
+  using namespace rounding;
+  const double e1 = e.lo(), e2 = e.hi();
+  const double lo = div_down(e1, e1 >= 0 ? add_up(e1, d) : add_down(e1, d));
+  const double hi = div_up(e2, e2 >= 0 ? add_down(e2, d) : add_up(e2, d));
+  return Interval(lo, hi);
+}
+
+// tanh at a point x >= 0 (odd symmetry for x < 0): x <= 0.5: expm1(2x) / (expm1(2x) + 2);
+// 0.5 < x <= 20: 1 - 2 / (e^{2x} + 1); beyond: 1 - 2 e^{-2x} < tanh x < 1.
 Interval tanh_point(double x) {
   if (x < 0) return -tanh_point(-x);
   if (x == 0) return Interval(0.0);
   if (x > 20) {
-    // 1 - 2 e^{-2x} < tanh x < 1, and 2 e^{-2x} < 1e-17.
-    const Interval e = exp_point(-2 * x);
-    return Interval((Interval(1.0) - Interval(2.0) * e).lo(), 1.0);
+    const Interval e = exp_point(-2 * x);  // 2 e^{-2x} < 1e-17
+    return Interval(rounding::sub_down(1.0, rounding::mul_up(2.0, e.hi())), 1.0);
   }
-  if (x <= 0.5) {
-    const Interval e = expm1_point(2 * x);
-    return e / (e + Interval(2.0));
-  }
+  if (x <= 0.5) return ratio_increasing(expm1_point(2 * x), 2.0);
   return Interval(1.0) - Interval(2.0) / (exp_point(2 * x) + Interval(1.0));
 }
 
-Interval sigmoid_point(double x) { return Interval(1.0) / (Interval(1.0) + exp_point(-x)); }
+// sigmoid at a point: x >= 0: 1 / (1 + e^{-x}); x < 0: e^x / (e^x + 1) (no underflow of the
+// relative accuracy for very negative x, where sigmoid x ~ e^x).
+Interval sigmoid_point(double x) {
+  if (x < 0) return ratio_increasing(exp_point(x), 1.0);
+  return Interval(1.0) / (Interval(1.0) + exp_point(-x));
+}
 
 template <class F>
 Interval monotone(const Interval& x, F f) {
+  if (x.lo() == x.hi()) return f(x.lo());
   return Interval(f(x.lo()).lo(), f(x.hi()).hi());
 }
 
 }  // namespace
 
-Interval exp(const Interval& x) {
-  return Interval(std::isinf(x.lo()) ? 0.0 : exp_point(x.lo()).lo(),
-                  std::isinf(x.hi()) ? rounding::kInf : exp_point(x.hi()).hi());
-}
+Interval exp(const Interval& x) { return monotone(x, exp_point); }
 
 Interval log(const Interval& x) {
   if (x.hi() <= 0) throw std::domain_error("log of a non-positive interval " + to_string(x));
-  return Interval(x.lo() <= 0 ? -rounding::kInf : log_point(x.lo()).lo(), log_point(x.hi()).hi());
+  if (x.lo() <= 0) return Interval(-rounding::kInf, log_point(x.hi()).hi());
+  return monotone(x, log_point);
 }
 
 Interval sin(const Interval& x) { return sincos(x, 0); }
@@ -201,13 +224,13 @@ Interval cos(const Interval& x) { return sincos(x, 1); }
 Interval tanh(const Interval& x) {
   const auto f = [](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : -1.0) : tanh_point(v); };
   const Interval y = monotone(x, f);
-  return Interval(std::fmax(y.lo(), -1.0), std::fmin(y.hi(), 1.0));
+  return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0));
 }
 
 Interval sigmoid(const Interval& x) {
   const auto f = [](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : 0.0) : sigmoid_point(v); };
   const Interval y = monotone(x, f);
-  return Interval(std::fmax(y.lo(), 0.0), std::fmin(y.hi(), 1.0));
+  return Interval(rounding::max(y.lo(), 0.0), rounding::min(y.hi(), 1.0));
 }
 
 }  // namespace sdcp

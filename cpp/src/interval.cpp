@@ -5,9 +5,14 @@
 
 namespace sdcp {
 
+void Interval::throw_invalid(double lo, double hi) {
+  if (std::isnan(lo) || std::isnan(hi)) throw std::domain_error("interval with a NaN endpoint");
+  throw std::domain_error("interval with lo > hi: [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+}
+
 Interval intersect(const Interval& a, const Interval& b) {
   if (!overlaps(a, b)) throw std::domain_error("empty intersection of " + to_string(a) + " and " + to_string(b));
-  return Interval(std::fmax(a.lo(), b.lo()), std::fmin(a.hi(), b.hi()));
+  return Interval(rounding::max(a.lo(), b.lo()), rounding::min(a.hi(), b.hi()));
 }
 
 Interval sqr(const Interval& x) {
@@ -19,26 +24,36 @@ Interval sqr(const Interval& x) {
 }
 
 namespace {
-// a^n for a >= 0, n >= 1, rounded down / up (each partial product keeps its direction, and the
-// map is monotone on a >= 0, so the result is a directed bound).
-double pow_nonneg(double a, int n, bool up) {
-  double r = a;
-  for (int i = 1; i < n; ++i) r = up ? rounding::mul_up(r, a) : rounding::mul_down(r, a);
-  return r;
+// a^n for a >= 0, n >= 1, rounded down / up by square-and-multiply: every factor is >= 0 and each
+// directed product is monotone in its factors, so keeping one direction throughout gives a bound.
+double pow_nonneg(double a, unsigned n, bool up) {
+  const auto mul = [up](double x, double y) { return up ? rounding::mul_up(x, y) : rounding::mul_down(x, y); };
+  double result = 1.0, base = a;
+  for (;;) {
+    if (n & 1u) result = mul(result, base);
+    n >>= 1u;
+    if (n == 0) return result;
+    base = mul(base, base);
+  }
 }
 }  // namespace
 
 Interval pow(const Interval& x, int n) {
   if (n == 0) return Interval(1.0);
-  if (n < 0) return Interval(1.0) / pow(x, -n);
-  if (n == 1) return x;
-  if (n % 2 == 0) {
+  // |n| as unsigned (n = INT_MIN has no int negation).
+  const unsigned m = n < 0 ? 0u - static_cast<unsigned>(n) : static_cast<unsigned>(n);
+  Interval y = x;
+  if (m == 1) {
+    y = x;
+  } else if (m % 2 == 0) {
     const Interval a = sqr(x);  // |x|^2 as a nonnegative interval
-    return Interval(pow_nonneg(a.lo(), n / 2, false), pow_nonneg(a.hi(), n / 2, true));
+    y = Interval(pow_nonneg(a.lo(), m / 2, false), pow_nonneg(a.hi(), m / 2, true));
+  } else {
+    // Odd: monotone increasing; a negative endpoint is -( |a|^m ) with the opposite direction.
+    auto odd = [m](double a, bool up) { return a >= 0 ? pow_nonneg(a, m, up) : -pow_nonneg(-a, m, !up); };
+    y = Interval(odd(x.lo(), false), odd(x.hi(), true));
   }
-  // Odd n: monotone increasing; a negative endpoint is -( |a|^n ) with the opposite direction.
-  auto odd = [n](double a, bool up) { return a >= 0 ? pow_nonneg(a, n, up) : -pow_nonneg(-a, n, !up); };
-  return Interval(odd(x.lo(), false), odd(x.hi(), true));
+  return n < 0 ? Interval(1.0) / y : y;
 }
 
 Interval sqrt(const Interval& x) {

@@ -15,6 +15,8 @@
 #pragma once
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -25,24 +27,42 @@ namespace rounding {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kMax = std::numeric_limits<double>::max();
-// Below this magnitude an FMA/TwoSum residual may itself be inexact: widen unconditionally.
+constexpr double kMinSub = std::numeric_limits<double>::denorm_min();
+// Below this magnitude an FMA residual may itself be inexact: widen unconditionally.
 constexpr double kTiny = 0x1p-960;
 
-inline double next_up(double x) { return std::nextafter(x, kInf); }
-inline double next_down(double x) { return std::nextafter(x, -kInf); }
+// Neighbouring doubles by bit stepping (inline; std::nextafter is an out-of-line libm call).
+// next_up(+inf) = +inf, next_up(-inf) = -max; NaN passes through.
+inline double next_up(double x) {
+  if (!(x < kInf)) return x;
+  if (x == 0) return kMinSub;
+  std::uint64_t b;
+  std::memcpy(&b, &x, sizeof b);
+  b = x > 0 ? b + 1 : b - 1;
+  std::memcpy(&x, &b, sizeof b);
+  return x;
+}
+inline double next_down(double x) { return -next_up(-x); }
 
-// Rounding of an exact real value r = s + err (s the nearest double, err its exact residual).
+// Rounding of an exact real value r = s + err (s the nearest double, err its residual).
 // `exact_err`: the residual is exact (TwoSum always is; an FMA residual is only when s is not tiny).
+// A NaN residual (an intermediate overflow) widens unconditionally.
 inline double down_from(double s, double err, bool exact_err) {
-  if (std::isinf(s)) return s > 0 ? kMax : s;  // s = +inf came from a finite overflow
-  if (!exact_err && std::fabs(s) < kTiny) return next_down(s);
+  if (s == kInf) return kMax;  // s = +inf came from a finite overflow
+  if (s == -kInf) return s;
+  if ((!exact_err && std::fabs(s) < kTiny) || std::isnan(err)) return next_down(s);
   return err < 0 ? next_down(s) : s;
 }
 inline double up_from(double s, double err, bool exact_err) {
-  if (std::isinf(s)) return s < 0 ? -kMax : s;
-  if (!exact_err && std::fabs(s) < kTiny) return next_up(s);
+  if (s == -kInf) return -kMax;
+  if (s == kInf) return s;
+  if ((!exact_err && std::fabs(s) < kTiny) || std::isnan(err)) return next_up(s);
   return err > 0 ? next_up(s) : s;
 }
+
+// min / max of non-NaN doubles, inline (std::fmin / fmax are libm calls because of NaN rules).
+inline double min(double a, double b) { return b < a ? b : a; }
+inline double max(double a, double b) { return a < b ? b : a; }
 
 inline double two_sum_err(double a, double b, double s) {
   const double bb = s - a;
@@ -77,29 +97,41 @@ inline double mul_up(double x, double y) {
   if (!std::isfinite(x) || !std::isfinite(y)) return p;
   return up_from(p, std::fma(x, y, -p), false);
 }
-// x / y for y != 0: the residual x - q y has the sign of (x/y - q) times sign(y).
+// x / y for y != 0: the residual x - q y has the sign of (x/y - q) times sign(y). It is exact when
+// neither x nor q is tiny (it is then a multiple of 2^(e_x - 105) below ulp(x) in size).
+// inf / inf (a corner of two unbounded intervals) gives the limit bound: 0 or +-inf by sign.
+inline bool div_inexact_residual(double x, double q) { return std::fabs(x) < kTiny || std::fabs(q) < kTiny; }
 inline double div_down(double x, double y) {
   const double q = x / y;
-  if (!std::isfinite(x) || !std::isfinite(y) || x == 0) return q == 0 ? 0.0 : q;
+  if (!std::isfinite(x) || !std::isfinite(y) || x == 0) {
+    if (std::isnan(q)) return (x > 0) == (y > 0) ? 0.0 : -kInf;
+    return q == 0 ? 0.0 : q;
+  }
+  if (div_inexact_residual(x, q)) return next_down(q);
   const double r = std::fma(-q, y, x);
-  return down_from(q, y > 0 ? r : -r, false);
+  return down_from(q, y > 0 ? r : -r, true);
 }
 inline double div_up(double x, double y) {
   const double q = x / y;
-  if (!std::isfinite(x) || !std::isfinite(y) || x == 0) return q == 0 ? 0.0 : q;
+  if (!std::isfinite(x) || !std::isfinite(y) || x == 0) {
+    if (std::isnan(q)) return (x > 0) == (y > 0) ? kInf : 0.0;
+    return q == 0 ? 0.0 : q;
+  }
+  if (div_inexact_residual(x, q)) return next_up(q);
   const double r = std::fma(-q, y, x);
-  return up_from(q, y > 0 ? r : -r, false);
+  return up_from(q, y > 0 ? r : -r, true);
 }
-inline double sqrt_down(double x) {
+// sqrt(x) for x >= 0. Tiny x is scaled by 2^1000 first (exact), so its residual is exact too, and
+// the root scaled back by 2^-500 (exact: it lands in the normal range).
+inline double sqrt_dir(double x, bool up) {
+  if (!std::isfinite(x) || x == 0) return std::sqrt(x);
+  if (x < kTiny) return std::ldexp(sqrt_dir(std::ldexp(x, 1000), up), -500);
   const double s = std::sqrt(x);
-  if (!std::isfinite(x) || x == 0) return s;
-  return down_from(s, std::fma(-s, s, x), false);
+  const double r = std::fma(-s, s, x);
+  return up ? up_from(s, r, true) : down_from(s, r, true);
 }
-inline double sqrt_up(double x) {
-  const double s = std::sqrt(x);
-  if (!std::isfinite(x) || x == 0) return s;
-  return up_from(s, std::fma(-s, s, x), false);
-}
+inline double sqrt_down(double x) { return sqrt_dir(x, false); }
+inline double sqrt_up(double x) { return sqrt_dir(x, true); }
 
 }  // namespace rounding
 
@@ -107,12 +139,11 @@ class Interval {
  public:
   Interval() : lo_(0.0), hi_(0.0) {}
   Interval(double x) : lo_(x), hi_(x) {  // NOLINT: a double is the point interval
-    if (std::isnan(x)) throw std::domain_error("interval from NaN");
+    if (std::isnan(x)) throw_invalid(x, x);
   }
+  // One comparison rejects both a NaN endpoint and lo > hi (the error is built out of line).
   Interval(double lo, double hi) : lo_(lo), hi_(hi) {
-    if (std::isnan(lo) || std::isnan(hi)) throw std::domain_error("interval with a NaN endpoint");
-    if (lo > hi) throw std::domain_error("interval with lo > hi: [" + std::to_string(lo) + ", " +
-                                         std::to_string(hi) + "]");
+    if (!(lo <= hi)) throw_invalid(lo, hi);
   }
   static Interval entire() { return Interval(-rounding::kInf, rounding::kInf); }
   // [-r, r] for r >= 0.
@@ -129,7 +160,7 @@ class Interval {
     return lo_ + 0.5 * (hi_ - lo_);
   }
   // Largest |x| over the interval.
-  double mag() const { return std::fmax(std::fabs(lo_), std::fabs(hi_)); }
+  double mag() const { return rounding::max(std::fabs(lo_), std::fabs(hi_)); }
   bool contains(double x) const { return lo_ <= x && x <= hi_; }
   bool contains(const Interval& o) const { return lo_ <= o.lo_ && o.hi_ <= hi_; }
   bool contains_zero() const { return lo_ <= 0 && 0 <= hi_; }
@@ -142,6 +173,7 @@ class Interval {
   Interval& operator/=(const Interval& o);
 
  private:
+  [[noreturn]] static void throw_invalid(double lo, double hi);  // std::domain_error
   double lo_, hi_;
 };
 
@@ -151,24 +183,37 @@ inline Interval operator+(const Interval& a, const Interval& b) {
 inline Interval operator-(const Interval& a, const Interval& b) {
   return Interval(rounding::sub_down(a.lo(), b.hi()), rounding::sub_up(a.hi(), b.lo()));
 }
+// Products and quotients by the classical sign-case table: two directed products in eight of the
+// nine cases (four when both factors straddle 0), same result as the four-corner rule.
 inline Interval operator*(const Interval& a, const Interval& b) {
   using namespace rounding;
-  // Sign-case split: fewer products than the four-corner rule, same result.
-  if (a.lo() >= 0 && b.lo() >= 0) return Interval(mul_down(a.lo(), b.lo()), mul_up(a.hi(), b.hi()));
-  const double l = std::fmin(std::fmin(mul_down(a.lo(), b.lo()), mul_down(a.lo(), b.hi())),
-                             std::fmin(mul_down(a.hi(), b.lo()), mul_down(a.hi(), b.hi())));
-  const double h = std::fmax(std::fmax(mul_up(a.lo(), b.lo()), mul_up(a.lo(), b.hi())),
-                             std::fmax(mul_up(a.hi(), b.lo()), mul_up(a.hi(), b.hi())));
-  return Interval(l, h);
+  const double a1 = a.lo(), a2 = a.hi(), b1 = b.lo(), b2 = b.hi();
+  if (a1 >= 0) {
+    if (b1 >= 0) return Interval(mul_down(a1, b1), mul_up(a2, b2));
+    if (b2 <= 0) return Interval(mul_down(a2, b1), mul_up(a1, b2));
+    return Interval(mul_down(a2, b1), mul_up(a2, b2));
+  }
+  if (a2 <= 0) {
+    if (b1 >= 0) return Interval(mul_down(a1, b2), mul_up(a2, b1));
+    if (b2 <= 0) return Interval(mul_down(a2, b2), mul_up(a1, b1));
+    return Interval(mul_down(a1, b2), mul_up(a1, b1));
+  }
+  if (b1 >= 0) return Interval(mul_down(a1, b2), mul_up(a2, b2));
+  if (b2 <= 0) return Interval(mul_down(a2, b1), mul_up(a1, b1));
+  return Interval(min(mul_down(a1, b2), mul_down(a2, b1)), max(mul_up(a1, b1), mul_up(a2, b2)));
 }
 inline Interval operator/(const Interval& a, const Interval& b) {
   using namespace rounding;
   if (b.contains_zero()) return Interval::entire();
-  const double l = std::fmin(std::fmin(div_down(a.lo(), b.lo()), div_down(a.lo(), b.hi())),
-                             std::fmin(div_down(a.hi(), b.lo()), div_down(a.hi(), b.hi())));
-  const double h = std::fmax(std::fmax(div_up(a.lo(), b.lo()), div_up(a.lo(), b.hi())),
-                             std::fmax(div_up(a.hi(), b.lo()), div_up(a.hi(), b.hi())));
-  return Interval(l, h);
+  const double a1 = a.lo(), a2 = a.hi(), b1 = b.lo(), b2 = b.hi();
+  if (b1 > 0) {
+    if (a1 >= 0) return Interval(div_down(a1, b2), div_up(a2, b1));
+    if (a2 <= 0) return Interval(div_down(a1, b1), div_up(a2, b2));
+    return Interval(div_down(a1, b1), div_up(a2, b1));
+  }
+  if (a1 >= 0) return Interval(div_down(a2, b2), div_up(a1, b1));
+  if (a2 <= 0) return Interval(div_down(a2, b1), div_up(a1, b2));
+  return Interval(div_down(a2, b2), div_up(a1, b2));
 }
 inline Interval& Interval::operator+=(const Interval& o) { return *this = *this + o; }
 inline Interval& Interval::operator-=(const Interval& o) { return *this = *this - o; }
@@ -180,7 +225,7 @@ inline bool operator!=(const Interval& a, const Interval& b) { return !(a == b);
 
 // Smallest interval containing both.
 inline Interval hull(const Interval& a, const Interval& b) {
-  return Interval(std::fmin(a.lo(), b.lo()), std::fmax(a.hi(), b.hi()));
+  return Interval(rounding::min(a.lo(), b.lo()), rounding::max(a.hi(), b.hi()));
 }
 // Intersection; throws std::domain_error when empty.
 Interval intersect(const Interval& a, const Interval& b);
