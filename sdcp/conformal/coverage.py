@@ -1,0 +1,95 @@
+"""Coverage of bounds on held-out trajectories.
+
+A trajectory is covered when its error is within the bound at every one of its steps
+(error <= eta(state or step)). Reported: the covered fraction with its Clopper-Pearson (exact
+binomial) interval, and per region (or per step) the violation rate: the fraction of all test
+trajectories that exceed the bound somewhere in that region (Proposition 2 bounds this by the
+region's level), plus the rate among the trajectories that visit the region.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.stats import beta
+
+from ..data import TrajectorySet
+from ..errors import InputError
+from .bounds import Bounds
+from .regions import check_inside, region_index
+from .samples import ErrorSamples, as_samples
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Exact two-sided binomial interval for k successes in n trials."""
+    if n <= 0:
+        return (0.0, 1.0)
+    a = 1 - confidence
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+@dataclass
+class CoverageReport:
+    n: int
+    covered: int
+    confidence: float
+    interval: tuple[float, float]
+    target: float  # 1 - alpha
+    violation_rate: np.ndarray  # per region (or per step): violators / n
+    visit_count: np.ndarray  # per region (or per step): trajectories with a step there
+    per_trajectory: np.ndarray = field(repr=False)  # (n,) bool covered
+
+    @property
+    def fraction(self) -> float:
+        return self.covered / self.n
+
+    def to_dict(self) -> dict[str, Any]:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            conditional = np.where(self.visit_count > 0, self.violation_rate * self.n / np.maximum(self.visit_count, 1), 0.0)
+        return {
+            "n_test": self.n,
+            "covered": self.covered,
+            "fraction": self.fraction,
+            "interval": list(self.interval),
+            "confidence": self.confidence,
+            "target": self.target,
+            "violation_rate": self.violation_rate.tolist(),
+            "violation_rate_among_visitors": conditional.tolist(),
+            "visit_count": self.visit_count.tolist(),
+        }
+
+
+def coverage(bounds: Bounds, trajectories: TrajectorySet | ErrorSamples, *, confidence: float = 0.95) -> CoverageReport:
+    """Covered fraction of `trajectories` under `bounds`, with a Clopper-Pearson interval."""
+    s = as_samples(trajectories)
+    if not 0 < confidence < 1:
+        raise InputError(f"confidence must lie in (0, 1), got {confidence}")
+    if bounds.kind == "region":
+        check_inside(s, bounds.edges)
+        where = np.where(s.valid, region_index(s.positions, bounds.edges), -1)
+        eta_here = bounds.eta[np.clip(where, 0, None)]
+        slots = bounds.regions
+    else:
+        steps = s.valid.sum(axis=1) - 1
+        if steps.max() >= bounds.eta.size:
+            raise InputError(
+                f"time bound covers steps 0..{bounds.eta.size - 1}, but a test trajectory has step {int(steps.max())}")
+        t1 = min(s.horizon + 1, bounds.eta.size)
+        where = np.where(s.valid[:, :t1], np.arange(t1)[None, :], -1)
+        eta_here = np.broadcast_to(bounds.eta[:t1], where.shape)
+        s = ErrorSamples(s.positions[:, :t1], s.errors[:, :t1], s.valid[:, :t1])  # only steps past every end dropped
+        slots = bounds.eta.size
+    exceed = s.valid & (s.errors > eta_here)
+    covered = ~exceed.any(axis=1)
+    viol = np.zeros(slots)
+    visits = np.zeros(slots, dtype=np.int64)
+    for i in range(slots):
+        here = where == i
+        visits[i] = int(here.any(axis=1).sum())
+        viol[i] = (exceed & here).any(axis=1).sum() / s.n
+    k = int(covered.sum())
+    return CoverageReport(s.n, k, confidence, clopper_pearson(k, s.n, confidence), 1 - float(bounds.alpha), viol, visits, covered)

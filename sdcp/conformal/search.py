@@ -1,0 +1,280 @@
+"""Region searches over the candidate grid: DP (exact), GA, SA, DE (as the paper's authors ran it),
+uniform, and brute force (small grids, for tests).
+
+A partition into M regions is a strictly increasing vector of grid edge indices
+idx = (0, i_1, ..., i_{M-1}, G); every search minimises the same `Objective` and is reproducible
+from its seed.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from ..errors import InputError
+from .problem import Objective
+
+SEARCHES = ("dp", "ga", "sa", "de", "uniform")
+
+
+@dataclass
+class SearchResult:
+    idx: np.ndarray  # (M+1,) grid edge indices
+    edges: np.ndarray  # (M+1,) positions of the edges
+    loss: float  # objective value on the region-search data
+    levels: list  # per-region levels (Fractions)
+    evaluations: int
+    settings: dict[str, Any] = field(default_factory=dict)
+
+
+def _result(obj: Objective, interior: np.ndarray, evaluations: int, settings: dict[str, Any]) -> SearchResult:
+    g = obj.problem.cells
+    idx = np.concatenate([[0], np.asarray(interior, dtype=np.int64), [g]])
+    return SearchResult(idx, obj.problem.grid[idx], float(obj.loss(idx)), obj.levels(idx), evaluations, settings)
+
+
+def repair(x: np.ndarray, g: int) -> np.ndarray:
+    """Make interior edge indices (..., M-1) sorted, distinct and inside 1..G-1 (minimal moves)."""
+    x = np.sort(np.clip(np.asarray(x, dtype=np.int64), 1, g - 1), axis=-1)
+    k = x.shape[-1]
+    for i in range(1, k):
+        x[..., i] = np.maximum(x[..., i], x[..., i - 1] + 1)
+    for i in range(k - 1, -1, -1):
+        x[..., i] = np.minimum(x[..., i], g - (k - i))
+    return x
+
+
+def _full(obj: Objective, interior: np.ndarray) -> np.ndarray:
+    lead = interior.shape[:-1]
+    g = obj.problem.cells
+    return np.concatenate([np.zeros(lead + (1,), np.int64), interior, np.full(lead + (1,), g, np.int64)], axis=-1)
+
+
+def uniform_interior(obj: Objective) -> np.ndarray:
+    """The grid partition nearest to M equally wide regions."""
+    g, m = obj.problem.cells, obj.m
+    return repair(np.rint(np.arange(1, m) * g / m), g)
+
+
+# ---------------------------------------------------------------- exact: dynamic programming
+def search_dp(obj: Objective, seed: int | None = None) -> SearchResult:
+    """Exact global optimum over the grid: F_m(r) = min_{l<r} F_{m-1}(l) + cost(l, r).
+
+    With an alpha split the state also counts the alpha units used (F_m(r, u)), so edges and split
+    are optimised jointly. O(M G^2) (O(M G^2 Q^2) with a split). `seed` is unused (deterministic).
+    """
+    g, m = obj.problem.cells, obj.m
+    if not obj.split_units:
+        c = obj.matrix()
+        f = np.full(g + 1, np.inf)
+        f[0] = 0.0
+        back = np.zeros((m + 1, g + 1), dtype=np.int64)
+        for k in range(1, m + 1):
+            total = f[:, None] + c  # (l, r)
+            back[k] = np.argmin(total, axis=0)
+            f = total[back[k], np.arange(g + 1)]
+        r, interior = g, []
+        for k in range(m, 1, -1):
+            r = int(back[k, r])
+            interior.append(r)
+        return _result(obj, np.array(interior[::-1], dtype=np.int64), (m * (g + 1) ** 2), {"grid_cells": g})
+    c3 = obj.cost3()  # (qmax+1, G+1, G+1)
+    qt = obj.total_units
+    f = np.full((g + 1, qt + 1), np.inf)
+    f[0, 0] = 0.0
+    back_l = np.zeros((m + 1, g + 1, qt + 1), dtype=np.int64)
+    back_q = np.zeros((m + 1, g + 1, qt + 1), dtype=np.int64)
+    for k in range(1, m + 1):
+        best = np.full((g + 1, qt + 1), np.inf)
+        for q in range(1, c3.shape[0]):
+            # cand[l, r, u] = f[l, u - q] + c3[q, l, r] for u >= q
+            cand = f[:, None, : qt + 1 - q] + c3[q][:, :, None]
+            arg = np.argmin(cand, axis=0)  # (r, u - q)
+            val = np.take_along_axis(cand, arg[None], axis=0)[0]
+            better = val < best[:, q:]
+            best[:, q:] = np.where(better, val, best[:, q:])
+            back_l[k][:, q:] = np.where(better, arg, back_l[k][:, q:])
+            back_q[k][:, q:] = np.where(better, q, back_q[k][:, q:])
+        f = best
+    r, u, interior = g, qt, []
+    for k in range(m, 0, -1):
+        l, q = int(back_l[k, r, u]), int(back_q[k, r, u])
+        if k > 1:
+            interior.append(l)
+        r, u = l, u - q
+    return _result(obj, np.array(interior[::-1], dtype=np.int64), m * c3.shape[0] * (g + 1) ** 2 * (qt + 1), {"grid_cells": g})
+
+
+def search_brute_force(obj: Objective, seed: int | None = None) -> SearchResult:
+    """Every partition of the grid (for tests on small grids)."""
+    g, m = obj.problem.cells, obj.m
+    combos = np.array(list(itertools.combinations(range(1, g), m - 1)), dtype=np.int64).reshape(-1, m - 1)
+    losses = obj.loss(_full(obj, combos))
+    best = int(np.argmin(losses))
+    return _result(obj, combos[best], len(combos), {"grid_cells": g})
+
+
+def search_uniform(obj: Objective, seed: int | None = None) -> SearchResult:
+    return _result(obj, uniform_interior(obj), 1, {"grid_cells": obj.problem.cells})
+
+
+# ---------------------------------------------------------------- genetic algorithm
+def search_ga(
+    obj: Objective,
+    seed: int | None = 0,
+    *,
+    population: int = 60,
+    generations: int = 200,
+    elite: int = 2,
+    tournament: int = 3,
+    crossover_rate: float = 0.9,
+    mutation_rate: float | None = None,
+    patience: int = 50,
+) -> SearchResult:
+    """Genetic algorithm on sorted interior edges: tournament selection, one-point crossover,
+    mutation (Gaussian shift of an edge, or a random reset), repair to sorted distinct edges,
+    elitism. The initial population is random plus the uniform partition. Stops after
+    `generations` or `patience` generations without improvement."""
+    rng = np.random.default_rng(seed)
+    g, k = obj.problem.cells, obj.m - 1
+    settings = dict(population=population, generations=generations, elite=elite, tournament=tournament,
+                    crossover_rate=crossover_rate, patience=patience, seed=seed, grid_cells=g)
+    if k == 0:
+        return _result(obj, np.zeros(0, np.int64), 1, settings)
+    pm = 1.0 / k if mutation_rate is None else mutation_rate
+    settings["mutation_rate"] = pm
+    sigma = max(1.0, 0.1 * g)
+    pop = np.sort(np.array([rng.choice(np.arange(1, g), size=k, replace=False) for _ in range(population)]), axis=1)
+    pop[0] = uniform_interior(obj)
+    fit = obj.loss(_full(obj, pop))
+    evals, best_fit, stale, gen = population, float(fit.min()), 0, 0
+    for gen in range(1, generations + 1):
+        order = np.argsort(fit, kind="stable")
+        elites = pop[order[:elite]]
+        n_child = population - elite
+        contestants = rng.integers(0, population, size=(2, n_child, tournament))
+        winners = np.take_along_axis(contestants, np.argmin(fit[contestants], axis=2)[..., None], axis=2)[..., 0]
+        a, b = pop[winners[0]], pop[winners[1]]
+        cut = rng.integers(1, k + 1, size=n_child) if k > 1 else np.ones(n_child, np.int64)
+        take_a = (np.arange(k)[None, :] < cut[:, None]) | (rng.random(n_child) > crossover_rate)[:, None]
+        child = np.where(take_a, a, b)
+        mutate = rng.random(child.shape) < pm
+        shift = np.rint(rng.normal(0.0, sigma, child.shape)).astype(np.int64)
+        shift = np.where(shift == 0, rng.choice([-1, 1], child.shape), shift)
+        reset = rng.random(child.shape) < 0.1
+        child = np.where(mutate & reset, rng.integers(1, g, child.shape), np.where(mutate, child + shift, child))
+        child = repair(child, g)
+        pop = np.concatenate([elites, child])
+        fit = np.concatenate([fit[order[:elite]], obj.loss(_full(obj, child))])
+        evals += n_child
+        if fit.min() < best_fit - 1e-15 * abs(best_fit):
+            best_fit, stale = float(fit.min()), 0
+        else:
+            stale += 1
+            if stale >= patience:
+                break
+    settings["generations_run"] = gen
+    return _result(obj, pop[int(np.argmin(fit))], evals, settings)
+
+
+# ---------------------------------------------------------------- simulated annealing
+def search_sa(
+    obj: Objective,
+    seed: int | None = 0,
+    *,
+    t_start: float = 1.0,
+    t_end: float = 1e-4,
+    cooling: float = 0.95,
+    proposals_per_level: int = 30,
+) -> SearchResult:
+    """Simulated annealing from the uniform partition: move one edge by up to +-max(1, T G / 2)
+    cells, accept by Metropolis (always if better, else with probability exp(-dL / (T L_0)), L_0 the
+    starting loss), geometric cooling T <- cooling * T from t_start to t_end; returns the best seen."""
+    rng = np.random.default_rng(seed)
+    g, k = obj.problem.cells, obj.m - 1
+    settings = dict(t_start=t_start, t_end=t_end, cooling=cooling, proposals_per_level=proposals_per_level,
+                    seed=seed, grid_cells=g, acceptance="metropolis")
+    if k == 0:
+        return _result(obj, np.zeros(0, np.int64), 1, settings)
+    if not (0 < cooling < 1 and 0 < t_end < t_start):
+        raise InputError(f"SA needs 0 < cooling < 1 and 0 < t_end < t_start, got {cooling}, {t_end}, {t_start}")
+    x = uniform_interior(obj)
+    cur = float(obj.loss(_full(obj, x)))
+    best_x, best = x.copy(), cur
+    scale = cur if np.isfinite(cur) and cur > 0 else None
+    evals, accepted, temp = 1, 0, t_start
+    while temp >= t_end:
+        step_max = max(1, int(round(0.5 * temp * g)))
+        for _ in range(proposals_per_level):
+            y = x.copy()
+            i = rng.integers(k)
+            step = rng.integers(1, step_max + 1) * rng.choice((-1, 1))
+            y[i] += step
+            y = repair(y, g)
+            new = float(obj.loss(_full(obj, y)))
+            evals += 1
+            if not np.isfinite(new):
+                continue
+            if scale is None:
+                scale = new if new > 0 else 1.0
+            d = new - cur if np.isfinite(cur) else -np.inf
+            if d <= 0 or rng.random() < np.exp(-d / (temp * scale)):
+                x, cur = y, new
+                accepted += 1
+                if cur < best:
+                    best_x, best = x.copy(), cur
+        temp *= cooling
+    settings["accepted"] = accepted
+    return _result(obj, best_x, evals, settings)
+
+
+# ---------------------------------------------------------------- differential evolution
+def search_de(
+    obj: Objective,
+    seed: int | None = 0,
+    *,
+    maxiter: int = 1000,
+    tol: float = 1e-7,
+    popsize: int = 15,
+) -> SearchResult:
+    """scipy's differential evolution, strategy best1bin, maxiter 1000, tol 1e-7, as the paper's
+    authors ran it (their "GA"): candidates are edge positions in the domain, sorted, then snapped
+    to the nearest grid edges (and repaired to distinct ones) so that the objective is the grid's.
+    polish is off: the objective is piecewise constant, so L-BFGS-B polishing cannot move."""
+    g, k = obj.problem.cells, obj.m - 1
+    grid = obj.problem.grid
+    settings = dict(strategy="best1bin", maxiter=maxiter, tol=tol, popsize=popsize, polish=False, seed=seed,
+                    grid_cells=g, snapping="nearest grid edge")
+    if k == 0:
+        return _result(obj, np.zeros(0, np.int64), 1, settings)
+    width = np.diff(grid)
+
+    def snap(x: np.ndarray) -> np.ndarray:
+        x = np.sort(x, axis=0)
+        i = np.clip(np.searchsorted(grid, x), 1, g)
+        nearer_left = (x - grid[i - 1]) < (grid[i] - x)
+        return repair(np.where(nearer_left, i - 1, i).T, g)
+
+    def f(x: np.ndarray) -> np.ndarray:
+        losses = obj.loss(_full(obj, snap(x.reshape(k, -1))))
+        return np.where(np.isfinite(losses), losses, 1e300)
+
+    res = differential_evolution(
+        f, [(grid[0] + width[0] / 2, grid[-1] - width[-1] / 2)] * k, strategy="best1bin", maxiter=maxiter,
+        tol=tol, popsize=popsize, seed=seed, polish=False, vectorized=True, updating="deferred",
+    )
+    settings.update(generations_run=int(res.nit), updating="deferred (vectorised)")
+    return _result(obj, snap(res.x.reshape(k, 1))[0], int(res.nfev), settings)
+
+
+SEARCH_FUNCTIONS = {"dp": search_dp, "ga": search_ga, "sa": search_sa, "de": search_de, "uniform": search_uniform}
+
+
+def run_search(name: str, obj: Objective, seed: int | None = 0, **options: Any) -> SearchResult:
+    if name not in SEARCH_FUNCTIONS:
+        raise InputError(f"search must be one of {SEARCHES}, got {name!r}")
+    return SEARCH_FUNCTIONS[name](obj, seed, **options)

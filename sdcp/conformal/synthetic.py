@@ -1,0 +1,50 @@
+"""Synthetic heteroskedastic trajectory sets (for tests, benchmarks and validity simulations).
+
+Mountain-car dynamics in the simulator's order (DESIGN.md 3), with a stronger engine (`power`
+0.0025 instead of 0.0015, so that many runs reach the goal within 90 steps) under a noisy energy-pumping
+controller (push along the velocity), from p0 ~ U[-0.55, -0.45], v0 = 0; a trajectory ends when
+p >= 0.45 or after T steps. Perception error e_t = sigma(p_t, t) z_t with z an AR(1) Gaussian
+(correlation `rho`), sigma large near p = -0.9 and beyond p = 0.2 and a little larger early on:
+heteroskedastic over the state and over time, like the paper's blurred data.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..data import TrajectorySet
+
+
+def noise_scale(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return (0.004 + 0.03 * np.exp(-(((p + 0.9) / 0.12) ** 2)) + 0.012 * (p > 0.2)) * (1.0 + 0.5 * np.exp(-t / 15.0))
+
+
+def make_trajectories(n: int, horizon: int = 90, seed: int = 0, rho: float = 0.7, power: float = 0.0025) -> TrajectorySet:
+    """N trajectories of at most `horizon` steps, seeded."""
+    rng = np.random.default_rng(seed)
+    states = np.full((n, horizon + 1, 2), np.nan)
+    estimates = np.full((n, horizon + 1), np.nan)
+    controls = np.full((n, horizon), np.nan)
+    p = rng.uniform(-0.55, -0.45, n)
+    v = np.zeros(n)
+    z = rng.normal(size=n)
+    gain = rng.uniform(0.7, 1.0, n)
+    alive = np.ones(n, dtype=bool)
+    lengths = np.full(n, horizon, dtype=np.int64)
+    for t in range(horizon + 1):
+        states[alive, t, 0], states[alive, t, 1] = p[alive], v[alive]
+        estimates[alive, t] = p[alive] + noise_scale(p[alive], np.full(alive.sum(), t)) * z[alive]
+        if t == horizon:
+            break
+        done = alive & (p >= 0.45)
+        lengths[done] = t
+        alive &= ~done
+        if not alive.any():
+            break
+        u = np.clip(np.where(v >= 0, 1.0, -1.0) * gain + rng.normal(0, 0.1, n), -1, 1)
+        controls[alive, t] = u[alive]
+        v = np.clip(v + power * u - 0.0025 * np.cos(3 * p), -0.07, 0.07)
+        p = np.clip(p + v, -1.2, 0.6)
+        v = np.where((p == -1.2) & (v < 0), 0.0, v)
+        z = rho * z + np.sqrt(1 - rho**2) * rng.normal(size=n)
+    return TrajectorySet(states, estimates, controls, lengths, {"source": "sdcp.conformal.synthetic", "seed": seed, "rho": rho})
