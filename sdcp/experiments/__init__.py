@@ -1,0 +1,1 @@
+"""End-to-end experiments: the paper's Table 1 for this project (`sdcp reproduce`)."""

@@ -1,0 +1,55 @@
+"""`sdcp reproduce`: the paper's Table 1 for this project, with figures."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from ..errors import InputError
+from .reproduce import Config, reproduce
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "reproduce",
+        help="run the whole pipeline and print the paper's Table 1 for this project",
+        description="Collect trajectories with the shipped models, compute every conformal bound (uniform M = 1..7; "
+        "GA/SA/DE/DP x EL/ETDL, M = 2..7; the time-series baseline; the union bound), reach tubes for each, the merge "
+        "comparison, the engine-model gap against adversarial lower bounds, and write table.md, table.csv, summary.json "
+        "and PNG figures to --out. An interrupted run resumes from what it finished.",
+    )
+    p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
+    p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
+    p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped models/controller.yml)")
+    p.add_argument("--resolution", nargs=2, type=int, metavar=("H", "W"), help="perception resolution (default: the shipped CNN's)")
+    p.add_argument("--jobs", type=int, default=0, help="worker threads for the engine (0 = all cores)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    p.add_argument("--trajectories", type=int, help="number of trajectories to collect (default 4000; quick 1000)")
+    p.add_argument("--subsets", type=int, help="initial subsets of the verification set (default 200; quick 20)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    overrides = {"seed": args.seed}
+    if args.controller:
+        overrides["controller"] = args.controller
+    if args.resolution:
+        if min(args.resolution) < 8:
+            raise InputError(f"--resolution {args.resolution}: height and width must be at least 8 pixels")
+        overrides["resolution"] = tuple(args.resolution)
+    if args.trajectories is not None:
+        if args.trajectories < 20:
+            raise InputError("--trajectories must be at least 20")
+        overrides["n_trajectories"] = args.trajectories
+    if args.subsets is not None:
+        if args.subsets < 1:
+            raise InputError("--subsets must be positive")
+        overrides["subsets"] = args.subsets
+    config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
+    summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    with open(f"{args.out}/table.md", encoding="utf-8") as f:
+        print(f.read())
+    print(f"total {summary['timings']['total_s']:.0f} s; outputs in {args.out}/ (table.md, table.csv, summary.json, "
+          f"{', '.join(summary['figures'].values())})")
+    return 0

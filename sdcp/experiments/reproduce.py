@@ -1,0 +1,438 @@
+"""`sdcp reproduce`: the paper's Table 1 for this project, end to end, resumable.
+
+Stages (each result is a file in the output folder, written atomically; a rerun skips what exists):
+  1. trajectories.npz     collect N trajectories (blur, initial set, horizon) with the shipped models
+  2. bounds/NAME.json     conformal bounds for every method (uniform M; search x loss x M; the
+                          time-series baseline; the union bound), with test coverage
+  3. reach/NAME.json      reach tubes from the verification initial set in K subsets (engine)
+  4. merge/POLICY.json    the merge comparison for the best state-based method
+  5. lower/NAME.json      adversarial lower bounds and the Verisig-faithful model for baseline and best
+  6. table.md, table.csv, summary.json, figures (PNG)
+A folder holding a run of another configuration is refused (config.json records it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..data import TrajectorySet, load
+from ..errors import InputError
+from ..io import read_json, write_json, write_text
+
+
+@dataclass(frozen=True)
+class Method:
+    """One bound configuration of the table: method in state|uniform|time|union."""
+
+    method: str
+    search: str = ""
+    loss: str = ""
+    regions: int = 0
+
+    @property
+    def name(self) -> str:
+        if self.method == "state":
+            return f"{self.search}-{self.loss}-M{self.regions}"
+        if self.method == "uniform":
+            return f"uniform-M{self.regions}"
+        return self.method
+
+    @property
+    def label(self) -> str:
+        if self.method == "state":
+            return f"{self.search.upper()} + {self.loss.upper()}"
+        return {"uniform": "Uniform", "time": "Time-based baseline", "union": "Union bound"}[self.method]
+
+
+@dataclass(frozen=True)
+class Config:
+    n_trajectories: int = 4000
+    blur: float = 0.005
+    data_initial: tuple[float, float] = (-0.55, -0.45)
+    steps: int = 90
+    seed: int = 0
+    alpha: float = 0.05
+    controller: str = ""  # "" = the shipped controller
+    resolution: tuple[int, int] | None = None  # None = the shipped perception CNN's resolution
+    uniform_regions: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
+    searches: tuple[str, ...] = ("ga", "sa", "de", "dp")
+    losses: tuple[str, ...] = ("el", "etdl")
+    search_regions: tuple[int, ...] = (2, 3, 4, 5, 6, 7)
+    verify_initial: tuple[float, float] = (-0.51, -0.49)
+    subsets: int = 200
+    merge: str = "opp"
+    merge_policies: tuple[str, ...] = ("none", "opp", "greedy", "max")
+    tube_initial: tuple[float, float] = (-0.55, -0.45)
+    tube_subsets: int = 1000
+    quick: bool = False
+
+    @staticmethod
+    def quick_config(**overrides: Any) -> "Config":
+        base = dict(n_trajectories=1000, uniform_regions=(1, 3, 7), searches=("ga", "dp"), losses=("etdl",),
+                    search_regions=(3, 7), subsets=20, tube_subsets=100, quick=True)
+        base.update(overrides)
+        return Config(**base)
+
+    def methods(self) -> list[Method]:
+        out = [Method("uniform", regions=m) for m in self.uniform_regions]
+        out += [Method("state", s, l, m) for s in self.searches for l in self.losses for m in self.search_regions]
+        return out + [Method("time"), Method("union")]
+
+    def left_out(self) -> str:
+        full = Config()
+        parts = []
+        for f in ("n_trajectories", "uniform_regions", "searches", "losses", "search_regions", "subsets", "tube_subsets"):
+            if getattr(self, f) != getattr(full, f):
+                parts.append(f"{f} = {getattr(self, f)} (full run: {getattr(full, f)})")
+        return "; ".join(parts)
+
+    def to_json(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _cached(path: Path, compute: Callable[[], Any]) -> Any:
+    """The JSON at `path`, computing and writing it first when absent (resumable stages)."""
+    if path.exists():
+        return read_json(path)
+    obj = compute()
+    write_json(path, obj)
+    return obj
+
+
+@dataclass
+class Run:
+    """One reproduce run in one folder."""
+
+    config: Config
+    out: Path
+    jobs: int = 0
+    progress: bool = True
+    log: Callable[[str], None] = print
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        cfg_path = self.out / "config.json"
+        cfg = self.config.to_json()
+        if cfg_path.exists():
+            old = read_json(cfg_path)
+            if old != cfg:
+                raise InputError(f"{self.out} holds a run with another configuration (see {cfg_path}); use a new --out folder")
+        else:
+            write_json(cfg_path, cfg)
+
+    # -- stage 1 ----------------------------------------------------------------------------------
+    def controller_path(self) -> str:
+        from ..mountain_car import default_controller_path
+
+        return self.config.controller or str(default_controller_path())
+
+    def trajectories(self) -> TrajectorySet:
+        path = self.out / "trajectories.npz"
+        if not path.exists():
+            from ..mountain_car.collect import collect
+
+            c = self.config
+            t0 = time.perf_counter()
+            kwargs: dict[str, Any] = {}
+            if c.resolution is not None:
+                kwargs["resolution"] = tuple(c.resolution)
+            trajs = collect(n=c.n_trajectories, blur=c.blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
+                            controller=self.controller_path(), progress=self.progress, **kwargs)
+            trajs.save(path)
+            self.timings["collect_s"] = time.perf_counter() - t0
+        return load(path)
+
+    # -- stage 2 ----------------------------------------------------------------------------------
+    def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
+        from ..conformal import Calibration
+
+        cal = Calibration(trajs, alpha=self.config.alpha, seed=self.config.seed)
+        out: dict[str, dict[str, Any]] = {}
+        t0 = time.perf_counter()
+        for m in self._bar(self.config.methods(), "bounds"):
+            def compute(m: Method = m) -> dict[str, Any]:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    if m.method == "state":
+                        b = cal.state(m.search, m.loss, m.regions, seed=self.config.seed, allow_infinite=True)
+                    elif m.method == "uniform":
+                        b = cal.uniform(m.regions, allow_infinite=True)
+                    else:
+                        b = cal.run(m.method, allow_infinite=True)
+                rep = cal.coverage(b)
+                finite = bool(b.finite)
+                obj = b.to_json() if finite else {"kind": b.kind, "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
+                obj["coverage"] = float(rep.coverage)
+                obj["coverage_ci"] = [float(x) for x in rep.interval]
+                return obj
+            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute)
+        self.timings["bounds_s"] = time.perf_counter() - t0
+        return out
+
+    # -- stage 3 ----------------------------------------------------------------------------------
+    def reach(self, name: str, bounds: dict[str, Any], *, folder: str = "reach", initial: tuple[float, float] | None = None,
+              subsets: int | None = None, merge: str | None = None, model: str = "tight") -> dict[str, Any] | None:
+        """Reach summary for one bound (None for an infinite bound); the tube hull is kept per step."""
+        if bounds.get("infinite"):
+            return None
+        from ..verify.problem import mountain_car_problem
+        from ..verify.reach import reach
+
+        c = self.config
+
+        def compute() -> dict[str, Any]:
+            problem = mountain_car_problem(self.controller_path(), bounds, initial or c.verify_initial, subsets or c.subsets,
+                                           c.steps, model=model, merge=merge or c.merge, options={"record_branches": False})
+            r = reach(problem, threads=self.jobs)
+            return {"name": name, "model": r.raw.get("model", model), "merge": merge or c.merge, "status": r.status,
+                    "max_set_size": r.max_set_size(), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
+                    "max_branches": r.max_branches, "subsets": subsets or c.subsets,
+                    "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+        return _cached(self.out / folder / f"{name}.json", compute)
+
+    def _bar(self, items: list[Any], desc: str) -> Any:
+        if not self.progress:
+            return items
+        from tqdm import tqdm
+
+        return tqdm(items, desc=desc, unit="cfg", leave=False)
+
+
+def tube_coverage(hull: list[Any], trajs: TrajectorySet, initial: tuple[float, float]) -> tuple[float, int]:
+    """Fraction of the trajectories starting in `initial` whose states lie in the per-step hull at every
+    valid step (position and velocity), and how many such trajectories there are."""
+    start = trajs.states[:, 0, 0]
+    sel = (start >= initial[0]) & (start <= initial[1])
+    n = int(sel.sum())
+    if n == 0:
+        return float("nan"), 0
+    h = np.array([np.full((2, 2), np.nan) if x is None else x for x in hull])  # (T+1, 2, 2)
+    steps = min(h.shape[0], trajs.states.shape[1])
+    s = trajs.states[sel, :steps]  # (n, steps, 2)
+    valid = trajs.valid[sel, :steps]
+    inside = (s >= h[None, :steps, :, 0]) & (s <= h[None, :steps, :, 1])
+    ok = np.all(inside.all(axis=2) | ~valid, axis=1)
+    return float(ok.mean()), n
+
+
+# -- the table ------------------------------------------------------------------------------------
+
+
+def _row(m: Method, b: dict[str, Any], r: dict[str, Any] | None, tube: tuple[float, int]) -> dict[str, Any]:
+    return {
+        "name": m.name, "label": m.label, "method": m.method, "search": m.search, "loss": m.loss, "M": m.regions,
+        "coverage": b["coverage"], "coverage_ci": b["coverage_ci"], "infinite_bound": bool(b.get("infinite")),
+        "max_set_size": None if r is None else r["max_set_size"], "avg_time_s": None if r is None else r["avg_time_s"],
+        "max_branches": None if r is None else r["max_branches"], "tube_coverage": tube[0], "tube_trajectories": tube[1],
+    }
+
+
+def _fmt(x: Any, spec: str = ".3f") -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "inf" if x > 0 else "nan"
+    return format(x, spec)
+
+
+def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
+    """Two paper-style blocks (time per subset, max set size) by method x M, then the full list."""
+    ms = sorted({r["M"] for r in rows if r["method"] in ("state", "uniform")})
+    labels = list(dict.fromkeys(r["label"] for r in rows if r["method"] in ("state", "uniform")))
+    by = {(r["label"], r["M"]): r for r in rows}
+    lines = [f"Max reachable set size over {config.steps} steps (position; hull over {config.subsets} subsets of "
+             f"[{config.verify_initial[0]}, {config.verify_initial[1]}]) and average engine time per subset [ms]", ""]
+    head = "| method | " + " | ".join(f"M={m} size" for m in ms) + " | " + " | ".join(f"M={m} ms" for m in ms) + " |"
+    lines += [head, "|" + "---|" * (1 + 2 * len(ms))]
+    for lab in labels:
+        sizes = [_fmt(by[(lab, m)]["max_set_size"]) if (lab, m) in by else "" for m in ms]
+        times = [_fmt(None if by[(lab, m)]["avg_time_s"] is None else 1e3 * by[(lab, m)]["avg_time_s"], ".1f") if (lab, m) in by else "" for m in ms]
+        lines.append(f"| {lab} | " + " | ".join(sizes) + " | " + " | ".join(times) + " |")
+    for r in rows:
+        if r["method"] in ("time", "union"):
+            t = None if r["avg_time_s"] is None else 1e3 * r["avg_time_s"]
+            # A time-indexed bound has no M: the same figure stands in every column, as in the paper.
+            lines.append(f"| {r['label']} | " + " | ".join([_fmt(r["max_set_size"])] * len(ms)) + " | "
+                         + " | ".join([_fmt(t, ".1f")] * len(ms)) + " |")
+    lines += ["", "All rows: bound coverage on the test split (95 % Clopper-Pearson interval) and the fraction of test "
+              "trajectories from the verification initial set that stay in the reach tube.", "",
+              "| bounds | M | max set size | avg ms / subset | max branches | coverage | coverage 95% CI | tube coverage (n) |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['max_set_size'])}{' (infinite bound)' if r['infinite_bound'] else ''} | "
+                     f"{_fmt(None if r['avg_time_s'] is None else 1e3 * r['avg_time_s'], '.1f')} | {_fmt(r['max_branches'], 'd')} | "
+                     f"{_fmt(r['coverage'], '.4f')} | [{_fmt(r['coverage_ci'][0], '.4f')}, {_fmt(r['coverage_ci'][1], '.4f')}] | "
+                     f"{_fmt(r['tube_coverage'], '.4f')} ({r['tube_trajectories']}) |")
+    return "\n".join(lines) + "\n"
+
+
+def table_csv(rows: list[dict[str, Any]]) -> str:
+    import csv
+    import io
+
+    keys = ["name", "label", "method", "search", "loss", "M", "max_set_size", "avg_time_s", "max_branches",
+            "coverage", "coverage_ci_lo", "coverage_ci_hi", "tube_coverage", "tube_trajectories", "infinite_bound"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({**{k: r.get(k) for k in keys}, "coverage_ci_lo": r["coverage_ci"][0], "coverage_ci_hi": r["coverage_ci"][1]})
+    return buf.getvalue()
+
+
+# -- the whole run --------------------------------------------------------------------------------
+
+
+def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run (or resume) every stage; returns summary.json's content."""
+    t_start = time.perf_counter()
+    run = Run(config, Path(out), jobs, progress, log)
+    c = config
+    if c.quick:
+        log(f"quick run; left out of the full configuration: {c.left_out()}")
+    log(f"[1/5] trajectories: {c.n_trajectories} (blur {c.blur}, initial {list(c.data_initial)}, {c.steps} steps)")
+    trajs = run.trajectories()
+    from ..conformal import Calibration
+
+    test = trajs.subset(Calibration(trajs, alpha=c.alpha, seed=c.seed).splits.test)
+    log(f"[2/5] bounds: {len(c.methods())} configurations")
+    bounds = run.bounds(trajs)
+    log(f"[3/5] reach sets: {c.subsets} subsets x {c.steps} steps each ({c.merge} merging, tight model)")
+    rows = []
+    reach: dict[str, dict[str, Any] | None] = {}
+    for m in run._bar(c.methods(), "reach"):
+        reach[m.name] = run.reach(m.name, bounds[m.name])
+        hull = reach[m.name]["hull"] if reach[m.name] else None
+        rows.append(_row(m, bounds[m.name], reach[m.name], tube_coverage(hull, test, c.verify_initial) if hull else (float("nan"), 0)))
+
+    state_rows = [r for r in rows if r["method"] == "state" and r["max_set_size"] is not None]
+    best = min(state_rows or [r for r in rows if r["method"] == "uniform" and r["max_set_size"] is not None],
+               key=lambda r: r["max_set_size"], default=None)
+    baseline = next(r for r in rows if r["method"] == "time")
+
+    log(f"[4/5] merge policies {list(c.merge_policies)} for the best state-based bounds ({best['name'] if best else 'none'})")
+    merge_rows = []
+    if best is not None:
+        for policy in c.merge_policies:
+            r = run.reach(f"{best['name']}-{policy}", bounds[best["name"]], folder="merge", merge=policy)
+            merge_rows.append({"policy": policy, "bounds": best["name"], "max_set_size": r["max_set_size"],
+                               "avg_time_s": r["avg_time_s"], "max_branches": r["max_branches"]})
+
+    log("[5/5] gap: the Verisig-faithful model and adversarial lower bounds for the baseline and the best bounds per M")
+    gap_rows = _gap_rows(run, rows, bounds)
+
+    figures = _figures(run, trajs, test, bounds, best, baseline)
+    summary = {
+        "baseline": {k: baseline[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches")},
+        "union": next({k: r[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage")} for r in rows if r["method"] == "union"),
+        "methods": [{k: r[k] for k in ("search", "loss", "M", "max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches", "label", "name")}
+                    for r in rows if r["method"] in ("state", "uniform")],
+        "best": best["name"] if best else None,
+        "merge": merge_rows,
+        "gap": gap_rows,
+        "figures": figures,
+        "config": c.to_json(),
+        "left_out": c.left_out(),
+        "timings": {**run.timings, "total_s": time.perf_counter() - t_start},
+    }
+    text = table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows)
+    write_text(run.out / "table.md", text)
+    write_text(run.out / "table.csv", table_csv(rows))
+    write_json(run.out / "summary.json", summary)
+    return summary
+
+
+def _merge_markdown(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return ""
+    out = ["", f"Merge policies for {rows[0]['bounds']}:", "", "| policy | max set size | avg ms / subset | max branches |", "|---|---|---|---|"]
+    out += [f"| {r['policy']} | {_fmt(r['max_set_size'])} | {_fmt(1e3 * r['avg_time_s'], '.1f')} | {r['max_branches']} |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Both engine models and the adversarial lower bound for the baseline, the union bound and
+    the best state-based bounds of each M: gap = computed max set size / lower bound's."""
+    from ..verify.lower_bound import lower_bound
+
+    c = run.config
+    picks = [r for r in rows if r["method"] in ("time", "union") and r["max_set_size"] is not None]
+    for m in sorted({r["M"] for r in rows if r["method"] == "state"}):
+        cands = [r for r in rows if r["method"] == "state" and r["M"] == m and r["max_set_size"] is not None]
+        if cands:
+            picks.append(min(cands, key=lambda r: r["max_set_size"]))
+    out = []
+    for r in run._bar(picks, "gap"):
+        name = r["name"]
+        verisig = run.reach(name, bounds[name], folder="verisig", model="verisig")
+
+        def compute(name: str = name) -> dict[str, Any]:
+            lb = lower_bound(run.controller_path(), bounds[name], initial=c.verify_initial, subsets=c.subsets,
+                             steps=c.steps, seed=c.seed)
+            return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
+        lower = _cached(run.out / "lower" / f"{name}.json", compute)
+        lb_size = lower["max_set_size"]
+        out.append({"name": name, "label": r["label"], "M": r["M"], "tight": r["max_set_size"],
+                    "verisig": verisig["max_set_size"] if verisig else None,
+                    "verisig_avg_time_s": verisig["avg_time_s"] if verisig else None, "lower_bound": lb_size,
+                    "gap_tight": r["max_set_size"] / lb_size if lb_size > 0 else None,
+                    "gap_verisig": verisig["max_set_size"] / lb_size if verisig and lb_size > 0 else None})
+    return out
+
+
+def _gap_markdown(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return ""
+    out = ["", "How far from the truth: max set size of both engine models against an adversarial lower bound "
+           "(real trajectories; the true max set size lies between the lower bound and each model's figure).", "",
+           "| bounds | M | tight model | verisig model | lower bound | gap (tight) | gap (verisig) | verisig ms / subset |",
+           "|---|---|---|---|---|---|---|---|"]
+    out += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])} | {_fmt(r['verisig'])} | {_fmt(r['lower_bound'])} | "
+            f"{_fmt(r['gap_tight'])} | {_fmt(r['gap_verisig'])} | {_fmt(None if r['verisig_avg_time_s'] is None else 1e3 * r['verisig_avg_time_s'], '.1f')} |"
+            for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def _figures(run: Run, trajs: TrajectorySet, test: TrajectorySet, bounds: dict[str, dict[str, Any]],
+             best: dict[str, Any] | None, baseline: dict[str, Any]) -> dict[str, str]:
+    """The report's PNGs; returns name -> file name (relative to the output folder)."""
+    from ..conformal import Bounds
+    from ..conformal.figures import plot_bounds_along_trajectory
+    from ..mountain_car.figures import plot_perception_errors
+    from .figures import plot_tubes, tube_array
+
+    c, out = run.config, run.out
+    figs: dict[str, str] = {}
+    plot_perception_errors(trajs, out / "perception_errors.png")
+    figs["perception_errors"] = "perception_errors.png"
+    m3 = [r for r in bounds if r.startswith(f"{best['search']}-{best['loss']}-M3")] if best and best["method"] == "state" else []
+    if m3 and not bounds[m3[0]].get("infinite") and not bounds["time"].get("infinite"):
+        plot_bounds_along_trajectory(Bounds.from_json(bounds[m3[0]]), Bounds.from_json(bounds["time"]), test, out / "bounds_m3.png")
+        figs["bounds_m3"] = "bounds_m3.png"
+    tubes = {}
+    for label, r in (("best: " + best["label"] + f" M={best['M']}" if best else "", best), ("time-based baseline", baseline)):
+        if r is None or bounds[r["name"]].get("infinite"):
+            continue
+        res = run.reach(r["name"], bounds[r["name"]], folder="tubes", initial=c.tube_initial, subsets=c.tube_subsets)
+        tubes[label] = tube_array(res["hull"])
+    if tubes:
+        start = test.states[:, 0, 0]
+        inside = test.subset(np.flatnonzero((start >= c.tube_initial[0]) & (start <= c.tube_initial[1])))
+        plot_tubes(tubes, inside, out / "reach_tubes.png", seed=c.seed,
+                   title=f"Reach tubes from [{c.tube_initial[0]}, {c.tube_initial[1]}] ({c.tube_subsets} subsets), test trajectories on top")
+        figs["reach_tubes"] = "reach_tubes.png"
+    return figs
