@@ -1,0 +1,534 @@
+"""Adversarial lower bounds: real closed-loop trajectories that show how large the true reachable set is at least.
+
+What: `lower_bound(controller, bounds, initial, subsets, steps, ...)` searches initial states in
+[LO, HI] x {0} and perception-noise sequences inside the bounds for the lowest and highest position
+at every step, and returns the per-step hull of what it found (`lo`, `hi`), the witness trajectories
+that reach each end, and `max_set_size = max_k (hi_k - lo_k)`.
+Inputs: a controller (Verisig YAML path or `sdcp.mountain_car.Controller`), a bound in BOUNDS.json
+form (region or time kind; dict or path), the initial interval, the number of initial subsets K, the
+horizon T, a seed, the step semantics ("simulator" or "paper"), a budget of gradient iterations.
+Closed loop (the abstract system the engine over-approximates): at step k the perceived position is
+p_hat_k = p_k + n_k with |n_k| <= e(p_k) - for a region bound e(p) = eta_i where region i is
+edges[i-1] < p <= edges[i] (the first region also takes p = edges[0]), the region of the TRUE
+position; for a time bound e = eta[k] - then u_k = h(p_hat_k, v_k) with the true velocity, then
+the plant step of `sdcp.mountain_car.dynamics.step` (a car at the goal stays there).
+Search: (1) sampled patterns from every subset's edges and centre: the same sign every step, one
+sign switch at any step, the same two families relative to the sign of the velocity (with / against
+it), and random extremes; (2) projected sign-gradient ascent (torch autograd through the batched
+closed loop) on the noise scale s_k in [-1, 1] (n_k = s_k e(p_k), the bound re-evaluated at each
+step's position) and the initial position, one run per target "lowest / highest p_k", started
+from the best pattern for that target.
+Soundness of the under-approximation: every reported number is a position of a trajectory replayed
+in float64 with the independent world code (`Controller.__call__` numpy forward pass and
+`dynamics.step`), whose noise is checked against the bound with the region of the REPLAYED position
+at every step; `lo`/`hi` are taken from the replayed states only. So lo_k >= true minimum and
+hi_k <= true maximum of p_k, and the true max set size is >= `max_set_size`.
+Positions outside the bound's edges (possible only with the "paper" semantics, which has no walls)
+get noise 0: the bound says nothing there and 0 is always admissible.
+Source: DESIGN.md section 5 ("Tight"); adversarial patterns as in the issue; PGD as in adversarial
+machine learning (Madry et al. 2018) with the sign step.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..io import read_json
+from ..mountain_car import MAX_POS, MIN_POS, Controller, load_controller
+from ..mountain_car import dynamics
+
+# Rows per batched roll-out: large enough to amortise torch's per-op cost, small enough for memory.
+_CHUNK_ROWS = 40_000
+
+
+# ---------------------------------------------------------------------------------------------
+# Bounds
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NoiseBound:
+    """A validated perception bound: e(p) by region of the true position, or e = eta[k] by step."""
+
+    kind: str  # "region" or "time"
+    eta: np.ndarray  # region: (M,) per region; time: (>= T,) per step
+    edges: np.ndarray | None = None  # region kind only: (M+1,) strictly increasing
+    alpha: float | None = None
+
+    def numpy_eta(self, p: np.ndarray, k: int) -> np.ndarray:
+        """e(p) at step k for positions p (numpy float64)."""
+        p = np.asarray(p, dtype=np.float64)
+        if self.kind == "time":
+            return np.full(p.shape, float(self.eta[k]))
+        idx = np.clip(np.searchsorted(self.edges, p, side="left"), 1, len(self.eta)) - 1
+        inside = (p >= self.edges[0]) & (p <= self.edges[-1])
+        return np.where(inside, self.eta[idx], 0.0)
+
+    def torch_eta(self, p: Any, k: int) -> Any:
+        """Same as `numpy_eta` on a torch tensor (no gradient flows through the piecewise constant e)."""
+        import torch
+
+        if self.kind == "time":
+            return torch.full_like(p, float(self.eta[k]))
+        edges = torch.as_tensor(self.edges, dtype=p.dtype)
+        eta = torch.as_tensor(self.eta, dtype=p.dtype)
+        pd = p.detach()
+        idx = torch.clamp(torch.searchsorted(edges, pd, right=False), 1, len(self.eta)) - 1
+        inside = (pd >= edges[0]) & (pd <= edges[-1])
+        return torch.where(inside, eta[idx], torch.zeros_like(pd))
+
+    def describe(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"kind": self.kind, "eta": [float(x) for x in self.eta]}
+        if self.edges is not None:
+            out["edges"] = [float(x) for x in self.edges]
+        if self.alpha is not None:
+            out["alpha"] = self.alpha
+        return out
+
+
+def _float_list(value: Any, name: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
+        raise InputError(f"bounds: '{name}' must be a non-empty list of numbers")
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"bounds: '{name}' must be a list of numbers") from None
+    if arr.ndim != 1:
+        raise InputError(f"bounds: '{name}' must be a flat list of numbers, got shape {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise InputError(f"bounds: '{name}'[{bad[0]}] is {arr[bad[0]]} (must be finite)")
+    return arr
+
+
+def load_bound(bounds: Any, steps: int | None = None) -> NoiseBound:
+    """Validate a BOUNDS.json dict (or read it from a path) into a NoiseBound; bad input -> InputError.
+
+    Region kind: edges must cover the position range [MIN_POS, MAX_POS] and increase strictly;
+    time kind: at least `steps` values (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
+    """
+    if isinstance(bounds, (str, os.PathLike)):
+        bounds = read_json(bounds, "bounds file")
+    if not isinstance(bounds, dict):
+        raise InputError(f"bounds: expected a mapping (BOUNDS.json), got {type(bounds).__name__}")
+    kind = bounds.get("kind")
+    if kind not in ("region", "time"):
+        raise InputError(f"bounds: 'kind' must be 'region' or 'time', got {kind!r}")
+    eta = _float_list(bounds.get("eta"), "eta")
+    neg = np.flatnonzero(eta < 0)
+    if neg.size:
+        raise InputError(f"bounds: 'eta'[{neg[0]}] = {eta[neg[0]]} is negative")
+    alpha = bounds.get("alpha")
+    if alpha is not None:
+        if not isinstance(alpha, (int, float)) or isinstance(alpha, bool) or not (0.0 < float(alpha) < 1.0):
+            raise InputError(f"bounds: 'alpha' must be a number in (0, 1), got {alpha!r}")
+        alpha = float(alpha)
+    if kind == "time":
+        if steps is not None and eta.size < steps:
+            raise InputError(f"bounds: a time bound needs a value for each of the {steps} steps, 'eta' has {eta.size}")
+        return NoiseBound("time", eta, None, alpha)
+    variable = bounds.get("variable", "position")
+    if variable != "position":
+        raise InputError(f"bounds: 'variable' must be 'position' (regions are on position), got {variable!r}")
+    edges = _float_list(bounds.get("edges"), "edges")
+    if edges.size != eta.size + 1:
+        raise InputError(f"bounds: {eta.size} regions in 'eta' need {eta.size + 1} 'edges', got {edges.size}")
+    if np.any(np.diff(edges) <= 0):
+        i = int(np.flatnonzero(np.diff(edges) <= 0)[0])
+        raise InputError(f"bounds: 'edges' must increase strictly (edges[{i}] = {edges[i]}, edges[{i + 1}] = {edges[i + 1]})")
+    if edges[0] > MIN_POS or edges[-1] < MAX_POS:
+        raise InputError(
+            f"bounds: 'edges' [{edges[0]}, {edges[-1]}] must cover the position range [{MIN_POS}, {MAX_POS}]"
+        )
+    return NoiseBound("region", eta, edges, alpha)
+
+
+# ---------------------------------------------------------------------------------------------
+# Result
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Witness:
+    """One real trajectory: initial state (2,), noise (T,) applied to the measured position, states (T+1, 2)."""
+
+    initial: np.ndarray
+    noise: np.ndarray
+    states: np.ndarray
+
+
+@dataclass(frozen=True)
+class LowerBound:
+    """Per-step hull [lo_k, hi_k] of found real trajectories (an under-approximation of the reach set).
+
+    Witnesses are stored compactly: `initial` (W, 2), `noise` (W, T), `states` (W, T+1, 2), and
+    `low_index[k]` / `high_index[k]` name the witness that reaches lo_k / hi_k.
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    max_set_size: float
+    argmax_step: int
+    initial: np.ndarray
+    noise: np.ndarray
+    states: np.ndarray
+    low_index: np.ndarray
+    high_index: np.ndarray
+    replayed_ok: bool
+    max_replay_deviation: float  # max |p_search - p_replay| over witnesses (float64 search vs numpy replay)
+    semantics: str
+    bound: NoiseBound
+    settings: dict[str, Any] = field(default_factory=dict)
+    stages: dict[str, float] = field(default_factory=dict)  # max set size after each search stage
+    time_s: float = 0.0
+
+    @property
+    def steps(self) -> int:
+        return int(self.lo.shape[0] - 1)
+
+    def witness(self, i: int) -> Witness:
+        return Witness(self.initial[i], self.noise[i], self.states[i])
+
+    @property
+    def witness_low(self) -> list[Witness]:
+        return [self.witness(int(i)) for i in self.low_index]
+
+    @property
+    def witness_high(self) -> list[Witness]:
+        return [self.witness(int(i)) for i in self.high_index]
+
+    def to_json(self, witnesses: bool = False) -> dict[str, Any]:
+        """JSON-ready dict: per step {"k", "lower": [p_lo, p_hi]}, the max set size and how it was found."""
+        out: dict[str, Any] = {
+            "method": "adversarial lower bound (sampled patterns + projected sign-gradient search), replayed",
+            "semantics": self.semantics,
+            "bounds": self.bound.describe(),
+            **self.settings,
+            "max_set_size": float(self.max_set_size),
+            "argmax_step": int(self.argmax_step),
+            "replayed_ok": bool(self.replayed_ok),
+            "max_replay_deviation": float(self.max_replay_deviation),
+            "stages": {k: float(v) for k, v in self.stages.items()},
+            "time_s": float(self.time_s),
+            "steps": [{"k": k, "lower": [float(self.lo[k]), float(self.hi[k])]} for k in range(self.steps + 1)],
+        }
+        if witnesses:
+            out["witnesses"] = [
+                {"initial": self.initial[i].tolist(), "noise": self.noise[i].tolist(), "states": self.states[i].tolist()}
+                for i in range(self.initial.shape[0])
+            ]
+            out["low_index"] = self.low_index.tolist()
+            out["high_index"] = self.high_index.tolist()
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed loop
+# ---------------------------------------------------------------------------------------------
+
+
+def _torch_closed_loop(ctrl: Controller, bound: NoiseBound, p0: Any, scale: Any, velocity_relative: Any, steps: int,
+                       semantics: str) -> tuple[Any, Any]:
+    """Batched closed loop in torch: n_k = s_k e(p_k), with s_k multiplied by sign(v_k) where velocity_relative.
+
+    Returns positions (B, T+1) and the scale actually applied (B, T) (after the velocity sign), so that
+    a plain (non-velocity-relative) rerun with that scale reproduces the trajectory.
+    """
+    import torch
+
+    p, v = p0, torch.zeros_like(p0)
+    positions, applied = [p], []
+    for k in range(steps):
+        s = scale[:, k]
+        if velocity_relative is not None:
+            s = torch.where(velocity_relative, s * torch.where(v < 0, -1.0, 1.0).to(p.dtype), s)
+        n = bound.torch_eta(p, k) * s
+        u = ctrl.torch_forward(torch.stack([p + n, v], dim=-1))
+        p, v = dynamics.step(p, v, u, semantics)
+        positions.append(p)
+        applied.append(s)
+    return torch.stack(positions, dim=1), torch.stack(applied, dim=1)
+
+
+def replay(ctrl: Controller, bound: NoiseBound, p0: np.ndarray, scale: np.ndarray, semantics: str) -> tuple[np.ndarray, np.ndarray]:
+    """Independent numpy float64 replay with the world code: n_k = s_k e(p_k) on the REPLAYED p_k.
+
+    p0 (W,), scale (W, T) in [-1, 1] -> states (W, T+1, 2), noise (W, T).
+    """
+    w, steps = scale.shape
+    states = np.zeros((w, steps + 1, 2))
+    noise = np.zeros((w, steps))
+    p, v = np.asarray(p0, dtype=np.float64).copy(), np.zeros(w)
+    states[:, 0, 0] = p
+    for k in range(steps):
+        noise[:, k] = scale[:, k] * bound.numpy_eta(p, k)
+        u = ctrl(p + noise[:, k], v)
+        p, v = dynamics.step(p, v, u, semantics)
+        states[:, k + 1, 0], states[:, k + 1, 1] = p, v
+    return states, noise
+
+
+def check_witness(ctrl: Controller, bound: NoiseBound, witness: Witness, semantics: str, atol: float = 1e-12) -> str | None:
+    """Replay a witness's initial state and noise with the world code; None when it is real, else why not.
+
+    Real means: initial velocity 0, |n_k| <= e(p_k) for the region of the replayed p_k at every step
+    (region i is edges[i-1] < p <= edges[i], the first also p = edges[0]), and the replayed states equal
+    the stored ones to `atol` (a one-row replay may differ from a batched one in the last bit: BLAS
+    sums in a different order).
+    """
+    p, v = float(witness.initial[0]), float(witness.initial[1])
+    if v != 0.0:
+        return f"initial velocity {v} is not 0"
+    for k, n in enumerate(witness.noise):
+        if bound.kind == "time":
+            e = float(bound.eta[k])
+        else:
+            e = 0.0
+            for i in range(len(bound.eta)):
+                if bound.edges[i] < p <= bound.edges[i + 1] or (i == 0 and p == bound.edges[0]):
+                    e = float(bound.eta[i])
+        if not abs(n) <= e:
+            return f"step {k}: |noise| {abs(n)} exceeds the bound {e} at p = {p}"
+        u = ctrl(np.array([p + n]), np.array([v]))
+        pn, vn = dynamics.step(np.array([p]), np.array([v]), u, semantics)
+        p, v = float(pn[0]), float(vn[0])
+        if not (abs(p - witness.states[k + 1, 0]) <= atol and abs(v - witness.states[k + 1, 1]) <= atol):
+            return f"step {k + 1}: replayed state ({p}, {v}) differs from the stored {tuple(witness.states[k + 1])}"
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Search
+# ---------------------------------------------------------------------------------------------
+
+
+class _Best:
+    """Running per-step extremes of p_k over searched trajectories, with (p0, scale) of each."""
+
+    def __init__(self, steps: int):
+        self.hi = np.full(steps + 1, -np.inf)
+        self.lo = np.full(steps + 1, np.inf)
+        self.hi_p0 = np.zeros(steps + 1)
+        self.lo_p0 = np.zeros(steps + 1)
+        self.hi_scale = np.zeros((steps + 1, steps))
+        self.lo_scale = np.zeros((steps + 1, steps))
+
+    def update(self, p0: np.ndarray, positions: np.ndarray, applied: np.ndarray) -> None:
+        for name, pick, better in (("hi", np.argmax, np.greater), ("lo", np.argmin, np.less)):
+            rows = pick(positions, axis=0)
+            vals = positions[rows, np.arange(positions.shape[1])]
+            improved = np.flatnonzero(better(vals, getattr(self, name)))
+            getattr(self, name)[improved] = vals[improved]
+            getattr(self, name + "_p0")[improved] = p0[rows[improved]]
+            getattr(self, name + "_scale")[improved] = applied[rows[improved]]
+
+    @property
+    def max_set_size(self) -> float:
+        return float(np.max(self.hi - self.lo))
+
+
+def _pattern_scales(steps: int, random_patterns: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Scale patterns (P, T) and whether each is relative to the velocity sign (P,).
+
+    One sign switch at step j (j = 0..T; j = 0 and j = T are the constant signs), both signs, both
+    absolute and velocity-relative; plus random extremes (absolute).
+    """
+    j = np.arange(steps + 1)[:, None]
+    switch = np.where(np.arange(steps)[None, :] < j, 1.0, -1.0)
+    switch = np.concatenate([switch, -switch])
+    rand = rng.choice([-1.0, 1.0], size=(random_patterns, steps))
+    scales = np.concatenate([switch, switch, rand])
+    relative = np.zeros(scales.shape[0], dtype=bool)
+    relative[switch.shape[0] : 2 * switch.shape[0]] = True
+    return scales, relative
+
+
+def _search_patterns(ctrl: Controller, bound: NoiseBound, starts: np.ndarray, steps: int, semantics: str,
+                     random_patterns: int, rng: np.random.Generator, best: _Best, progress: bool | None) -> None:
+    import torch
+    from tqdm import tqdm
+
+    scales, relative = _pattern_scales(steps, 0, rng)
+    per_start = scales.shape[0] + random_patterns
+    starts_per_chunk = max(1, _CHUNK_ROWS // per_start)
+    chunks = range(0, starts.size, starts_per_chunk)
+    with torch.no_grad():
+        for c in tqdm(chunks, desc="lower bound: patterns", disable=None if progress is None else not progress, leave=False):
+            s0 = starts[c : c + starts_per_chunk]
+            rand = rng.choice([-1.0, 1.0], size=(s0.size * random_patterns, steps))
+            sc = np.concatenate([np.tile(scales, (s0.size, 1)), rand])
+            rel = np.concatenate([np.tile(relative, s0.size), np.zeros(rand.shape[0], dtype=bool)])
+            p0 = np.concatenate([np.repeat(s0, scales.shape[0]), np.repeat(s0, random_patterns)])
+            pos, applied = _torch_closed_loop(
+                ctrl, bound, torch.from_numpy(p0), torch.from_numpy(sc), torch.from_numpy(rel), steps, semantics
+            )
+            best.update(p0, pos.numpy(), applied.numpy())
+
+
+def _search_gradient(ctrl: Controller, bound: NoiseBound, initial: tuple[float, float], steps: int, semantics: str,
+                     iterations: int, best: _Best, progress: bool | None) -> None:
+    """Projected sign-gradient ascent on dir * p_k for each target (k, dir), from the best pattern for it."""
+    import torch
+    from tqdm import tqdm
+
+    if iterations <= 0 or steps < 1:
+        return
+    ks = np.arange(1, steps + 1)
+    target = torch.from_numpy(np.concatenate([ks, ks]))
+    direction = torch.from_numpy(np.concatenate([np.ones(steps), -np.ones(steps)]))
+    p0 = torch.from_numpy(np.concatenate([best.hi_p0[ks], best.lo_p0[ks]]))
+    scale = torch.from_numpy(np.concatenate([best.hi_scale[ks], best.lo_scale[ks]]))
+    lo0, hi0 = initial
+    rows = torch.arange(target.numel())
+    for it in tqdm(range(iterations + 1), desc="lower bound: gradient", disable=None if progress is None else not progress, leave=False):
+        scale.requires_grad_(True)
+        p0.requires_grad_(True)
+        pos, _ = _torch_closed_loop(ctrl, bound, p0, scale, None, steps, semantics)
+        best.update(p0.detach().numpy(), pos.detach().numpy(), scale.detach().numpy())
+        if it == iterations:
+            break
+        g_scale, g_p0 = torch.autograd.grad((direction * pos[rows, target]).sum(), [scale, p0])
+        # Sign steps shrink linearly: large ones leave a local vertex, small ones refine.
+        lr = 0.5 * (1.0 - it / iterations) + 0.02
+        with torch.no_grad():
+            scale = torch.clamp(scale + lr * torch.sign(g_scale), -1.0, 1.0)
+            p0 = torch.clamp(p0 + lr * (hi0 - lo0) * torch.sign(g_p0), lo0, hi0)
+
+
+@contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    """Run with n torch intra-op threads, then restore: each step's ops are small, and on a shared
+    machine torch's spinning worker threads made a 2-thread run 10x slower than 1 thread (measured)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _as_controller(controller: Any) -> Controller:
+    if isinstance(controller, Controller):
+        return controller
+    if isinstance(controller, (str, os.PathLike)):
+        return load_controller(controller)
+    raise InputError(f"controller: expected a Verisig YAML path or a Controller, got {type(controller).__name__}")
+
+
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise InputError(f"lower bound: '{name}' must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def lower_bound(
+    controller: Any,
+    bounds: Any,
+    initial: tuple[float, float] = (-0.51, -0.49),
+    subsets: int = 200,
+    steps: int = 90,
+    seed: int = 0,
+    semantics: str = "simulator",
+    budget: int = 100,
+    random_patterns: int = 32,
+    progress: bool | None = False,
+    threads: int = 1,
+) -> LowerBound:
+    """Search real trajectories for the lowest/highest position at every step (see the module docstring).
+
+    controller: Verisig YAML path or Controller. bounds: BOUNDS.json dict or path (region or time kind).
+    initial: (LO, HI), the initial set [LO, HI] x {0}; subsets: K, the searched starts are the K+1
+    subset edges and the K centres. steps: T. seed: for the random patterns. semantics: step order.
+    budget: projected-gradient iterations (0 = sampled patterns only). random_patterns: random
+    extreme sequences per start. progress: tqdm bars (None = when stderr is a terminal).
+    threads: torch intra-op threads during the search (restored afterwards).
+    Returns a LowerBound whose numbers all come from replayed trajectories.
+    """
+    t_start = time.perf_counter()
+    ctrl = _as_controller(controller)
+    steps = _check_int(steps, "steps", 1)
+    subsets = _check_int(subsets, "subsets", 1)
+    budget = _check_int(budget, "budget", 0)
+    random_patterns = _check_int(random_patterns, "random_patterns", 0)
+    threads = _check_int(threads, "threads", 1)
+    seed = _check_int(seed, "seed", 0)
+    dynamics.check_semantics(semantics)
+    bound = load_bound(bounds, steps)
+    try:
+        lo0, hi0 = (float(x) for x in initial)
+    except (TypeError, ValueError):
+        raise InputError(f"lower bound: 'initial' must be two numbers (LO, HI), got {initial!r}") from None
+    if not (math.isfinite(lo0) and math.isfinite(hi0) and MIN_POS <= lo0 <= hi0 <= MAX_POS):
+        raise InputError(f"lower bound: 'initial' [{lo0}, {hi0}] must be finite with {MIN_POS} <= LO <= HI <= {MAX_POS}")
+
+    rng = np.random.default_rng(seed)
+    starts = np.unique(np.linspace(lo0, hi0, 2 * subsets + 1))
+    best = _Best(steps)
+    stages: dict[str, float] = {}
+    with _torch_threads(threads):
+        _search_patterns(ctrl, bound, starts, steps, semantics, random_patterns, rng, best, progress)
+        stages["patterns"] = best.max_set_size
+        _search_gradient(ctrl, bound, (lo0, hi0), steps, semantics, budget, best, progress)
+        stages["gradient"] = best.max_set_size
+
+    # Replay the per-step best trajectories (deduplicated) with the independent world code; only
+    # replayed positions are reported.
+    cand_p0 = np.concatenate([best.lo_p0, best.hi_p0])
+    cand_scale = np.concatenate([best.lo_scale, best.hi_scale])
+    search_pos = np.concatenate([best.lo, best.hi])
+    _, first, inverse = np.unique(np.column_stack([cand_p0, cand_scale]), axis=0, return_index=True, return_inverse=True)
+    p0w, scalew = cand_p0[first], cand_scale[first]
+    states, noise = replay(ctrl, bound, p0w, scalew, semantics)
+    k_all = np.concatenate([np.arange(steps + 1), np.arange(steps + 1)])
+    deviation = float(np.max(np.abs(states[inverse.reshape(-1), k_all, 0] - search_pos)))
+    low_index, high_index = states[:, :, 0].argmin(axis=0), states[:, :, 0].argmax(axis=0)
+    keep, remap = np.unique(np.concatenate([low_index, high_index]), return_inverse=True)
+    states, noise, p0w = states[keep], noise[keep], p0w[keep]
+    low_index, high_index = remap[: steps + 1], remap[steps + 1 :]
+    lo = states[low_index, np.arange(steps + 1), 0]
+    hi = states[high_index, np.arange(steps + 1), 0]
+    initial_states = np.column_stack([p0w, np.zeros_like(p0w)])
+    ok = bool(np.all(lo <= hi)) and all(
+        check_witness(ctrl, bound, Witness(initial_states[i], noise[i], states[i]), semantics) is None
+        for i in range(keep.size)
+    )
+    width = hi - lo
+    settings = {
+        "initial": [lo0, hi0],
+        "subsets": subsets,
+        "horizon": steps,
+        "seed": seed,
+        "budget": budget,
+        "random_patterns": random_patterns,
+        "controller": {"source": ctrl.source, "sha256": ctrl.sha256},
+        "threads": threads,
+    }
+    return LowerBound(
+        lo=lo,
+        hi=hi,
+        max_set_size=float(width.max()),
+        argmax_step=int(width.argmax()),
+        initial=initial_states,
+        noise=noise,
+        states=states,
+        low_index=low_index,
+        high_index=high_index,
+        replayed_ok=ok,
+        max_replay_deviation=deviation,
+        semantics=semantics,
+        bound=bound,
+        settings=settings,
+        stages=stages,
+        time_s=time.perf_counter() - t_start,
+    )
