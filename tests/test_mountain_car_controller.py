@@ -75,3 +75,17 @@ def test_verisig_controller_known_behaviour():
     assert 91.6 <= r.rewards.min() and r.rewards.max() <= 92.7
     r = simulate(np.array([-0.60]), c, 300)
     assert r.lengths[0] == 205 and abs(r.rewards[0] - 86.1) < 0.05
+
+
+def test_shipped_controller_property():
+    # The project's controller: reaches the goal from every start of a fine grid over [-0.59, -0.40]
+    # (v0 = 0, true states) with episode reward >= 90, the property the Verisig controller has.
+    from sdcp.mountain_car import default_controller_path
+    from sdcp.mountain_car.train_controller import check_property
+
+    c = load_controller(default_controller_path())
+    assert c.shape == (2, 16, 16, 1)
+    assert [l.activation for l in c.layers] == ["sigmoid", "sigmoid", "tanh"]
+    chk = check_property(c, n_starts=1901, horizon=300)
+    assert chk.reached_all and chk.min_reward >= 90.0
+    assert chk.max_steps <= 100  # climbs within about the case study's 90-step horizon

@@ -1,0 +1,115 @@
+"""Train the project's own controller by imitation of an energy-pumping expert.
+
+What: `search_expert` finds the best policy u = a tanh(k (v + c)) (push with the velocity, a little
+late) on a grid, by the safety property itself: reach the goal from every start in the initial set
+with the largest minimum episode reward, within `max_steps` steps (so that the case study's
+90-step horizon covers the climb, as with the Verisig controller). `train_controller` then fits a
+2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh network to the expert by MSE on states from the whole state
+space plus the expert's own closed-loop states (with position and velocity jitter), and checks the
+property on a fine grid of starts.
+Output: a `Controller` (raw inputs: input scaling is folded into the first layer, as Verisig expects).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from ..errors import InputError
+from .controller import Controller
+from .dynamics import MAX_POS, MAX_SPEED, MIN_POS, simulate
+
+INITIAL_SET = (-0.59, -0.40)  # the Verisig property's initial positions (v0 = 0)
+
+
+@dataclass(frozen=True)
+class Expert:
+    gain: float  # k
+    shift: float  # c
+    amplitude: float  # a
+
+    def __call__(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self.amplitude * np.tanh(self.gain * (np.asarray(v) + self.shift)) + 0.0 * np.asarray(p)
+
+
+@dataclass(frozen=True)
+class PropertyCheck:
+    reached_all: bool
+    min_reward: float
+    max_reward: float
+    min_steps: int
+    max_steps: int
+
+    def holds(self, reward: float = 90.0) -> bool:
+        return self.reached_all and self.min_reward >= reward
+
+
+def check_property(policy, n_starts: int = 1901, horizon: int = 400, initial=INITIAL_SET) -> PropertyCheck:
+    """Roll `policy` out from `n_starts` equally spaced p0 in `initial`, v0 = 0, with true states."""
+    r = simulate(np.linspace(*initial, n_starts), policy, horizon)
+    return PropertyCheck(bool(r.reached.all()), float(r.rewards.min()), float(r.rewards.max()), int(r.lengths.min()), int(r.lengths.max()))
+
+
+def search_expert(max_steps: int = 100, n_starts: int = 77) -> Expert:
+    """Grid search over (k, c, a); gains are capped at 100 to keep the network's slope moderate."""
+    best, best_reward = None, -np.inf
+    for k in (40.0, 60.0, 80.0, 100.0):
+        for c in np.linspace(-0.01, 0.01, 17):
+            for a in np.linspace(0.5, 1.0, 11):
+                e = Expert(k, float(c), float(a))
+                chk = check_property(e, n_starts, 300)
+                if chk.reached_all and chk.max_steps <= max_steps and chk.min_reward > best_reward:
+                    best, best_reward = e, chk.min_reward
+    if best is None:
+        raise InputError(f"no expert policy reaches the goal within {max_steps} steps")
+    return best
+
+
+def _training_states(expert: Expert, rng: np.random.Generator, n_uniform: int, n_jitter: int) -> np.ndarray:
+    uniform = np.column_stack([rng.uniform(MIN_POS, MAX_POS, n_uniform), rng.uniform(-MAX_SPEED, MAX_SPEED, n_uniform)])
+    r = simulate(rng.uniform(-0.65, -0.35, 400), expert, 300)
+    visited = r.states[~np.isnan(r.states[:, :, 0])]
+    pick = visited[rng.integers(0, len(visited), n_jitter)]
+    # jitter: perception errors move p_hat, so the network must follow the expert around its path
+    jitter = pick + np.column_stack([rng.normal(0, 0.1, n_jitter), rng.normal(0, 0.005, n_jitter)])
+    jitter[:, 0] = np.clip(jitter[:, 0], MIN_POS, MAX_POS)
+    jitter[:, 1] = np.clip(jitter[:, 1], -MAX_SPEED, MAX_SPEED)
+    return np.concatenate([uniform, visited, jitter])
+
+
+def train_controller(seed: int = 0, epochs: int = 3000, expert: Expert | None = None, progress: bool = True) -> tuple[Controller, Expert, PropertyCheck]:
+    """Fit the network to the expert (full-batch Adam, seeded); return it, the expert and its property check."""
+    import torch
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    expert = expert or search_expert()
+    x = _training_states(expert, rng, 20000, 20000)
+    y = expert(x[:, 0], x[:, 1])
+    # train on inputs scaled to about [-1, 1]; the scaling is folded into layer 1 afterwards
+    scale = np.array([MAX_POS - MIN_POS, 2 * MAX_SPEED]) / 2
+    centre = np.array([(MAX_POS + MIN_POS) / 2, 0.0])
+    xt = torch.tensor((x - centre) / scale)
+    yt = torch.tensor(y)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(2, 16), torch.nn.Sigmoid(), torch.nn.Linear(16, 16), torch.nn.Sigmoid(), torch.nn.Linear(16, 1), torch.nn.Tanh()
+    ).double()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
+    bar = tqdm(range(epochs), desc="train controller", disable=not progress)
+    for _ in bar:
+        opt.zero_grad()
+        loss = torch.mean((net(xt)[:, 0] - yt) ** 2)
+        loss.backward()
+        opt.step()
+        sched.step()
+        bar.set_postfix(mse=f"{loss.item():.2e}", refresh=False)
+    with torch.no_grad():
+        first = net[0]
+        b = first.bias - (first.weight / torch.tensor(scale)) @ torch.tensor(centre)
+        first.weight.div_(torch.tensor(scale))
+        first.bias.copy_(b)
+    ctrl = Controller.from_torch_module(net)
+    return ctrl, expert, check_property(ctrl)
