@@ -1,0 +1,268 @@
+"""Adversarial lower bounds: every witness is a real trajectory, and the search finds known extremes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdcp.errors import InputError
+from sdcp.mountain_car import Controller, Layer, dynamics, load_controller
+from sdcp.verify.lower_bound import (
+    _Best,
+    _search_gradient,
+    _search_patterns,
+    _torch_closed_loop,
+    _torch_threads,
+    check_witness,
+    load_bound,
+    lower_bound,
+)
+
+VERISIG = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "verisig" / "sig16x16.yml"
+SEVEN_REGIONS = {
+    "kind": "region",
+    "variable": "position",
+    "edges": [-1.2, -0.9, -0.6, -0.5, -0.4, -0.2, 0.2, 0.6],
+    "eta": [0.03, 0.02, 0.01, 0.025, 0.015, 0.02, 0.01],
+    "alpha": 0.05,
+}
+
+
+def constant_time_bound(eta: float, steps: int = 90) -> dict:
+    return {"kind": "time", "eta": [eta] * (steps + 1), "alpha": 0.05}
+
+
+@pytest.fixture(scope="module")
+def verisig() -> Controller:
+    if not VERISIG.exists():
+        pytest.skip(f"reference controller {VERISIG} absent (../shared/reference)")
+    return load_controller(VERISIG)
+
+
+@pytest.fixture(scope="module")
+def random_controller() -> Controller:
+    """A seeded network of the Mountain Car controller's shape; tests that need no reference files use it."""
+    rng = np.random.default_rng(7)
+    shapes = [(16, 2), (16, 16), (1, 16)]
+    acts = ["sigmoid", "sigmoid", "tanh"]
+    return Controller(tuple(Layer(rng.normal(0, 1.5, s), rng.normal(0, 0.3, s[0]), a) for s, a in zip(shapes, acts)))
+
+
+def eta_at(bounds: dict, p: float, k: int) -> float:
+    """The bound at true position p, step k, written out from the BOUNDS.json rule (independent of the module)."""
+    if bounds["kind"] == "time":
+        return bounds["eta"][k]
+    edges = bounds["edges"]
+    for i, eta in enumerate(bounds["eta"]):
+        if edges[i] < p <= edges[i + 1] or (i == 0 and p == edges[0]):
+            return eta
+    raise AssertionError(f"position {p} outside the bound's edges")
+
+
+def assert_real(lb, ctrl: Controller, bounds: dict, semantics: str = "simulator") -> None:
+    """Replay every witness one step at a time with the world code; noise within the bound at the
+    region of the replayed position; reported lo/hi are positions of the witnesses."""
+    steps = lb.steps
+    assert lb.replayed_ok
+    assert lb.noise.shape == (lb.initial.shape[0], steps) and lb.states.shape == (lb.initial.shape[0], steps + 1, 2)
+    lo0, hi0 = lb.settings["initial"]
+    for i in range(lb.initial.shape[0]):
+        p, v = float(lb.initial[i, 0]), float(lb.initial[i, 1])
+        assert v == 0.0 and lo0 <= p <= hi0
+        for k in range(steps):
+            n = float(lb.noise[i, k])
+            assert abs(n) <= eta_at(bounds, p, k), (i, k, n, p)
+            u = ctrl(np.array([p + n]), np.array([v]))
+            pn, vn = dynamics.step(np.array([p]), np.array([v]), u, semantics)
+            p, v = float(pn[0]), float(vn[0])
+            assert abs(p - lb.states[i, k + 1, 0]) <= 1e-12 and abs(v - lb.states[i, k + 1, 1]) <= 1e-12
+    ks = np.arange(steps + 1)
+    np.testing.assert_array_equal(lb.lo, lb.states[lb.low_index, ks, 0])
+    np.testing.assert_array_equal(lb.hi, lb.states[lb.high_index, ks, 0])
+    assert np.all(lb.lo <= lb.hi)
+    assert lb.max_set_size == pytest.approx(float(np.max(lb.hi - lb.lo)), abs=0)
+    for w in lb.witness_low + lb.witness_high:
+        assert check_witness(ctrl, lb.bound, w, semantics) is None
+
+
+@pytest.mark.parametrize("bounds", [constant_time_bound(0.02, 40), SEVEN_REGIONS], ids=["time", "region"])
+@pytest.mark.parametrize("semantics", ["simulator", "paper"])
+def test_witnesses_are_real(random_controller, bounds, semantics):
+    lb = lower_bound(random_controller, bounds, initial=(-0.55, -0.45), subsets=4, steps=40, seed=1,
+                     semantics=semantics, budget=10, random_patterns=8)
+    assert_real(lb, random_controller, bounds, semantics)
+    assert lb.lo[0] == -0.55 and lb.hi[0] == -0.45
+
+
+def test_zero_noise_is_the_nominal_hull(random_controller):
+    """With eta = 0 every trajectory is nominal: lo/hi are exactly the hull of rollouts from the starts."""
+    bounds = {"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.0, 0.0]}
+    lb = lower_bound(random_controller, bounds, initial=(-0.52, -0.48), subsets=3, steps=30, budget=3, random_patterns=2)
+    assert np.all(lb.noise == 0.0)
+    nominal = dynamics.simulate(np.linspace(-0.52, -0.48, 7), random_controller, 30)
+    pos = nominal.states[:, :, 0].copy()
+    for j, length in enumerate(nominal.lengths):  # simulate stops a car at the goal; the closed loop keeps it there
+        pos[j, length + 1 :] = pos[j, length]
+    np.testing.assert_allclose(lb.lo, pos.min(axis=0), atol=1e-12)
+    np.testing.assert_allclose(lb.hi, pos.max(axis=0), atol=1e-12)
+
+
+def test_one_region_equals_the_constant_time_bound(random_controller):
+    region = {"kind": "region", "variable": "position", "edges": [-1.2, 0.6], "eta": [0.02]}
+    args = dict(initial=(-0.55, -0.45), subsets=3, steps=30, seed=3, budget=5, random_patterns=4)
+    a = lower_bound(random_controller, region, **args)
+    b = lower_bound(random_controller, constant_time_bound(0.02, 30), **args)
+    np.testing.assert_array_equal(a.lo, b.lo)
+    np.testing.assert_array_equal(a.hi, b.hi)
+
+
+def test_region_rule_at_the_edges():
+    import torch
+
+    bound = load_bound({"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.01, 0.03]})
+    p = np.array([-1.2, -0.8, -0.5, np.nextafter(-0.5, 1.0), 0.6, -1.3, 0.7])
+    expected = np.array([0.01, 0.01, 0.01, 0.03, 0.03, 0.0, 0.0])  # outside the edges: noise 0
+    np.testing.assert_array_equal(bound.numpy_eta(p, 0), expected)
+    np.testing.assert_array_equal(bound.torch_eta(torch.from_numpy(p), 0).numpy(), expected)
+
+
+def test_same_seed_same_result(random_controller):
+    args = dict(initial=(-0.55, -0.45), subsets=2, steps=20, seed=5, budget=3, random_patterns=16)
+    a = lower_bound(random_controller, constant_time_bound(0.03, 20), **args)
+    b = lower_bound(random_controller, constant_time_bound(0.03, 20), **args)
+    np.testing.assert_array_equal(a.noise, b.noise)
+    np.testing.assert_array_equal(a.lo, b.lo)
+
+
+def test_to_json(random_controller, tmp_path):
+    lb = lower_bound(random_controller, constant_time_bound(0.02, 10), initial=(-0.5, -0.5), subsets=1, steps=10,
+                     budget=2, random_patterns=2)
+    doc = json.loads(json.dumps(lb.to_json(witnesses=True), allow_nan=False))
+    assert [s["k"] for s in doc["steps"]] == list(range(11))
+    assert [s["lower"] for s in doc["steps"]] == [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]
+    assert doc["max_set_size"] == lb.max_set_size and doc["semantics"] == "simulator"
+    assert len(doc["witnesses"]) == lb.initial.shape[0]
+    # A path to a BOUNDS.json file works like the dict.
+    path = tmp_path / "BOUNDS.json"
+    path.write_text(json.dumps(constant_time_bound(0.02, 10)))
+    again = lower_bound(random_controller, str(path), initial=(-0.5, -0.5), subsets=1, steps=10, budget=2, random_patterns=2)
+    np.testing.assert_array_equal(again.hi, lb.hi)
+
+
+@pytest.mark.parametrize(
+    "bounds, field",
+    [
+        ({"kind": "time", "eta": [0.02, float("nan"), 0.02]}, "eta"),
+        ({"kind": "time", "eta": [0.02, -0.01, 0.02]}, "negative"),
+        ({"kind": "time", "eta": [0.02]}, "steps"),
+        ({"kind": "time", "eta": [0.02, float("inf"), 0.02]}, "finite"),
+        ({"kind": "region", "edges": [-1.0, 0.6], "eta": [0.02]}, "cover"),
+        ({"kind": "region", "edges": [-1.2, 0.5], "eta": [0.02]}, "cover"),
+        ({"kind": "region", "edges": [-1.2, 0.0, 0.6], "eta": [0.02]}, "edges"),
+        ({"kind": "region", "edges": [-1.2, 0.1, 0.0, 0.6], "eta": [0.02, 0.01, 0.02]}, "increase"),
+        ({"kind": "region", "edges": [-1.2, float("nan"), 0.6], "eta": [0.02, 0.02]}, "edges"),
+        ({"kind": "region", "variable": "velocity", "edges": [-1.2, 0.6], "eta": [0.02]}, "variable"),
+        ({"kind": "state", "eta": [0.02]}, "kind"),
+        ({"kind": "time", "eta": [0.02, 0.02, 0.02], "alpha": 2}, "alpha"),
+        ([0.02, 0.02], "mapping"),
+    ],
+)
+def test_bad_bounds(random_controller, bounds, field):
+    with pytest.raises(InputError, match=field):
+        lower_bound(random_controller, bounds, initial=(-0.5, -0.49), subsets=1, steps=2)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"initial": (-0.4, -0.5)}, "initial"),
+        ({"initial": (-1.5, -0.5)}, "initial"),
+        ({"initial": (float("nan"), -0.5)}, "initial"),
+        ({"initial": "ab"}, "initial"),
+        ({"steps": 0}, "steps"),
+        ({"subsets": 0}, "subsets"),
+        ({"budget": -1}, "budget"),
+        ({"semantics": "gym"}, "semantics"),
+    ],
+)
+def test_bad_arguments(random_controller, kwargs, field):
+    args = dict(initial=(-0.5, -0.49), subsets=1, steps=2)
+    args.update(kwargs)
+    with pytest.raises(InputError, match=field):
+        lower_bound(random_controller, constant_time_bound(0.02, 2), **args)
+
+
+def test_bad_controller(tmp_path):
+    with pytest.raises(InputError, match="controller"):
+        lower_bound(tmp_path / "missing.yml", constant_time_bound(0.02, 2), steps=2)
+    with pytest.raises(InputError, match="controller"):
+        lower_bound(42, constant_time_bound(0.02, 2), steps=2)
+
+
+def test_check_witness_rejects_a_fake(random_controller):
+    lb = lower_bound(random_controller, constant_time_bound(0.02, 10), initial=(-0.5, -0.5), subsets=1, steps=10,
+                     budget=0, random_patterns=2)
+    w = lb.witness_high[10]
+    too_loud = type(w)(w.initial, w.noise * 1.5 + 0.001, w.states)
+    assert "exceeds the bound" in check_witness(random_controller, lb.bound, too_loud, "simulator")
+    moved = type(w)(w.initial, w.noise, w.states + np.where(np.arange(11)[:, None] == 10, 1e-6, 0.0))
+    assert "differs" in check_witness(random_controller, lb.bound, moved, "simulator")
+
+
+def test_verisig_constant_bound_target(verisig):
+    """Verisig controller, [-0.51, -0.49], 90 steps, eta = 0.02: max set size >= 0.085 (random noise ~0.07)."""
+    bounds = constant_time_bound(0.02)
+    lb = lower_bound(verisig, bounds, initial=(-0.51, -0.49), subsets=10, steps=90, budget=0, random_patterns=8)
+    assert lb.max_set_size >= 0.085
+    assert lb.replayed_ok
+    for w in lb.witness_low + lb.witness_high:
+        assert check_witness(verisig, lb.bound, w, "simulator") is None
+
+
+def test_gradient_search_recovers_the_pattern_optimum(verisig):
+    """From random extremes only (~0.067), the projected gradient reaches the switch patterns' 0.0856."""
+    import torch
+
+    bound = load_bound(constant_time_bound(0.02), 90)
+    best = _Best(90)
+    rng = np.random.default_rng(0)
+    starts = np.linspace(-0.51, -0.49, 5)
+    with torch.no_grad(), _torch_threads(1):
+        scales = torch.from_numpy(rng.choice([-1.0, 1.0], size=(starts.size * 16, 90)))
+        p0 = torch.from_numpy(np.repeat(starts, 16))
+        pos, applied = _torch_closed_loop(verisig, bound, p0, scales, None, 90, "simulator")
+    best.update(p0.numpy(), pos.numpy(), applied.numpy())
+    random_only = best.max_set_size
+    assert random_only < 0.075
+    with _torch_threads(1):
+        _search_gradient(verisig, bound, (-0.51, -0.49), 90, "simulator", 40, best, False)
+    assert best.max_set_size >= 0.085
+
+
+def test_verisig_region_bound(verisig):
+    bound = load_bound(SEVEN_REGIONS, 90)
+    best = _Best(90)
+    _search_patterns(verisig, bound, np.array([-0.51, -0.49]), 90, "simulator", 0, np.random.default_rng(0), best, False)
+    lb = lower_bound(verisig, SEVEN_REGIONS, initial=(-0.51, -0.49), subsets=1, steps=90, budget=0, random_patterns=64)
+    assert lb.max_set_size >= best.max_set_size - 1e-12
+    assert_real(lb, verisig, SEVEN_REGIONS)
+
+
+def test_inside_the_engine_reach_set(verisig):
+    """Consistency with the sound engine: the under-approximation lies inside the over-approximation."""
+    from sdcp.verify import problem as problem_mod
+    from sdcp.verify import reach as reach_mod
+
+    try:
+        prob = problem_mod.mountain_car_problem(verisig, SEVEN_REGIONS, (-0.51, -0.49), 2, 30)
+        result = reach_mod.reach(prob)
+    except (ImportError, AttributeError, NotImplementedError) as e:
+        pytest.skip(f"reachability engine not available: {e}")
+    if result.status != "ok":
+        pytest.skip(f"engine status {result.status}")
+    lb = lower_bound(verisig, SEVEN_REGIONS, initial=(-0.51, -0.49), subsets=2, steps=30, budget=10, random_patterns=8)
+    hull = result.hull[:, result.index("position")]
+    assert np.all(hull[:, 0] <= lb.lo) and np.all(lb.hi <= hull[:, 1])
