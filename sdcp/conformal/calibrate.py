@@ -122,8 +122,8 @@ class Calibration:
         **split_sizes: int | None,
     ) -> None:
         self.samples = as_samples(trajectories)
-        self.alpha = float(alpha)
         self.level = as_level(alpha)
+        self.alpha = float(alpha)
         self.seed = int(seed)
         self.splits = splits if splits is not None else make_splits(self.samples.n, seed, **split_sizes)
         if not isinstance(grid_cells, (int, np.integer)) or grid_cells < 1:

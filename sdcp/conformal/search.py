@@ -112,7 +112,7 @@ def search_dp(obj: Objective, seed: int | None = None) -> SearchResult:
 def search_brute_force(obj: Objective, seed: int | None = None) -> SearchResult:
     """Every partition of the grid (for tests on small grids)."""
     g, m = obj.problem.cells, obj.m
-    combos = np.array(list(itertools.combinations(range(1, g), m - 1)), dtype=np.int64).reshape(-1, m - 1)
+    combos = np.array(list(itertools.combinations(range(1, g), m - 1)), dtype=np.int64).reshape(-1, m - 1) if m > 1 else np.zeros((1, 0), np.int64)
     losses = obj.loss(_full(obj, combos))
     best = int(np.argmin(losses))
     return _result(obj, combos[best], len(combos), {"grid_cells": g})

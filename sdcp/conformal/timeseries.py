@@ -19,8 +19,12 @@ Union bound: eta(t) = conformal bound of the step-t errors at level alpha/(T+1) 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any
@@ -101,6 +105,24 @@ def weights_greedy(errors: np.ndarray, alpha: float | Fraction, *, max_swaps: in
     return Weights(a, weights_objective(r, a, alpha), "greedy", time.perf_counter() - t0, {"dropped": int(n - k), "swaps": swaps})
 
 
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """HiGHS prints some diagnostics from C even with disp off; keep them off our stdout."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):  # no real stdout (e.g. captured): nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def weights_milp(errors: np.ndarray, alpha: float | Fraction, *, time_limit: float = 60.0) -> Weights:
     """Exact weights by MILP (HiGHS). info['optimal'] says whether optimality was proven in time.
 
@@ -142,8 +164,9 @@ def weights_milp(errors: np.ndarray, alpha: float | Fraction, *, time_limit: flo
     integrality = np.concatenate([np.zeros(t1 + 1), np.ones(n)])
     lb = np.zeros(nv)
     ub = np.concatenate([a_ub, [q_ub], droppable.astype(np.float64)])
-    res = milp(c, constraints=cons, integrality=integrality, bounds=LinearBounds(lb, ub),
-               options={"time_limit": time_limit, "disp": False, "mip_rel_gap": 1e-7})
+    with _quiet_stdout():
+        res = milp(c, constraints=cons, integrality=integrality, bounds=LinearBounds(lb, ub),
+                   options={"time_limit": time_limit, "disp": False, "mip_rel_gap": 1e-7})
     seconds = time.perf_counter() - t0
     info = {"status": res.message, "optimal": bool(res.status == 0), "droppable": int(droppable.sum())}
     if res.x is None:

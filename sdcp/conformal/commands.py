@@ -1,0 +1,149 @@
+"""`sdcp calibrate`, `sdcp coverage`, `sdcp plot-bounds`: perception bounds from trajectory files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from ..data import load
+from ..errors import InputError
+from ..io import write_json
+from .bounds import Bounds
+from .calibrate import METHODS, calibrate
+from .coverage import coverage
+from .problem import LOSSES
+from .search import SEARCHES
+
+
+def _option(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    key, value = text.split("=", 1)
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "calibrate",
+        help="conformal perception bounds from trajectories (state regions, time baseline, union bound)",
+        description="Split the trajectories (seeded; paper proportions unless sizes are given), compute "
+        "perception error bounds by METHOD and write BOUNDS.json (region or time kind) with the loss, split "
+        "sizes, search settings, seed and the coverage on the test split. state: regions searched on the "
+        "region split, bounds on the bound split; uniform: M equal regions, bounds on the whole calibration "
+        "split; time: Cleaveland et al. weights (greedy, optionally the exact MILP) and bound; union: union "
+        "bound over steps 0..T. An infinite bound (too few trajectories) is an error: nothing is written.",
+    )
+    p.add_argument("--trajectories", required=True, help="trajectory file (.npz, sdcp.data format)")
+    p.add_argument("--method", choices=METHODS, default="state", help="bound method (default state)")
+    p.add_argument("--search", choices=SEARCHES, default="dp", help="region search for --method state (default dp: exact on the grid)")
+    p.add_argument("--loss", choices=LOSSES, default="etdl",
+                   help="region loss: el = the paper's EL, el-code = the authors' code variant of EL, etdl = ETDL (default)")
+    p.add_argument("--regions", type=int, default=3, help="number of regions M (default 3)")
+    p.add_argument("--alpha", type=float, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the splits and the search (default 0)")
+    p.add_argument("--out", required=True, help="BOUNDS.json to write (atomically)")
+    g = p.add_argument_group("splits (defaults: the paper's proportions, e.g. 500/1500/2000 and 100/1900 of 4000)")
+    g.add_argument("--n-test", type=int, help="test trajectories (default half)")
+    g.add_argument("--n-region", type=int, help="region-search trajectories (default 1/4 of the calibration split)")
+    g.add_argument("--n-bound", type=int, help="bound trajectories (default the rest of the calibration split)")
+    g.add_argument("--n-weights", type=int, help="time baseline: weight trajectories (default 1/20 of the calibration split)")
+    g.add_argument("--n-time-bound", type=int, help="time baseline: bound trajectories (default the rest)")
+    s = p.add_argument_group("state method")
+    s.add_argument("--grid-cells", type=int, default=90, help="candidate edges: this many equal cells over [-1.2, 0.6] (default 90)")
+    s.add_argument("--unvisited", choices=("zero", "omit"), default="zero",
+                   help="a trajectory that never visits a region: scores 0 there (zero, default) or is left out (omit)")
+    s.add_argument("--decay", type=float, default=0.9, help="ETDL weight lambda_t = decay^t (default 0.9)")
+    s.add_argument("--alpha-split", choices=("bonferroni", "optimized"), default="bonferroni",
+                   help="per-region levels: alpha/M each, or a split summing to alpha optimised with the regions")
+    s.add_argument("--split-units", type=int, default=4, help="optimized split: alpha in units of alpha/(units*M) (default 4)")
+    s.add_argument("--search-option", type=_option, action="append", default=[], metavar="KEY=VALUE",
+                   help="search setting, e.g. generations=300 (GA), cooling=0.9 (SA), maxiter=500 (DE); repeatable")
+    t = p.add_argument_group("time method")
+    t.add_argument("--weights", choices=("greedy", "milp"), default="greedy", help="weights that make the bound (default greedy)")
+    t.add_argument("--milp-time-limit", type=float, default=30.0,
+                   help="also solve the exact MILP (HiGHS) within this many seconds and report both (0: skip; default 30)")
+    p.set_defaults(func=run_calibrate)
+
+    c = sub.add_parser("coverage", help="coverage of BOUNDS.json on a trajectory file",
+                       description="Fraction of the trajectories within the bound at every step, with its "
+                       "Clopper-Pearson interval, and violation rates per region (or per step).")
+    c.add_argument("--bounds", required=True, help="BOUNDS.json")
+    c.add_argument("--trajectories", required=True, help="trajectory file (.npz); all of it is used")
+    c.add_argument("--confidence", type=float, default=0.95, help="confidence of the interval (default 0.95)")
+    c.add_argument("--out", help="also write the report as JSON")
+    c.set_defaults(func=run_coverage)
+
+    f = sub.add_parser("plot-bounds", help="figure: bounds along one trajectory (like the paper's figure 2(b))",
+                       description="PNG of one trajectory's perception error with each bound along it "
+                       "(regional bounds vs time-based bounds) and its position with the region edges.")
+    f.add_argument("--trajectories", required=True, help="trajectory file (.npz)")
+    f.add_argument("--bounds", required=True, action="append", help="BOUNDS.json (repeat for several)")
+    f.add_argument("--label", action="append", help="legend label per --bounds (default: the method in the file)")
+    f.add_argument("--index", type=int, default=0, help="trajectory index in the file (default 0)")
+    f.add_argument("--out", required=True, help="PNG to write")
+    f.set_defaults(func=run_plot)
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    traj = load(args.trajectories)
+    sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}
+    options: dict[str, Any] = dict(sizes)
+    if args.method in ("state", "uniform"):
+        options.update(grid_cells=args.grid_cells, unvisited=args.unvisited, decay=args.decay)
+    if args.method == "state":
+        options.update(alpha_split=args.alpha_split, split_units=args.split_units, search_options=dict(args.search_option))
+    if args.method == "time":
+        options.update(weights=args.weights, milp_time_limit=args.milp_time_limit)
+    bounds = calibrate(traj, args.method, alpha=args.alpha, seed=args.seed, search=args.search, loss=args.loss,
+                       regions=args.regions, **options)
+    bounds.info["trajectories_file"] = str(args.trajectories)
+    bounds.save(args.out)
+    info = bounds.info
+    msg = f"{args.method}"
+    if bounds.kind == "region":
+        msg += f" M={bounds.regions}" + (f" {info['search']}+{info['loss_name']}" if args.method == "state" else "")
+        msg += f": edges {[round(float(b), 4) for b in bounds.edges]}, eta {[round(float(e), 5) for e in bounds.eta]}"
+        if "loss" in info:
+            msg += f", loss {info['loss']:.6g}"
+    else:
+        msg += f": eta(t) in [{bounds.eta.min():.5g}, {bounds.eta.max():.5g}] over {bounds.eta.size} steps"
+        if "milp" in info:
+            msg += f", weights objective greedy {info['greedy']['quantile']:.6g} vs MILP {info['milp']['quantile']:.6g} ({'optimal' if info['milp'].get('optimal') else info['milp'].get('status')})"
+    if "coverage" in info:
+        cov = info["coverage"]
+        msg += f"; test coverage {cov['fraction']:.4f} [{cov['interval'][0]:.4f}, {cov['interval'][1]:.4f}] (n={cov['n_test']})"
+    print(msg)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def run_coverage(args: argparse.Namespace) -> int:
+    bounds = Bounds.load(args.bounds)
+    report = coverage(bounds, load(args.trajectories), confidence=args.confidence)
+    d = report.to_dict()
+    what = "region" if bounds.kind == "region" else "step"
+    worst = int(report.violation_rate.argmax())
+    print(f"coverage {d['fraction']:.4f} ({d['covered']}/{d['n_test']}), {100 * args.confidence:g}% interval "
+          f"[{d['interval'][0]:.4f}, {d['interval'][1]:.4f}], target {d['target']:.4f}; "
+          f"highest violation rate {report.violation_rate[worst]:.4f} at {what} {worst + (bounds.kind == 'region')}")
+    if args.out:
+        write_json(args.out, d)
+    return 0 if d["fraction"] >= d["target"] else 1
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    from .figure import plot_bounds_along_trajectory
+
+    bounds = [Bounds.load(b) for b in args.bounds]
+    labels = args.label or [
+        (f"{b.info.get('method', b.kind)}" + (f" M={b.regions}" if b.kind == "region" else "")) for b in bounds
+    ]
+    if len(labels) != len(bounds):
+        raise InputError(f"give one --label per --bounds ({len(bounds)}), got {len(labels)}")
+    plot_bounds_along_trajectory(load(args.trajectories), args.index, bounds, labels, args.out)
+    print(f"wrote {args.out}")
+    return 0

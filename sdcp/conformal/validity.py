@@ -1,0 +1,78 @@
+"""Validity by simulation: mean test coverage over independent re-draws of synthetic data.
+
+Each re-draw makes a fresh heteroskedastic trajectory set (sdcp.conformal.synthetic) and fresh
+splits from its own seed, calibrates every method, and records its test coverage. Split conformal
+guarantees E[coverage] >= 1 - alpha over the draws, so the mean over R draws must be >= 1 - alpha up
+to Monte Carlo error (its standard error is reported).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+from tqdm import tqdm
+
+from .calibrate import Calibration
+from .synthetic import make_trajectories
+
+# Cheap settings: validity does not depend on how well a search optimises.
+QUICK_SEARCH = {
+    "ga": {"population": 30, "generations": 30, "patience": 10},
+    "sa": {"cooling": 0.7, "proposals_per_level": 10},
+    "de": {"maxiter": 30, "popsize": 8},
+    "dp": {},
+}
+
+
+@dataclass
+class ValidityResult:
+    alpha: float
+    redraws: int
+    coverage: dict[str, np.ndarray]  # method label -> (redraws,) test coverage
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        out = {}
+        for label, c in self.coverage.items():
+            out[label] = {"mean": float(c.mean()), "se": float(c.std(ddof=1) / np.sqrt(c.size)) if c.size > 1 else float("nan"),
+                          "min": float(c.min())}
+        return out
+
+
+def simulate_validity(
+    redraws: int,
+    *,
+    alpha: float = 0.05,
+    n: int = 2000,
+    horizon: int = 45,
+    regions: Iterable[int] = range(1, 8),
+    searches: Iterable[str] = ("dp", "ga", "sa", "de"),
+    losses: Iterable[str] = ("el", "etdl"),
+    first_seed: int = 1000,
+    split_sizes: dict[str, int] | None = None,
+    progress: bool = True,
+) -> ValidityResult:
+    """Coverage of state (each search x loss x M), uniform (each M), time and union per re-draw."""
+    regions, searches, losses = list(regions), list(searches), list(losses)
+    cov: dict[str, list[float]] = {}
+
+    def add(label: str, value: float) -> None:
+        cov.setdefault(label, []).append(value)
+
+    for r in tqdm(range(redraws), desc="validity re-draws", disable=not progress):
+        seed = first_seed + r
+        cal = Calibration(make_trajectories(n, horizon, seed), alpha=alpha, seed=seed, **(split_sizes or {}))
+        for m in regions:
+            for search in searches:
+                for loss in losses:
+                    b = cal.state(search, loss, m, search_options=QUICK_SEARCH.get(search, {}), test_coverage=False)
+                    add(f"state {search}+{loss} M={m}", cal.coverage(b).fraction)
+            add(f"uniform M={m}", cal.coverage(cal.uniform(m, test_coverage=False)).fraction)
+        add("time (Cleaveland, greedy)", cal.coverage(cal.time(test_coverage=False)).fraction)
+        add("union", cal.coverage(cal.union(test_coverage=False)).fraction)
+    return ValidityResult(alpha, redraws, {k: np.array(v) for k, v in cov.items()})
+
+
+def settings_text(**kw: Any) -> str:
+    return ", ".join(f"{k}={v}" for k, v in kw.items())
