@@ -150,6 +150,10 @@ def test_to_json(random_controller, tmp_path):
     path.write_text(json.dumps(constant_time_bound(0.02, 10)))
     again = lower_bound(random_controller, str(path), initial=(-0.5, -0.5), subsets=1, steps=10, budget=2, random_patterns=2)
     np.testing.assert_array_equal(again.hi, lb.hi)
+    lb.save_witnesses(tmp_path / "w.npz")
+    with np.load(tmp_path / "w.npz") as z:
+        np.testing.assert_array_equal(z["states"], lb.states)
+        np.testing.assert_array_equal(z["high_index"], lb.high_index)
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,7 @@ What: `lower_bound(controller, bounds, initial, subsets, steps, ...)` searches i
 [LO, HI] x {0} and perception-noise sequences inside the bounds for the lowest and highest position
 at every step, and returns the per-step hull of what it found (`lo`, `hi`), the witness trajectories
 that reach each end, and `max_set_size = max_k (hi_k - lo_k)`.
-Inputs: a controller (Verisig YAML path or `sdcp.mountain_car.Controller`), a bound in BOUNDS.json
+Inputs: a controller (Verisig YAML or ONNX path, or `sdcp.mountain_car.Controller`), a bound in BOUNDS.json
 form (region or time kind; dict or path), the initial interval, the number of initial subsets K, the
 horizon T, a seed, the step semantics ("simulator" or "paper"), a budget of gradient iterations.
 Closed loop (the abstract system the engine over-approximates): at step k the perceived position is
@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..io import read_json
-from ..mountain_car import MAX_POS, MIN_POS, Controller, load_controller
+from ..io import read_json, write_npz
+from ..mountain_car import MAX_POS, MIN_POS, Controller
 from ..mountain_car import dynamics
 
 # Rows per batched roll-out: large enough to amortise torch's per-op cost, small enough for memory.
@@ -205,6 +205,11 @@ class LowerBound:
     @property
     def witness_high(self) -> list[Witness]:
         return [self.witness(int(i)) for i in self.high_index]
+
+    def save_witnesses(self, path: str | os.PathLike[str]) -> None:
+        """The witnesses as .npz (initial, noise, states, low_index, high_index, lo, hi), written atomically."""
+        write_npz(path, initial=self.initial, noise=self.noise, states=self.states, low_index=self.low_index,
+                  high_index=self.high_index, lo=self.lo, hi=self.hi)
 
     def to_json(self, witnesses: bool = False) -> dict[str, Any]:
         """JSON-ready dict: per step {"k", "lower": [p_lo, p_hi]}, the max set size and how it was found."""
@@ -419,11 +424,14 @@ def _torch_threads(n: int) -> Iterator[None]:
 
 
 def _as_controller(controller: Any) -> Controller:
+    """A Controller, or one read from a path: Verisig YAML, or ONNX by the .onnx suffix."""
     if isinstance(controller, Controller):
         return controller
     if isinstance(controller, (str, os.PathLike)):
-        return load_controller(controller)
-    raise InputError(f"controller: expected a Verisig YAML path or a Controller, got {type(controller).__name__}")
+        from .onnx import load_any_controller
+
+        return load_any_controller(controller)
+    raise InputError(f"controller: expected a Verisig YAML / ONNX path or a Controller, got {type(controller).__name__}")
 
 
 def _check_int(value: Any, name: str, minimum: int) -> int:
@@ -447,7 +455,7 @@ def lower_bound(
 ) -> LowerBound:
     """Search real trajectories for the lowest/highest position at every step (see the module docstring).
 
-    controller: Verisig YAML path or Controller. bounds: BOUNDS.json dict or path (region or time kind).
+    controller: Verisig YAML / ONNX path or Controller. bounds: BOUNDS.json dict or path (region or time kind).
     initial: (LO, HI), the initial set [LO, HI] x {0}; subsets: K, the searched starts are the K+1
     subset edges and the K centres. steps: T. seed: for the random patterns. semantics: step order.
     budget: projected-gradient iterations (0 = sampled patterns only). random_patterns: random
