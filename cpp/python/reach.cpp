@@ -1,6 +1,79 @@
-// Binding of the reachability engine (filled in with the engine).
+// Binding of the reachability engine (conversions only): problem JSON in, result JSON out, plus
+// the hulls as NumPy arrays.
+#include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+
+#include <string>
+
+#include "sdcp/problem.hpp"
+#include "sdcp/reach.hpp"
 
 namespace py = pybind11;
 
-void bind_reach(py::module_&) {}
+namespace {
+std::string verify(const std::string& problem_json, const std::string& base_dir, int threads) {
+  py::gil_scoped_release release;
+  return sdcp::verify_json(problem_json, base_dir, threads);
+}
+
+// Result JSON plus arrays: hull (T+1, n, 2) over all subsets, subset_hull (K, T+1, n, 2) and
+// branches (K, T+1); NaN where a subset failed.
+py::dict verify_arrays(const std::string& problem_json, const std::string& base_dir, int threads) {
+  sdcp::Problem p = sdcp::parse_problem(problem_json, base_dir);
+  sdcp::ReachResult r;
+  std::string text;
+  {
+    py::gil_scoped_release release;
+    r = sdcp::reach(p, threads);
+    text = sdcp::result_json(p, r);
+  }
+  const auto K = static_cast<py::ssize_t>(r.subsets.size());
+  const auto T = static_cast<py::ssize_t>(p.steps) + 1;
+  const auto n = static_cast<py::ssize_t>(p.state_size());
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  py::array_t<double> sub({K, T, n, static_cast<py::ssize_t>(2)});
+  py::array_t<double> all({T, n, static_cast<py::ssize_t>(2)});
+  py::array_t<long> branches({K, T});
+  auto s = sub.mutable_unchecked<4>();
+  auto a = all.mutable_unchecked<3>();
+  auto b = branches.mutable_unchecked<2>();
+  for (py::ssize_t k = 0; k < T; ++k)
+    for (py::ssize_t v = 0; v < n; ++v) { a(k, v, 0) = std::numeric_limits<double>::infinity(); a(k, v, 1) = -a(k, v, 0); }
+  for (py::ssize_t i = 0; i < K; ++i) {
+    const auto& res = r.subsets[static_cast<std::size_t>(i)];
+    for (py::ssize_t k = 0; k < T; ++k) {
+      const bool have = k < static_cast<py::ssize_t>(res.steps.size()) && !res.steps[static_cast<std::size_t>(k)].empty();
+      b(i, k) = have ? static_cast<long>(res.steps[static_cast<std::size_t>(k)].size()) : 0;
+      for (py::ssize_t v = 0; v < n; ++v) {
+        double lo = nan, hi = nan;
+        if (have) {
+          lo = std::numeric_limits<double>::infinity();
+          hi = -lo;
+          for (const auto& br : res.steps[static_cast<std::size_t>(k)]) {
+            lo = std::fmin(lo, br.box[static_cast<std::size_t>(v)].lo());
+            hi = std::fmax(hi, br.box[static_cast<std::size_t>(v)].hi());
+          }
+        }
+        s(i, k, v, 0) = lo;
+        s(i, k, v, 1) = hi;
+        a(k, v, 0) = std::isnan(lo) || std::isnan(a(k, v, 0)) ? nan : std::fmin(a(k, v, 0), lo);
+        a(k, v, 1) = std::isnan(hi) || std::isnan(a(k, v, 1)) ? nan : std::fmax(a(k, v, 1), hi);
+      }
+    }
+  }
+  py::dict d;
+  d["result"] = text;
+  d["hull"] = all;
+  d["subset_hull"] = sub;
+  d["branches"] = branches;
+  return d;
+}
+}  // namespace
+
+void bind_reach(py::module_& m) {
+  py::register_exception<sdcp::ProblemError>(m, "ProblemError", PyExc_ValueError);
+  m.def("verify", &verify, py::arg("problem_json"), py::arg("base_dir") = ".", py::arg("threads") = 0,
+        "Reachability of a problem (docs/problem-format.md); returns the result JSON text.");
+  m.def("verify_arrays", &verify_arrays, py::arg("problem_json"), py::arg("base_dir") = ".", py::arg("threads") = 0,
+        "Like verify, plus NumPy arrays: hull (T+1, n, 2), subset_hull (K, T+1, n, 2), branches (K, T+1).");
+}

@@ -1,0 +1,69 @@
+// The expression language of problem files: + - * / ^integer, unary minus, parentheses, numbers,
+// interval constants [a, b], variables, cos sin exp tanh sigmoid relu, and network calls.
+//
+// What:   parse(text, names) -> Expr (names resolved to indices); evaluation on Taylor models (the
+//         engine) and on intervals (rigorous point/box evaluation, used by tests and samplers);
+//         linear_form() for guards.
+// Sound:  a decimal literal that may not be a double is enclosed by its two neighbouring doubles, so
+//         "0.0015" denotes the real 0.0015; integers below 2^53 are exact.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "sdcp/network.hpp"
+#include "sdcp/taylor_model.hpp"
+
+namespace sdcp {
+
+// A parse or name error; the message says what and where (character offset).
+struct ExpressionError : std::invalid_argument {
+  using std::invalid_argument::invalid_argument;
+};
+
+struct Expr {
+  enum class Kind { literal, interval, variable, neg, add, sub, mul, div, pow, func, call };
+  Kind kind = Kind::literal;
+  Interval value{0.0};  // literal / interval
+  int index = -1;       // variable or network index
+  int exponent = 0;     // pow
+  Elementary func = Elementary::exp;
+  std::vector<Expr> args;
+  // Variables read, in order of first use.
+  void variables(std::vector<int>& out) const;
+};
+
+struct NameTable {
+  std::function<int(const std::string&)> variable;  // -1 when unknown
+  std::function<int(const std::string&)> network;   // -1 when unknown
+  std::function<std::size_t(int)> network_inputs;
+};
+
+Expr parse_expression(const std::string& text, const NameTable& names);
+
+// Values of the variables a Taylor-model evaluation reads; `defined[i]` false means "not assigned
+// yet in this step" (reading it throws std::logic_error, which the problem checker rules out).
+struct TMEnv {
+  const std::vector<TaylorModel>* vars = nullptr;
+  const std::vector<Network>* networks = nullptr;
+  TMContext ctx;
+  // Tight model: symbols created inside a network call are used by its output only, so they are
+  // collapsed into one fresh symbol (exact for linear terms): size() then release(from).
+  std::function<std::uint32_t()> symbol_count;
+  std::function<void(std::uint32_t)> release_symbols_from;
+};
+TaylorModel evaluate(const Expr& e, const TMEnv& env);
+
+Interval evaluate(const Expr& e, const std::vector<Interval>& vars, const std::vector<Network>& networks);
+
+// e = sum coeff[i] x_i + constant, when e is affine in the variables (coefficients as intervals).
+std::optional<std::pair<std::vector<Interval>, Interval>> linear_form(const Expr& e, std::size_t nvars);
+
+// A literal's enclosure (exact for integers below 2^53, else the two neighbouring doubles).
+Interval literal_enclosure(double v, bool exact);
+
+}  // namespace sdcp

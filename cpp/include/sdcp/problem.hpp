@@ -1,0 +1,103 @@
+// The discrete-time hybrid automaton of a problem file (format: docs/problem-format.md).
+//
+// What:   parse_problem(json text, base dir) -> Problem, with every name resolved and every
+//         consistency rule checked (unknown variables, shapes, edges, NaN, reading a local before it
+//         is assigned, ...). Errors are ProblemError with a message "problem.<field>: <what>".
+#pragma once
+
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "sdcp/expression.hpp"
+#include "sdcp/interval.hpp"
+#include "sdcp/network.hpp"
+
+namespace sdcp {
+
+struct ProblemError : std::invalid_argument {
+  using std::invalid_argument::invalid_argument;
+};
+
+// A perception bound: the measured value is expr + w, |w| <= e, e by region, by time or constant.
+struct Bound {
+  enum class Kind { region, time, constant };
+  Kind kind = Kind::constant;
+  int variable = -1;          // region: the state variable the regions are guards over
+  std::vector<double> edges;  // region: b_0 < ... < b_M
+  std::vector<double> eta;    // region: e_1..e_M; time: e_0..; constant: one value
+};
+
+// sum coeff[i] x_i + constant <= 0 (a closed half-space; strict guards are over-approximated by it).
+struct Guard {
+  std::vector<Interval> coeff;
+  Interval constant{0.0};
+  bool strict = false;  // < or >: the guard holds where the form is < 0
+  std::string text;
+};
+
+struct Item {
+  enum class Kind { assign, measure, jump };
+  Kind kind = Kind::assign;
+  int variable = -1;  // assign / measure: the variable written
+  Expr expr;          // assign / measure
+  Bound bound;        // measure
+  Guard guard;        // jump
+  std::vector<std::pair<int, Expr>> resets;  // jump
+  int target_mode = -1;                      // jump: -1 = stay in the mode
+  std::string path;                          // "problem.modes.run.update[3]" for messages
+};
+
+struct Mode {
+  std::string name;
+  std::vector<Item> update;  // empty: the state is frozen (absorbing)
+};
+
+enum class Model { tight, verisig };
+enum class Merge { none, opp, greedy, join, max };
+const char* name_of(Model m);
+const char* name_of(Merge m);
+
+struct Options {
+  Model model = Model::tight;
+  int order = 1;
+  int max_symbols = 48;
+  double shrink_wrap_abs = 1e-6;
+  double shrink_wrap_rel = 0.01;
+  Merge merge = Merge::opp;
+  int max_branches = 4096;
+  bool record_branches = true;
+  int threads = 0;
+};
+
+struct Property {
+  enum class Kind { none, reach, stay };
+  Kind kind = Kind::none;
+  int mode = -1;                               // reach
+  std::vector<std::optional<Interval>> box;    // stay: per state variable
+};
+
+struct Problem {
+  std::vector<std::string> variables;  // state variables (indices 0..n-1)
+  std::vector<std::string> locals;     // indices n..n+m-1 in a branch's value vector
+  std::vector<Interval> initial_box;   // per state variable
+  std::vector<int> split;              // per state variable (1 = not split)
+  std::vector<int> split_order;        // split variables in the order listed
+  int initial_mode = 0;
+  int steps = 0;
+  std::vector<std::string> network_names;
+  std::vector<Network> networks;
+  std::vector<Mode> modes;
+  Property property;
+  Options options;
+
+  std::size_t state_size() const { return variables.size(); }
+  std::size_t value_size() const { return variables.size() + locals.size(); }
+  // The initial subsets (each a box), in the documented order.
+  std::vector<std::vector<Interval>> subsets() const;
+};
+
+Problem parse_problem(const std::string& json_text, const std::string& base_dir);
+
+}  // namespace sdcp

@@ -1,0 +1,54 @@
+// Reachability of a Problem: per step, per branch, an interval box of every state variable.
+//
+// What:   reach(problem) runs every initial subset (in parallel over a thread pool; each subset is
+//         computed independently and deterministically, so results do not depend on the thread
+//         count) through `steps` steps of its hybrid automaton, with branching on region guards
+//         and jumps, shrink-wrapping and the chosen merge policy. result_json() writes the
+//         documented result (docs/problem-format.md).
+// Models: "tight": noise and nonlinear errors are fresh symbols (linear dependence kept), order
+//         reduction boxes the smallest symbols beyond max_symbols. "verisig": Taylor models over
+//         the initial-set symbols, noise and errors in the interval remainder, shrink-wrapping.
+// Sound:  every operation encloses the exact real result (taylor_model.hpp); guards are applied by
+//         domain contraction, which keeps every point that satisfies the guard (reach.cpp).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "sdcp/interval.hpp"
+#include "sdcp/problem.hpp"
+
+namespace sdcp {
+
+struct BranchBox {
+  int mode = 0;
+  std::vector<Interval> box;  // per state variable
+};
+
+struct SubsetResult {
+  int index = 0;
+  std::vector<Interval> initial;
+  std::string status = "ok";  // ok | left_regions | domain_error | error
+  std::string error;
+  std::string verdict = "none";
+  double time_s = 0.0;
+  int max_branches = 0;
+  int branch_cap_hits = 0;
+  int shrink_wraps = 0;
+  std::vector<std::vector<BranchBox>> steps;  // steps[k] for k = 0..(last computed)
+};
+
+struct ReachResult {
+  std::vector<SubsetResult> subsets;
+  double time_s = 0.0;
+  int threads = 1;
+};
+
+// threads: 0 = the problem's option (0 there = hardware concurrency).
+ReachResult reach(const Problem& problem, int threads = 0);
+SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& initial, int index);
+std::string result_json(const Problem& problem, const ReachResult& result);
+// parse + reach + result_json; throws ProblemError for a bad problem.
+std::string verify_json(const std::string& problem_json, const std::string& base_dir, int threads);
+
+}  // namespace sdcp

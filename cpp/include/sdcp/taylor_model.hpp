@@ -1,0 +1,131 @@
+// Taylor models: a polynomial over normalised symbols s_j in [-1, 1] plus an interval remainder.
+//
+// What:   TaylorModel T encloses a function f on the symbol box: for every s in [-1, 1]^n,
+//         f(s) lies in poly(s) + remainder. Operations: + - *, scalar and interval factors,
+//         truncation to an order (the dropped terms are bounded into the remainder), composition
+//         with sigmoid, tanh, cos, sin, exp, reciprocal and relu, range bounding, symbol
+//         substitution (domain contraction) and turning the remainder into a fresh symbol.
+// Sound:  every coefficient is computed in round-to-nearest double and its rounding error (at most
+//         2^-52 of the computed magnitude, plus 2^-1074 per product for underflow) is added to the
+//         remainder through a RoundoffLedger, so the enclosure holds for the exact reals. Interval
+//         quantities use sdcp::Interval (outward rounding). Compositions use Taylor expansions with
+//         Lagrange remainders whose derivative enclosures come from the proven interval functions.
+// Layout: the linear part is a dense vector (the tight model has many symbols, all linear); terms of
+//         degree >= 2 are a sorted sparse map (few symbols in practice).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <map>
+#include <vector>
+
+#include "sdcp/interval.hpp"
+
+namespace sdcp {
+
+constexpr int kMaxOrder = 8;
+
+// A monomial of degree 2..kMaxOrder: its symbols as a nondecreasing list (s0^2 s3 = {0, 0, 3}).
+struct Monomial {
+  std::array<std::uint32_t, kMaxOrder> sym{};
+  int degree = 0;
+  bool operator<(const Monomial& o) const;
+  // Whether every symbol appears an even number of times (then the monomial is in [0, 1]).
+  bool even() const;
+  int power_of(std::uint32_t s) const;
+};
+Monomial monomial_product(const Monomial& a, const Monomial& b);  // degrees must sum <= kMaxOrder
+Monomial monomial_of(const std::vector<std::uint32_t>& symbols);  // sorted copy
+
+// Accumulates bounds of coefficient rounding errors; bound() is a rigorous upper bound of their sum.
+class RoundoffLedger {
+ public:
+  void add(double computed) { sum_ += std::fabs(computed); ++count_; }
+  double bound() const;
+
+ private:
+  double sum_ = 0.0;
+  std::size_t count_ = 0;
+};
+
+class TaylorModel {
+ public:
+  TaylorModel() = default;
+  explicit TaylorModel(const Interval& constant);
+  // c + r s_j (the identity model of an interval over symbol j).
+  static TaylorModel symbol(std::uint32_t j, double center, double radius);
+
+  double constant() const { return c0_; }
+  const std::vector<double>& linear() const { return lin_; }
+  double linear(std::uint32_t j) const { return j < lin_.size() ? lin_[j] : 0.0; }
+  const std::map<Monomial, double>& high() const { return high_; }
+  const Interval& remainder() const { return rem_; }
+  int degree() const;
+
+  // Enclosure of the range over the symbol box (polynomial bound + remainder).
+  Interval range() const;
+  Interval poly_range() const;
+  // Value enclosure at a point s of the symbol box (for tests).
+  Interval eval(const std::vector<double>& s) const;
+  // Number of symbols the model may reference (1 + highest index used).
+  std::uint32_t symbol_span() const;
+  bool depends_on(std::uint32_t j) const;
+  // A copy with the linear coefficient of symbol j set to 0 (exact).
+  TaylorModel without_linear(std::uint32_t j) const {
+    TaylorModel t = *this;
+    if (j < t.lin_.size()) t.lin_[j] = 0.0;
+    return t;
+  }
+
+  TaylorModel& operator+=(const TaylorModel& o);
+  TaylorModel& operator-=(const TaylorModel& o);
+  TaylorModel operator-() const;
+  // Multiplication by an exact double / by an interval (mid in the polynomial, rest in remainder).
+  TaylorModel& scale(double w);
+  TaylorModel& scale(const Interval& w);
+  TaylorModel& add_constant(const Interval& c);
+  // this += w * o (one pass, no temporary; w an exact double).
+  TaylorModel& axpy(double w, const TaylorModel& o);
+  void add_to_remainder(const Interval& e);
+
+  // Drop the terms of degree > order into the remainder.
+  TaylorModel& truncate(int order);
+  // Bound every term that references a symbol >= first into the remainder.
+  TaylorModel& drop_symbols_from(std::uint32_t first);
+  // Bound every term that references symbol j into the remainder.
+  TaylorModel& drop_symbol(std::uint32_t j);
+  // Replace symbol j by (m + r s_j) (r >= 0): the model over the sub-box s_j in [m - r, m + r].
+  TaylorModel& substitute(std::uint32_t j, double m, double r);
+  // Renumber symbols: new index = map[old] (all referenced symbols must map to a valid index).
+  TaylorModel& renumber(const std::vector<std::uint32_t>& map);
+  // Move the remainder onto a new symbol j (not referenced yet): rem = [c - r, c + r] becomes
+  // c + r s_j; a rounding-size remainder stays.
+  TaylorModel& symbolize_remainder(std::uint32_t j);
+
+  friend TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order);
+
+ private:
+  void set_lin(std::uint32_t j, double v);
+  double c0_ = 0.0;
+  std::vector<double> lin_;
+  std::map<Monomial, double> high_;
+  Interval rem_{0.0};
+};
+
+inline TaylorModel operator+(TaylorModel a, const TaylorModel& b) { return a += b; }
+inline TaylorModel operator-(TaylorModel a, const TaylorModel& b) { return a -= b; }
+TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order);
+
+enum class Elementary { sigmoid, tanh, cos, sin, exp, reciprocal, relu };
+const char* name_of(Elementary f);
+// Enclosure of f over an interval and of its k-th derivative (k >= 0) over an interval.
+Interval apply(Elementary f, const Interval& x);
+Interval derivative(Elementary f, int k, const Interval& x);
+
+// f(T) as a Taylor model of the given order. Order 1 uses the min-range linearisation for
+// sigmoid/tanh/relu (slope = the smaller endpoint derivative; exact band of f(x) - slope x);
+// otherwise a Taylor expansion about the midpoint of T's range with a Lagrange remainder.
+// Throws std::domain_error when T's range leaves f's domain (reciprocal of a range containing 0).
+TaylorModel compose(Elementary f, const TaylorModel& t, int order);
+
+}  // namespace sdcp

@@ -1,0 +1,489 @@
+// Problem-file parsing and checking (docs/problem-format.md).
+#include "sdcp/problem.hpp"
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
+#include <sstream>
+
+namespace sdcp {
+
+const char* name_of(Model m) { return m == Model::tight ? "tight" : "verisig"; }
+const char* name_of(Merge m) {
+  switch (m) {
+    case Merge::none: return "none";
+    case Merge::opp: return "opp";
+    case Merge::greedy: return "greedy";
+    case Merge::join: return "join";
+    case Merge::max: return "max";
+  }
+  return "?";
+}
+
+namespace {
+using json = nlohmann::json;
+
+[[noreturn]] void fail(const std::string& path, const std::string& what) { throw ProblemError(path + ": " + what); }
+
+void check_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
+  if (!j.is_object()) fail(path, "must be an object");
+  for (const auto& [k, v] : j.items()) {
+    bool ok = false;
+    for (const char* a : allowed) ok = ok || k == a;
+    if (!ok) {
+      std::string list;
+      for (const char* a : allowed) list += std::string(list.empty() ? "" : ", ") + a;
+      fail(path + "." + k, "unknown key (allowed: " + list + ")");
+    }
+  }
+}
+const json& need(const json& j, const std::string& key, const std::string& path) {
+  if (!j.contains(key)) fail(path + "." + key, "missing");
+  return j.at(key);
+}
+double number(const json& j, const std::string& path) {
+  if (!j.is_number()) fail(path, "must be a number");
+  const double v = j.get<double>();
+  if (!std::isfinite(v)) fail(path, "must be finite");
+  return v;
+}
+long integer(const json& j, const std::string& path, long lo, long hi) {
+  if (!j.is_number_integer()) {
+    if (j.is_number_float() && std::nearbyint(j.get<double>()) == j.get<double>()) {
+      // accept 3.0 as 3
+    } else {
+      fail(path, "must be an integer");
+    }
+  }
+  const double v = j.get<double>();
+  if (v < static_cast<double>(lo) || v > static_cast<double>(hi))
+    fail(path, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return static_cast<long>(v);
+}
+std::string text(const json& j, const std::string& path) {
+  if (!j.is_string()) fail(path, "must be a string");
+  return j.get<std::string>();
+}
+std::vector<double> numbers(const json& j, const std::string& path) {
+  if (!j.is_array()) fail(path, "must be a list of numbers");
+  std::vector<double> out;
+  for (std::size_t i = 0; i < j.size(); ++i) out.push_back(number(j[i], path + "[" + std::to_string(i) + "]"));
+  return out;
+}
+Interval pair(const json& j, const std::string& path) {
+  if (!j.is_array() || j.size() != 2) fail(path, "must be [lo, hi]");
+  const double lo = number(j[0], path + "[0]"), hi = number(j[1], path + "[1]");
+  if (lo > hi) fail(path, "lo > hi");
+  return Interval(lo, hi);
+}
+void check_name(const std::string& name, const std::string& path) {
+  static const std::regex re("[A-Za-z_][A-Za-z0-9_]*");
+  static const std::set<std::string> reserved{"cos", "sin", "exp", "tanh", "sigmoid", "relu"};
+  if (!std::regex_match(name, re)) fail(path, "'" + name + "' is not a valid name");
+  if (reserved.count(name)) fail(path, "'" + name + "' is a built-in function name");
+}
+std::string read_file(const std::string& file, const std::string& path) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) fail(path, "cannot read '" + file + "'");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+Network parse_network(const json& j, const std::string& path, const std::string& base_dir) {
+  check_keys(j, path, {"yaml", "layers"});
+  if (j.contains("yaml") == j.contains("layers")) fail(path, "give exactly one of 'yaml' or 'layers'");
+  try {
+    if (j.contains("yaml")) {
+      std::string file = text(j.at("yaml"), path + ".yaml");
+      if (!file.empty() && file[0] != '/') file = base_dir + "/" + file;
+      return Network::from_verisig_yaml(read_file(file, path + ".yaml"));
+    }
+    const json& ls = j.at("layers");
+    if (!ls.is_array() || ls.empty()) fail(path + ".layers", "must be a non-empty list");
+    std::vector<Layer> layers;
+    for (std::size_t l = 0; l < ls.size(); ++l) {
+      const std::string lp = path + ".layers[" + std::to_string(l) + "]";
+      check_keys(ls[l], lp, {"weights", "biases", "activation"});
+      Layer L;
+      const json& w = need(ls[l], "weights", lp);
+      if (!w.is_array()) fail(lp + ".weights", "must be a list of rows");
+      for (std::size_t r = 0; r < w.size(); ++r) L.weights.push_back(numbers(w[r], lp + ".weights[" + std::to_string(r) + "]"));
+      L.biases = numbers(need(ls[l], "biases", lp), lp + ".biases");
+      try {
+        L.activation = activation_from_name(text(need(ls[l], "activation", lp), lp + ".activation"));
+      } catch (const std::invalid_argument& e) {
+        if (dynamic_cast<const ProblemError*>(&e)) throw;
+        fail(lp + ".activation", e.what());
+      }
+      layers.push_back(std::move(L));
+    }
+    return Network(std::move(layers));
+  } catch (const ProblemError&) {
+    throw;
+  } catch (const std::invalid_argument& e) {
+    fail(path, e.what());
+  }
+}
+
+struct Scope {
+  const Problem& p;
+  NameTable names() const {
+    NameTable t;
+    t.variable = [this](const std::string& n) {
+      for (std::size_t i = 0; i < p.variables.size(); ++i) if (p.variables[i] == n) return static_cast<int>(i);
+      for (std::size_t i = 0; i < p.locals.size(); ++i) if (p.locals[i] == n) return static_cast<int>(p.variables.size() + i);
+      return -1;
+    };
+    t.network = [this](const std::string& n) {
+      for (std::size_t i = 0; i < p.network_names.size(); ++i) if (p.network_names[i] == n) return static_cast<int>(i);
+      return -1;
+    };
+    t.network_inputs = [this](int i) { return p.networks[static_cast<std::size_t>(i)].inputs(); };
+    return t;
+  }
+  int variable(const std::string& n) const { return names().variable(n); }
+};
+
+Expr parse_expr(const json& j, const std::string& path, const Scope& scope) {
+  try {
+    return parse_expression(text(j, path), scope.names());
+  } catch (const ExpressionError& e) {
+    fail(path, e.what());
+  }
+}
+
+Guard parse_guard(const json& j, const std::string& path, const Scope& scope) {
+  const std::string g = text(j, path);
+  static const std::regex op_re("(<=|>=|<|>)");
+  std::smatch m;
+  if (!std::regex_search(g, m, op_re)) fail(path, "a guard needs one of < <= > >= (\"" + g + "\")");
+  const std::string lhs = m.prefix().str(), rhs = m.suffix().str(), op = m.str(1);
+  if (std::regex_search(rhs, op_re)) fail(path, "a guard has exactly one comparison (\"" + g + "\")");
+  const std::size_t n = scope.p.value_size();
+  Expr l, r;
+  try {
+    l = parse_expression(lhs, scope.names());
+    r = parse_expression(rhs, scope.names());
+  } catch (const ExpressionError& e) {
+    fail(path, e.what());
+  }
+  auto fl = linear_form(l, n), fr = linear_form(r, n);
+  if (!fl || !fr) fail(path, "a guard must be linear in the variables (\"" + g + "\")");
+  // lhs <= rhs  <=>  lhs - rhs <= 0 ; lhs >= rhs  <=>  rhs - lhs <= 0
+  const bool less = op[0] == '<';
+  Guard out;
+  out.text = g;
+  out.strict = op.size() == 1;
+  out.coeff.resize(n, Interval(0.0));
+  for (std::size_t i = 0; i < n; ++i) out.coeff[i] = less ? fl->first[i] - fr->first[i] : fr->first[i] - fl->first[i];
+  out.constant = less ? fl->second - fr->second : fr->second - fl->second;
+  return out;
+}
+
+Bound parse_bound(const json& j, const std::string& path, const Scope& scope, int steps) {
+  if (!j.is_object()) fail(path, "must be an object");
+  Bound b;
+  const std::string kind = text(need(j, "kind", path), path + ".kind");
+  if (kind == "region") {
+    b.kind = Bound::Kind::region;
+    const std::string var = text(need(j, "variable", path), path + ".variable");
+    b.variable = scope.variable(var);
+    if (b.variable < 0 || b.variable >= static_cast<int>(scope.p.state_size()))
+      fail(path + ".variable", "unknown state variable '" + var + "'");
+    b.edges = numbers(need(j, "edges", path), path + ".edges");
+    b.eta = numbers(need(j, "eta", path), path + ".eta");
+    if (b.edges.size() < 2) fail(path + ".edges", "needs at least two edges");
+    for (std::size_t i = 1; i < b.edges.size(); ++i)
+      if (!(b.edges[i] > b.edges[i - 1])) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
+    if (b.eta.size() != b.edges.size() - 1)
+      fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected len(edges) - 1 = " + std::to_string(b.edges.size() - 1));
+  } else if (kind == "time") {
+    b.kind = Bound::Kind::time;
+    b.eta = numbers(need(j, "eta", path), path + ".eta");
+    if (static_cast<int>(b.eta.size()) < steps)
+      fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, the problem has " + std::to_string(steps) + " steps");
+  } else if (kind == "constant") {
+    b.kind = Bound::Kind::constant;
+    b.eta = {number(need(j, "eta", path), path + ".eta")};
+  } else {
+    fail(path + ".kind", "must be 'region', 'time' or 'constant'");
+  }
+  for (std::size_t i = 0; i < b.eta.size(); ++i)
+    if (b.eta[i] < 0) fail(path + ".eta[" + std::to_string(i) + "]", "must be >= 0");
+  return b;
+}
+
+// Locals must be assigned before they are read within a step (they hold nothing at its start).
+void check_reads(const Expr& e, const std::vector<bool>& defined, const Problem& p, const std::string& path) {
+  std::vector<int> used;
+  e.variables(used);
+  for (int v : used) {
+    if (!defined[static_cast<std::size_t>(v)])
+      fail(path, "reads local '" + p.locals[static_cast<std::size_t>(v) - p.state_size()] + "' before it is assigned in this step");
+  }
+}
+
+}  // namespace
+
+std::vector<std::vector<Interval>> Problem::subsets() const {
+  std::vector<std::vector<Interval>> out{initial_box};
+  for (int v : split_order) {
+    const auto vi = static_cast<std::size_t>(v);
+    const int n = split[vi];
+    std::vector<std::vector<Interval>> next;
+    for (const auto& box : out) {
+      const Interval x = box[vi];
+      for (int i = 0; i < n; ++i) {
+        // Edges in interval arithmetic; each part takes the outer rounding of its edges, so the
+        // parts cover [lo, hi] (the end points themselves are exact).
+        auto edge = [&](int k) {
+          if (k == 0) return Interval(x.lo());
+          if (k == n) return Interval(x.hi());
+          return Interval(x.lo()) + (Interval(x.hi()) - Interval(x.lo())) * Interval(k) / Interval(n);
+        };
+        auto b = box;
+        b[vi] = Interval(edge(i).lo(), std::fmax(edge(i).lo(), edge(i + 1).hi()));
+        next.push_back(b);
+      }
+    }
+    out = std::move(next);
+  }
+  return out;
+}
+
+Problem parse_problem(const std::string& json_text, const std::string& base_dir) {
+  json j;
+  try {
+    j = json::parse(json_text);
+  } catch (const json::exception& e) {
+    fail("problem", std::string("invalid JSON: ") + e.what());
+  }
+  const std::string P = "problem";
+  check_keys(j, P, {"format", "description", "variables", "locals", "initial", "steps", "modes", "networks", "property", "options"});
+  if (text(need(j, "format", P), P + ".format") != "sdcp-problem/1") fail(P + ".format", "must be \"sdcp-problem/1\"");
+  Problem p;
+  std::set<std::string> seen;
+  auto names = [&](const char* key, std::vector<std::string>& out, bool required) {
+    if (!j.contains(key)) {
+      if (required) fail(P + "." + key, "missing");
+      return;
+    }
+    const json& a = j.at(key);
+    if (!a.is_array()) fail(P + "." + key, "must be a list of names");
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const std::string path = P + "." + key + "[" + std::to_string(i) + "]";
+      const std::string n = text(a[i], path);
+      check_name(n, path);
+      if (!seen.insert(n).second) fail(path, "duplicate name '" + n + "'");
+      out.push_back(n);
+    }
+  };
+  names("variables", p.variables, true);
+  if (p.variables.empty()) fail(P + ".variables", "needs at least one state variable");
+  names("locals", p.locals, false);
+  p.steps = static_cast<int>(integer(need(j, "steps", P), P + ".steps", 0, 1000000));
+
+  if (j.contains("networks")) {
+    const json& nets = j.at("networks");
+    if (!nets.is_object()) fail(P + ".networks", "must be an object name -> network");
+    for (const auto& [name, nj] : nets.items()) {
+      const std::string path = P + ".networks." + name;
+      check_name(name, path);
+      if (!seen.insert(name).second) fail(path, "name '" + name + "' is already used");
+      Network net = parse_network(nj, path, base_dir);
+      if (net.outputs() != 1) fail(path, "must have one output, has " + std::to_string(net.outputs()));
+      p.network_names.push_back(name);
+      p.networks.push_back(std::move(net));
+    }
+  }
+
+  // Modes (names first, so jumps can name any mode).
+  const json& modes = need(j, "modes", P);
+  if (!modes.is_object() || modes.empty()) fail(P + ".modes", "must be a non-empty object name -> {update: [...]}");
+  for (const auto& [name, mj] : modes.items()) {
+    check_name(name, P + ".modes." + name);
+    p.modes.push_back(Mode{name, {}});
+  }
+  auto mode_index = [&](const std::string& n) {
+    for (std::size_t i = 0; i < p.modes.size(); ++i) if (p.modes[i].name == n) return static_cast<int>(i);
+    return -1;
+  };
+
+  // Initial set.
+  const json& init = need(j, "initial", P);
+  const std::string IP = P + ".initial";
+  check_keys(init, IP, {"mode", "box", "split"});
+  const std::string m0 = text(need(init, "mode", IP), IP + ".mode");
+  p.initial_mode = mode_index(m0);
+  if (p.initial_mode < 0) fail(IP + ".mode", "unknown mode '" + m0 + "'");
+  const json& box = need(init, "box", IP);
+  if (!box.is_object()) fail(IP + ".box", "must be an object variable -> [lo, hi]");
+  Scope scope{p};
+  p.initial_box.assign(p.state_size(), Interval(0.0));
+  std::vector<bool> given(p.state_size(), false);
+  for (const auto& [name, v] : box.items()) {
+    const int i = scope.variable(name);
+    if (i < 0 || i >= static_cast<int>(p.state_size())) fail(IP + ".box." + name, "unknown state variable '" + name + "'");
+    p.initial_box[static_cast<std::size_t>(i)] = pair(v, IP + ".box." + name);
+    given[static_cast<std::size_t>(i)] = true;
+  }
+  for (std::size_t i = 0; i < given.size(); ++i) if (!given[i]) fail(IP + ".box", "missing state variable '" + p.variables[i] + "'");
+  p.split.assign(p.state_size(), 1);
+  if (init.contains("split")) {
+    const json& s = init.at("split");
+    if (!s.is_object()) fail(IP + ".split", "must be an object variable -> count");
+    for (const auto& [name, v] : s.items()) {
+      const int i = scope.variable(name);
+      if (i < 0 || i >= static_cast<int>(p.state_size())) fail(IP + ".split." + name, "unknown state variable '" + name + "'");
+      p.split[static_cast<std::size_t>(i)] = static_cast<int>(integer(v, IP + ".split." + name, 1, 10000000));
+      p.split_order.push_back(i);
+    }
+    long total = 1;
+    for (int c : p.split) {
+      total *= c;
+      if (total > 10000000) fail(IP + ".split", "more than 10,000,000 subsets");
+    }
+  }
+
+  // Update lists.
+  for (auto& mode : p.modes) {
+    const std::string MP = P + ".modes." + mode.name;
+    const json& mj = modes.at(mode.name);
+    check_keys(mj, MP, {"update"});
+    const json& up = need(mj, "update", MP);
+    if (!up.is_array()) fail(MP + ".update", "must be a list");
+    std::vector<bool> defined(p.value_size(), false);
+    for (std::size_t i = 0; i < p.state_size(); ++i) defined[i] = true;
+    for (std::size_t k = 0; k < up.size(); ++k) {
+      const std::string IPth = MP + ".update[" + std::to_string(k) + "]";
+      const json& it = up[k];
+      Item item;
+      item.path = IPth;
+      auto target = [&](const json& v, const std::string& path) {
+        const std::string n = text(v, path);
+        const int i = scope.variable(n);
+        if (i < 0) fail(path, "unknown variable '" + n + "'");
+        return i;
+      };
+      if (it.is_object() && it.contains("assign")) {
+        check_keys(it, IPth, {"assign", "expr"});
+        item.kind = Item::Kind::assign;
+        item.variable = target(it.at("assign"), IPth + ".assign");
+        item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope);
+        check_reads(item.expr, defined, p, IPth + ".expr");
+        defined[static_cast<std::size_t>(item.variable)] = true;
+      } else if (it.is_object() && it.contains("measure")) {
+        check_keys(it, IPth, {"measure", "expr", "bound"});
+        item.kind = Item::Kind::measure;
+        item.variable = target(it.at("measure"), IPth + ".measure");
+        item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope);
+        check_reads(item.expr, defined, p, IPth + ".expr");
+        item.bound = parse_bound(need(it, "bound", IPth), IPth + ".bound", scope, p.steps);
+        defined[static_cast<std::size_t>(item.variable)] = true;
+      } else if (it.is_object() && it.contains("jump")) {
+        check_keys(it, IPth, {"jump"});
+        const json& jj = it.at("jump");
+        const std::string JP = IPth + ".jump";
+        check_keys(jj, JP, {"guard", "reset", "target"});
+        item.kind = Item::Kind::jump;
+        item.guard = parse_guard(need(jj, "guard", JP), JP + ".guard", scope);
+        for (std::size_t v = 0; v < p.value_size(); ++v) {
+          if (!defined[v] && item.guard.coeff[v] != Interval(0.0))
+            fail(JP + ".guard", "reads local '" + p.locals[v - p.state_size()] + "' before it is assigned in this step");
+        }
+        if (jj.contains("reset")) {
+          const json& r = jj.at("reset");
+          if (!r.is_object()) fail(JP + ".reset", "must be an object variable -> expression");
+          for (const auto& [name, e] : r.items()) {
+            const int v = scope.variable(name);
+            if (v < 0) fail(JP + ".reset." + name, "unknown variable '" + name + "'");
+            Expr ex = parse_expr(e, JP + ".reset." + name, scope);
+            check_reads(ex, defined, p, JP + ".reset." + name);
+            item.resets.emplace_back(v, std::move(ex));
+          }
+        }
+        if (jj.contains("target")) {
+          const std::string t = text(jj.at("target"), JP + ".target");
+          item.target_mode = mode_index(t);
+          if (item.target_mode < 0) fail(JP + ".target", "unknown mode '" + t + "'");
+        }
+        if (item.resets.empty() && item.target_mode < 0) fail(JP, "a jump needs a reset or a target");
+      } else {
+        fail(IPth, "must be an object with 'assign', 'measure' or 'jump'");
+      }
+      mode.update.push_back(std::move(item));
+    }
+  }
+
+  if (j.contains("property")) {
+    const json& pr = j.at("property");
+    const std::string PP = P + ".property";
+    const std::string kind = text(need(pr, "kind", PP), PP + ".kind");
+    if (kind == "reach") {
+      check_keys(pr, PP, {"kind", "mode"});
+      p.property.kind = Property::Kind::reach;
+      const std::string m = text(need(pr, "mode", PP), PP + ".mode");
+      p.property.mode = mode_index(m);
+      if (p.property.mode < 0) fail(PP + ".mode", "unknown mode '" + m + "'");
+    } else if (kind == "stay") {
+      check_keys(pr, PP, {"kind", "box"});
+      p.property.kind = Property::Kind::stay;
+      p.property.box.assign(p.state_size(), std::nullopt);
+      const json& b = need(pr, "box", PP);
+      if (!b.is_object()) fail(PP + ".box", "must be an object variable -> [lo, hi]");
+      for (const auto& [name, v] : b.items()) {
+        const int i = scope.variable(name);
+        if (i < 0 || i >= static_cast<int>(p.state_size())) fail(PP + ".box." + name, "unknown state variable '" + name + "'");
+        p.property.box[static_cast<std::size_t>(i)] = pair(v, PP + ".box." + name);
+      }
+    } else {
+      fail(PP + ".kind", "must be 'reach' or 'stay'");
+    }
+  }
+
+  Options& o = p.options;
+  bool order_given = false;
+  if (j.contains("options")) {
+    const json& oj = j.at("options");
+    const std::string OP = P + ".options";
+    check_keys(oj, OP, {"model", "order", "max_symbols", "shrink_wrap", "merge", "max_branches", "record_branches", "threads"});
+    if (oj.contains("model")) {
+      const std::string m = text(oj.at("model"), OP + ".model");
+      if (m == "tight") o.model = Model::tight;
+      else if (m == "verisig") o.model = Model::verisig;
+      else fail(OP + ".model", "must be 'tight' or 'verisig'");
+    }
+    if (oj.contains("order")) {
+      o.order = static_cast<int>(integer(oj.at("order"), OP + ".order", 1, kMaxOrder));
+      order_given = true;
+    }
+    if (oj.contains("max_symbols")) o.max_symbols = static_cast<int>(integer(oj.at("max_symbols"), OP + ".max_symbols", 4, 100000));
+    if (oj.contains("shrink_wrap")) {
+      const json& s = oj.at("shrink_wrap");
+      check_keys(s, OP + ".shrink_wrap", {"remainder_abs", "remainder_rel"});
+      if (s.contains("remainder_abs")) o.shrink_wrap_abs = number(s.at("remainder_abs"), OP + ".shrink_wrap.remainder_abs");
+      if (s.contains("remainder_rel")) o.shrink_wrap_rel = number(s.at("remainder_rel"), OP + ".shrink_wrap.remainder_rel");
+      if (o.shrink_wrap_abs < 0 || o.shrink_wrap_rel < 0) fail(OP + ".shrink_wrap", "thresholds must be >= 0");
+    }
+    if (oj.contains("merge")) {
+      const std::string m = text(oj.at("merge"), OP + ".merge");
+      const std::pair<const char*, Merge> all[] = {{"none", Merge::none}, {"opp", Merge::opp}, {"greedy", Merge::greedy},
+                                                   {"join", Merge::join}, {"max", Merge::max}};
+      bool found = false;
+      for (const auto& [n, v] : all) if (m == n) { o.merge = v; found = true; }
+      if (!found) fail(OP + ".merge", "must be one of none, opp, greedy, join, max");
+    }
+    if (oj.contains("max_branches")) o.max_branches = static_cast<int>(integer(oj.at("max_branches"), OP + ".max_branches", 1, 10000000));
+    if (oj.contains("record_branches")) {
+      if (!oj.at("record_branches").is_boolean()) fail(OP + ".record_branches", "must be true or false");
+      o.record_branches = oj.at("record_branches").get<bool>();
+    }
+    if (oj.contains("threads")) o.threads = static_cast<int>(integer(oj.at("threads"), OP + ".threads", 0, 1024));
+  }
+  if (!order_given) o.order = o.model == Model::tight ? 1 : 3;
+  return p;
+}
+
+}  // namespace sdcp

@@ -1,0 +1,509 @@
+// Taylor models (see taylor_model.hpp for the soundness argument).
+#include "sdcp/taylor_model.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace sdcp {
+
+using rounding::add_up;
+using rounding::mul_up;
+using rounding::sub_down;
+using rounding::sub_up;
+
+// ---------------------------------------------------------------- monomials
+
+bool Monomial::operator<(const Monomial& o) const {
+  if (degree != o.degree) return degree < o.degree;
+  for (int i = 0; i < degree; ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    if (sym[k] != o.sym[k]) return sym[k] < o.sym[k];
+  }
+  return false;
+}
+
+bool Monomial::even() const {
+  for (int i = 0; i < degree;) {
+    int run = 1;
+    while (i + run < degree && sym[static_cast<std::size_t>(i + run)] == sym[static_cast<std::size_t>(i)]) ++run;
+    if (run % 2 != 0) return false;
+    i += run;
+  }
+  return true;
+}
+
+int Monomial::power_of(std::uint32_t s) const {
+  int p = 0;
+  for (int i = 0; i < degree; ++i) p += sym[static_cast<std::size_t>(i)] == s ? 1 : 0;
+  return p;
+}
+
+Monomial monomial_product(const Monomial& a, const Monomial& b) {
+  if (a.degree + b.degree > kMaxOrder) throw std::logic_error("monomial degree above kMaxOrder");
+  Monomial m;
+  std::merge(a.sym.begin(), a.sym.begin() + a.degree, b.sym.begin(), b.sym.begin() + b.degree, m.sym.begin());
+  m.degree = a.degree + b.degree;
+  return m;
+}
+
+Monomial monomial_of(const std::vector<std::uint32_t>& symbols) {
+  if (symbols.size() > static_cast<std::size_t>(kMaxOrder)) throw std::logic_error("monomial degree above kMaxOrder");
+  Monomial m;
+  std::copy(symbols.begin(), symbols.end(), m.sym.begin());
+  m.degree = static_cast<int>(symbols.size());
+  std::sort(m.sym.begin(), m.sym.begin() + m.degree);
+  return m;
+}
+
+namespace {
+// Range of c * monomial over [-1, 1]^n: [0, c] (or [c, 0]) for an even monomial, else [-|c|, |c|].
+Interval term_range(double c, const Monomial& m) {
+  if (m.even()) return c >= 0 ? Interval(0.0, c) : Interval(c, 0.0);
+  return Interval::symmetric(std::fabs(c));
+}
+}  // namespace
+
+// Each recorded op has |error| <= 2^-52 |computed| (round to nearest) + 2^-1074 (underflow of a
+// product); the recorded magnitudes were summed in round-to-nearest, so the sum is inflated by
+// its own relative error bound (1 + 2 n 2^-53) before use.
+double RoundoffLedger::bound() const {
+  if (count_ == 0) return 0.0;
+  const double n = static_cast<double>(count_);
+  double b = mul_up(mul_up(sum_, 0x1p-52), add_up(1.0, n * 0x1p-52));
+  return add_up(b, mul_up(n, 0x1p-1074));
+}
+
+// ---------------------------------------------------------------- construction and queries
+
+TaylorModel::TaylorModel(const Interval& constant) {
+  c0_ = constant.mid();
+  rem_ = constant - Interval(c0_);
+}
+
+TaylorModel TaylorModel::symbol(std::uint32_t j, double center, double radius) {
+  TaylorModel t;
+  t.c0_ = center;
+  if (radius != 0.0) t.set_lin(j, radius);
+  return t;
+}
+
+void TaylorModel::set_lin(std::uint32_t j, double v) {
+  if (j >= lin_.size()) lin_.resize(j + 1, 0.0);
+  lin_[j] = v;
+}
+
+int TaylorModel::degree() const {
+  if (!high_.empty()) return high_.rbegin()->first.degree;
+  for (double c : lin_) if (c != 0.0) return 1;
+  return 0;
+}
+
+Interval TaylorModel::poly_range() const {
+  double odd = 0.0, even_pos = 0.0, even_neg = 0.0;
+  for (double c : lin_) odd = add_up(odd, std::fabs(c));
+  for (const auto& [m, c] : high_) {
+    if (!m.even()) odd = add_up(odd, std::fabs(c));
+    else if (c > 0) even_pos = add_up(even_pos, c);
+    else even_neg = add_up(even_neg, -c);
+  }
+  return Interval(sub_down(c0_, add_up(odd, even_neg)), add_up(c0_, add_up(odd, even_pos)));
+}
+
+Interval TaylorModel::range() const { return poly_range() + rem_; }
+
+Interval TaylorModel::eval(const std::vector<double>& s) const {
+  Interval acc(c0_);
+  for (std::size_t j = 0; j < lin_.size(); ++j) {
+    if (lin_[j] != 0.0) acc += Interval(lin_[j]) * Interval(s.at(j));
+  }
+  for (const auto& [m, c] : high_) {
+    Interval term(c);
+    for (int i = 0; i < m.degree; ++i) term *= Interval(s.at(m.sym[static_cast<std::size_t>(i)]));
+    acc += term;
+  }
+  return acc + rem_;
+}
+
+std::uint32_t TaylorModel::symbol_span() const {
+  std::uint32_t span = 0;
+  for (std::size_t j = lin_.size(); j > 0; --j) {
+    if (lin_[j - 1] != 0.0) { span = static_cast<std::uint32_t>(j); break; }
+  }
+  for (const auto& [m, c] : high_) span = std::max(span, m.sym[static_cast<std::size_t>(m.degree - 1)] + 1);
+  return span;
+}
+
+bool TaylorModel::depends_on(std::uint32_t j) const {
+  if (linear(j) != 0.0) return true;
+  for (const auto& [m, c] : high_) if (m.power_of(j) > 0) return true;
+  return false;
+}
+
+// ---------------------------------------------------------------- arithmetic
+
+TaylorModel& TaylorModel::axpy(double w, const TaylorModel& o) {
+  RoundoffLedger ledger;
+  auto fma_into = [&](double& dst, double src) {
+    const double p = w * src;
+    ledger.add(p);
+    dst += p;
+    ledger.add(dst);
+  };
+  fma_into(c0_, o.c0_);
+  if (o.lin_.size() > lin_.size()) lin_.resize(o.lin_.size(), 0.0);
+  for (std::size_t j = 0; j < o.lin_.size(); ++j) {
+    if (o.lin_[j] != 0.0) fma_into(lin_[j], o.lin_[j]);
+  }
+  for (const auto& [m, c] : o.high_) fma_into(high_[m], c);
+  rem_ += Interval(w) * o.rem_ + Interval::symmetric(ledger.bound());
+  return *this;
+}
+
+TaylorModel& TaylorModel::operator+=(const TaylorModel& o) { return axpy(1.0, o); }
+TaylorModel& TaylorModel::operator-=(const TaylorModel& o) { return axpy(-1.0, o); }
+
+TaylorModel TaylorModel::operator-() const {
+  TaylorModel t = *this;  // negation is exact
+  t.c0_ = -t.c0_;
+  for (double& c : t.lin_) c = -c;
+  for (auto& [m, c] : t.high_) c = -c;
+  t.rem_ = -t.rem_;
+  return t;
+}
+
+TaylorModel& TaylorModel::scale(double w) {
+  RoundoffLedger ledger;
+  c0_ *= w;
+  ledger.add(c0_);
+  for (double& c : lin_) if (c != 0.0) { c *= w; ledger.add(c); }
+  for (auto& [m, c] : high_) { c *= w; ledger.add(c); }
+  rem_ = rem_ * Interval(w) + Interval::symmetric(ledger.bound());
+  return *this;
+}
+
+TaylorModel& TaylorModel::scale(const Interval& w) {
+  const double m = w.mid();
+  const Interval before = range();
+  scale(m);
+  rem_ += before * (w - Interval(m));
+  return *this;
+}
+
+TaylorModel& TaylorModel::add_constant(const Interval& c) {
+  const double m = c.mid();
+  RoundoffLedger ledger;
+  c0_ += m;
+  ledger.add(c0_);
+  rem_ += (c - Interval(m)) + Interval::symmetric(ledger.bound());
+  return *this;
+}
+
+void TaylorModel::add_to_remainder(const Interval& e) { rem_ += e; }
+
+TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
+  // Homogeneous parts by degree; a pair whose degrees sum above `order` is bounded as the product
+  // of the parts' ranges (O(n)), the others are multiplied out.
+  const int da = a.degree(), db = b.degree();
+  auto part_range = [](const TaylorModel& t, int d) {
+    TaylorModel p;
+    if (d == 1) p.lin_ = t.lin_;
+    for (const auto& [m, c] : t.high_) if (m.degree == d) p.high_.emplace(m, c);
+    return p.poly_range();
+  };
+  TaylorModel r;
+  RoundoffLedger ledger;
+  auto add_term = [&](const Monomial* m1, const Monomial* m2, std::uint32_t l1, std::uint32_t l2, int deg, double c) {
+    // The product of two terms: symbols from a monomial (m != nullptr) or a linear symbol l.
+    ledger.add(c);
+    double* dst;
+    if (deg == 0) {
+      dst = &r.c0_;
+    } else if (deg == 1) {
+      const std::uint32_t j = m1 == nullptr && l1 != UINT32_MAX ? l1 : l2;
+      if (j >= r.lin_.size()) r.lin_.resize(j + 1, 0.0);
+      dst = &r.lin_[j];
+    } else {
+      Monomial x = m1 ? *m1 : Monomial{};
+      if (!m1 && l1 != UINT32_MAX) { x.sym[0] = l1; x.degree = 1; }
+      Monomial y = m2 ? *m2 : Monomial{};
+      if (!m2 && l2 != UINT32_MAX) { y.sym[0] = l2; y.degree = 1; }
+      dst = &r.high_[monomial_product(x, y)];
+    }
+    *dst += c;
+    ledger.add(*dst);
+  };
+  constexpr std::uint32_t kNone = UINT32_MAX;
+  Interval truncated(0.0);
+  for (int d1 = 0; d1 <= da; ++d1) {
+    for (int d2 = 0; d2 <= db; ++d2) {
+      if (d1 + d2 > order) {
+        const Interval r1 = d1 == 0 ? Interval(a.c0_) : part_range(a, d1);
+        const Interval r2 = d2 == 0 ? Interval(b.c0_) : part_range(b, d2);
+        truncated += r1 * r2;
+        continue;
+      }
+      // Enumerate terms of degree d1 in a and d2 in b.
+      auto for_terms = [](const TaylorModel& t, int d, auto&& fn) {
+        if (d == 0) { if (t.c0_ != 0.0) fn(nullptr, kNone, t.c0_); return; }
+        if (d == 1) {
+          for (std::size_t j = 0; j < t.lin_.size(); ++j) if (t.lin_[j] != 0.0) fn(nullptr, static_cast<std::uint32_t>(j), t.lin_[j]);
+          return;
+        }
+        for (const auto& [m, c] : t.high_) if (m.degree == d) fn(&m, kNone, c);
+      };
+      for_terms(a, d1, [&](const Monomial* m1, std::uint32_t l1, double c1) {
+        for_terms(b, d2, [&](const Monomial* m2, std::uint32_t l2, double c2) {
+          add_term(m1, m2, l1, l2, d1 + d2, c1 * c2);
+        });
+      });
+    }
+  }
+  const Interval pa = a.poly_range(), pb = b.poly_range();
+  r.rem_ = truncated + pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
+  return r;
+}
+
+TaylorModel& TaylorModel::truncate(int order) {
+  for (auto it = high_.begin(); it != high_.end();) {
+    if (it->first.degree > order) {
+      rem_ += term_range(it->second, it->first);
+      it = high_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  if (order < 1) {
+    for (double& c : lin_) { rem_ += Interval::symmetric(std::fabs(c)); c = 0.0; }
+  }
+  return *this;
+}
+
+TaylorModel& TaylorModel::drop_symbols_from(std::uint32_t first) {
+  for (std::size_t j = first; j < lin_.size(); ++j) rem_ += Interval::symmetric(std::fabs(lin_[j]));
+  if (lin_.size() > first) lin_.resize(first);
+  for (auto it = high_.begin(); it != high_.end();) {
+    if (it->first.sym[static_cast<std::size_t>(it->first.degree - 1)] >= first) {
+      rem_ += term_range(it->second, it->first);
+      it = high_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  return *this;
+}
+
+TaylorModel& TaylorModel::drop_symbol(std::uint32_t j) {
+  if (j < lin_.size()) { rem_ += Interval::symmetric(std::fabs(lin_[j])); lin_[j] = 0.0; }
+  for (auto it = high_.begin(); it != high_.end();) {
+    if (it->first.power_of(j) > 0) {
+      rem_ += term_range(it->second, it->first);
+      it = high_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  return *this;
+}
+
+TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
+  RoundoffLedger ledger;
+  if (j < lin_.size() && lin_[j] != 0.0) {
+    const double a = lin_[j];
+    const double am = a * m;
+    ledger.add(am);
+    c0_ += am;
+    ledger.add(c0_);
+    lin_[j] = a * r;
+    ledger.add(lin_[j]);
+  }
+  std::map<Monomial, double> kept;
+  std::vector<std::pair<Monomial, double>> expanded;
+  for (const auto& [mono, c] : high_) {
+    const int p = mono.power_of(j);
+    if (p == 0) { kept.emplace(mono, c); continue; }
+    // c s_j^p rest = sum_i c C(p, i) m^(p-i) r^i s_j^i rest, each coefficient as an interval.
+    Monomial rest;
+    for (int i = 0; i < mono.degree; ++i) {
+      const std::uint32_t s = mono.sym[static_cast<std::size_t>(i)];
+      if (s != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = s;
+    }
+    double binom = 1.0;
+    for (int i = 0; i <= p; ++i) {
+      if (i > 0) binom = binom * (p - i + 1) / i;  // exact small integers
+      const Interval coef = Interval(c) * Interval(binom) * pow(Interval(m), p - i) * pow(Interval(r), i);
+      Monomial term = rest;
+      for (int q = 0; q < i; ++q) term.sym[static_cast<std::size_t>(term.degree++)] = j;
+      std::sort(term.sym.begin(), term.sym.begin() + term.degree);
+      const double mid = coef.mid();
+      rem_ += term_range(1.0, term) * (coef - Interval(mid));
+      expanded.emplace_back(term, mid);
+    }
+  }
+  high_ = std::move(kept);
+  for (const auto& [term, c] : expanded) {
+    double* dst;
+    if (term.degree == 0) dst = &c0_;
+    else if (term.degree == 1) {
+      if (term.sym[0] >= lin_.size()) lin_.resize(term.sym[0] + 1, 0.0);
+      dst = &lin_[term.sym[0]];
+    } else dst = &high_[term];
+    *dst += c;
+    ledger.add(*dst);
+  }
+  rem_ += Interval::symmetric(ledger.bound());
+  return *this;
+}
+
+TaylorModel& TaylorModel::renumber(const std::vector<std::uint32_t>& map) {
+  std::vector<double> lin;
+  for (std::size_t j = 0; j < lin_.size(); ++j) {
+    if (lin_[j] == 0.0) continue;
+    const std::uint32_t k = map.at(j);
+    if (k >= lin.size()) lin.resize(k + 1, 0.0);
+    lin[k] = lin_[j];
+  }
+  lin_ = std::move(lin);
+  std::map<Monomial, double> high;
+  for (const auto& [m0, c] : high_) {
+    Monomial m = m0;
+    for (int i = 0; i < m.degree; ++i) m.sym[static_cast<std::size_t>(i)] = map.at(m.sym[static_cast<std::size_t>(i)]);
+    std::sort(m.sym.begin(), m.sym.begin() + m.degree);
+    high[m] += c;  // distinct symbols map to distinct symbols: no addition happens
+  }
+  high_ = std::move(high);
+  return *this;
+}
+
+TaylorModel& TaylorModel::symbolize_remainder(std::uint32_t j) {
+  if (!rem_.is_finite()) throw std::domain_error("remainder is not finite");
+  const double m = rem_.mid();
+  const double r = std::fmax(sub_up(rem_.hi(), m), sub_up(m, rem_.lo()));
+  RoundoffLedger ledger;
+  c0_ += m;
+  ledger.add(c0_);
+  if (r > 0.0) set_lin(j, r);
+  rem_ = Interval::symmetric(ledger.bound());
+  return *this;
+}
+
+// ---------------------------------------------------------------- elementary functions
+
+const char* name_of(Elementary f) {
+  switch (f) {
+    case Elementary::sigmoid: return "sigmoid";
+    case Elementary::tanh: return "tanh";
+    case Elementary::cos: return "cos";
+    case Elementary::sin: return "sin";
+    case Elementary::exp: return "exp";
+    case Elementary::reciprocal: return "reciprocal";
+    case Elementary::relu: return "relu";
+  }
+  return "?";
+}
+
+namespace {
+// Derivatives of sigmoid and tanh as polynomials in the function value y:
+// sigmoid: P_0 = y, P_{k+1} = P_k'(y) (y - y^2); tanh: P_0 = y, P_{k+1} = P_k'(y) (1 - y^2).
+// The coefficients are integers (exact in double for k <= kMaxOrder + 1).
+std::vector<std::vector<double>> derivative_polynomials(bool sigmoid) {
+  std::vector<std::vector<double>> p{{0.0, 1.0}};
+  for (int k = 0; k <= kMaxOrder; ++k) {
+    const auto& q = p.back();
+    std::vector<double> dq(q.size() > 1 ? q.size() - 1 : 1, 0.0);
+    for (std::size_t i = 1; i < q.size(); ++i) dq[i - 1] = q[i] * static_cast<double>(i);
+    // multiply by (y - y^2) or (1 - y^2)
+    std::vector<double> next(dq.size() + 2, 0.0);
+    for (std::size_t i = 0; i < dq.size(); ++i) {
+      if (sigmoid) { next[i + 1] += dq[i]; next[i + 2] -= dq[i]; }
+      else { next[i] += dq[i]; next[i + 2] -= dq[i]; }
+    }
+    p.push_back(next);
+  }
+  return p;
+}
+const std::vector<std::vector<double>>& sigmoid_polys() { static const auto p = derivative_polynomials(true); return p; }
+const std::vector<std::vector<double>>& tanh_polys() { static const auto p = derivative_polynomials(false); return p; }
+
+Interval horner(const std::vector<double>& c, const Interval& y) {
+  Interval acc(c.back());
+  for (std::size_t i = c.size() - 1; i > 0; --i) acc = acc * y + Interval(c[i - 1]);
+  return acc;
+}
+}  // namespace
+
+Interval derivative(Elementary f, int k, const Interval& x) {
+  if (k < 0 || k > kMaxOrder + 1) throw std::logic_error("derivative order out of range");
+  switch (f) {
+    case Elementary::sigmoid: return horner(sigmoid_polys()[static_cast<std::size_t>(k)], sigmoid(x));
+    case Elementary::tanh: return horner(tanh_polys()[static_cast<std::size_t>(k)], tanh(x));
+    case Elementary::exp: return exp(x);
+    case Elementary::sin: {
+      switch (k % 4) { case 0: return sin(x); case 1: return cos(x); case 2: return -sin(x); default: return -cos(x); }
+    }
+    case Elementary::cos: {
+      switch (k % 4) { case 0: return cos(x); case 1: return -sin(x); case 2: return -cos(x); default: return sin(x); }
+    }
+    case Elementary::reciprocal: {
+      if (x.contains_zero()) throw std::domain_error("division by a range containing 0: " + to_string(x));
+      double fact = 1.0;
+      for (int i = 2; i <= k; ++i) fact *= i;
+      return Interval(k % 2 == 0 ? fact : -fact) * pow(x, -(k + 1));
+    }
+    case Elementary::relu: {
+      if (k == 0) return Interval(std::fmax(0.0, x.lo()), std::fmax(0.0, x.hi()));
+      throw std::logic_error("relu has no derivative enclosure here");
+    }
+  }
+  throw std::logic_error("unknown function");
+}
+
+Interval apply(Elementary f, const Interval& x) { return derivative(f, 0, x); }
+
+TaylorModel compose(Elementary f, const TaylorModel& t, int order) {
+  const Interval range = t.range();
+  if (!range.is_finite()) throw std::domain_error(std::string(name_of(f)) + " of an unbounded range");
+  const double l = range.lo(), u = range.hi();
+  if (f == Elementary::relu) {
+    if (l >= 0) return t;
+    if (u <= 0) return TaylorModel(Interval(0.0));
+    // relu(x) - lam x over [l, u] lies in [0, max(-lam l, (1 - lam) u)] for any lam in [0, 1].
+    const double lam = u / (u - l);
+    TaylorModel r = t;
+    r.scale(lam);
+    const Interval top = hull(Interval(-lam) * Interval(l), (Interval(1.0) - Interval(lam)) * Interval(u));
+    r.add_constant(Interval(0.0, top.hi()));
+    return r;
+  }
+  if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {
+    // Min-range linearisation: f' is unimodal with its maximum at 0, so min f' on [l, u] is at an
+    // endpoint; lam below it makes g = f - lam x nondecreasing, so g([l, u]) = [g(l), g(u)].
+    const double lam = std::fmin(derivative(f, 1, Interval(l)).lo(), derivative(f, 1, Interval(u)).lo());
+    const Interval gl = apply(f, Interval(l)) - Interval(lam) * Interval(l);
+    const Interval gu = apply(f, Interval(u)) - Interval(lam) * Interval(u);
+    TaylorModel r = t;
+    r.scale(lam);
+    r.add_constant(Interval(gl.lo(), std::fmax(gl.hi(), gu.hi())));
+    return r;
+  }
+  // Taylor expansion about x0 with Lagrange remainder f^(n+1)(range)/(n+1)! (t - x0)^(n+1).
+  const double x0 = range.mid();
+  TaylorModel d = t;
+  d.add_constant(Interval(-x0));
+  const Interval dr = d.range();
+  double fact = 1.0;
+  std::vector<Interval> coef;
+  for (int k = 0; k <= order; ++k) {
+    if (k > 0) fact *= k;
+    coef.push_back(derivative(f, k, Interval(x0)) / Interval(fact));
+  }
+  TaylorModel acc(coef.back());
+  for (int k = order - 1; k >= 0; --k) {
+    acc = multiply(acc, d, order);
+    acc.add_constant(coef[static_cast<std::size_t>(k)]);
+  }
+  fact *= order + 1;
+  acc.add_to_remainder(derivative(f, order + 1, range) / Interval(fact) * pow(dr, order + 1));
+  return acc;
+}
+
+}  // namespace sdcp
