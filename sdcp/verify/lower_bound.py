@@ -341,20 +341,17 @@ class _Best:
         return float(np.max(self.hi - self.lo))
 
 
-def _pattern_scales(steps: int, random_patterns: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _switch_patterns(steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Scale patterns (P, T) and whether each is relative to the velocity sign (P,).
 
-    One sign switch at step j (j = 0..T; j = 0 and j = T are the constant signs), both signs, both
-    absolute and velocity-relative; plus random extremes (absolute).
+    One sign switch at step j (j = 0..T; j = 0 and j = T are the constant signs), both signs, once
+    absolute and once relative to the sign of the velocity (with it / against it).
     """
     j = np.arange(steps + 1)[:, None]
     switch = np.where(np.arange(steps)[None, :] < j, 1.0, -1.0)
     switch = np.concatenate([switch, -switch])
-    rand = rng.choice([-1.0, 1.0], size=(random_patterns, steps))
-    scales = np.concatenate([switch, switch, rand])
-    relative = np.zeros(scales.shape[0], dtype=bool)
-    relative[switch.shape[0] : 2 * switch.shape[0]] = True
-    return scales, relative
+    relative = np.repeat([False, True], switch.shape[0])
+    return np.concatenate([switch, switch]), relative
 
 
 def _search_patterns(ctrl: Controller, bound: NoiseBound, starts: np.ndarray, steps: int, semantics: str,
@@ -362,7 +359,7 @@ def _search_patterns(ctrl: Controller, bound: NoiseBound, starts: np.ndarray, st
     import torch
     from tqdm import tqdm
 
-    scales, relative = _pattern_scales(steps, 0, rng)
+    scales, relative = _switch_patterns(steps)
     per_start = scales.shape[0] + random_patterns
     starts_per_chunk = max(1, _CHUNK_ROWS // per_start)
     chunks = range(0, starts.size, starts_per_chunk)
