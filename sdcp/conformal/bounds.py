@@ -79,7 +79,7 @@ class Bounds:
             bad = np.flatnonzero(~np.isfinite(self.eta))
             what = "region" if self.kind == "region" else "step"
             need = self.info.get("trajectories_needed")
-            more = f"; it needs at least {need} trajectories in the bound split" if need else ""
+            more = f"; a finite bound needs at least {need} scores" if need else ""
             raise InputError(
                 f"{self.kind} bound is infinite at {what}(s) {', '.join(str(int(i) + (self.kind == 'region')) for i in bad[:8])}"
                 f"{' ...' if bad.size > 8 else ''} (too few trajectories for the level{more}); "

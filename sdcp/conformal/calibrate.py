@@ -115,7 +115,7 @@ class Calibration:
         alpha: float = 0.05,
         seed: int = 0,
         splits: Splits | None = None,
-        grid_cells: int = 90,
+        grid_cells: int = 180,
         domain: tuple[float, float] = POSITION_DOMAIN,
         unvisited: str = "zero",
         decay: float = 0.9,

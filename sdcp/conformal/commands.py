@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--n-weights", type=int, help="time baseline: weight trajectories (default 1/20 of the calibration split)")
     g.add_argument("--n-time-bound", type=int, help="time baseline: bound trajectories (default the rest)")
     s = p.add_argument_group("state method")
-    s.add_argument("--grid-cells", type=int, default=90, help="candidate edges: this many equal cells over [-1.2, 0.6] (default 90)")
+    s.add_argument("--grid-cells", type=int, default=180, help="candidate edges: this many equal cells over [-1.2, 0.6] (default 180: 0.01 apart)")
     s.add_argument("--unvisited", choices=("zero", "omit"), default="zero",
                    help="a trajectory that never visits a region: scores 0 there (zero, default) or is left out (omit)")
     s.add_argument("--decay", type=float, default=0.9, help="ETDL weight lambda_t = decay^t (default 0.9)")

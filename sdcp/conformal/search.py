@@ -240,15 +240,20 @@ def search_de(
     maxiter: int = 1000,
     tol: float = 1e-7,
     popsize: int = 15,
+    updating: str = "immediate",
 ) -> SearchResult:
     """scipy's differential evolution, strategy best1bin, maxiter 1000, tol 1e-7, as the paper's
     authors ran it (their "GA"): candidates are edge positions in the domain, sorted, then snapped
     to the nearest grid edges (and repaired to distinct ones) so that the objective is the grid's.
-    polish is off: the objective is piecewise constant, so L-BFGS-B polishing cannot move."""
+    polish is off: the objective is piecewise constant, so L-BFGS-B polishing cannot move.
+    updating "immediate" is scipy's default (one candidate at a time); "deferred" evaluates each
+    generation in one vectorised call (faster, a slightly different algorithm)."""
     g, k = obj.problem.cells, obj.m - 1
     grid = obj.problem.grid
+    if updating not in ("immediate", "deferred"):
+        raise InputError(f"DE updating must be 'immediate' or 'deferred', got {updating!r}")
     settings = dict(strategy="best1bin", maxiter=maxiter, tol=tol, popsize=popsize, polish=False, seed=seed,
-                    grid_cells=g, snapping="nearest grid edge")
+                    grid_cells=g, snapping="nearest grid edge", updating=updating)
     if k == 0:
         return _result(obj, np.zeros(0, np.int64), 1, settings)
     width = np.diff(grid)
@@ -259,15 +264,16 @@ def search_de(
         nearer_left = (x - grid[i - 1]) < (grid[i] - x)
         return repair(np.where(nearer_left, i - 1, i).T, g)
 
-    def f(x: np.ndarray) -> np.ndarray:
+    def f(x: np.ndarray) -> np.ndarray | float:
         losses = obj.loss(_full(obj, snap(x.reshape(k, -1))))
-        return np.where(np.isfinite(losses), losses, 1e300)
+        losses = np.where(np.isfinite(losses), losses, 1e300)
+        return losses if x.ndim == 2 else float(losses[0])
 
     res = differential_evolution(
         f, [(grid[0] + width[0] / 2, grid[-1] - width[-1] / 2)] * k, strategy="best1bin", maxiter=maxiter,
-        tol=tol, popsize=popsize, seed=seed, polish=False, vectorized=True, updating="deferred",
+        tol=tol, popsize=popsize, seed=seed, polish=False, vectorized=updating == "deferred", updating=updating,
     )
-    settings.update(generations_run=int(res.nit), updating="deferred (vectorised)")
+    settings["generations_run"] = int(res.nit)
     return _result(obj, snap(res.x.reshape(k, 1))[0], int(res.nfev), settings)
 
 

@@ -51,6 +51,8 @@ def simulate_validity(
     losses: Iterable[str] = ("el", "etdl"),
     first_seed: int = 1000,
     split_sizes: dict[str, int] | None = None,
+    grid_cells: int = 90,
+    unvisited: str = "zero",
     progress: bool = True,
 ) -> ValidityResult:
     """Coverage of state (each search x loss x M), uniform (each M), time and union per re-draw."""
@@ -62,7 +64,8 @@ def simulate_validity(
 
     for r in tqdm(range(redraws), desc="validity re-draws", disable=not progress):
         seed = first_seed + r
-        cal = Calibration(make_trajectories(n, horizon, seed), alpha=alpha, seed=seed, **(split_sizes or {}))
+        cal = Calibration(make_trajectories(n, horizon, seed), alpha=alpha, seed=seed, grid_cells=grid_cells,
+                          unvisited=unvisited, **(split_sizes or {}))
         for m in regions:
             for search in searches:
                 for loss in losses:
