@@ -1,0 +1,231 @@
+"""Perception: the maps that perturb frames, and the position-regression CNN nn(z) -> p_hat.
+
+Input convention (the authors'): the CNN sees x = 1 - L/255 (background 0, car and track near 1).
+Maps (paper appendix B; authors' code):
+  contrast(frames, alpha)  PIL.ImageEnhance.Contrast(img).enhance(alpha), vectorised and equal to
+                           PIL: degenerate = int(mean + 0.5); out = (uint8)(deg + alpha (img - deg))
+                           in float32, clipped to [0, 255] when alpha is outside [0, 1].
+  blur_input(p, delta)     z = 0.5 s(p - d) + s(p) + 0.5 s(p + d), normalised to [0, 1]. The authors
+                           sum the L/255 frames, divide by the max (2: white everywhere) and invert;
+                           in CNN-input terms that is (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, which
+                           is what this returns (identical whenever some pixel is white in all three).
+CNN (paper appendix B; exact at 400 x 600, reference/PROVENANCE.md): Conv(1, 16, k1, s 2) - ReLU -
+  MaxPool(q, s 2) - Conv(16, 16, k2, s 2) - ReLU - MaxPool(q, s 2) - Linear(F, 100) - ReLU -
+  Linear(100, 1) - tanh; p_hat = 0.9 out - 0.3 (range [-1.2, 0.6]).
+  Scaling rule: with f = width / 600, kernels k1 = round(32 f), k2 = round(24 f), q = round(16 f)
+  (at least 2 each); strides stay 2 (they cannot shrink below 1, and 2 keeps F small); F follows
+  from the resolution. At 400 x 600 this is the authors' network (F = 2688) and loads their npz.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .render import render
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+
+# authors' npz tensor names -> our module's state_dict names
+_NPZ_NAMES = {
+    "feature_extractor_0_weight": "conv1.weight",
+    "feature_extractor_0_bias": "conv1.bias",
+    "feature_extractor_3_weight": "conv2.weight",
+    "feature_extractor_3_bias": "conv2.bias",
+    "classifier_0_weight": "fc1.weight",
+    "classifier_0_bias": "fc1.bias",
+    "classifier_2_weight": "fc2.weight",
+    "classifier_2_bias": "fc2.bias",
+}
+
+
+def default_perception_path() -> Path:
+    """The shipped CNN for the default resolution (a JSON card sits beside it)."""
+    return MODELS_DIR / "perception.npz"
+
+
+# ----------------------------------------------------------------------------- perception maps
+
+
+def to_input(frames: np.ndarray) -> np.ndarray:
+    """uint8 gray frames (N, H, W) -> CNN input float32 1 - L/255."""
+    return (1.0 - frames.astype(np.float32) / np.float32(255.0)).astype(np.float32)
+
+
+def contrast(frames: np.ndarray, alpha: float) -> np.ndarray:
+    """PIL.ImageEnhance.Contrast(frame).enhance(alpha) for every frame of a uint8 (N, H, W) batch."""
+    frames = np.asarray(frames)
+    if frames.dtype != np.uint8 or frames.ndim != 3:
+        raise InputError(f"contrast: frames must be uint8 (N, H, W), got {frames.dtype} {frames.shape}")
+    if not np.isfinite(alpha):
+        raise InputError("contrast: alpha must be finite")
+    # ImageStat mean of an L image (exact: integer sums), rounded as PIL does
+    mean = (frames.reshape(frames.shape[0], -1).sum(axis=1, dtype=np.int64) / frames[0].size + 0.5).astype(np.int64)
+    deg = mean.astype(np.float32)[:, None, None]
+    a = np.float32(alpha)
+    val = deg + a * (frames.astype(np.float32) - deg)  # Pillow's ImagingBlend in C float
+    if 0.0 <= alpha <= 1.0:
+        return val.astype(np.uint8)  # (UINT8) cast: truncation, never out of range here
+    return np.where(val <= 0, 0, np.where(val >= 255, 255, val)).astype(np.uint8)
+
+
+def blur_input(positions, delta: float, height: int, width: int) -> np.ndarray:
+    """The blur perception map as CNN input: (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, float32 (N, H, W)."""
+    p = np.atleast_1d(np.asarray(positions, dtype=np.float64))
+    if not np.isfinite(delta) or delta < 0:
+        raise InputError(f"blur: delta must be finite and >= 0, got {delta}")
+    x = to_input(render(p, height, width))
+    if delta == 0:
+        return x
+    lo, hi = to_input(render(p - delta, height, width)), to_input(render(p + delta, height, width))
+    return ((np.float32(0.5) * lo + x + np.float32(0.5) * hi) / np.float32(2.0)).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- the CNN
+
+
+@dataclass(frozen=True)
+class Architecture:
+    height: int
+    width: int
+    k1: int
+    k2: int
+    pool: int
+    stride: int = 2
+
+    @staticmethod
+    def at(height: int, width: int) -> "Architecture":
+        f = width / 600.0
+        k1, k2, q = (max(2, int(round(k * f))) for k in (32, 24, 16))
+        arch = Architecture(int(height), int(width), k1, k2, q)
+        if min(arch.feature_shape) < 1:
+            raise InputError(f"resolution {height} x {width} is too small for the perception CNN")
+        return arch
+
+    @property
+    def feature_shape(self) -> tuple[int, int]:
+        h, w = self.height, self.width
+        for k in (self.k1, self.pool, self.k2, self.pool):
+            h, w = (h - k) // self.stride + 1, (w - k) // self.stride + 1
+        return h, w
+
+    @property
+    def features(self) -> int:
+        h, w = self.feature_shape
+        return 16 * h * w
+
+
+def _torch():
+    import torch
+
+    return torch
+
+
+class PerceptionCNN:
+    """nn(z) -> p_hat at one resolution; wraps a torch module (float32)."""
+
+    def __init__(self, arch: Architecture, module: Any = None, identity: str = ""):
+        torch = _torch()
+        self.arch = arch
+        self.module = module if module is not None else _make_module(arch)
+        self.identity = identity
+
+    def predict(self, x: np.ndarray, batch: int = 1024) -> np.ndarray:
+        """CNN inputs float32 (N, H, W) -> positions float64 (N,)."""
+        torch = _torch()
+        x = np.asarray(x, dtype=np.float32)
+        if x.ndim != 3 or x.shape[1:] != (self.arch.height, self.arch.width):
+            raise InputError(f"perception input must be (N, {self.arch.height}, {self.arch.width}), got {x.shape}")
+        out = np.empty(x.shape[0])
+        self.module.eval()
+        with torch.inference_mode():
+            for s in range(0, x.shape[0], batch):
+                out[s : s + batch] = self.module(torch.from_numpy(x[s : s + batch])).double().numpy()
+        return out
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        return {k: v.detach().cpu().numpy() for k, v in self.module.state_dict().items()}
+
+    def sha256(self) -> str:
+        h = hashlib.sha256()
+        for k, v in sorted(self.state_arrays().items()):
+            h.update(k.encode())
+            h.update(np.ascontiguousarray(v, dtype=np.float32).tobytes())
+        return h.hexdigest()
+
+    def save(self, path: str | os.PathLike[str], card: dict | None = None) -> None:
+        """Weights as .npz (our tensor names + resolution); `card` as JSON beside it (path.json)."""
+        from ..io import write_json, write_npz
+
+        arrays = self.state_arrays()
+        write_npz(path, resolution=np.array([self.arch.height, self.arch.width]), **{k.replace(".", "_"): v for k, v in arrays.items()})
+        if card is not None:
+            write_json(Path(path).with_suffix(".json"), card)
+
+
+def _make_module(arch: Architecture):
+    torch = _torch()
+    nn = torch.nn
+
+    class Net(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.conv1 = nn.Conv2d(1, 16, arch.k1, stride=arch.stride)
+            self.conv2 = nn.Conv2d(16, 16, arch.k2, stride=arch.stride)
+            self.pool = nn.MaxPool2d(arch.pool, stride=arch.stride)
+            self.fc1 = nn.Linear(arch.features, 100)
+            self.fc2 = nn.Linear(100, 1)
+
+        def forward(self, x):
+            x = x[:, None]
+            x = self.pool(torch.relu(self.conv1(x)))
+            x = self.pool(torch.relu(self.conv2(x)))
+            x = torch.relu(self.fc1(x.flatten(1)))
+            return 0.9 * torch.tanh(self.fc2(x))[:, 0] - 0.3
+
+    return Net()
+
+
+def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN:
+    """Load CNN weights from .npz: ours (with `resolution`) or the authors' (400 x 600, their tensor names)."""
+    torch = _torch()
+    path = default_perception_path() if path is None else Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except FileNotFoundError:
+        raise InputError(f"perception weights {path}: no such file") from None
+    except (OSError, ValueError) as e:
+        raise InputError(f"perception weights {path}: cannot be read as .npz ({e})") from None
+    if "resolution" in arrays:
+        h, w = (int(v) for v in arrays.pop("resolution"))
+        state = {k.replace("_", ".", 1) if k.startswith(("conv", "fc")) else k: v for k, v in arrays.items()}
+    elif set(_NPZ_NAMES) <= set(arrays):
+        h, w = 400, 600
+        state = {_NPZ_NAMES[k]: arrays[k] for k in _NPZ_NAMES}
+    else:
+        raise InputError(f"perception weights {path}: neither our format (with 'resolution') nor the authors' tensor names")
+    arch = Architecture.at(h, w)
+    cnn = PerceptionCNN(arch)
+    expected = {k: tuple(v.shape) for k, v in cnn.module.state_dict().items()}
+    for k, shape in expected.items():
+        if k not in state:
+            raise InputError(f"perception weights {path}: missing tensor {k}")
+        if tuple(state[k].shape) != shape:
+            raise InputError(f"perception weights {path}: {k} has shape {tuple(state[k].shape)}, the {h} x {w} network needs {shape}")
+    cnn.module.load_state_dict({k: torch.from_numpy(np.asarray(state[k], dtype=np.float32)) for k in expected})
+    with open(path, "rb") as f:
+        cnn.identity = hashlib.sha256(f.read()).hexdigest()
+    return cnn
+
+
+def read_card(path: str | os.PathLike[str]) -> dict:
+    p = Path(path).with_suffix(".json")
+    return json.loads(p.read_text()) if p.exists() else {}
