@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <map>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <thread>
 #include <unordered_map>
@@ -155,6 +156,39 @@ class SubsetEngine {
     return contract(b, above);
   }
 
+  // Verisig model: domain contraction is weak when the remainder dominates, so a branch restricted
+  // to {sign * x_v <= sign * limit} whose box still crosses the limit is shrink-wrapped and that
+  // variable's interval intersected with the half-line (sound: the set lies in its box, and the
+  // points that satisfy the guard lie in the intersection).
+  void clip_box(Branch& b, std::size_t v, double limit, bool upper) {
+    if (tight()) return;
+    const Interval x = b.values[v].range();
+    if (upper ? x.hi() <= limit : x.lo() >= limit) return;
+    shrink_wrap(b);
+    const Interval y = upper ? Interval(std::fmin(x.lo(), limit), limit) : Interval(limit, std::fmax(x.hi(), limit));
+    const auto [c, r] = center_radius(y);
+    b.values[v] = r == 0.0 ? TaylorModel(Interval(c)) : TaylorModel::symbol(b.add_symbol(symbol_id(step_, kTagWrap, b.values.size() + v)), c, r);
+  }
+  // The single variable a guard constrains (coefficient a point), with its limit: a x + c <= 0.
+  static std::optional<std::pair<std::size_t, Interval>> single_variable(const Guard& g) {
+    std::optional<std::size_t> v;
+    for (std::size_t i = 0; i < g.coeff.size(); ++i) {
+      if (g.coeff[i] == Interval(0.0)) continue;
+      if (v || g.coeff[i].contains_zero()) return std::nullopt;
+      v = i;
+    }
+    if (!v) return std::nullopt;
+    return std::make_pair(*v, -g.constant / g.coeff[*v]);
+  }
+  // After contraction to {sign * g <= 0}: the box fallback for a one-variable guard.
+  void clip_guard(Branch& b, const Guard& g, double sign) {
+    const auto sv = single_variable(g);
+    if (!sv) return;
+    const bool positive = g.coeff[sv->first].lo() > 0;
+    const bool upper = (sign > 0) == positive;  // x <= limit when the effective coefficient is positive
+    clip_box(b, sv->first, upper ? sv->second.hi() : sv->second.lo(), upper);
+  }
+
   void shrink_wrap(Branch& b) {
     b.ids.clear();
     for (std::size_t i = 0; i < b.values.size(); ++i) {
@@ -217,6 +251,8 @@ class SubsetEngine {
           for (std::size_t r : met) {
             Branch child = b;
             if (!contract_to(child, child.values[bound_var_], bd.edges[r], bd.edges[r + 1])) continue;
+            clip_box(child, bound_var_, bd.edges[r], false);
+            clip_box(child, bound_var_, bd.edges[r + 1], true);
             child.seq = seq_after;
             TaylorModel y = evaluate(it.expr, env(child, i));
             add_noise(child, y, bd.eta[r], noise_id);
@@ -238,10 +274,12 @@ class SubsetEngine {
           }
           Branch in = b;
           if (contract(in, g)) {
+            clip_guard(in, it.guard, 1.0);
             if (apply_jump(in, it, i)) done.push_back(std::move(in));
             else process(std::move(in), i + 1, done);
           }
           if (!contract(b, -g)) return;
+          clip_guard(b, it.guard, -1.0);
           break;
         }
       }

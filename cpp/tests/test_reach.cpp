@@ -1,0 +1,260 @@
+// Networks, expressions, problem checking and the engine (jumps, regions, soundness by sampling).
+#include <doctest/doctest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+
+#include "sdcp/expression.hpp"
+#include "sdcp/network.hpp"
+#include "sdcp/problem.hpp"
+#include "sdcp/reach.hpp"
+
+using namespace sdcp;
+using nlohmann::json;
+
+namespace {
+Network random_network(std::mt19937_64& rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<Layer> layers;
+  const std::size_t widths[] = {2, 8, 8, 1};
+  const Activation acts[] = {Activation::sigmoid, Activation::relu, Activation::tanh};
+  for (int l = 0; l < 3; ++l) {
+    Layer L;
+    L.activation = acts[l];
+    for (std::size_t o = 0; o < widths[l + 1]; ++o) {
+      std::vector<double> row;
+      for (std::size_t i = 0; i < widths[l]; ++i) row.push_back(g(rng));
+      L.weights.push_back(row);
+      L.biases.push_back(0.3 * g(rng));
+    }
+    layers.push_back(L);
+  }
+  return Network(layers);
+}
+
+// A small Mountain-Car-like problem with an inline network (no reference files needed).
+json small_problem(const Network& net, const json& bound) {
+  json layers = json::array();
+  for (const Layer& L : net.layers()) layers.push_back({{"weights", L.weights}, {"biases", L.biases}, {"activation", name_of(L.activation)}});
+  json update = json::array({
+      {{"measure", "y"}, {"expr", "p"}, {"bound", bound}},
+      {{"assign", "u"}, {"expr", "h(y, v)"}},
+      {{"assign", "v"}, {"expr", "v + 0.0015*u - 0.0025*cos(3*p)"}},
+      {{"jump", {{"guard", "v > 0.07"}, {"reset", {{"v", "0.07"}}}}}},
+      {{"jump", {{"guard", "v < -0.07"}, {"reset", {{"v", "-0.07"}}}}}},
+      {{"assign", "p"}, {"expr", "p + v"}},
+      {{"jump", {{"guard", "p <= -1.2"}, {"reset", {{"p", "-1.2"}, {"v", "0"}}}}}},
+      {{"jump", {{"guard", "p >= 0.45"}, {"target", "goal"}}}},
+  });
+  return {{"format", "sdcp-problem/1"}, {"variables", {"p", "v"}}, {"locals", {"y", "u"}},
+          {"initial", {{"mode", "run"}, {"box", {{"p", {-0.5, -0.499}}, {"v", {0.0, 0.0}}}}}},
+          {"steps", 40}, {"networks", {{"h", {{"layers", layers}}}}},
+          {"modes", {{"run", {{"update", update}}}, {"goal", {{"update", json::array()}}}}}};
+}
+
+double eta_at(const json& bound, double p, int k) {
+  if (bound["kind"] == "time") return bound["eta"][static_cast<std::size_t>(k)].get<double>();
+  if (bound["kind"] == "constant") return bound["eta"].get<double>();
+  const auto edges = bound["edges"].get<std::vector<double>>();
+  const auto eta = bound["eta"].get<std::vector<double>>();
+  for (std::size_t i = 0; i + 1 < edges.size(); ++i) if (p <= edges[i + 1]) return eta[i];
+  return eta.back();
+}
+
+// Samples trajectories with extreme and uniform noise; counts states outside the per-step hulls.
+int escapes(const Network& net, const json& prob, const json& result, std::uint64_t seed, int n) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const json& bound = prob["modes"]["run"]["update"][0]["bound"];
+  const auto box = prob["initial"]["box"]["p"].get<std::vector<double>>();
+  int bad = 0;
+  for (int t = 0; t < n; ++t) {
+    double p = box[0] + (box[1] - box[0]) * u(rng), v = 0.0;
+    bool goal = false;
+    const int pattern = t % 3;
+    const double sign = u(rng) < 0.5 ? -1.0 : 1.0;
+    for (int k = 0; k < prob["steps"].get<int>(); ++k) {
+      if (!goal) {
+        const double e = eta_at(bound, p, k);
+        const double w = pattern == 0 ? sign * e : pattern == 1 ? (u(rng) < 0.5 ? -e : e) : e * (2 * u(rng) - 1);
+        const double uu = net.evaluate({p + w, v})[0];
+        v = std::fmin(0.07, std::fmax(-0.07, v + 0.0015 * uu - 0.0025 * std::cos(3 * p)));
+        p = p + v;
+        if (p <= -1.2) { p = -1.2; v = 0.0; }
+        goal = p >= 0.45;
+      }
+      const json& h = result["steps"][static_cast<std::size_t>(k + 1)]["hull"];
+      const double tol = 1e-12;  // the sampler itself rounds
+      if (p < h[0][0].get<double>() - tol || p > h[0][1].get<double>() + tol || v < h[1][0].get<double>() - tol ||
+          v > h[1][1].get<double>() + tol) {
+        ++bad;
+        break;
+      }
+    }
+  }
+  return bad;
+}
+}  // namespace
+
+TEST_CASE("network propagation on Taylor models encloses point evaluation") {
+  std::mt19937_64 rng(11);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Network net = random_network(rng);
+    for (int order : {1, 3}) {
+      std::vector<TaylorModel> in{TaylorModel::symbol(0, 0.2, 0.1), TaylorModel::symbol(1, -0.1, 0.05)};
+      std::uint32_t next = 2;
+      TMContext ctx;
+      ctx.order = order;
+      if (order == 1) ctx.new_symbol = [&next] { return next++; };
+      const TaylorModel out = net.propagate(in, ctx).front();
+      const Interval range = out.range();
+      std::uniform_real_distribution<double> u(-1.0, 1.0);
+      for (int k = 0; k < 50; ++k) {
+        const double x0 = 0.2 + 0.1 * u(rng), x1 = -0.1 + 0.05 * u(rng);
+        const Interval exact = net.propagate(std::vector<Interval>{Interval(x0), Interval(x1)}).front();
+        CHECK(overlaps(exact, range));
+        CHECK(std::fabs(net.evaluate({x0, x1})[0] - exact.mid()) < 1e-12);
+      }
+    }
+  }
+}
+
+TEST_CASE("Verisig YAML parser") {
+  const std::string yml =
+      "activations:\n  1: Sigmoid\n  2: Tanh\noffsets:\n  1:\n  - 0.5\n  - -0.25\n  2:\n  - -1.0\n"
+      "weights:\n  1:\n  - - 1.0\n    - -2.0\n  - - -0.5\n    - 0.25\n  2:\n  - - 1.0\n    - 3.0\n";
+  const Network n = Network::from_verisig_yaml(yml);
+  REQUIRE(n.layers().size() == 2);
+  CHECK(n.layers()[0].weights[0][1] == -2.0);
+  CHECK(n.layers()[0].weights[1][0] == -0.5);
+  CHECK(n.layers()[1].activation == Activation::tanh);
+  CHECK_THROWS_AS(Network::from_verisig_yaml("weights:\n  1:\n  - - x\n"), std::invalid_argument);
+  CHECK_THROWS_AS(Network::from_verisig_yaml("activations:\n  1: Sigmoid\noffsets:\n  1:\n  - 0.5\nweights:\n  1:\n  - - 1.0\n  - - 2.0\n"),
+                  std::invalid_argument);  // 2 rows, 1 bias
+#ifdef SDCP_SOURCE_DIR
+  std::ifstream f(std::string(SDCP_SOURCE_DIR) + "/../shared/reference/verisig/sig16x16.yml");
+  if (f) {
+    std::stringstream ss;
+    ss << f.rdbuf();
+    const Network v = Network::from_verisig_yaml(ss.str());
+    CHECK(v.inputs() == 2);
+    CHECK(v.layers().size() == 3);
+    CHECK(v.layers()[1].weights.size() == 16);
+  } else {
+    MESSAGE("skipped: ../shared/reference/verisig/sig16x16.yml not found");
+  }
+#endif
+}
+
+TEST_CASE("expression parser") {
+  NameTable names;
+  names.variable = [](const std::string& n) { return n == "x" ? 0 : n == "y" ? 1 : -1; };
+  names.network = [](const std::string&) { return -1; };
+  const Expr e = parse_expression("2*x^2 - cos(3*y) / [1, 2] + -x", names);
+  const Interval v = evaluate(e, {Interval(0.5), Interval(0.1)}, {});
+  const double lo = 2 * 0.25 - std::cos(0.3) / 1.0 - 0.5, hi = 2 * 0.25 - std::cos(0.3) / 2.0 - 0.5;
+  CHECK(v.lo() <= lo);
+  CHECK(v.hi() >= hi);
+  CHECK(v.width() < hi - lo + 1e-9);
+  CHECK(literal_enclosure(0.1, false).contains(0.1));
+  CHECK(parse_expression("3", names).value.width() == 0.0);
+  CHECK_THROWS_AS(parse_expression("x + z", names), ExpressionError);
+  CHECK_THROWS_AS(parse_expression("x +", names), ExpressionError);
+  CHECK_THROWS_AS(parse_expression("cos(x, y)", names), ExpressionError);
+  CHECK_THROWS_AS(parse_expression("(x", names), ExpressionError);
+  auto lin = linear_form(parse_expression("2*x - y/4 + 1", names), 2);
+  REQUIRE(lin);
+  CHECK(lin->first[0] == Interval(2.0));
+  CHECK(lin->first[1] == Interval(-0.25));
+  CHECK(!linear_form(parse_expression("x*y", names), 2));
+}
+
+TEST_CASE("problem format errors name the field") {
+  std::mt19937_64 rng(5);
+  const Network net = random_network(rng);
+  const json good = small_problem(net, {{"kind", "constant"}, {"eta", 0.01}});
+  CHECK_NOTHROW(parse_problem(good.dump(), "."));
+  auto error_of = [&](const std::function<void(json&)>& edit) {
+    json p = good;
+    edit(p);
+    try {
+      parse_problem(p.dump(), ".");
+    } catch (const ProblemError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  CHECK(error_of([](json& p) { p["modes"]["run"]["update"][2]["expr"] = "vel + 1"; }).find("problem.modes.run.update[2].expr") == 0);
+  CHECK(error_of([](json& p) { p["initial"]["box"]["q"] = {0, 1}; }).find("problem.initial.box.q") == 0);
+  CHECK(error_of([](json& p) { p["initial"]["box"].erase("v"); }).find("problem.initial.box") == 0);
+  CHECK(error_of([](json& p) { p["networks"]["h"]["layers"][1]["biases"] = {0.0}; }).find("problem.networks.h") == 0);
+  CHECK(error_of([](json& p) {
+          p["modes"]["run"]["update"][0]["bound"] = {{"kind", "region"}, {"variable", "p"}, {"edges", {-1.2, 0.0, -0.1}}, {"eta", {0.1, 0.1}}};
+        }).find("problem.modes.run.update[0].bound.edges[2]") == 0);
+  CHECK(error_of([](json& p) {
+          p["modes"]["run"]["update"][0]["bound"] = {{"kind", "region"}, {"variable", "p"}, {"edges", {-1.2, 0.6}}, {"eta", {0.1, 0.1}}};
+        }).find("problem.modes.run.update[0].bound.eta") == 0);
+  CHECK(error_of([](json& p) { p["modes"]["run"]["update"][1]["expr"] = "h(y)"; }).find("problem.modes.run.update[1].expr") == 0);
+  CHECK(error_of([](json& p) { p["modes"]["run"]["update"][3]["jump"]["guard"] = "v*v > 1"; }).find("problem.modes.run.update[3].jump.guard") == 0);
+  CHECK(error_of([](json& p) { p["options"]["merge"] = "all"; }).find("problem.options.merge") == 0);
+  CHECK(error_of([](json& p) { p["options"]["colour"] = 1; }).find("problem.options.colour") == 0);
+  CHECK(error_of([](json& p) { p["modes"]["run"]["update"][0]["expr"] = "u"; }).find("problem.modes.run.update[0].expr") == 0);
+  CHECK(error_of([](json& p) { p["steps"] = -1; }).find("problem.steps") == 0);
+  CHECK_THROWS_AS(parse_problem("{\"format\": \"sdcp-problem/1\", \"steps\": NaN}", "."), ProblemError);
+  CHECK_THROWS_AS(parse_problem("{", "."), ProblemError);
+}
+
+TEST_CASE("jumps: clip, wall and an absorbing goal mode") {
+  const std::string prob = R"({"format": "sdcp-problem/1", "variables": ["x", "v"],
+    "initial": {"mode": "run", "box": {"x": [0.0, 1.0], "v": [0.5, 0.5]}},
+    "steps": 3,
+    "modes": {"run": {"update": [
+        {"assign": "x", "expr": "x + v"},
+        {"jump": {"guard": "x > 1.2", "reset": {"x": "1.2"}}},
+        {"jump": {"guard": "x >= 1.1", "target": "done"}}]},
+      "done": {"update": []}},
+    "property": {"kind": "stay", "box": {"x": [0, 1.2000001]}},
+    "options": {"merge": "none"}})";
+  const Problem p = parse_problem(prob, ".");
+  const ReachResult r = reach(p, 1);
+  const SubsetResult& s = r.subsets[0];
+  REQUIRE(s.status == "ok");
+  // step 1: x in [0.5, 1.5] -> clipped part [1.2, 1.2] -> done; [0.5, 1.2] splits at 1.1.
+  double hi = -1;
+  bool done = false;
+  for (const BranchBox& b : s.steps[1]) {
+    hi = std::fmax(hi, b.box[0].hi());
+    done = done || p.modes[static_cast<std::size_t>(b.mode)].name == "done";
+  }
+  CHECK(hi <= 1.2 + 1e-9);
+  CHECK(done);
+  CHECK(s.verdict == "proved");
+  // frozen mode keeps its box
+  for (const BranchBox& b : s.steps[3]) if (p.modes[static_cast<std::size_t>(b.mode)].name == "done") CHECK(b.box[0].lo() >= 1.1 - 1e-9);
+}
+
+TEST_CASE("engine soundness by sampling: region, time and constant bounds, both models") {
+  std::mt19937_64 rng(17);
+  const Network net = random_network(rng);
+  const json bounds[] = {
+      {{"kind", "region"}, {"variable", "p"}, {"edges", {-1.2, -0.52, -0.5, -0.45, 0.6}}, {"eta", {0.01, 0.03, 0.005, 0.02}}},
+      {{"kind", "time"}, {"eta", std::vector<double>(40, 0.015)}},
+      {{"kind", "constant"}, {"eta", 0.02}}};
+  for (const json& bound : bounds) {
+    for (const char* model : {"tight", "verisig"}) {
+      for (const char* merge : {"opp", "join", "max", "greedy"}) {
+        json prob = small_problem(net, bound);
+        prob["options"] = {{"model", model}, {"merge", merge}};
+        const std::string out = verify_json(prob.dump(), ".", 1);
+        const json res = json::parse(out);
+        INFO(bound["kind"].get<std::string>() << " " << model << " " << merge);
+        REQUIRE(res["status"] == "ok");
+        CHECK(escapes(net, prob, res, 3, 300) == 0);
+        // deterministic for any thread count
+        CHECK(json::parse(verify_json(prob.dump(), ".", 2))["steps"] == res["steps"]);
+      }
+    }
+  }
+}

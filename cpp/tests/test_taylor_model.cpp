@@ -1,0 +1,143 @@
+// Taylor-model operations against exact evaluation at sampled points: the value of the operation
+// applied to the enclosed functions at a point (computed in interval arithmetic, so rigorously)
+// must meet the model's enclosure at that point.
+#include <doctest/doctest.h>
+
+#include <random>
+
+#include "sdcp/taylor_model.hpp"
+
+using namespace sdcp;
+
+namespace {
+// A random model over n symbols with terms up to `deg` and a small remainder.
+TaylorModel random_model(std::mt19937_64& rng, std::uint32_t n, int deg) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  TaylorModel t{Interval(u(rng))};
+  for (std::uint32_t j = 0; j < n; ++j) t += TaylorModel::symbol(j, 0.0, 0.3 * u(rng));
+  if (deg >= 2) {
+    TaylorModel sq = multiply(TaylorModel::symbol(0, 0.0, 0.2 * u(rng)), TaylorModel::symbol(n - 1, 0.1, 0.2), deg);
+    t += sq;
+  }
+  t.add_to_remainder(Interval(-1e-3, 2e-3));
+  return t;
+}
+std::vector<double> random_point(std::mt19937_64& rng, std::uint32_t n) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<double> s(n);
+  for (double& x : s) x = u(rng);
+  return s;
+}
+// The model's enclosure at s must contain every value of f(values in the argument enclosures at s);
+// checked at the argument enclosure's ends and middle (the remainder is an unknown in [lo, hi]).
+void check_unary(Elementary f, int order, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  for (int trial = 0; trial < 50; ++trial) {
+    const std::uint32_t n = 3;
+    TaylorModel a = random_model(rng, n, order);
+    if (f == Elementary::reciprocal) a.add_constant(Interval(3.0));  // keep away from 0
+    const TaylorModel r = compose(f, a, order);
+    for (int k = 0; k < 20; ++k) {
+      const auto s = random_point(rng, n);
+      const Interval x = a.eval(s);
+      const Interval enc = r.eval(s);
+      for (double w : {x.lo() + 1e-12, x.mid(), x.hi() - 1e-12}) {
+        const Interval exact = apply(f, Interval(w));
+        CHECK_MESSAGE(overlaps(exact, enc), name_of(f) << " order " << order << ": " << to_string(exact) << " outside " << to_string(enc));
+      }
+    }
+  }
+}
+}  // namespace
+
+TEST_CASE("taylor model arithmetic encloses the exact results at sampled points") {
+  std::mt19937_64 rng(1);
+  for (int order : {1, 2, 3}) {
+    for (int trial = 0; trial < 100; ++trial) {
+      const std::uint32_t n = 4;
+      const TaylorModel a = random_model(rng, n, order), b = random_model(rng, n, order);
+      const TaylorModel sum = a + b, diff = a - b, prod = multiply(a, b, order);
+      TaylorModel scaled = a;
+      scaled.scale(Interval(0.3, 0.31));
+      const auto s = random_point(rng, n);
+      const Interval xa = a.eval(s), xb = b.eval(s);
+      // Near the corners of the enclosures (1e-12 inside: the enclosures' own outward rounding
+      // puts their ends a few ulps outside the true values): the operation of such exact values
+      // lies in the result.
+      constexpr double kIn = 1e-12;
+      for (double va : {xa.lo() + kIn, xa.hi() - kIn}) {
+        for (double vb : {xb.lo() + kIn, xb.hi() - kIn}) {
+          CHECK(overlaps(Interval(va) + Interval(vb), sum.eval(s)));
+          CHECK(overlaps(Interval(va) - Interval(vb), diff.eval(s)));
+          CHECK(overlaps(Interval(va) * Interval(vb), prod.eval(s)));
+        }
+        CHECK(scaled.eval(s).contains(Interval(va) * Interval(0.3)));
+        CHECK(scaled.eval(s).contains(Interval(va) * Interval(0.31)));
+      }
+      CHECK(a.range().contains(xa));
+      CHECK(prod.degree() <= order);
+    }
+  }
+}
+
+TEST_CASE("truncation, symbol dropping and symbolising keep the enclosure") {
+  std::mt19937_64 rng(2);
+  for (int trial = 0; trial < 100; ++trial) {
+    const TaylorModel a = random_model(rng, 3, 3);
+    TaylorModel t = a, d = a, z = a;
+    t.truncate(1);
+    d.drop_symbol(1);
+    z.symbolize_remainder(3);  // the remainder becomes symbol 3
+    const auto s = random_point(rng, 3);
+    const Interval x = a.eval(s);
+    CHECK(t.eval(s).contains(x));
+    CHECK(d.range().contains(a.range().mid()));
+    // z(s, s3) over s3 in [-1, 1] covers a's enclosure at s
+    auto s_lo = s, s_hi = s;
+    s_lo.push_back(-1.0);
+    s_hi.push_back(1.0);
+    CHECK(z.eval(s_lo).lo() <= x.lo());
+    CHECK(z.eval(s_hi).hi() >= x.hi());
+  }
+}
+
+TEST_CASE("substitution is the model on the sub-box") {
+  std::mt19937_64 rng(3);
+  for (int trial = 0; trial < 100; ++trial) {
+    const TaylorModel a = random_model(rng, 3, 3);
+    TaylorModel b = a;
+    b.substitute(0, 0.25, 0.5);  // s0 = 0.25 + 0.5 t, t in [-1, 1]
+    auto t = random_point(rng, 3);
+    auto s = t;
+    s[0] = 0.25 + 0.5 * t[0];
+    CHECK(overlaps(a.eval(s), b.eval(t)));
+  }
+}
+
+TEST_CASE("composition with elementary functions encloses them (Taylor and min-range)") {
+  for (Elementary f : {Elementary::sigmoid, Elementary::tanh, Elementary::cos, Elementary::sin, Elementary::exp,
+                       Elementary::reciprocal, Elementary::relu}) {
+    for (int order : {1, 2, 4}) check_unary(f, order, 7u + static_cast<std::uint64_t>(order));
+  }
+}
+
+TEST_CASE("range of a linear model is exact up to rounding") {
+  TaylorModel t = TaylorModel::symbol(0, 1.0, 0.5) + TaylorModel::symbol(1, 0.0, -0.25);
+  const Interval r = t.range();
+  CHECK(r.lo() == doctest::Approx(0.25));
+  CHECK(r.hi() == doctest::Approx(1.75));
+  CHECK(r.lo() <= 0.25);
+  CHECK(r.hi() >= 1.75);
+}
+
+TEST_CASE("derivative enclosures of sigmoid and tanh match finite differences") {
+  for (double x : {-3.0, -0.5, 0.0, 0.7, 2.5}) {
+    const double h = 1e-5;
+    for (Elementary f : {Elementary::sigmoid, Elementary::tanh}) {
+      const double fd = (apply(f, Interval(x + h)).mid() - apply(f, Interval(x - h)).mid()) / (2 * h);
+      CHECK(derivative(f, 1, Interval(x)).mid() == doctest::Approx(fd).epsilon(1e-6));
+      const double fd2 = (derivative(f, 1, Interval(x + h)).mid() - derivative(f, 1, Interval(x - h)).mid()) / (2 * h);
+      CHECK(derivative(f, 2, Interval(x)).mid() == doctest::Approx(fd2).epsilon(1e-5));
+    }
+  }
+}
