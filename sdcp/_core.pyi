@@ -41,3 +41,21 @@ def sqr(x: Interval) -> Interval: ...
 def pow(x: Interval, n: int) -> Interval: ...
 def hull(a: Interval, b: Interval) -> Interval: ...
 def interval_apply(function: str, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+# ---- reachability engine (cpp/include/sdcp/reach.hpp; format: docs/problem-format.md) ----
+
+class ProblemError(ValueError):
+    """A malformed or inconsistent problem; the message starts with the field, e.g.
+    'problem.modes.run.update[2].expr: unknown variable 'vel' ...'."""
+
+def verify(problem_json: str, base_dir: str = ".", threads: int = 0) -> str:
+    """Reachability of a problem (JSON text, format sdcp-problem/1); returns the result JSON text
+    (format sdcp-result/1: per step the hull over all subsets and branches, per subset per step
+    per branch the boxes, branch counts, timings, verdict, model and options). `base_dir` resolves
+    relative network paths; `threads` 0 = the problem's option or all cores. Releases the GIL.
+    Raises ProblemError for a bad problem."""
+
+def verify_arrays(problem_json: str, base_dir: str = ".", threads: int = 0) -> dict[str, object]:
+    """Like verify, plus NumPy arrays: 'hull' (T+1, n, 2) over all subsets, 'subset_hull'
+    (K, T+1, n, 2) and 'branches' (K, T+1) int; NaN / 0 where a subset failed; 'result' is the
+    JSON text."""
