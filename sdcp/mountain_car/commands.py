@@ -45,11 +45,108 @@ def _train_controller(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_perception(args: argparse.Namespace) -> int:
+    import torch
+
+    from .perception import default_perception_path
+    from .train_perception import train_perception
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    h, w = args.resolution
+    cnn, card = train_perception(h, w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
+    out = Path(args.out) if args.out else default_perception_path((h, w))
+    card["command"] = f"sdcp train-perception --resolution {h} {w} --seed {args.seed} --epochs {args.epochs} --positions {args.positions} --contrasts {args.contrasts}"
+    card["sha256_weights"] = cnn.sha256()
+    cnn.save(out, card)
+    t = card["test"]
+    print(f"wrote {out} ({card['train_seconds']} s): test mean |error| " + ", ".join(f"{k} {v['mean_abs_error']:.4f}" for k, v in t.items()))
+    return 0
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from .collect import collect
+    from .figures import plot_perception_errors
+
+    trajs = collect(
+        args.n,
+        blur=args.blur,
+        initial=tuple(args.initial),
+        steps=args.steps,
+        seed=args.seed,
+        controller=args.controller,
+        perception=args.perception,
+        resolution=tuple(args.resolution) if args.resolution else None,
+        contrast=args.contrast,
+        semantics=args.semantics,
+    )
+    trajs.save(args.out)
+    reached = int((trajs.lengths < trajs.horizon).sum())
+    print(f"wrote {args.out}: {trajs.n} trajectories, {reached} reached the goal within {trajs.horizon} steps, {trajs.meta['seconds']} s")
+    if args.figure:
+        plot_perception_errors(trajs, args.figure)
+        print(f"wrote {args.figure}")
+    return 0
+
+
+def _figure(args: argparse.Namespace) -> int:
+    from ..data import load
+    from .figures import plot_perception_errors, region_error_table
+
+    trajs = load(args.trajectories)
+    plot_perception_errors(trajs, args.out, max_trajectories=args.max_trajectories)
+    print(f"wrote {args.out}")
+    for row in region_error_table(trajs):
+        print(row)
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from .controller import default_controller_path
+    from .perception import DEFAULT_RESOLUTION
 
     p = sub.add_parser("train-controller", help="train the project's Mountain Car controller (imitation of an energy-pumping expert)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--epochs", type=int, default=3000, help="full-batch Adam steps (default 3000)")
     p.add_argument("--out", default=str(default_controller_path()), help="output Verisig YAML (a JSON card is written beside it)")
     p.set_defaults(func=_train_controller)
+
+    p = sub.add_parser("train-perception", help="train the perception CNN on canonical + contrasted frames")
+    p.add_argument("--resolution", type=_positive_int, nargs=2, metavar=("H", "W"), default=list(DEFAULT_RESOLUTION), help=f"frame size (default {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--epochs", type=_positive_int, default=300, help="training epochs (default 300; the paper used 1000)")
+    p.add_argument("--positions", type=_positive_int, default=100, help="equally spaced training positions in [-1.2, 0.6] (default 100)")
+    p.add_argument("--contrasts", type=_positive_int, default=9, help="contrast levels equally spaced in [0.1, 2.0] (default 9)")
+    p.add_argument("--batch", type=_positive_int, default=32, help="minibatch size (default 32)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
+    p.add_argument("--out", default=None, help="output .npz (default models/perception_HxW.npz; a .json card beside it)")
+    p.set_defaults(func=_train_perception)
+
+    p = sub.add_parser("collect", help="simulate closed-loop trajectories with image perception (render -> perturb -> CNN -> controller -> dynamics)")
+    p.add_argument("--n", type=_positive_int, default=4000, help="number of trajectories (default 4000)")
+    p.add_argument("--blur", type=float, default=0.005, help="blur delta d of the perception map (default 0.005; 0 = canonical)")
+    p.add_argument("--contrast", type=float, default=None, help="also contrast every frame with this PIL factor (default: none)")
+    p.add_argument("--initial", type=float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform (default -0.55 -0.45; v0 = 0)")
+    p.add_argument("--steps", type=_positive_int, default=90, help="horizon T (default 90)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the initial states (default 0)")
+    p.add_argument("--out", required=True, help="output trajectory file (.npz)")
+    p.add_argument("--controller", default=None, help="Verisig DNN YAML controller (default models/controller.yml)")
+    p.add_argument("--perception", default=None, help="perception CNN .npz (ours or the authors'; default models/perception_HxW.npz)")
+    p.add_argument("--resolution", type=_positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default: the CNN's; shipped {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
+    p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator = gymnasium)")
+    p.add_argument("--figure", default=None, help="also write the perception-error figure (PNG) here")
+    p.set_defaults(func=_collect)
+
+    p = sub.add_parser("perception-figure", help="plot perception error against position and time (paper fig. 2a) and print per-region quantiles")
+    p.add_argument("trajectories", help="trajectory file (.npz) from sdcp collect")
+    p.add_argument("--out", required=True, help="output PNG")
+    p.add_argument("--max-trajectories", type=_positive_int, default=500, help="trajectories drawn (default 500)")
+    p.set_defaults(func=_figure)

@@ -46,9 +46,13 @@ _NPZ_NAMES = {
 }
 
 
-def default_perception_path() -> Path:
-    """The shipped CNN for the default resolution (a JSON card sits beside it)."""
-    return MODELS_DIR / "perception.npz"
+DEFAULT_RESOLUTION = (60, 90)  # height, width: see BENCHMARKS.md (speed of 4,000 trajectories on 2 cores)
+
+
+def default_perception_path(resolution: tuple[int, int] | None = None) -> Path:
+    """The shipped CNN for a resolution (default: DEFAULT_RESOLUTION); a JSON card sits beside it."""
+    h, w = resolution or DEFAULT_RESOLUTION
+    return MODELS_DIR / f"perception_{h}x{w}.npz"
 
 
 # ----------------------------------------------------------------------------- perception maps
@@ -76,16 +80,22 @@ def contrast(frames: np.ndarray, alpha: float) -> np.ndarray:
     return np.where(val <= 0, 0, np.where(val >= 255, 255, val)).astype(np.uint8)
 
 
-def blur_input(positions, delta: float, height: int, width: int) -> np.ndarray:
-    """The blur perception map as CNN input: (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, float32 (N, H, W)."""
+def blur_input(positions, delta: float, height: int, width: int, alpha: float | None = None) -> np.ndarray:
+    """The blur perception map as CNN input: (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, float32 (N, H, W).
+
+    delta = 0 is the canonical map; `alpha` (optional) contrasts each rendered frame first."""
     p = np.atleast_1d(np.asarray(positions, dtype=np.float64))
     if not np.isfinite(delta) or delta < 0:
         raise InputError(f"blur: delta must be finite and >= 0, got {delta}")
-    x = to_input(render(p, height, width))
+
+    def frames(q):
+        f = render(q, height, width)
+        return to_input(f if alpha is None else contrast(f, alpha))
+
+    x = frames(p)
     if delta == 0:
         return x
-    lo, hi = to_input(render(p - delta, height, width)), to_input(render(p + delta, height, width))
-    return ((np.float32(0.5) * lo + x + np.float32(0.5) * hi) / np.float32(2.0)).astype(np.float32)
+    return ((np.float32(0.5) * frames(p - delta) + x + np.float32(0.5) * frames(p + delta)) / np.float32(2.0)).astype(np.float32)
 
 
 # ----------------------------------------------------------------------------- the CNN

@@ -1,0 +1,130 @@
+"""Trajectory collection: the closed loop with image perception, all cars in lockstep.
+
+What: `collect(n, ...) -> TrajectorySet`. Each step, for every car still running:
+  render s(p) (and s(p -+ d) for blur) -> perturb -> CNN -> p_hat; u = h(p_hat, v) with the TRUE
+  velocity; (p, v) <- step(p, v, u). A car stops at the goal (p >= 0.45): its trajectory ends
+  there (lengths = steps taken) and the estimate of that final state is recorded too.
+Inputs: n cars with p0 ~ U(initial) (seeded), v0 = 0; blur d, optional contrast alpha; controller
+  and CNN files (defaults: models/); step semantics ("simulator" or "paper").
+Output: sdcp.data.TrajectorySet with meta: seed, blur, contrast, resolution, initial, steps,
+  semantics, controller/perception paths and sha256 hashes, sdcp version, seconds.
+Soundness of the data: the stored controls are exactly the controller applied to the stored
+  (estimate, velocity) and the states follow `step` exactly (tests check both on collected files).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import __version__
+from ..data import TrajectorySet
+from ..errors import InputError
+from .controller import Controller, default_controller_path, load_controller
+from .dynamics import check_semantics, reached_goal, step
+from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, default_perception_path, load_perception
+
+
+def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
+    if isinstance(perception, PerceptionCNN):
+        cnn, path = perception, "<in memory>"
+    else:
+        path = perception if perception is not None else default_perception_path(tuple(resolution) if resolution else None)
+        if perception is None and not Path(path).exists():
+            h, w = resolution or DEFAULT_RESOLUTION
+            raise InputError(f"no shipped perception CNN for {h} x {w} ({path}); train one with `sdcp train-perception --resolution {h} {w}` and pass --perception PATH")
+        cnn = load_perception(path)
+    if resolution is not None and (cnn.arch.height, cnn.arch.width) != tuple(resolution):
+        raise InputError(f"resolution {tuple(resolution)} does not match the perception CNN's {(cnn.arch.height, cnn.arch.width)} ({path})")
+    return cnn, str(path)
+
+
+def collect(
+    n: int,
+    blur: float = 0.005,
+    initial: tuple[float, float] = (-0.55, -0.45),
+    steps: int = 90,
+    seed: int = 0,
+    controller: Controller | str | Path | None = None,
+    perception: PerceptionCNN | str | Path | None = None,
+    resolution: tuple[int, int] | None = None,
+    contrast: float | None = None,
+    semantics: str = "simulator",
+    batch: int = 1024,
+    progress: bool = True,
+) -> TrajectorySet:
+    """Simulate `n` closed-loop trajectories of at most `steps` steps; see the module docstring."""
+    check_semantics(semantics)
+    if int(n) != n or n < 1:
+        raise InputError(f"n must be a positive integer, got {n}")
+    if int(steps) != steps or steps < 1:
+        raise InputError(f"steps must be a positive integer, got {steps}")
+    lo, hi = (float(v) for v in initial)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise InputError(f"initial interval must be finite, got [{lo}, {hi}]")
+    if not lo < hi:
+        raise InputError(f"initial interval [{lo}, {hi}] is empty (need low < high)")
+    if not np.isfinite(blur) or blur < 0:
+        raise InputError(f"blur must be finite and >= 0, got {blur}")
+    if contrast is not None and not np.isfinite(contrast):
+        raise InputError(f"contrast must be finite, got {contrast}")
+    t0 = time.perf_counter()
+    ctrl_path = "<in memory>" if isinstance(controller, Controller) else str(controller or default_controller_path())
+    ctrl = controller if isinstance(controller, Controller) else load_controller(ctrl_path)
+    cnn, cnn_path = _resolve_perception(perception, resolution)
+    h, w = cnn.arch.height, cnn.arch.width
+    n, steps = int(n), int(steps)
+
+    rng = np.random.default_rng(seed)
+    states = np.full((n, steps + 1, 2), np.nan)
+    estimates = np.full((n, steps + 1), np.nan)
+    controls = np.full((n, steps), np.nan)
+    lengths = np.full(n, steps, dtype=np.int64)
+    p, v = rng.uniform(lo, hi, n), np.zeros(n)
+    states[:, 0, 0], states[:, 0, 1] = p, v
+    alive = np.ones(n, dtype=bool)  # state t exists (t <= L)
+    bar = tqdm(total=steps + 1, desc=f"collect {n} x {steps} steps at {h}x{w}", unit="step", disable=not progress)
+    for t in range(steps + 1):
+        idx = np.flatnonzero(alive)
+        if idx.size == 0:
+            break
+        p_hat = np.empty(idx.size)
+        for s in range(0, idx.size, batch):
+            part = idx[s : s + batch]
+            p_hat[s : s + batch] = cnn.predict(blur_input(p[part], blur, h, w, contrast), batch=batch)
+        estimates[idx, t] = p_hat
+        done = reached_goal(p[idx])
+        lengths[idx[done]] = t
+        alive[idx[done]] = False
+        if t == steps:
+            break
+        go, ph = idx[~done], p_hat[~done]
+        u = ctrl(ph, v[go])
+        controls[go, t] = u
+        p[go], v[go] = step(p[go], v[go], u, semantics)
+        states[go, t + 1, 0], states[go, t + 1, 1] = p[go], v[go]
+        bar.update(1)
+        bar.set_postfix(running=int(go.size), refresh=False)
+    bar.close()
+    meta = {
+        "what": "Mountain Car closed-loop trajectories with image perception",
+        "n": n,
+        "steps": steps,
+        "seed": seed,
+        "initial": [lo, hi],
+        "initial_velocity": 0.0,
+        "blur": float(blur),
+        "contrast": None if contrast is None else float(contrast),
+        "perception_map": "x = (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, x = 1 - L/255 of render(p)" + ("" if contrast is None else ", each frame contrasted first"),
+        "resolution": [h, w],
+        "semantics": semantics,
+        "controller": {"path": ctrl_path, "sha256": ctrl.sha256, "shape": list(ctrl.shape)},
+        "perception": {"path": cnn_path, "sha256": cnn.identity or cnn.sha256(), "architecture": {"k1": cnn.arch.k1, "k2": cnn.arch.k2, "pool": cnn.arch.pool, "stride": cnn.arch.stride}},
+        "controller_input": "(estimate, true velocity)",
+        "sdcp_version": __version__,
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
+    return TrajectorySet(states, estimates, controls, lengths, meta)
