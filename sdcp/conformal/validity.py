@@ -3,7 +3,8 @@
 Each re-draw makes a fresh heteroskedastic trajectory set (sdcp.conformal.synthetic) and fresh
 splits from its own seed, calibrates every method, and records its test coverage. Split conformal
 guarantees E[coverage] >= 1 - alpha over the draws, so the mean over R draws must be >= 1 - alpha up
-to Monte Carlo error (its standard error is reported).
+to Monte Carlo error (its standard error is reported). An infinite bound (too few scores for a
+region) is kept: it is valid and covers everything.
 """
 
 from __future__ import annotations
@@ -69,11 +70,12 @@ def simulate_validity(
         for m in regions:
             for search in searches:
                 for loss in losses:
-                    b = cal.state(search, loss, m, search_options=QUICK_SEARCH.get(search, {}), test_coverage=False)
+                    b = cal.state(search, loss, m, search_options=QUICK_SEARCH.get(search, {}),
+                                  test_coverage=False, allow_infinite=True)
                     add(f"state {search}+{loss} M={m}", cal.coverage(b).fraction)
-            add(f"uniform M={m}", cal.coverage(cal.uniform(m, test_coverage=False)).fraction)
-        add("time (Cleaveland, greedy)", cal.coverage(cal.time(test_coverage=False)).fraction)
-        add("union", cal.coverage(cal.union(test_coverage=False)).fraction)
+            add(f"uniform M={m}", cal.coverage(cal.uniform(m, test_coverage=False, allow_infinite=True)).fraction)
+        add("time (Cleaveland, greedy)", cal.coverage(cal.time(test_coverage=False, allow_infinite=True)).fraction)
+        add("union", cal.coverage(cal.union(test_coverage=False, allow_infinite=True)).fraction)
     return ValidityResult(alpha, redraws, {k: np.array(v) for k, v in cov.items()})
 
 
