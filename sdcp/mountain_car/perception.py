@@ -6,9 +6,10 @@ Maps (paper appendix B; authors' code):
                            PIL: degenerate = int(mean + 0.5); out = (uint8)(deg + alpha (img - deg))
                            in float32, clipped to [0, 255] when alpha is outside [0, 1].
   blur_input(p, delta)     z = 0.5 s(p - d) + s(p) + 0.5 s(p + d), normalised to [0, 1]. The authors
-                           sum the L/255 frames, divide by the max (2: white everywhere) and invert;
-                           in CNN-input terms that is (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, which
-                           is what this returns (identical whenever some pixel is white in all three).
+                           sum the L/255 frames, divide by the max (2: white background) and invert;
+                           in CNN-input terms that is (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2 (the
+                           same whenever some pixel is white in all three frames, as the background
+                           always is), which is what this returns: 0 background, 1 dark in all three.
 CNN (paper appendix B; exact at 400 x 600, reference/PROVENANCE.md): Conv(1, 16, k1, s 2) - ReLU -
   MaxPool(q, s 2) - Conv(16, 16, k2, s 2) - ReLU - MaxPool(q, s 2) - Linear(F, 100) - ReLU -
   Linear(100, 1) - tanh; p_hat = 0.9 out - 0.3 (range [-1.2, 0.6]).
@@ -81,21 +82,29 @@ def contrast(frames: np.ndarray, alpha: float) -> np.ndarray:
 
 
 def blur_input(positions, delta: float, height: int, width: int, alpha: float | None = None) -> np.ndarray:
-    """The blur perception map as CNN input: (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, float32 (N, H, W).
+    """The blur perception map as CNN input, float32 (N, H, W).
 
-    delta = 0 is the canonical map; `alpha` (optional) contrasts each rendered frame first."""
+    (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2 with x = 1 - L/255 is (1020 - S) / 1020 for the integer
+    S = L(p - d) + 2 L(p) + L(p + d): computed that way (exact sums, one rounding). delta = 0 is the
+    canonical map; `alpha` (optional) contrasts each rendered frame first."""
     p = np.atleast_1d(np.asarray(positions, dtype=np.float64))
     if not np.isfinite(delta) or delta < 0:
         raise InputError(f"blur: delta must be finite and >= 0, got {delta}")
 
     def frames(q):
         f = render(q, height, width)
-        return to_input(f if alpha is None else contrast(f, alpha))
+        return f if alpha is None else contrast(f, alpha)
 
-    x = frames(p)
+    centre = frames(p)
     if delta == 0:
-        return x
-    return ((np.float32(0.5) * frames(p - delta) + x + np.float32(0.5) * frames(p + delta)) / np.float32(2.0)).astype(np.float32)
+        return to_input(centre)
+    s = frames(p - delta).astype(np.uint16)
+    s += frames(p + delta)
+    s += centre
+    s += centre
+    x = (np.uint16(1020) - s).astype(np.float32)
+    x *= np.float32(1.0 / 1020.0)
+    return x
 
 
 # ----------------------------------------------------------------------------- the CNN

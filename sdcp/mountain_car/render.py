@@ -494,7 +494,7 @@ def _draw_cars(scene: Scene, frames: np.ndarray, p: np.ndarray) -> None:
         _blend(frames, (np.repeat(idx, m), np.repeat(wy[:, w], m) + np.tile(ddy, n), np.repeat(wx[:, w], m) + np.tile(ddx, n), np.full(n * m, 255)), WHEEL_GRAY)
 
 
-def render(positions, height: int = BASE_HEIGHT, width: int = BASE_WIDTH, chunk: int = 512) -> np.ndarray:
+def render(positions, height: int = BASE_HEIGHT, width: int = BASE_WIDTH, chunk: int = 2048) -> np.ndarray:
     """Gray frames s(p) of the scene for every position: uint8 (N, height, width), row 0 at the top."""
     p = np.atleast_1d(np.asarray(positions, dtype=np.float64))
     if p.ndim != 1:
