@@ -183,7 +183,7 @@ class LowerBound:
     states: np.ndarray
     low_index: np.ndarray
     high_index: np.ndarray
-    replayed_ok: bool
+    replayed_ok: bool  # every reported witness passed `check_witness` (failing candidates are dropped) and lo <= hi
     max_replay_deviation: float  # max |p_search - p_replay| over witnesses (float64 search vs numpy replay)
     semantics: str
     bound: NoiseBound
@@ -497,17 +497,28 @@ def lower_bound(
     states, noise = replay(ctrl, bound, p0w, scalew, semantics)
     k_all = np.concatenate([np.arange(steps + 1), np.arange(steps + 1)])
     deviation = float(np.max(np.abs(states[inverse.reshape(-1), k_all, 0] - search_pos)))
-    low_index, high_index = states[:, :, 0].argmin(axis=0), states[:, :, 0].argmax(axis=0)
+    initial_states = np.column_stack([p0w, np.zeros_like(p0w)])
+    # Keep only witnesses that pass the strict replay check (a failure would mean a position within
+    # an ulp of a region edge); lo/hi are recomputed from the passing ones.
+    real = np.ones(p0w.size, dtype=bool)
+    checked = np.zeros(p0w.size, dtype=bool)
+    while True:
+        if not real.any():
+            raise RuntimeError("lower bound: no replayed witness passed the replay check (a bug: please report)")
+        pos = np.where(real[:, None], states[:, :, 0], np.nan)
+        low_index, high_index = np.nanargmin(pos, axis=0), np.nanargmax(pos, axis=0)
+        todo = [i for i in np.unique(np.concatenate([low_index, high_index])) if not checked[i]]
+        if not todo:
+            break
+        for i in todo:
+            checked[i] = True
+            real[i] = check_witness(ctrl, bound, Witness(initial_states[i], noise[i], states[i]), semantics) is None
     keep, remap = np.unique(np.concatenate([low_index, high_index]), return_inverse=True)
-    states, noise, p0w = states[keep], noise[keep], p0w[keep]
+    states, noise, initial_states = states[keep], noise[keep], initial_states[keep]
     low_index, high_index = remap[: steps + 1], remap[steps + 1 :]
     lo = states[low_index, np.arange(steps + 1), 0]
     hi = states[high_index, np.arange(steps + 1), 0]
-    initial_states = np.column_stack([p0w, np.zeros_like(p0w)])
-    ok = bool(np.all(lo <= hi)) and all(
-        check_witness(ctrl, bound, Witness(initial_states[i], noise[i], states[i]), semantics) is None
-        for i in range(keep.size)
-    )
+    ok = bool(np.all(lo <= hi))
     width = hi - lo
     settings = {
         "initial": [lo0, hi0],
@@ -518,6 +529,7 @@ def lower_bound(
         "random_patterns": random_patterns,
         "controller": {"source": ctrl.source, "sha256": ctrl.sha256},
         "threads": threads,
+        "witnesses_failing_replay": int((~real).sum()),
     }
     return LowerBound(
         lo=lo,
