@@ -37,6 +37,11 @@ def test_validity_quick_unvisited_omitted():
                             first_seed=7000, progress=False))
 
 
+def test_validity_quick_optimized_alpha_split():
+    check(simulate_validity(8, alpha=ALPHA, searches=("dp",), losses=("etdl",), regions=(2, 5),
+                            alpha_splits=("optimized",), first_seed=9000, progress=False))
+
+
 @pytest.mark.slow
 def test_validity_500_redraws_every_method():
     result = simulate_validity(500, alpha=ALPHA, progress=False)

@@ -206,24 +206,26 @@ class Objective:
         return self.best_split(idx)[0]
 
     def best_split(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Exact knapsack over regions: (loss, units (..., M)) of the best alpha split for these edges."""
+        """Exact knapsack over regions: (loss, units (..., M)) of the best alpha split for these edges.
+
+        f_i(u) = min_{1 <= q <= u} f_{i-1}(u - q) + cost_i(q): one gather and min per region."""
         idx = np.asarray(idx)
         c3 = self.cost3()
         costs = np.moveaxis(c3[:, idx[..., :-1], idx[..., 1:]], 0, -1)  # (..., M, Qmax+1)
         q_total = self.total_units
+        qs = np.arange(1, costs.shape[-1])  # (Qm,)
+        prev_u = np.arange(q_total + 1)[:, None] - qs[None, :]  # (Q+1, Qm): u - q
+        feasible = prev_u >= 0
+        prev_u = np.where(feasible, prev_u, 0)
         lead = costs.shape[:-2]
         f = np.full(lead + (q_total + 1,), np.inf)
         f[..., 0] = 0.0
         choice = np.zeros(lead + (self.m, q_total + 1), dtype=np.int64)
-        qmax = costs.shape[-1] - 1
         for i in range(self.m):
-            new = np.full_like(f, np.inf)
-            for q in range(1, qmax + 1):
-                cand = f[..., : q_total + 1 - q] + costs[..., i, q, None]
-                better = cand < new[..., q:]
-                new[..., q:] = np.where(better, cand, new[..., q:])
-                choice[..., i, q:] = np.where(better, q, choice[..., i, q:])
-            f = new
+            cand = np.where(feasible, f[..., prev_u] + costs[..., i, None, 1:], np.inf)  # (..., Q+1, Qm)
+            best = np.argmin(cand, axis=-1)
+            f = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
+            choice[..., i, :] = qs[best]
         units = np.zeros(lead + (self.m,), dtype=np.int64)
         u = np.full(lead, q_total)
         for i in reversed(range(self.m)):

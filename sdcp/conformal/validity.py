@@ -9,6 +9,7 @@ region) is kept: it is valid and covers everything.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any, Iterable
 
@@ -22,7 +23,7 @@ from .synthetic import make_trajectories
 QUICK_SEARCH = {
     "ga": {"population": 30, "generations": 30, "patience": 10},
     "sa": {"cooling": 0.7, "proposals_per_level": 10},
-    "de": {"maxiter": 30, "popsize": 8},
+    "de": {"maxiter": 30, "popsize": 8, "updating": "deferred"},
     "dp": {},
 }
 
@@ -54,10 +55,11 @@ def simulate_validity(
     split_sizes: dict[str, int] | None = None,
     grid_cells: int = 90,
     unvisited: str = "zero",
+    alpha_splits: Iterable[str] = ("bonferroni",),
     progress: bool = True,
 ) -> ValidityResult:
-    """Coverage of state (each search x loss x M), uniform (each M), time and union per re-draw."""
-    regions, searches, losses = list(regions), list(searches), list(losses)
+    """Coverage of state (each search x loss x alpha split x M), uniform (each M), time and union per re-draw."""
+    regions, searches, losses, alpha_splits = list(regions), list(searches), list(losses), list(alpha_splits)
     cov: dict[str, list[float]] = {}
 
     def add(label: str, value: float) -> None:
@@ -68,11 +70,11 @@ def simulate_validity(
         cal = Calibration(make_trajectories(n, horizon, seed), alpha=alpha, seed=seed, grid_cells=grid_cells,
                           unvisited=unvisited, **(split_sizes or {}))
         for m in regions:
-            for search in searches:
-                for loss in losses:
-                    b = cal.state(search, loss, m, search_options=QUICK_SEARCH.get(search, {}),
-                                  test_coverage=False, allow_infinite=True)
-                    add(f"state {search}+{loss} M={m}", cal.coverage(b).fraction)
+            for search, loss, split in itertools.product(searches, losses, alpha_splits):
+                b = cal.state(search, loss, m, alpha_split=split, search_options=QUICK_SEARCH.get(search, {}),
+                              test_coverage=False, allow_infinite=True)
+                tag = "" if split == "bonferroni" else " (optimized alpha split)"
+                add(f"state {search}+{loss}{tag} M={m}", cal.coverage(b).fraction)
             add(f"uniform M={m}", cal.coverage(cal.uniform(m, test_coverage=False, allow_infinite=True)).fraction)
         add("time (Cleaveland, greedy)", cal.coverage(cal.time(test_coverage=False, allow_infinite=True)).fraction)
         add("union", cal.coverage(cal.union(test_coverage=False, allow_infinite=True)).fraction)
