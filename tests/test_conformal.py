@@ -142,6 +142,16 @@ def test_bad_trajectory_arrays_are_input_errors():
         from_arrays(np.zeros((0, 4)), np.zeros((0, 4)))
 
 
+def test_length_zero_trajectory_in_a_trajectory_set_is_an_input_error(traj):
+    from sdcp.data import TrajectorySet
+
+    sub = traj.subset(np.arange(50))
+    states, est, ctl, lengths = sub.states.copy(), sub.estimates.copy(), sub.controls.copy(), sub.lengths.copy()
+    states[4, 1:], est[4, 1:], ctl[4, :], lengths[4] = np.nan, np.nan, np.nan, 0
+    with pytest.raises(InputError, match="trajectory 4 has length 0"):
+        calibrate(TrajectorySet(states, est, ctl, lengths), "uniform", regions=1)
+
+
 # ---------------------------------------------------------------- losses and the precomputed table
 @pytest.mark.parametrize("unvisited", ["zero", "omit"])
 @pytest.mark.parametrize("loss", ["el", "el-code", "etdl"])
