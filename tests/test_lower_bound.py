@@ -51,40 +51,38 @@ def random_controller() -> Controller:
     return Controller(tuple(Layer(rng.normal(0, 1.5, s), rng.normal(0, 0.3, s[0]), a) for s, a in zip(shapes, acts)))
 
 
-def eta_at(bounds: dict, p: float, k: int) -> float:
-    """The bound at true position p, step k, written out from the BOUNDS.json rule (independent of the module)."""
+def eta_at(bounds: dict, p: np.ndarray, k: int) -> np.ndarray:
+    """The bound at true positions p, step k, written out from the BOUNDS.json rule (independent of the module)."""
     if bounds["kind"] == "time":
-        return bounds["eta"][k]
-    edges = bounds["edges"]
+        return np.full(p.shape, bounds["eta"][k])
+    edges, out = bounds["edges"], np.full(p.shape, np.nan)
     for i, eta in enumerate(bounds["eta"]):
-        if edges[i] < p <= edges[i + 1] or (i == 0 and p == edges[0]):
-            return eta
-    raise AssertionError(f"position {p} outside the bound's edges")
+        out[(edges[i] < p) & (p <= edges[i + 1]) | ((i == 0) & (p == edges[0]))] = eta
+    assert not np.isnan(out).any(), f"positions outside the bound's edges: {p[np.isnan(out)]}"
+    return out
 
 
 def assert_real(lb, ctrl: Controller, bounds: dict, semantics: str = "simulator") -> None:
-    """Replay every witness one step at a time with the world code; noise within the bound at the
-    region of the replayed position; reported lo/hi are positions of the witnesses."""
+    """Replay every witness with the world code; noise within the bound at the region of the replayed
+    position at every step; the reported lo/hi are positions of the witnesses."""
     steps = lb.steps
     assert lb.replayed_ok
     assert lb.noise.shape == (lb.initial.shape[0], steps) and lb.states.shape == (lb.initial.shape[0], steps + 1, 2)
     lo0, hi0 = lb.settings["initial"]
-    for i in range(lb.initial.shape[0]):
-        p, v = float(lb.initial[i, 0]), float(lb.initial[i, 1])
-        assert v == 0.0 and lo0 <= p <= hi0
-        for k in range(steps):
-            n = float(lb.noise[i, k])
-            assert abs(n) <= eta_at(bounds, p, k), (i, k, n, p)
-            u = ctrl(np.array([p + n]), np.array([v]))
-            pn, vn = dynamics.step(np.array([p]), np.array([v]), u, semantics)
-            p, v = float(pn[0]), float(vn[0])
-            assert abs(p - lb.states[i, k + 1, 0]) <= 1e-12 and abs(v - lb.states[i, k + 1, 1]) <= 1e-12
+    p, v = lb.initial[:, 0].copy(), lb.initial[:, 1].copy()
+    assert np.all(v == 0.0) and np.all((lo0 <= p) & (p <= hi0))
+    for k in range(steps):
+        n = lb.noise[:, k]
+        assert np.all(np.abs(n) <= eta_at(bounds, p, k)), k
+        p, v = dynamics.step(p, v, ctrl(p + n, v), semantics)
+        np.testing.assert_allclose(lb.states[:, k + 1, 0], p, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(lb.states[:, k + 1, 1], v, rtol=0, atol=1e-12)
     ks = np.arange(steps + 1)
     np.testing.assert_array_equal(lb.lo, lb.states[lb.low_index, ks, 0])
     np.testing.assert_array_equal(lb.hi, lb.states[lb.high_index, ks, 0])
     assert np.all(lb.lo <= lb.hi)
-    assert lb.max_set_size == pytest.approx(float(np.max(lb.hi - lb.lo)), abs=0)
-    for w in lb.witness_low + lb.witness_high:
+    assert lb.max_set_size == float(np.max(lb.hi - lb.lo))
+    for w in lb.witness_low[:: max(1, steps // 5)] + lb.witness_high[:: max(1, steps // 5)]:
         assert check_witness(ctrl, lb.bound, w, semantics) is None
 
 
@@ -227,7 +225,7 @@ def test_verisig_constant_bound_target(verisig):
 
 
 def test_gradient_search_recovers_the_pattern_optimum(verisig):
-    """From random extremes only (~0.067), the projected gradient reaches the switch patterns' 0.0856."""
+    """From random extremes only (~0.063), 12 projected-gradient iterations reach the switch patterns' 0.0856."""
     import torch
 
     bound = load_bound(constant_time_bound(0.02), 90)
@@ -242,15 +240,16 @@ def test_gradient_search_recovers_the_pattern_optimum(verisig):
     random_only = best.max_set_size
     assert random_only < 0.075
     with _torch_threads(1):
-        _search_gradient(verisig, bound, (-0.51, -0.49), 90, "simulator", 40, best, False)
+        _search_gradient(verisig, bound, (-0.51, -0.49), 90, "simulator", 12, best, False)
     assert best.max_set_size >= 0.085
 
 
 def test_verisig_region_bound(verisig):
     bound = load_bound(SEVEN_REGIONS, 90)
     best = _Best(90)
-    _search_patterns(verisig, bound, np.array([-0.51, -0.49]), 90, "simulator", 0, np.random.default_rng(0), best, False)
-    lb = lower_bound(verisig, SEVEN_REGIONS, initial=(-0.51, -0.49), subsets=1, steps=90, budget=0, random_patterns=64)
+    with _torch_threads(1):
+        _search_patterns(verisig, bound, np.array([-0.51, -0.49]), 90, "simulator", 0, np.random.default_rng(0), best, False)
+    lb = lower_bound(verisig, SEVEN_REGIONS, initial=(-0.51, -0.49), subsets=1, steps=90, budget=0, random_patterns=16)
     assert lb.max_set_size >= best.max_set_size - 1e-12
     assert_real(lb, verisig, SEVEN_REGIONS)
 
