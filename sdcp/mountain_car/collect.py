@@ -30,7 +30,7 @@ from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, default_p
 
 def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
     if isinstance(perception, PerceptionCNN):
-        cnn, path = perception, "<in memory>"
+        cnn, path = perception, perception.source
     else:
         path = perception if perception is not None else default_perception_path(tuple(resolution) if resolution else None)
         if perception is None and not Path(path).exists():

@@ -14,6 +14,9 @@ def _train_controller(args: argparse.Namespace) -> int:
     from .controller import save_controller
     from .train_controller import train_controller
 
+    import torch
+
+    torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     ctrl, expert, chk = train_controller(seed=args.seed, epochs=args.epochs)
     if not chk.holds():
@@ -37,7 +40,7 @@ def _train_controller(args: argparse.Namespace) -> int:
             "steps": [chk.min_steps, chk.max_steps],
         },
         "sha256": ctrl.sha256,
-        "command": f"sdcp train-controller --seed {args.seed} --epochs {args.epochs} --out {args.out}",
+        "command": f"sdcp train-controller --seed {args.seed} --epochs {args.epochs}",
         "seconds": round(time.perf_counter() - t0, 1),
     }
     write_json(out.with_suffix(".json"), card)
@@ -51,8 +54,7 @@ def _train_perception(args: argparse.Namespace) -> int:
     from .perception import default_perception_path
     from .train_perception import train_perception
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
     h, w = args.resolution
     cnn, card = train_perception(h, w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
     out = Path(args.out) if args.out else default_perception_path((h, w))
@@ -65,9 +67,20 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
+    import torch
+
     from .collect import collect
+
+    torch.set_num_threads(args.threads)
     from .figures import plot_perception_errors
 
+    from .perception import load_perception
+
+    perception = args.perception
+    if args.device != "cpu":
+        if perception is None:
+            raise InputError("--device needs --perception PATH")
+        perception = load_perception(perception).to(args.device)
     trajs = collect(
         args.n,
         blur=args.blur,
@@ -75,7 +88,7 @@ def _collect(args: argparse.Namespace) -> int:
         steps=args.steps,
         seed=args.seed,
         controller=args.controller,
-        perception=args.perception,
+        perception=perception,
         resolution=tuple(args.resolution) if args.resolution else None,
         contrast=args.contrast,
         semantics=args.semantics,
@@ -116,6 +129,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--epochs", type=int, default=3000, help="full-batch Adam steps (default 3000)")
     p.add_argument("--out", default=str(default_controller_path()), help="output Verisig YAML (a JSON card is written beside it)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1)")
     p.set_defaults(func=_train_controller)
 
     p = sub.add_parser("train-perception", help="train the perception CNN on canonical + contrasted frames")
@@ -126,7 +140,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--contrasts", type=_positive_int, default=9, help="contrast levels equally spaced in [0.1, 2.0] (default 9)")
     p.add_argument("--batch", type=_positive_int, default=32, help="minibatch size (default 32)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
-    p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
     p.add_argument("--out", default=None, help="output .npz (default models/perception_HxW.npz; a .json card beside it)")
     p.set_defaults(func=_train_perception)
 
@@ -143,6 +157,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resolution", type=_positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default: the CNN's; shipped {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator = gymnasium)")
     p.add_argument("--figure", default=None, help="also write the perception-error figure (PNG) here")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads for the CNN (default 1)")
+    p.add_argument("--device", default="cpu", help="torch device for the CNN, e.g. cuda for 400 x 600 (default cpu)")
     p.set_defaults(func=_collect)
 
     p = sub.add_parser("perception-figure", help="plot perception error against position and time (paper fig. 2a) and print per-region quantiles")

@@ -150,11 +150,11 @@ def _torch():
 class PerceptionCNN:
     """nn(z) -> p_hat at one resolution; wraps a torch module (float32)."""
 
-    def __init__(self, arch: Architecture, module: Any = None, identity: str = ""):
-        torch = _torch()
+    def __init__(self, arch: Architecture, module: Any = None, identity: str = "", source: str = "<in memory>"):
         self.arch = arch
         self.module = module if module is not None else _make_module(arch)
-        self.identity = identity
+        self.identity = identity  # sha256 of the weights file it was loaded from ("" when trained here)
+        self.source = source
 
     def predict(self, x: np.ndarray, batch: int = 1024) -> np.ndarray:
         """CNN inputs float32 (N, H, W) -> positions float64 (N,)."""
@@ -163,11 +163,17 @@ class PerceptionCNN:
         if x.ndim != 3 or x.shape[1:] != (self.arch.height, self.arch.width):
             raise InputError(f"perception input must be (N, {self.arch.height}, {self.arch.width}), got {x.shape}")
         out = np.empty(x.shape[0])
+        device = next(self.module.parameters()).device
         self.module.eval()
         with torch.inference_mode():
             for s in range(0, x.shape[0], batch):
-                out[s : s + batch] = self.module(torch.from_numpy(x[s : s + batch])).double().numpy()
+                out[s : s + batch] = self.module(torch.from_numpy(x[s : s + batch]).to(device)).double().cpu().numpy()
         return out
+
+    def to(self, device: str) -> "PerceptionCNN":
+        """Move the network to a torch device ("cpu", "cuda"); predictions come back as numpy."""
+        self.module.to(device)
+        return self
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         return {k: v.detach().cpu().numpy() for k, v in self.module.state_dict().items()}
@@ -242,6 +248,7 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN
     cnn.module.load_state_dict({k: torch.from_numpy(np.asarray(state[k], dtype=np.float32)) for k in expected})
     with open(path, "rb") as f:
         cnn.identity = hashlib.sha256(f.read()).hexdigest()
+    cnn.source = str(path)
     return cnn
 
 
