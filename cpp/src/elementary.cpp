@@ -54,15 +54,49 @@ double pow_up(double m, int n) {
   return p;
 }
 
-// sum_{n=first}^{last} c_n r^n for c_n = 1/n!, by Horner, plus the Lagrange remainder of the
-// exponential series: |R| <= e^|r| |r|^(last+1) / (last+1)!, with e^|r| <= 3 for |r| <= 1.09
-// (callers pass |r| <= 1).
-Interval exp_series(const Interval& r, int first, int last) {
-  Interval acc = inv_fact(last);
-  for (int n = last - 1; n >= first; --n) acc = acc * r + inv_fact(n);
-  for (int n = 0; n < first; ++n) acc = acc * r;
-  const double bound = rounding::mul_up(rounding::mul_up(3.0, inv_fact(last + 1).hi()), pow_up(r.mag(), last + 1));
-  return acc + Interval::symmetric(bound);
+// Remainder bounds as constants (computed once, rounded up), valid while |r| <= the stated radius;
+// beyond it (never on the paths below, but kept rigorous) the bound is recomputed from |r|.
+// exp: 3 |r|^15 / 15! <= kExpRem for |r| <= 0.35.
+const double kExpRem = rounding::mul_up(rounding::mul_up(3.0, pow_up(0.35, 15)), inv_fact(15).hi());
+// expm1: 3 |r|^21 / 21! <= |r|^2 kExpm1Rem for |r| <= 1.
+const double kExpm1Rem = rounding::mul_up(3.0, inv_fact(21).hi());
+// sin: |r|^19 / 19! <= |r| kSinRem, cos: |r|^18 / 18! <= kCosRem for |r| <= 0.786 (pi/4 + margin).
+const double kSinRem = rounding::mul_up(pow_up(0.786, 18), inv_fact(19).hi());
+const double kCosRem = rounding::mul_up(pow_up(0.786, 18), inv_fact(18).hi());
+
+// A reduced argument r = s + d: s a double (the bulk), d a small interval (the exact rounding errors
+// of the reduction and the constant tails). Series are written as s + (d + small correction), so
+// the only rounding at the size of the result is the final sum: enclosures of about 1-2 ulps.
+struct Reduced {
+  double s;
+  Interval d;
+  int q;  // quadrant, for sin and cos
+};
+
+// s - t as s' + d exactly (TwoSum), d kept as a point interval.
+inline Reduced exact_sub(double s, double t, int q) {
+  const double h = s - t;
+  return {h, Interval(rounding::two_sum_err(s, -t, h)), q};
+}
+
+// e^r (with_one) or e^r - 1 for r = s + d, |r| <= 1: e^r = 1 + s + (d + r^2 Q(r)) + R with
+// Q(r) = sum_{n=2}^{last} r^(n-2) / n! by Horner and the Lagrange remainder
+// |R| <= e^|r| |r|^(last+1) / (last+1)!, e^|r| <= 3. With the leading 1, 1 + s is split exactly
+// (TwoSum) so the only rounding at the size of the result is the last addition.
+Interval exp_series(double s, const Interval& d, bool with_one, int last) {
+  const Interval r = Interval(s) + d;
+  Interval q = inv_fact(last);
+  for (int n = last - 1; n >= 2; --n) q = q * r + inv_fact(n);
+  const double m = r.mag();
+  double rem;
+  if (m == 0) rem = 0.0;  // r = 0 exactly: e^0 = 1, no remainder
+  else if (with_one && last == 14 && m <= 0.35) rem = kExpRem;
+  else if (!with_one && last == 20 && m <= 1.0) rem = rounding::mul_up(rounding::mul_up(m, m), kExpm1Rem);
+  else rem = rounding::mul_up(rounding::mul_up(3.0, inv_fact(last + 1).hi()), pow_up(m, last + 1));
+  const Interval tail = d + sqr(r) * q + Interval::symmetric(rem);
+  if (!with_one) return Interval(s) + tail;
+  const double h = 1.0 + s;
+  return Interval(h) + (Interval(rounding::two_sum_err(1.0, s, h)) + tail);
 }
 
 // Exact scaling by 2^k, widened when the result leaves the normal range (ldexp rounds there).
@@ -78,15 +112,27 @@ Interval exp_point(double x) {
   if (x > 709.79) return Interval(rounding::kMax, rounding::kInf);  // e^709.79 > max double
   if (x < -745.2) return Interval(0.0, rounding::kMinSub);           // e^-745.2 < min subnormal
   const int k = static_cast<int>(std::nearbyint(x / 0.6931471805599453));
-  // r = x - k ln2, |r| <= 0.347. k * kLn2Hi is exact; the subtraction is outward.
-  const Interval r = (Interval(x) - Interval(k * kLn2Hi)) - Interval(k) * kLn2Lo;
+  if (k == 0) return exp_series(x, Interval(0.0), true, 14);
+  // r = x - k ln2 = (x - k kLn2Hi) - k kLn2Lo, |r| <= 0.347; k * kLn2Hi is exact.
+  Reduced red = exact_sub(x, k * kLn2Hi, 0);
+  red.d -= Interval(k) * kLn2Lo;
   // Terms to r^14: remainder 3 |r|^15 / 15! < 3e-19, a few thousandths of an ulp of e^r.
-  return scale2(exp_series(r, 0, 14), k);
+  return scale2(exp_series(red.s, red.d, true, 14), k);
 }
 
 // exp(x) - 1 at a point with |x| <= 1 (series without the leading 1: no cancellation).
-// Terms to x^18: remainder 3 |x|^19 / 19! < |x| 3e-17 for |x| <= 1, below an ulp of e^x - 1 >= 0.63 |x|.
-Interval expm1_point(double x) { return exp_series(Interval(x), 1, 18); }
+// Terms to x^20: remainder 3 |x|^21 / 21! < |x| 6e-20 for |x| <= 1, far below an ulp of
+// e^x - 1 >= 0.63 |x|.
+Interval expm1_point(double x) { return exp_series(x, Interval(0.0), false, 20); }
+
+// Tail of the log series after the s^(2N+1) term: 2 |s|^(2N+3) / ((2N+3)(1 - s^2)), s2 >= s^2.
+constexpr int kLogTerms = 11;  // |s| <= 0.1716: tail / |2 s| < 0.1716^24 / 25 < 2e-20
+double log_tail(double m, double s2) {
+  return rounding::div_up(rounding::mul_up(2.0, pow_up(m, 2 * kLogTerms + 3)),
+                          rounding::mul_down(2 * kLogTerms + 3, rounding::sub_down(1.0, s2)));
+}
+// log_tail(m) <= m kLogRem for m <= 0.1716.
+const double kLogRem = rounding::div_up(log_tail(0.1716, rounding::mul_up(0.1716, 0.1716)), 0.1716);
 
 // log at a point x > 0: x = m 2^e, m in [sqrt(1/2), sqrt(2)); log m = 2 atanh(s), s = (m-1)/(m+1),
 // 2 atanh(s) = 2 sum s^(2n+1)/(2n+1); remainder of the tail <= 2 |s|^(2N+3) / ((2N+3)(1 - s^2)).
@@ -101,53 +147,53 @@ Interval log_point(double x) {
   const Interval mi(m);
   const Interval s = (mi - Interval(1.0)) / (mi + Interval(1.0));  // m - 1 is exact (Sterbenz)
   const Interval t = sqr(s);
-  constexpr int N = 11;  // |s| <= 0.1716: tail / |2 s| < 0.1716^24 / 27 < 2e-20
-  Interval acc = inv_odd(N);
-  for (int n = N - 1; n >= 0; --n) acc = acc * t + inv_odd(n);
-  const double tail = rounding::div_up(rounding::mul_up(2.0, pow_up(s.mag(), 2 * N + 3)),
-                                       rounding::mul_down(2 * N + 3, rounding::sub_down(1.0, t.hi())));
+  Interval acc = inv_odd(kLogTerms);
+  for (int n = kLogTerms - 1; n >= 0; --n) acc = acc * t + inv_odd(n);
+  const double tail = s.mag() <= 0.1716 ? rounding::mul_up(s.mag(), kLogRem) : log_tail(s.mag(), t.hi());
   const Interval log_m = Interval(2.0) * s * acc + Interval::symmetric(tail);
   if (e == 0) return log_m;
   return Interval(e * kLn2Hi) + (Interval(e) * kLn2Lo + log_m);  // e * kLn2Hi is exact
 }
 
-// sin and cos of a point with |x| / (pi/2) < kMaxReduction; quadrant q = k mod 4.
-struct Reduced {
-  Interval r;
-  int q;
-};
+// x - k pi/2 for |x| / (pi/2) < kMaxReduction; quadrant q = k mod 4. k * kPio2_1 and k * kPio2_2
+// are exact; both subtractions are split exactly (TwoSum), the tail k * kPio2_3 is an interval.
 Reduced reduce_pio2(double x) {
   const double kd = std::nearbyint(x / 1.5707963267948966);
-  if (kd == 0) return {Interval(x), 0};
-  const Interval r = ((Interval(x) - Interval(kd * kPio2_1)) - Interval(kd * kPio2_2)) - Interval(kd) * kPio2_3;
+  if (kd == 0) return {x, Interval(0.0), 0};
+  const Reduced r1 = exact_sub(x, kd * kPio2_1, 0);
+  const Reduced r2 = exact_sub(r1.s, kd * kPio2_2, 0);
   const auto k = static_cast<std::int64_t>(kd);
-  return {r, static_cast<int>(((k % 4) + 4) % 4)};
+  return {r2.s, (r1.d + r2.d) - Interval(kd) * kPio2_3, static_cast<int>(((k % 4) + 4) % 4)};
 }
-// sin r = r (1 - r^2/3! + ...) to r^17, remainder |r|^19 / 19! (the r^18 term is 0);
-// cos r = 1 - r^2/2! + ... to r^16, remainder |r|^18 / 18!. For |r| <= pi/4 (+ a hair) both are
-// below 0.03 ulp of the result.
-Interval sin_series(const Interval& r) {
+// sin r = s + (d + r t Q(t)), t = r^2, Q(t) = -1/3! + t/5! - ... to r^17, remainder |r|^19 / 19!;
+// cos r = 1 + t P(t), P(t) = -1/2! + t/4! - ... to r^16, remainder |r|^18 / 18!. For |r| <= pi/4
+// (+ a hair) both remainders are below 0.03 ulp of the result.
+Interval sin_series(const Reduced& red) {
+  const Interval r = Interval(red.s) + red.d;
   const Interval t = sqr(r);
-  Interval acc = inv_fact(17);
-  for (int n = 15; n >= 1; n -= 2) acc = inv_fact(n) - acc * t;
-  const double rem = rounding::mul_up(inv_fact(19).hi(), pow_up(r.mag(), 19));
-  return r * acc + Interval::symmetric(rem);
+  Interval q = inv_fact(17);
+  for (int n = 15; n >= 3; n -= 2) q = inv_fact(n) - q * t;
+  const double m = r.mag();
+  const double rem = m <= 0.786 ? rounding::mul_up(m, kSinRem) : rounding::mul_up(inv_fact(19).hi(), pow_up(m, 19));
+  return Interval(red.s) + (red.d - r * t * q + Interval::symmetric(rem));
 }
-Interval cos_series(const Interval& r) {
+Interval cos_series(const Reduced& red) {
+  const Interval r = Interval(red.s) + red.d;
   const Interval t = sqr(r);
-  Interval acc = inv_fact(16);
-  for (int n = 14; n >= 0; n -= 2) acc = inv_fact(n) - acc * t;
-  const double rem = rounding::mul_up(inv_fact(18).hi(), pow_up(r.mag(), 18));
-  return acc + Interval::symmetric(rem);
+  Interval p = inv_fact(16);
+  for (int n = 14; n >= 2; n -= 2) p = inv_fact(n) - p * t;
+  const double m = r.mag();
+  const double rem = m == 0 ? 0.0 : m <= 0.786 ? kCosRem : rounding::mul_up(inv_fact(18).hi(), pow_up(m, 18));
+  return Interval(1.0) - (t * p + Interval::symmetric(rem));
 }
 // phase 0: sin, phase 1: cos (cos x = sin(x + pi/2): one quadrant further).
 Interval sincos_point(double x, int phase) {
   const Reduced red = reduce_pio2(x);
   switch ((red.q + phase) % 4) {
-    case 0: return sin_series(red.r);
-    case 1: return cos_series(red.r);
-    case 2: return -sin_series(red.r);
-    default: return -cos_series(red.r);
+    case 0: return sin_series(red);
+    case 1: return cos_series(red);
+    case 2: return -sin_series(red);
+    default: return -cos_series(red);
   }
 }
 Interval clamp_unit(const Interval& y) { return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0)); }

@@ -7,6 +7,8 @@ namespace sdcp {
 
 void Interval::throw_invalid(double lo, double hi) {
   if (std::isnan(lo) || std::isnan(hi)) throw std::domain_error("interval with a NaN endpoint");
+  if (lo <= hi) throw std::domain_error("interval [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                                        "] contains no real number");
   throw std::domain_error("interval with lo > hi: [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
 }
 

@@ -107,3 +107,70 @@ TEST_CASE("enclosures are consistent with libm to a few ulps on random points") 
     }
   }
 }
+
+TEST_CASE("tiny operands: division and sqrt residuals that underflow still round outward") {
+  // Regression: the FMA residual of 2^-1074 / (3 * 2^-1074) underflows to 0, which once made the
+  // quotient look exact ([q, q] with q != 1/3).
+  const double dmin = std::numeric_limits<double>::denorm_min();
+  const Interval q = Interval(dmin) / Interval(3 * dmin);
+  CHECK(q.lo() < q.hi());
+  CHECK(std::fma(q.lo(), 3.0, -1.0) < 0);  // exact sign of 3 lo - 1
+  CHECK(std::fma(q.hi(), 3.0, -1.0) > 0);
+  const Interval s = sdcp::sqrt(Interval(3 * dmin));  // sqrt(3) 2^-537, irrational
+  CHECK(s.lo() < s.hi());
+  CHECK(sdcp::sqrt(Interval(dmin)) == Interval(0x1p-537));  // exact roots of tiny numbers stay exact
+  CHECK(sdcp::sqrt(Interval(0x1p-1000)) == Interval(0x1p-500));
+  const Interval p = Interval(0x1p-600) * Interval(0x1.8p-500);  // 1.5 * 2^-1100 underflows
+  CHECK(p.lo() == 0.0);  // the sign is known: the lower bound does not cross 0
+  CHECK(p.hi() == dmin);
+}
+
+TEST_CASE("exact answers are returned exactly") {
+  CHECK(sdcp::exp(Interval(0.0)) == Interval(1.0));
+  CHECK(sdcp::log(Interval(1.0)) == Interval(0.0));
+  CHECK(sdcp::sin(Interval(0.0)) == Interval(0.0));
+  CHECK(sdcp::cos(Interval(0.0)) == Interval(1.0));
+  CHECK(sdcp::sigmoid(Interval(0.0)) == Interval(0.5));
+  CHECK(sdcp::pow(Interval(3.0), 5) == Interval(243.0));
+  CHECK(sdcp::pow(Interval(-2.0), 11) == Interval(-2048.0));
+}
+
+TEST_CASE("infinite endpoints") {
+  const double inf = INFINITY, dmin = std::numeric_limits<double>::denorm_min();
+  CHECK(sdcp::exp(Interval(-inf, 0.0)) == Interval(0.0, 1.0));
+  CHECK(sdcp::exp(Interval(0.0, inf)) == Interval(1.0, inf));
+  CHECK(sdcp::exp(Interval(1e300)) == Interval(std::numeric_limits<double>::max(), inf));
+  CHECK(sdcp::exp(Interval(-1e300)) == Interval(0.0, dmin));
+  CHECK(sdcp::log(Interval(1.0, inf)) == Interval(0.0, inf));
+  CHECK(sdcp::tanh(Interval::entire()) == Interval(-1.0, 1.0));
+  CHECK(sdcp::sigmoid(Interval::entire()) == Interval(0.0, 1.0));
+  CHECK(sdcp::sin(Interval(0.0, inf)) == Interval(-1.0, 1.0));
+  CHECK(sdcp::sqrt(Interval(4.0, inf)) == Interval(2.0, inf));
+  CHECK(Interval(1.0, 2.0) * Interval(0.0, inf) == Interval(0.0, inf));
+  CHECK(Interval(-1.0, 2.0) * Interval(1.0, inf) == Interval(-inf, inf));
+  CHECK(Interval(1.0, inf) / Interval(1.0, inf) == Interval(0.0, inf));
+  CHECK(Interval(-inf, -1.0) / Interval(2.0, inf) == Interval(-inf, 0.0));
+  CHECK(Interval::entire() - Interval::entire() == Interval::entire());
+  CHECK_THROWS_AS(Interval{inf}, std::domain_error);
+  CHECK_THROWS_AS(Interval(inf, inf), std::domain_error);
+  CHECK_THROWS_AS(Interval(-inf, -inf), std::domain_error);
+}
+
+TEST_CASE("integer powers: large and extreme exponents") {
+  CHECK(sdcp::pow(Interval(1.0), 1000000000) == Interval(1.0));  // square-and-multiply: fast
+  CHECK(sdcp::pow(Interval(2.0), 1023) == Interval(0x1p1023));
+  CHECK(sdcp::pow(Interval(2.0), 1024).hi() == INFINITY);
+  CHECK(sdcp::pow(Interval(2.0), 1024).lo() == std::numeric_limits<double>::max());
+  CHECK(sdcp::pow(Interval(2.0), -1074).contains(std::numeric_limits<double>::denorm_min()));
+  const Interval m = sdcp::pow(Interval(2.0), std::numeric_limits<int>::min());  // 2^-2^31: (0, tiny]
+  CHECK(m.lo() == 0.0);
+  CHECK(m.hi() > 0.0);
+  CHECK(sdcp::pow(Interval(-1.0, 2.0), -2) == Interval::entire());
+}
+
+TEST_CASE("sigmoid keeps relative accuracy far in the negative tail") {
+  // sigmoid(-700) = e^-700 / (1 + e^-700) ~ 9.86e-305: a few ulps, not [0, 1/max].
+  const Interval s = sdcp::sigmoid(Interval(-700.0));
+  CHECK(s.lo() > 0.0);
+  CHECK(s.width() <= 8 * std::nextafter(s.lo(), 1.0) - 8 * s.lo());
+}

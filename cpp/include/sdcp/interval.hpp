@@ -44,20 +44,32 @@ inline double next_up(double x) {
 }
 inline double next_down(double x) { return -next_up(-x); }
 
-// Rounding of an exact real value r = s + err (s the nearest double, err its residual).
-// `exact_err`: the residual is exact (TwoSum always is; an FMA residual is only when s is not tiny).
+// One step toward -inf (down) or +inf (up) when `step`, for finite s, without branches: in the
+// sign-magnitude bit pattern a step away from 0 is +1 and toward 0 is -1; 0 is first made -0 (down)
+// or +0 (up) so that the step crosses to the smallest subnormal of the right sign.
+inline double step_down_if(double s, bool step) {
+  std::uint64_t b;
+  std::memcpy(&b, &s, sizeof b);
+  b = s == 0 ? 0x8000000000000000ULL : b;
+  const bool negative = (b >> 63) != 0;
+  b += step ? (negative ? 1 : ~0ULL) : 0;
+  std::memcpy(&s, &b, sizeof b);
+  return s;
+}
+inline double step_up_if(double s, bool step) { return -step_down_if(-s, step); }
+
+// Rounding of an exact real value r = s + err, s the nearest double and err its exact residual
+// (callers make sure it is exact: TwoSum always; FMA residuals away from the subnormal range).
 // A NaN residual (an intermediate overflow) widens unconditionally.
-inline double down_from(double s, double err, bool exact_err) {
+inline double down_from(double s, double err) {
   if (s == kInf) return kMax;  // s = +inf came from a finite overflow
   if (s == -kInf) return s;
-  if ((!exact_err && std::fabs(s) < kTiny) || std::isnan(err)) return next_down(s);
-  return err < 0 ? next_down(s) : s;
+  return step_down_if(s, !(err >= 0));
 }
-inline double up_from(double s, double err, bool exact_err) {
+inline double up_from(double s, double err) {
   if (s == -kInf) return -kMax;
   if (s == kInf) return s;
-  if ((!exact_err && std::fabs(s) < kTiny) || std::isnan(err)) return next_up(s);
-  return err > 0 ? next_up(s) : s;
+  return step_up_if(s, !(err <= 0));
 }
 
 // min / max of non-NaN doubles, inline (std::fmin / fmax are libm calls because of NaN rules).
@@ -73,29 +85,41 @@ inline double two_sum_err(double a, double b, double s) {
 inline double add_down(double x, double y) {
   const double s = x + y;
   if (!std::isfinite(x) || !std::isfinite(y)) return s;
-  return down_from(s, two_sum_err(x, y, s), true);
+  return down_from(s, two_sum_err(x, y, s));
 }
 inline double add_up(double x, double y) {
   const double s = x + y;
   if (!std::isfinite(x) || !std::isfinite(y)) return s;
-  return up_from(s, two_sum_err(x, y, s), true);
+  return up_from(s, two_sum_err(x, y, s));
 }
 inline double sub_down(double x, double y) { return add_down(x, -y); }
 inline double sub_up(double x, double y) { return add_up(x, -y); }
 
 // Products with the convention 0 * inf = 0 (the interval endpoint inf stands for "unbounded",
 // and a zero factor that is exact makes the product exactly 0).
+// Tiny results (|p| < kTiny, where the residual may round): one ulp outward, but never across 0,
+// whose side the signs of the operands decide.
+inline double tiny_down(double p, bool positive) {
+  const double d = next_down(p);
+  return positive && d < 0 ? 0.0 : d;
+}
+inline double tiny_up(double p, bool positive) {
+  const double u = next_up(p);
+  return !positive && u > 0 ? 0.0 : u;
+}
 inline double mul_down(double x, double y) {
   if (x == 0 || y == 0) return 0.0;
   const double p = x * y;
   if (!std::isfinite(x) || !std::isfinite(y)) return p;
-  return down_from(p, std::fma(x, y, -p), false);
+  if (std::fabs(p) < kTiny) return tiny_down(p, (x > 0) == (y > 0));
+  return down_from(p, std::fma(x, y, -p));
 }
 inline double mul_up(double x, double y) {
   if (x == 0 || y == 0) return 0.0;
   const double p = x * y;
   if (!std::isfinite(x) || !std::isfinite(y)) return p;
-  return up_from(p, std::fma(x, y, -p), false);
+  if (std::fabs(p) < kTiny) return tiny_up(p, (x > 0) == (y > 0));
+  return up_from(p, std::fma(x, y, -p));
 }
 // x / y for y != 0: the residual x - q y has the sign of (x/y - q) times sign(y). It is exact when
 // neither x nor q is tiny (it is then a multiple of 2^(e_x - 105) below ulp(x) in size).
@@ -107,9 +131,9 @@ inline double div_down(double x, double y) {
     if (std::isnan(q)) return (x > 0) == (y > 0) ? 0.0 : -kInf;
     return q == 0 ? 0.0 : q;
   }
-  if (div_inexact_residual(x, q)) return next_down(q);
+  if (div_inexact_residual(x, q)) return tiny_down(q, (x > 0) == (y > 0));
   const double r = std::fma(-q, y, x);
-  return down_from(q, y > 0 ? r : -r, true);
+  return down_from(q, y > 0 ? r : -r);
 }
 inline double div_up(double x, double y) {
   const double q = x / y;
@@ -117,9 +141,9 @@ inline double div_up(double x, double y) {
     if (std::isnan(q)) return (x > 0) == (y > 0) ? kInf : 0.0;
     return q == 0 ? 0.0 : q;
   }
-  if (div_inexact_residual(x, q)) return next_up(q);
+  if (div_inexact_residual(x, q)) return tiny_up(q, (x > 0) == (y > 0));
   const double r = std::fma(-q, y, x);
-  return up_from(q, y > 0 ? r : -r, true);
+  return up_from(q, y > 0 ? r : -r);
 }
 // sqrt(x) for x >= 0. Tiny x is scaled by 2^1000 first (exact), so its residual is exact too, and
 // the root scaled back by 2^-500 (exact: it lands in the normal range).
@@ -128,7 +152,7 @@ inline double sqrt_dir(double x, bool up) {
   if (x < kTiny) return std::ldexp(sqrt_dir(std::ldexp(x, 1000), up), -500);
   const double s = std::sqrt(x);
   const double r = std::fma(-s, s, x);
-  return up ? up_from(s, r, true) : down_from(s, r, true);
+  return up ? up_from(s, r) : down_from(s, r);
 }
 inline double sqrt_down(double x) { return sqrt_dir(x, false); }
 inline double sqrt_up(double x) { return sqrt_dir(x, true); }
@@ -138,12 +162,15 @@ inline double sqrt_up(double x) { return sqrt_dir(x, true); }
 class Interval {
  public:
   Interval() : lo_(0.0), hi_(0.0) {}
+  // A point: a finite double (NaN and +-inf contain no real number).
   Interval(double x) : lo_(x), hi_(x) {  // NOLINT: a double is the point interval
-    if (std::isnan(x)) throw_invalid(x, x);
+    if (!std::isfinite(x)) throw_invalid(x, x);
   }
-  // One comparison rejects both a NaN endpoint and lo > hi (the error is built out of line).
+  // [lo, hi] with lo <= hi; an endpoint may be infinite ("unbounded on that side") but the interval
+  // must contain a real number: NaN, lo > hi, [inf, inf] and [-inf, -inf] are rejected
+  // (std::domain_error, built out of line).
   Interval(double lo, double hi) : lo_(lo), hi_(hi) {
-    if (!(lo <= hi)) throw_invalid(lo, hi);
+    if (!(lo <= hi) || lo == rounding::kInf || hi == -rounding::kInf) throw_invalid(lo, hi);
   }
   static Interval entire() { return Interval(-rounding::kInf, rounding::kInf); }
   // [-r, r] for r >= 0.
