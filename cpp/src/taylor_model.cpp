@@ -64,13 +64,15 @@ Interval term_range(double c, const Monomial& m) {
 }  // namespace
 
 // Each recorded op has |error| <= 2^-52 |computed| (round to nearest) + 2^-1074 (underflow of a
-// product); the recorded magnitudes were summed in round-to-nearest, so the sum is inflated by
-// its own relative error bound (1 + 2 n 2^-53) before use.
+// product). The magnitudes were summed in round-to-nearest: the true sum is at most
+// sum (1 + n 2^-53) <= sum (1 + 2^-22) for n < 2^31. b = sum 2^-52 is exact (or, subnormal, off by
+// at most 2^-1074); fl(b (1 + 2^-20)) >= b (1 + 2^-21) covers the summation error and those
+// underflow terms when b is normal, and the added 2^-1000 covers n 2^-1074 otherwise.
 double RoundoffLedger::bound() const {
   if (count_ == 0) return 0.0;
-  const double n = static_cast<double>(count_);
-  double b = mul_up(mul_up(sum_, 0x1p-52), add_up(1.0, n * 0x1p-52));
-  return add_up(b, mul_up(n, 0x1p-1074));
+  if (count_ >= (1ull << 31) || !std::isfinite(sum_)) return rounding::kInf;
+  const double b = sum_ * 0x1p-52;
+  return b * (1.0 + 0x1p-20) + 0x1p-1000;
 }
 
 // ---------------------------------------------------------------- construction and queries
@@ -98,14 +100,29 @@ int TaylorModel::degree() const {
   return 0;
 }
 
+namespace {
+// An upper bound of a sum of n nonnegative doubles summed in round-to-nearest: the true sum is at
+// most s (1 + n 2^-53) <= s (1 + 2^-31) for n <= 2^22, and fl(s (1 + 2^-30)) >= s (1 + 2^-31).
+// (Subnormal s: the products below 2^-1022 are covered by the absolute 2^-1000.)
+double inflate_sum(double s, std::size_t n) {
+  if (n > (1u << 22)) return rounding::kInf;
+  if (s == 0.0) return 0.0;  // a round-to-nearest sum of nonnegative values is 0 only when all are
+  return s < 0x1p-900 ? s * (1.0 + 0x1p-30) + 0x1p-1000 : s * (1.0 + 0x1p-30);
+}
+}  // namespace
+
 Interval TaylorModel::poly_range() const {
   double odd = 0.0, even_pos = 0.0, even_neg = 0.0;
-  for (double c : lin_) odd = add_up(odd, std::fabs(c));
+  for (double c : lin_) odd += std::fabs(c);
   for (const auto& [m, c] : high_) {
-    if (!m.even()) odd = add_up(odd, std::fabs(c));
-    else if (c > 0) even_pos = add_up(even_pos, c);
-    else even_neg = add_up(even_neg, -c);
+    if (!m.even()) odd += std::fabs(c);
+    else if (c > 0) even_pos += c;
+    else even_neg -= c;
   }
+  const std::size_t n = lin_.size() + high_.size();
+  odd = inflate_sum(odd, n);
+  even_pos = inflate_sum(even_pos, n);
+  even_neg = inflate_sum(even_neg, n);
   return Interval(sub_down(c0_, add_up(odd, even_neg)), add_up(c0_, add_up(odd, even_pos)));
 }
 
@@ -151,9 +168,18 @@ TaylorModel& TaylorModel::axpy(double w, const TaylorModel& o) {
   };
   fma_into(c0_, o.c0_);
   if (o.lin_.size() > lin_.size()) lin_.resize(o.lin_.size(), 0.0);
-  for (std::size_t j = 0; j < o.lin_.size(); ++j) {
-    if (o.lin_[j] != 0.0) fma_into(lin_[j], o.lin_[j]);
+  // The linear part in one vectorisable pass: two recorded ops per coefficient.
+  double mags = 0.0;
+  const std::size_t n = o.lin_.size();
+  double* dst = lin_.data();
+  const double* src = o.lin_.data();
+  for (std::size_t j = 0; j < n; ++j) {
+    const double p = w * src[j];
+    const double d = dst[j] + p;
+    dst[j] = d;
+    mags += std::fabs(p) + std::fabs(d);
   }
+  ledger.add_sum(inflate_sum(mags, 2 * n), 2 * n);
   for (const auto& [m, c] : o.high_) fma_into(high_[m], c);
   rem_ += Interval(w) * o.rem_ + Interval::symmetric(ledger.bound());
   return *this;
@@ -477,9 +503,12 @@ TaylorModel compose(Elementary f, const TaylorModel& t, int order) {
   if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {
     // Min-range linearisation: f' is unimodal with its maximum at 0, so min f' on [l, u] is at an
     // endpoint; lam below it makes g = f - lam x nondecreasing, so g([l, u]) = [g(l), g(u)].
-    const double lam = std::fmin(derivative(f, 1, Interval(l)).lo(), derivative(f, 1, Interval(u)).lo());
-    const Interval gl = apply(f, Interval(l)) - Interval(lam) * Interval(l);
-    const Interval gu = apply(f, Interval(u)) - Interval(lam) * Interval(u);
+    // f' from the value enclosures: sigmoid' = y (1 - y), tanh' = 1 - y^2.
+    const Interval fl = apply(f, Interval(l)), fu = apply(f, Interval(u));
+    auto slope = [f](const Interval& y) { return f == Elementary::sigmoid ? y * (Interval(1.0) - y) : Interval(1.0) - sqr(y); };
+    const double lam = std::fmin(slope(fl).lo(), slope(fu).lo());
+    const Interval gl = fl - Interval(lam) * Interval(l);
+    const Interval gu = fu - Interval(lam) * Interval(u);
     TaylorModel r = t;
     r.scale(lam);
     r.add_constant(Interval(gl.lo(), std::fmax(gl.hi(), gu.hi())));

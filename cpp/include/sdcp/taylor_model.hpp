@@ -41,6 +41,8 @@ Monomial monomial_of(const std::vector<std::uint32_t>& symbols);  // sorted copy
 class RoundoffLedger {
  public:
   void add(double computed) { sum_ += std::fabs(computed); ++count_; }
+  // `upper`: an upper bound of the magnitudes of `count` recorded ops.
+  void add_sum(double upper, std::size_t count) { sum_ += upper; count_ += count; }
   double bound() const;
 
  private:
