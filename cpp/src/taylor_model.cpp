@@ -101,13 +101,16 @@ int TaylorModel::degree() const {
 }
 
 namespace {
-// An upper bound of a sum of n nonnegative doubles summed in round-to-nearest: the true sum is at
-// most s (1 + n 2^-53) <= s (1 + 2^-31) for n <= 2^22, and fl(s (1 + 2^-30)) >= s (1 + 2^-31).
-// (Subnormal s: the products below 2^-1022 are covered by the absolute 2^-1000.)
+// An upper bound of a sum of n nonnegative doubles summed in round-to-nearest (s the computed
+// sum, S the true one): S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and
+// for n < 2^26, 2g <= (n + 1) 2^-52, so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own
+// rounding costs at most 2^-53 relative). Tiny s: the absolute 2^-1000 covers subnormal rounding.
 double inflate_sum(double s, std::size_t n) {
-  if (n > (1u << 22)) return rounding::kInf;
+  if (n >= (1u << 26)) return rounding::kInf;
   if (s == 0.0) return 0.0;  // a round-to-nearest sum of nonnegative values is 0 only when all are
-  return s < 0x1p-900 ? s * (1.0 + 0x1p-30) + 0x1p-1000 : s * (1.0 + 0x1p-30);
+  if (n <= 1) return s;      // 0 + x is exact
+  const double f = 1.0 + static_cast<double>(n + 2) * 0x1p-52;
+  return s < 0x1p-900 ? s * f + 0x1p-1000 : s * f;
 }
 }  // namespace
 
