@@ -106,6 +106,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--subsets", type=int, default=200, help="subsets for the full-set timing run")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--verisig-full", action="store_true", help="also run the verisig model on the full set (minutes)")
     args = ap.parse_args()
     if not CONTROLLER.exists():
         print(f"skipped: {CONTROLLER} not found")
@@ -138,8 +139,17 @@ def main() -> int:
             print(f"{bname} {model} {merge} {order} | {1000 * res['time_s']:.1f} | {width[-1]:.4f} {np.nanmax(width):.4f} | "
                   f"{spread[-1]:.4f} {spread.max():.4f} | {width[-1] / spread[-1]:.3f} {np.nanmax(width) / spread.max():.3f} | "
                   f"{res['max_branches']} | {esc} {res['status']}")
-    # Full initial set [-0.51, -0.49] in `subsets` subsets (paper metric), region bound.
-    for model, merge, order in configs[:3] + configs[3:4]:
+    # Full initial set [-0.51, -0.49] in `subsets` subsets (paper metric), region bound and constant 0.02.
+    for model, merge in [("tight", "max"), ("tight", "join")]:
+        prob = json.loads(json.dumps(base))
+        prob["modes"]["run"]["update"][0]["bound"] = bounds["constant0.02"]
+        prob["initial"]["split"] = {"position": args.subsets}
+        prob["options"].update(model=model, merge=merge, order=1)
+        res, wall = run(args.bin, prob, args.threads)
+        hull = np.array([s["hull"][0] for s in res["steps"]])
+        print(f"full {args.subsets} subsets constant 0.02 {model} {merge}: {res['time_s']:.2f} s on {res['threads']} threads, "
+              f"max set size {np.max(hull[:, 1] - hull[:, 0]):.4f} (adversarial lower bound 0.085, DESIGN.md)")
+    for model, merge, order in configs[:3] + (configs[3:4] if args.verisig_full else []):
         prob = json.loads(json.dumps(base))
         prob["initial"]["split"] = {"position": args.subsets}
         prob["options"].update(model=model, merge=merge, order=order)

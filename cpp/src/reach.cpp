@@ -272,13 +272,18 @@ class SubsetEngine {
             if (apply_jump(b, it, i)) { done.push_back(std::move(b)); return; }
             break;
           }
+          if (o_.merge == Merge::greedy) {  // the paper's greedy: shrink-wrap whenever a branch would split
+            shrink_wrap(b);
+            if (b.family < 0) b.family = next_family_++;
+          }
+          const TaylorModel gs = o_.merge == Merge::greedy ? guard_model(b, it.guard) : g;
           Branch in = b;
-          if (contract(in, g)) {
+          if (contract(in, gs)) {
             clip_guard(in, it.guard, 1.0);
             if (apply_jump(in, it, i)) done.push_back(std::move(in));
             else process(std::move(in), i + 1, done);
           }
-          if (!contract(b, -g)) return;
+          if (!contract(b, -gs)) return;
           clip_guard(b, it.guard, -1.0);
           break;
         }
