@@ -147,10 +147,13 @@ Interval log_point(double x) {
   const Interval mi(m);
   const Interval s = (mi - Interval(1.0)) / (mi + Interval(1.0));  // m - 1 is exact (Sterbenz)
   const Interval t = sqr(s);
+  // log m = 2s + 2s t (1/3 + t/5 + ...): the correction is < 0.03 of the result, so its rounding
+  // errors hardly show; the width is that of s plus the final sums.
   Interval acc = inv_odd(kLogTerms);
-  for (int n = kLogTerms - 1; n >= 0; --n) acc = acc * t + inv_odd(n);
+  for (int n = kLogTerms - 1; n >= 1; --n) acc = acc * t + inv_odd(n);
   const double tail = s.mag() <= 0.1716 ? rounding::mul_up(s.mag(), kLogRem) : log_tail(s.mag(), t.hi());
-  const Interval log_m = Interval(2.0) * s * acc + Interval::symmetric(tail);
+  const Interval two_s = Interval(2.0) * s;  // exact
+  const Interval log_m = two_s + (two_s * t * acc + Interval::symmetric(tail));
   if (e == 0) return log_m;
   return Interval(e * kLn2Hi) + (Interval(e) * kLn2Lo + log_m);  // e * kLn2Hi is exact
 }
@@ -233,6 +236,9 @@ Interval ratio_increasing(const Interval& e, double d) {
 Interval tanh_point(double x) {
   if (x < 0) return -tanh_point(-x);
   if (x == 0) return Interval(0.0);
+  // x - x^3/3 < tanh x < x, and for x <= 2^-28, x^3/3 is below the gap under x (>= x 2^-53 for
+  // normal x, one subnormal step otherwise): tanh x lies in [prev(x), x].
+  if (x <= 0x1p-28) return Interval(rounding::next_down(x), x);
   if (x > 20) {
     const Interval e = exp_point(-2 * x);  // 2 e^{-2x} < 1e-17
     return Interval(rounding::sub_down(1.0, rounding::mul_up(2.0, e.hi())), 1.0);
@@ -241,11 +247,12 @@ Interval tanh_point(double x) {
   return Interval(1.0) - Interval(2.0) / (exp_point(2 * x) + Interval(1.0));
 }
 
-// sigmoid at a point: x >= 0: 1 / (1 + e^{-x}); x < 0: e^x / (e^x + 1) (no underflow of the
-// relative accuracy for very negative x, where sigmoid x ~ e^x).
+// sigmoid at a point: x < 0: e^x / (e^x + 1) (keeps its relative accuracy for very negative x,
+// where sigmoid x ~ e^x); x >= 0: 1 - e^{-x} / (e^{-x} + 1) (the rounding errors of the fraction
+// <= 1/2 shrink with it, so the result is mostly within 1-2 ulps).
 Interval sigmoid_point(double x) {
   if (x < 0) return ratio_increasing(exp_point(x), 1.0);
-  return Interval(1.0) / (Interval(1.0) + exp_point(-x));
+  return Interval(1.0) - ratio_increasing(exp_point(-x), 1.0);
 }
 
 template <class F>
