@@ -34,6 +34,9 @@ struct Branch {
   int mode = 0;
   std::vector<TaylorModel> values;  // state variables then locals
   std::vector<std::uint64_t> ids;   // symbol index -> id
+  // Interval every TRUE value of each variable is known to lie in (from guards and regions the
+  // branch satisfied since the variable was last assigned): the reported box is range ∩ known.
+  std::vector<Interval> known;
   std::uint64_t seq = 0;            // next sequence number in the current item
   int family = -1;                  // greedy: the set this branch was split from in this step
   bool wrapped = false;             // shrink-wrapped in this step (opp)
@@ -44,9 +47,20 @@ struct Branch {
   }
 };
 
-std::vector<Interval> box_of(const Branch& b, std::size_t n) {
+// The box of variable v: its Taylor model's range intersected with what is known; nullopt when
+// they do not meet (no true point: the branch is infeasible).
+std::optional<Interval> value_box(const Branch& b, std::size_t v) {
+  const Interval r = b.values[v].range();
+  if (!overlaps(r, b.known[v])) return std::nullopt;
+  return intersect(r, b.known[v]);
+}
+std::optional<std::vector<Interval>> box_of(const Branch& b, std::size_t n) {
   std::vector<Interval> box;
-  for (std::size_t i = 0; i < n; ++i) box.push_back(b.values[i].range());
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto x = value_box(b, i);
+    if (!x) return std::nullopt;
+    box.push_back(*x);
+  }
   return box;
 }
 
@@ -64,6 +78,7 @@ class SubsetEngine {
     Branch b;
     b.mode = p_.initial_mode;
     b.values.assign(p_.value_size(), TaylorModel());
+    b.known.assign(p_.value_size(), Interval::entire());
     for (std::size_t i = 0; i < p_.state_size(); ++i) {
       const auto [c, r] = center_radius(initial[i]);
       if (r == 0.0) b.values[i] = TaylorModel(Interval(c));
@@ -156,21 +171,21 @@ class SubsetEngine {
     return contract(b, above);
   }
 
-  // Verisig model: domain contraction is weak when the remainder dominates, so a branch restricted
-  // to {sign * x_v <= sign * limit} whose box still crosses the limit is shrink-wrapped and that
-  // variable's interval intersected with the half-line (sound: the set lies in its box, and the
-  // points that satisfy the guard lie in the intersection).
-  void clip_box(Branch& b, std::size_t v, double limit, bool upper) {
-    if (tight()) return;
-    const Interval x = b.values[v].range();
-    if (upper ? x.hi() <= limit : x.lo() >= limit) return;
-    shrink_wrap(b);
-    const Interval y = upper ? Interval(std::fmin(x.lo(), limit), limit) : Interval(limit, std::fmax(x.hi(), limit));
-    const auto [c, r] = center_radius(y);
-    b.values[v] = r == 0.0 ? TaylorModel(Interval(c)) : TaylorModel::symbol(b.add_symbol(symbol_id(step_, kTagWrap, b.values.size() + v)), c, r);
+  // Records that every true point of b has x_v in `allowed` (a guard or region it satisfies);
+  // false when that contradicts the set (the branch is infeasible). Verisig model: domain
+  // contraction is weak when the remainder dominates, so a branch whose range still crosses the
+  // limit is shrink-wrapped to its (restricted) box, which is sound because the true points lie in
+  // it; the tight model keeps its dependencies and only records the restriction.
+  bool restrict(Branch& b, std::size_t v, const Interval& allowed) {
+    const auto x = value_box(b, v);
+    if (!x || !overlaps(*x, allowed)) return false;
+    b.known[v] = intersect(b.known[v], allowed);
+    if (!tight() && !allowed.contains(b.values[v].range())) shrink_wrap(b);
+    return true;
   }
-  // The single variable a guard constrains (coefficient a point), with its limit: a x + c <= 0.
-  static std::optional<std::pair<std::size_t, Interval>> single_variable(const Guard& g) {
+  // The half-line of x a one-variable guard a x + c <= 0 allows (complement: its closure's
+  // complement, closed); nullopt for a guard over several variables.
+  static std::optional<std::pair<std::size_t, Interval>> half_line(const Guard& g, bool complement) {
     std::optional<std::size_t> v;
     for (std::size_t i = 0; i < g.coeff.size(); ++i) {
       if (g.coeff[i] == Interval(0.0)) continue;
@@ -178,21 +193,20 @@ class SubsetEngine {
       v = i;
     }
     if (!v) return std::nullopt;
-    return std::make_pair(*v, -g.constant / g.coeff[*v]);
+    const Interval limit = -g.constant / g.coeff[*v];
+    const bool below = (g.coeff[*v].lo() > 0) != complement;  // x <= limit
+    return std::make_pair(*v, below ? Interval(-rounding::kInf, limit.hi()) : Interval(limit.lo(), rounding::kInf));
   }
-  // After contraction to {sign * g <= 0}: the box fallback for a one-variable guard.
-  void clip_guard(Branch& b, const Guard& g, double sign) {
-    const auto sv = single_variable(g);
-    if (!sv) return;
-    const bool positive = g.coeff[sv->first].lo() > 0;
-    const bool upper = (sign > 0) == positive;  // x <= limit when the effective coefficient is positive
-    clip_box(b, sv->first, upper ? sv->second.hi() : sv->second.lo(), upper);
+  bool restrict_guard(Branch& b, const Guard& g, bool complement) {
+    const auto h = half_line(g, complement);
+    return !h || restrict(b, h->first, h->second);
   }
 
   void shrink_wrap(Branch& b) {
     b.ids.clear();
     for (std::size_t i = 0; i < b.values.size(); ++i) {
-      const Interval x = b.values[i].range();
+      const auto xb = value_box(b, i);
+      const Interval x = xb ? *xb : b.values[i].range();  // an infeasible branch is dropped later
       if (!x.is_finite()) throw std::domain_error("the set became unbounded");
       const auto [c, r] = center_radius(x);
       b.values[i] = r == 0.0 ? TaylorModel(Interval(c)) : TaylorModel::symbol(b.add_symbol(symbol_id(step_, kTagWrap, i)), c, r);
@@ -211,6 +225,7 @@ class SubsetEngine {
       switch (it.kind) {
         case Item::Kind::assign: {
           b.values[var] = evaluate(it.expr, env(b, i));
+          b.known[var] = Interval::entire();
           break;
         }
         case Item::Kind::measure: {
@@ -220,10 +235,13 @@ class SubsetEngine {
             TaylorModel y = evaluate(it.expr, env(b, i));
             add_noise(b, y, e, symbol_id(step_, i, b.seq++));
             b.values[var] = std::move(y);
+            b.known[var] = Interval::entire();
             break;
           }
           bound_var_ = static_cast<std::size_t>(bd.variable);
-          const Interval x = b.values[bound_var_].range();
+          const auto xb = value_box(b, bound_var_);
+          if (!xb) return;  // infeasible branch
+          const Interval x = *xb;
           const std::size_t M = bd.eta.size();
           if (!(x.lo() >= bd.edges.front() && x.hi() <= bd.edges.back()))
             throw LeftRegions("step " + std::to_string(step_) + ": " + p_.variables[bound_var_] + " range " + to_string(x) +
@@ -241,6 +259,7 @@ class SubsetEngine {
             TaylorModel y = evaluate(it.expr, env(b, i));
             add_noise(b, y, e, noise_id);
             b.values[var] = std::move(y);
+            b.known[var] = Interval::entire();
             break;
           }
           if (o_.merge == Merge::greedy) {
@@ -251,19 +270,25 @@ class SubsetEngine {
           for (std::size_t r : met) {
             Branch child = b;
             if (!contract_to(child, child.values[bound_var_], bd.edges[r], bd.edges[r + 1])) continue;
-            clip_box(child, bound_var_, bd.edges[r], false);
-            clip_box(child, bound_var_, bd.edges[r + 1], true);
+            if (!restrict(child, bound_var_, Interval(bd.edges[r], bd.edges[r + 1]))) continue;
             child.seq = seq_after;
             TaylorModel y = evaluate(it.expr, env(child, i));
             add_noise(child, y, bd.eta[r], noise_id);
             child.values[var] = std::move(y);
+            child.known[var] = Interval::entire();
             process(std::move(child), i + 1, done);
           }
           return;
         }
         case Item::Kind::jump: {
           const TaylorModel g = guard_model(b, it.guard);
-          const Interval gr = g.range();
+          Interval gr = g.range();
+          if (const auto h = half_line(it.guard, false)) {  // what is known about the variable bounds g too
+            const auto xb = value_box(b, h->first);
+            if (!xb) return;
+            const Interval gk = it.guard.coeff[h->first] * *xb + it.guard.constant;
+            if (overlaps(gr, gk)) gr = intersect(gr, gk);
+          }
           // The guard holds where g <= 0 (g < 0 for a strict guard).
           const bool none = it.guard.strict ? gr.lo() >= 0 : gr.lo() > 0;
           const bool all = it.guard.strict ? gr.hi() < 0 : gr.hi() <= 0;
@@ -278,13 +303,11 @@ class SubsetEngine {
           }
           const TaylorModel gs = o_.merge == Merge::greedy ? guard_model(b, it.guard) : g;
           Branch in = b;
-          if (contract(in, gs)) {
-            clip_guard(in, it.guard, 1.0);
+          if (contract(in, gs) && restrict_guard(in, it.guard, false)) {
             if (apply_jump(in, it, i)) done.push_back(std::move(in));
             else process(std::move(in), i + 1, done);
           }
-          if (!contract(b, -gs)) return;
-          clip_guard(b, it.guard, -1.0);
+          if (!contract(b, -gs) || !restrict_guard(b, it.guard, true)) return;
           break;
         }
       }
@@ -296,7 +319,11 @@ class SubsetEngine {
   bool apply_jump(Branch& b, const Item& it, std::size_t i) {
     std::vector<TaylorModel> next;
     for (const auto& [v, e] : it.resets) next.push_back(evaluate(e, env(b, i)));
-    for (std::size_t k = 0; k < next.size(); ++k) b.values[static_cast<std::size_t>(it.resets[k].first)] = std::move(next[k]);
+    for (std::size_t k = 0; k < next.size(); ++k) {
+      const auto v = static_cast<std::size_t>(it.resets[k].first);
+      b.values[v] = std::move(next[k]);
+      b.known[v] = Interval::entire();
+    }
     if (it.target_mode >= 0 && it.target_mode != b.mode) {
       b.mode = it.target_mode;
       return true;
@@ -369,6 +396,11 @@ class SubsetEngine {
     out.mode = group[0].mode;
     out.ids = shared;
     out.values.assign(p_.value_size(), TaylorModel());
+    out.known.assign(p_.value_size(), Interval::entire());
+    for (std::size_t v = 0; v < n; ++v) {  // true values of branch b lie in its (feasible) box
+      out.known[v] = *value_box(group[0], v);
+      for (const Branch& b : group) out.known[v] = hull(out.known[v], *value_box(b, v));
+    }
     for (std::size_t v = 0; v < n; ++v) {
       TaylorModel common;
       std::vector<double> c(shared.size(), 0.0);
@@ -421,9 +453,13 @@ class SubsetEngine {
         // greedy: the identity model of the hull of the family's boxes
         Branch m = g[0];
         for (std::size_t v = 0; v < p_.state_size(); ++v) {
-          Interval h = g[0].values[v].range();
-          for (const Branch& b : g) h = hull(h, b.values[v].range());
-          m.values[v] = TaylorModel(h);
+          std::optional<Interval> h;
+          for (const Branch& b : g) {
+            const auto x = value_box(b, v);  // feasible: finish_step dropped the others
+            h = h ? hull(*h, *x) : *x;
+          }
+          m.values[v] = TaylorModel(*h);
+          m.known[v] = Interval::entire();
         }
         shrink_wrap(m);
         out.push_back(std::move(m));
@@ -441,8 +477,14 @@ class SubsetEngine {
 
   std::vector<Branch> finish_step(std::vector<Branch> bs) {
     const std::size_t n = p_.state_size();
+    std::vector<Branch> feasible;
+    for (Branch& b : bs) if (box_of(b, n)) feasible.push_back(std::move(b));
+    bs = std::move(feasible);
     for (Branch& b : bs) {
-      for (std::size_t v = n; v < b.values.size(); ++v) b.values[v] = TaylorModel();  // locals end with the step
+      for (std::size_t v = n; v < b.values.size(); ++v) {  // locals end with the step
+        b.values[v] = TaylorModel();
+        b.known[v] = Interval::entire();
+      }
       compact(b);
       if (tight()) reduce(b);
       bool wrap = false;
@@ -454,7 +496,7 @@ class SubsetEngine {
     }
     if (o_.merge == Merge::opp) {
       std::vector<std::vector<Interval>> boxes;
-      for (const Branch& b : bs) boxes.push_back(box_of(b, n));
+      for (const Branch& b : bs) boxes.push_back(*box_of(b, n));
       std::vector<bool> alive(bs.size(), true);
       for (std::size_t a = 0; a < bs.size(); ++a) {
         if (!alive[a] || !bs[a].wrapped) continue;
@@ -482,7 +524,10 @@ class SubsetEngine {
 
   void record(const std::vector<Branch>& bs) {
     std::vector<BranchBox> boxes;
-    for (const Branch& b : bs) boxes.push_back(BranchBox{b.mode, box_of(b, p_.state_size())});
+    for (const Branch& b : bs) {
+      const auto box = box_of(b, p_.state_size());
+      if (box) boxes.push_back(BranchBox{b.mode, *box});
+    }
     out_.max_branches = std::max(out_.max_branches, static_cast<int>(bs.size()));
     out_.steps.push_back(std::move(boxes));
   }

@@ -258,3 +258,21 @@ TEST_CASE("engine soundness by sampling: region, time and constant bounds, both 
     }
   }
 }
+
+TEST_CASE("a clip jump bounds the reported box in both models (guard knowledge)") {
+  for (const char* model : {"tight", "verisig"}) {
+    json prob = json::parse(R"({"format": "sdcp-problem/1", "variables": ["x", "y"],
+      "initial": {"mode": "m", "box": {"x": [0.0, 0.5], "y": [0.0, 0.0]}}, "steps": 6,
+      "modes": {"m": {"update": [
+        {"assign": "x", "expr": "x + [0, 0.3] + 0.1*y"},
+        {"assign": "y", "expr": "x - 0.5"},
+        {"jump": {"guard": "x > 1", "reset": {"x": "1"}}}]}},
+      "options": {"merge": "join"}})");
+    prob["options"]["model"] = model;
+    const json res = json::parse(verify_json(prob.dump(), ".", 1));
+    INFO(model);
+    REQUIRE(res["status"] == "ok");
+    for (const json& st : res["steps"]) CHECK(st["hull"][0][1].get<double>() <= 1.0 + 1e-12);
+    CHECK(res["steps"][6]["hull"][0][0].get<double>() > -0.35);  // x falls at most 0.05 a step
+  }
+}
