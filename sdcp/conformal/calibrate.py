@@ -15,8 +15,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from fractions import Fraction
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InputError
 from .quantile import as_level, rank_table, required_samples
-from .regions import POSITION_DOMAIN, UNVISITED_MODES, check_inside, region_index
+from .regions import UNVISITED_MODES, check_inside, region_index
 from .samples import ErrorSamples
 
 LOSSES = ("el", "el-code", "etdl")
@@ -48,7 +48,6 @@ class RegionProblem:
     n_traj: int
     pair_l: np.ndarray  # (P,) interval start cell
     pair_r: np.ndarray  # (P,) interval end (exclusive)
-    pair_index: np.ndarray  # (G+1, G+1) pair id of [l, r), -1 if r <= l
     sorted_scores: np.ndarray  # (P, N) ascending; unvisited trajectories are -1
     visitors: np.ndarray  # (P,) trajectories with a step in [l, r)
     steps: np.ndarray  # (P,) n_i: steps in [l, r) over all trajectories
@@ -84,8 +83,6 @@ class RegionProblem:
             pair_r.append(np.arange(l + 1, g + 1))
         pl, pr = np.concatenate(pair_l), np.concatenate(pair_r)
         srt = np.concatenate(blocks)
-        index = np.full((g + 1, g + 1), -1, dtype=np.int64)
-        index[pl, pr] = np.arange(pl.size)
         csum = np.concatenate([[0], np.cumsum(cell_steps)])
         prob = RegionProblem(
             grid=grid,
@@ -93,7 +90,6 @@ class RegionProblem:
             n_traj=n,
             pair_l=pl,
             pair_r=pr,
-            pair_index=index,
             sorted_scores=srt,
             visitors=(srt >= 0).sum(axis=1),
             steps=csum[pr] - csum[pl],

@@ -24,6 +24,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -34,7 +35,7 @@ from scipy.optimize import Bounds as LinearBounds
 from scipy.optimize import LinearConstraint, milp
 from scipy.sparse import coo_matrix
 
-from .quantile import as_level, conformal_quantile, conformal_rank
+from .quantile import InfiniteBoundWarning, as_level, conformal_quantile, conformal_rank, required_samples
 from .samples import ErrorSamples
 
 
@@ -196,9 +197,6 @@ def union_bound(samples: ErrorSamples, alpha: float | Fraction, *, warn: bool = 
     level = as_level(alpha) / steps
     eta = np.array([conformal_quantile(samples.errors[:, t], level, what=f"step {t} errors", warn=False) for t in range(steps)])
     if warn and np.isinf(eta).any():
-        from .quantile import InfiniteBoundWarning, required_samples
-        import warnings
-
         warnings.warn(
             f"union bound is +inf: level alpha/(T+1) = {float(level):.4g} needs at least {required_samples(level)} "
             f"trajectories, got {samples.n}", InfiniteBoundWarning, stacklevel=2)
