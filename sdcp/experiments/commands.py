@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress)
     with open(f"{args.out}/table.md", encoding="utf-8") as f:
         print(f.read())
-    print(f"total {summary['timings']['total_s']:.0f} s; outputs in {args.out}/ (table.md, table.csv, summary.json, "
+    t = summary["timings"]
+    print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ (table.md, table.csv, summary.json, "
           f"{', '.join(summary['figures'].values())})")
     return 0

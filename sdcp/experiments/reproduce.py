@@ -103,12 +103,19 @@ class Config:
         return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _cached(path: Path, compute: Callable[[], Any]) -> Any:
-    """The JSON at `path`, computing and writing it first when absent (resumable stages)."""
+def _cached(path: Path, compute: Callable[[], Any], ledger: dict[str, float] | None = None, stage: str = "") -> Any:
+    """The JSON at `path`, computing and writing it first when absent (resumable stages). The
+    compute time is stored in the file (`compute_s`) and added to `ledger[stage]`, so the total
+    of a resumed run still counts the work done before the interruption."""
     if path.exists():
-        return read_json(path)
-    obj = compute()
-    write_json(path, obj)
+        obj = read_json(path)
+    else:
+        t0 = time.perf_counter()
+        obj = compute()
+        obj["compute_s"] = time.perf_counter() - t0
+        write_json(path, _json_safe(obj))
+    if ledger is not None:
+        ledger[stage] = ledger.get(stage, 0.0) + float(obj.get("compute_s", 0.0))
     return obj
 
 
@@ -142,6 +149,7 @@ class Run:
 
     def trajectories(self) -> TrajectorySet:
         path = self.out / "trajectories.npz"
+        timing = self.out / "trajectories.time.json"
         if not path.exists():
             from ..mountain_car.collect import collect
 
@@ -153,7 +161,8 @@ class Run:
             trajs = collect(n=c.n_trajectories, blur=c.blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
                             controller=self.controller_path(), progress=self.progress, **kwargs)
             trajs.save(path)
-            self.timings["collect_s"] = time.perf_counter() - t0
+            write_json(timing, {"compute_s": time.perf_counter() - t0})
+        self.timings["collect_s"] = float(read_json(timing)["compute_s"]) if timing.exists() else 0.0
         return load(path)
 
     # -- stage 2 ----------------------------------------------------------------------------------
@@ -162,26 +171,31 @@ class Run:
 
         cal = Calibration(trajs, alpha=self.config.alpha, seed=self.config.seed)
         out: dict[str, dict[str, Any]] = {}
-        t0 = time.perf_counter()
         for m in self._bar(self.config.methods(), "bounds"):
             def compute(m: Method = m) -> dict[str, Any]:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    if m.method == "state":
-                        b = cal.state(m.search, m.loss, m.regions, seed=self.config.seed, allow_infinite=True)
-                    elif m.method == "uniform":
-                        b = cal.uniform(m.regions, allow_infinite=True)
-                    else:
-                        b = cal.run(m.method, allow_infinite=True)
+                    try:
+                        b = self._calibrate(cal, m)
+                    except InputError as e:  # too few trajectories for this M: the bound is infinite
+                        return {"kind": "time" if m.method in ("time", "union") else "region", "infinite": True,
+                                "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
                 rep = cal.coverage(b)
                 finite = bool(b.finite)
                 obj = b.to_json() if finite else {"kind": b.kind, "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
-                obj["coverage"] = float(rep.coverage)
+                obj["coverage"] = float(rep.fraction)
                 obj["coverage_ci"] = [float(x) for x in rep.interval]
                 return obj
-            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute)
-        self.timings["bounds_s"] = time.perf_counter() - t0
+            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute, self.timings, "bounds_s")
         return out
+
+    @staticmethod
+    def _calibrate(cal: Any, m: Method) -> Any:
+        if m.method == "state":
+            return cal.state(m.search, m.loss, m.regions, allow_infinite=True)
+        if m.method == "uniform":
+            return cal.uniform(m.regions, allow_infinite=True)
+        return cal.run(m.method, allow_infinite=True)
 
     # -- stage 3 ----------------------------------------------------------------------------------
     def reach(self, name: str, bounds: dict[str, Any], *, folder: str = "reach", initial: tuple[float, float] | None = None,
@@ -202,7 +216,7 @@ class Run:
                     "max_set_size": r.max_set_size(), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
                     "max_branches": r.max_branches, "subsets": subsets or c.subsets,
                     "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
-        return _cached(self.out / folder / f"{name}.json", compute)
+        return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
 
     def _bar(self, items: list[Any], desc: str) -> Any:
         if not self.progress:
@@ -347,13 +361,25 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         "figures": figures,
         "config": c.to_json(),
         "left_out": c.left_out(),
-        "timings": {**run.timings, "total_s": time.perf_counter() - t_start},
+        "timings": {**run.timings, "this_invocation_s": time.perf_counter() - t_start,
+                    "total_compute_s": sum(run.timings.values())},
     }
     text = table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows)
     write_text(run.out / "table.md", text)
     write_text(run.out / "table.csv", table_csv(rows))
-    write_json(run.out / "summary.json", summary)
+    write_json(run.out / "summary.json", _json_safe(summary))
     return summary
+
+
+def _json_safe(obj: Any) -> Any:
+    """NaN and infinities (no test trajectory in the tube's initial set, an infinite bound) -> null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
 
 
 def _merge_markdown(rows: list[dict[str, Any]]) -> str:
@@ -384,7 +410,7 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
             lb = lower_bound(run.controller_path(), bounds[name], initial=c.verify_initial, subsets=c.subsets,
                              steps=c.steps, seed=c.seed)
             return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
-        lower = _cached(run.out / "lower" / f"{name}.json", compute)
+        lower = _cached(run.out / "lower" / f"{name}.json", compute, run.timings, "lower_s")
         lb_size = lower["max_set_size"]
         out.append({"name": name, "label": r["label"], "M": r["M"], "tight": r["max_set_size"],
                     "verisig": verisig["max_set_size"] if verisig else None,
@@ -411,7 +437,7 @@ def _figures(run: Run, trajs: TrajectorySet, test: TrajectorySet, bounds: dict[s
              best: dict[str, Any] | None, baseline: dict[str, Any]) -> dict[str, str]:
     """The report's PNGs; returns name -> file name (relative to the output folder)."""
     from ..conformal import Bounds
-    from ..conformal.figures import plot_bounds_along_trajectory
+    from ..conformal.figure import plot_bounds_along_trajectory
     from ..mountain_car.figures import plot_perception_errors
     from .figures import plot_tubes, tube_array
 
@@ -421,7 +447,10 @@ def _figures(run: Run, trajs: TrajectorySet, test: TrajectorySet, bounds: dict[s
     figs["perception_errors"] = "perception_errors.png"
     m3 = [r for r in bounds if r.startswith(f"{best['search']}-{best['loss']}-M3")] if best and best["method"] == "state" else []
     if m3 and not bounds[m3[0]].get("infinite") and not bounds["time"].get("infinite"):
-        plot_bounds_along_trajectory(Bounds.from_json(bounds[m3[0]]), Bounds.from_json(bounds["time"]), test, out / "bounds_m3.png")
+        # The longest test trajectory shows the most regions.
+        index = int(np.argmax(test.lengths))
+        plot_bounds_along_trajectory(test, index, [Bounds.from_json(bounds[m3[0]]), Bounds.from_json(bounds["time"])],
+                                     [f"{best['label']} M=3", "time-based baseline"], out / "bounds_m3.png")
         figs["bounds_m3"] = "bounds_m3.png"
     tubes = {}
     for label, r in (("best: " + best["label"] + f" M={best['M']}" if best else "", best), ("time-based baseline", baseline)):
