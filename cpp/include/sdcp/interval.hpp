@@ -7,11 +7,15 @@
 //         sign of the error says which way to step one ulp, so every bound is the correctly
 //         directed rounding of the true value (the tightest double bound).
 // Sound:  assumes IEEE-754 binary64 with round-to-nearest, no x87 excess precision, no FMA
-//         contraction (-ffp-contract=off) and no -ffast-math. Tiny results (near the subnormal
-//         range, where the residual itself may round) are widened by one ulp unconditionally.
-// Domain: sqrt and log of an interval reaching below 0 use its part inside the domain; an interval
-//         wholly outside the domain throws std::domain_error. Division by an interval containing 0
-//         gives the whole line [-inf, inf].
+//         contraction (-ffp-contract=off) and no -ffast-math. Where an FMA residual could itself
+//         round (products and quotients below 2^-960, tiny numerators) the result is widened by one
+//         ulp without crossing 0; tiny square roots are computed exactly scaled by 2^1000.
+// Values: an interval must contain a real number: NaN endpoints, lo > hi, [inf, inf] and
+//         [-inf, -inf] throw std::domain_error; an infinite endpoint means "unbounded on that side"
+//         and 0 * inf is 0 in products of endpoints. Overflow gives [max, inf] (or [-inf, -max]).
+// Domain: sqrt of an interval reaching below 0 uses its part >= 0; log of one with lo <= 0 < hi
+//         has lo = -inf; sqrt of an interval wholly below 0 and log of one with hi <= 0 throw
+//         std::domain_error. Division by an interval containing 0 gives [-inf, inf].
 #pragma once
 
 #include <cmath>
@@ -44,32 +48,18 @@ inline double next_up(double x) {
 }
 inline double next_down(double x) { return -next_up(-x); }
 
-// One step toward -inf (down) or +inf (up) when `step`, for finite s, without branches: in the
-// sign-magnitude bit pattern a step away from 0 is +1 and toward 0 is -1; 0 is first made -0 (down)
-// or +0 (up) so that the step crosses to the smallest subnormal of the right sign.
-inline double step_down_if(double s, bool step) {
-  std::uint64_t b;
-  std::memcpy(&b, &s, sizeof b);
-  b = s == 0 ? 0x8000000000000000ULL : b;
-  const bool negative = (b >> 63) != 0;
-  b += step ? (negative ? 1 : ~0ULL) : 0;
-  std::memcpy(&s, &b, sizeof b);
-  return s;
-}
-inline double step_up_if(double s, bool step) { return -step_down_if(-s, step); }
-
 // Rounding of an exact real value r = s + err, s the nearest double and err its exact residual
 // (callers make sure it is exact: TwoSum always; FMA residuals away from the subnormal range).
-// A NaN residual (an intermediate overflow) widens unconditionally.
+// A NaN residual (an intermediate overflow in TwoSum) fails both tests below and steps.
 inline double down_from(double s, double err) {
   if (s == kInf) return kMax;  // s = +inf came from a finite overflow
   if (s == -kInf) return s;
-  return step_down_if(s, !(err >= 0));
+  return err >= 0 ? s : next_down(s);  // NaN err: step
 }
 inline double up_from(double s, double err) {
   if (s == -kInf) return -kMax;
   if (s == kInf) return s;
-  return step_up_if(s, !(err <= 0));
+  return err <= 0 ? s : next_up(s);
 }
 
 // min / max of non-NaN doubles, inline (std::fmin / fmax are libm calls because of NaN rules).
