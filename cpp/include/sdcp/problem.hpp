@@ -62,7 +62,7 @@ const char* name_of(Merge m);
 struct Options {
   Model model = Model::tight;
   int order = 1;
-  int max_symbols = 48;
+  int max_symbols = 96;
   double shrink_wrap_abs = 1e-6;
   double shrink_wrap_rel = 0.01;
   Merge merge = Merge::opp;
