@@ -444,7 +444,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   }
 
   Options& o = p.options;
-  bool order_given = false;
+  bool order_given = false, merge_given = false;
   if (j.contains("options")) {
     const json& oj = j.at("options");
     const std::string OP = P + ".options";
@@ -473,6 +473,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
                                                    {"join", Merge::join}, {"max", Merge::max}};
       bool found = false;
       for (const auto& [n, v] : all) if (m == n) { o.merge = v; found = true; }
+      merge_given = true;
       if (!found) fail(OP + ".merge", "must be one of none, opp, greedy, join, max");
     }
     if (oj.contains("max_branches")) o.max_branches = static_cast<int>(integer(oj.at("max_branches"), OP + ".max_branches", 1, 10000000));
@@ -483,6 +484,8 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
     if (oj.contains("threads")) o.threads = static_cast<int>(integer(oj.at("threads"), OP + ".threads", 0, 1024));
   }
   if (!order_given) o.order = o.model == Model::tight ? 1 : 3;
+  // opp only acts on shrink-wrapped branches, which the tight model (almost) never has.
+  if (!merge_given) o.merge = o.model == Model::tight ? Merge::max : Merge::opp;
   return p;
 }
 
