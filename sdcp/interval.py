@@ -28,7 +28,9 @@ import numpy.typing as npt
 
 from ._core import DomainError, Interval, cos, exp, hull, interval_apply, log, pow, sigmoid, sin, sqr, sqrt, tanh
 
-__all__ = ["Interval", "DomainError", "exp", "log", "sin", "cos", "tanh", "sigmoid", "sqrt", "sqr", "pow", "hull", "apply"]
+__all__ = [
+    "Interval", "DomainError", "exp", "log", "sin", "cos", "tanh", "sigmoid", "sqrt", "sqr", "pow", "hull", "apply", "FUNCTIONS",
+]
 
 FUNCTIONS = ("exp", "log", "sin", "cos", "tanh", "sigmoid", "sqrt", "sqr")
 

@@ -174,3 +174,12 @@ TEST_CASE("sigmoid keeps relative accuracy far in the negative tail") {
   CHECK(s.lo() > 0.0);
   CHECK(s.width() <= 8 * std::nextafter(s.lo(), 1.0) - 8 * s.lo());
 }
+
+TEST_CASE("midpoint stays inside and finite") {
+  const double big = std::numeric_limits<double>::max(), dmin = std::numeric_limits<double>::denorm_min();
+  CHECK(Interval(-big, big).mid() == 0.0);
+  CHECK(Interval(big / 2, big).mid() <= big);
+  CHECK(Interval(dmin, dmin).mid() == dmin);
+  CHECK(Interval(1.0, INFINITY).mid() == 1.0);
+  CHECK(Interval::entire().mid() == 0.0);
+}

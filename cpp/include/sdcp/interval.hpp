@@ -170,11 +170,14 @@ class Interval {
   double hi() const { return hi_; }
   // Width rounded up, so it never understates the interval.
   double width() const { return rounding::sub_up(hi_, lo_); }
-  // Midpoint (rounded; the midpoint is a choice of point inside, not a bound).
+  // Midpoint (rounded; a choice of point inside, not a bound). Never overflows ([-max, max] has
+  // midpoint 0) and always lies in [lo, hi]; a half-infinite interval gives its finite end.
   double mid() const {
     if (std::isinf(lo_) || std::isinf(hi_)) return std::isinf(lo_) && std::isinf(hi_) ? 0.0
                                                    : (std::isinf(lo_) ? hi_ : lo_);
-    return lo_ + 0.5 * (hi_ - lo_);
+    const double w = hi_ - lo_;
+    const double m = w < rounding::kInf ? lo_ + 0.5 * w : 0.5 * lo_ + 0.5 * hi_;
+    return rounding::min(rounding::max(m, lo_), hi_);
   }
   // Largest |x| over the interval.
   double mag() const { return rounding::max(std::fabs(lo_), std::fabs(hi_)); }
