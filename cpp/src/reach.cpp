@@ -161,12 +161,12 @@ class SubsetEngine {
     return g.range().lo() <= 0;
   }
 
-  bool contract_to(Branch& b, const TaylorModel& x, double lo, double hi) const {
-    TaylorModel below = -x;  // lo - x <= 0
+  // Contraction to lo <= x_v <= hi (a closed region).
+  bool contract_to(Branch& b, std::size_t v, double lo, double hi) const {
+    TaylorModel below = -b.values[v];  // lo - x <= 0
     below.add_constant(Interval(lo));
     if (!contract(b, below)) return false;
-    const std::size_t var = bound_var_;
-    TaylorModel above = b.values[var];  // x - hi <= 0 (x re-read: contraction changed it)
+    TaylorModel above = b.values[v];  // x - hi <= 0 (x re-read: the contraction changed it)
     above.add_constant(Interval(-hi));
     return contract(b, above);
   }
@@ -238,13 +238,13 @@ class SubsetEngine {
             b.known[var] = Interval::entire();
             break;
           }
-          bound_var_ = static_cast<std::size_t>(bd.variable);
-          const auto xb = value_box(b, bound_var_);
+          const auto bound_var = static_cast<std::size_t>(bd.variable);
+          const auto xb = value_box(b, bound_var);
           if (!xb) return;  // infeasible branch
           const Interval x = *xb;
           const std::size_t M = bd.eta.size();
           if (!(x.lo() >= bd.edges.front() && x.hi() <= bd.edges.back()))
-            throw LeftRegions("step " + std::to_string(step_) + ": " + p_.variables[bound_var_] + " range " + to_string(x) +
+            throw LeftRegions("step " + std::to_string(step_) + ": " + p_.variables[bound_var] + " range " + to_string(x) +
                               " leaves the regions' range [" + std::to_string(bd.edges.front()) + ", " + std::to_string(bd.edges.back()) + "]");
           // Region r (0-based) is edges[r] < x <= edges[r+1]; region 0 also takes x = edges[0].
           std::vector<std::size_t> met;
@@ -269,8 +269,8 @@ class SubsetEngine {
           const std::uint64_t seq_after = b.seq;
           for (std::size_t r : met) {
             Branch child = b;
-            if (!contract_to(child, child.values[bound_var_], bd.edges[r], bd.edges[r + 1])) continue;
-            if (!restrict(child, bound_var_, Interval(bd.edges[r], bd.edges[r + 1]))) continue;
+            if (!contract_to(child, bound_var, bd.edges[r], bd.edges[r + 1])) continue;
+            if (!restrict(child, bound_var, Interval(bd.edges[r], bd.edges[r + 1]))) continue;
             child.seq = seq_after;
             TaylorModel y = evaluate(it.expr, env(child, i));
             add_noise(child, y, bd.eta[r], noise_id);
@@ -536,7 +536,6 @@ class SubsetEngine {
   const Options& o_;
   SubsetResult& out_;
   long step_ = -1;
-  std::size_t bound_var_ = 0;
   int next_family_ = 0;
 };
 
