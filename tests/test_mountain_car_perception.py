@@ -72,3 +72,23 @@ def test_wrong_shaped_weights_file(tmp_path):
         load_perception(tmp_path / "other.npz")
     with pytest.raises(InputError, match="no such file"):
         load_perception(tmp_path / "missing.npz")
+
+
+def test_training_set_layout():
+    from sdcp.mountain_car.train_perception import training_set
+
+    x, y = training_set(40, 60, positions=7, contrasts=3)
+    assert x.shape == (28, 40, 60) and y.shape == (28,)
+    assert np.array_equal(y[:7], np.linspace(-1.2, 0.6, 7)) and np.array_equal(y[7:14], y[:7])
+    assert x.dtype == np.float32 and 0.0 <= x.min() and x.max() <= 1.0
+
+
+@pytest.mark.slow
+def test_training_smoke(tmp_path):
+    from sdcp.mountain_car.train_perception import train_perception
+
+    cnn, card = train_perception(40, 60, seed=0, epochs=3, positions=20, contrasts=2, progress=False)
+    assert card["resolution"] == [40, 60] and card["training"]["epochs"] == 3
+    assert set(card["test"]) == {"canonical", "contrast", "blur_0.005"}
+    again, _ = train_perception(40, 60, seed=0, epochs=3, positions=20, contrasts=2, progress=False)
+    assert cnn.sha256() == again.sha256()  # seeded: the same weights
