@@ -276,3 +276,58 @@ TEST_CASE("a clip jump bounds the reported box in both models (guard knowledge)"
     CHECK(res["steps"][6]["hull"][0][0].get<double>() > -0.35);  // x falls at most 0.05 a step
   }
 }
+
+TEST_CASE("Mountain Car example with the Verisig controller: sound, and within 1.5x of the samples") {
+#ifdef SDCP_SOURCE_DIR
+  const std::string root = SDCP_SOURCE_DIR;
+  std::ifstream yml(root + "/../shared/reference/verisig/sig16x16.yml"), ex(root + "/examples/mountain_car.json");
+  if (!yml || !ex) {
+    MESSAGE("skipped: ../shared/reference/verisig/sig16x16.yml or examples/mountain_car.json not found");
+    return;
+  }
+  std::stringstream ys, es;
+  ys << yml.rdbuf();
+  es << ex.rdbuf();
+  const Network net = Network::from_verisig_yaml(ys.str());
+  json prob = json::parse(es.str());
+  prob["initial"]["box"]["position"] = {-0.5, -0.4999};
+  prob["initial"].erase("split");
+  prob["options"]["record_branches"] = false;
+  const json res = json::parse(verify_json(prob.dump(), root + "/examples", 1));
+  REQUIRE(res["status"] == "ok");
+  // Sample with the problem's own semantics (simulator order, clips, wall, goal).
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const json& bound = prob["modes"]["run"]["update"][0]["bound"];
+  const int T = prob["steps"].get<int>();
+  std::vector<double> lo(static_cast<std::size_t>(T + 1), 1e9), hi(static_cast<std::size_t>(T + 1), -1e9);
+  int escapes = 0;
+  for (int t = 0; t < 600; ++t) {
+    double p = -0.5 + 1e-4 * u(rng), v = 0.0;
+    const double sign = u(rng) < 0.5 ? -1.0 : 1.0;
+    const int flip = static_cast<int>(u(rng) * T), pattern = t % 3;
+    bool goal = false, out = false;
+    for (int k = 0; k < T && !goal; ++k) {
+      const double e = eta_at(bound, p, k);
+      const double w = pattern == 0 ? sign * e : pattern == 1 ? (k < flip ? sign * e : -sign * e) : e * (2 * u(rng) - 1);
+      const double force = std::fmax(-1.0, std::fmin(1.0, net.evaluate({p + w, v})[0]));
+      v = std::fmin(0.07, std::fmax(-0.07, v + 0.0015 * force - 0.0025 * std::cos(3 * p)));
+      p = std::fmin(0.6, p + v);
+      if (p <= -1.2) { p = -1.2; v = 0.0; }
+      goal = p >= 0.45;
+      const auto K = static_cast<std::size_t>(k + 1);
+      lo[K] = std::fmin(lo[K], p);
+      hi[K] = std::fmax(hi[K], p);
+      const json& h = res["steps"][K]["hull"];
+      out = out || p < h[0][0].get<double>() - 1e-12 || p > h[0][1].get<double>() + 1e-12;
+    }
+    escapes += out ? 1 : 0;
+  }
+  CHECK(escapes == 0);
+  const json& h = res["steps"][static_cast<std::size_t>(T)]["hull"][0];
+  const double width = h[1].get<double>() - h[0].get<double>();
+  const double spread = hi[static_cast<std::size_t>(T)] - lo[static_cast<std::size_t>(T)];
+  CHECK(width >= spread);
+  CHECK(width <= 1.5 * spread);
+#endif
+}
