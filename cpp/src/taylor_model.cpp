@@ -233,12 +233,19 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   // Homogeneous parts by degree; a pair whose degrees sum above `order` is bounded as the product
   // of the parts' ranges (O(n)), the others are multiplied out.
   const int da = a.degree(), db = b.degree();
-  auto part_range = [](const TaylorModel& t, int d) {
-    TaylorModel p;
-    if (d == 1) p.lin_ = t.lin_;
-    for (const auto& [m, c] : t.high_) if (m.degree == d) p.high_.emplace(m, c);
-    return p.poly_range();
+  // Range of each homogeneous part, computed once per model (index = degree).
+  auto part_ranges = [](const TaylorModel& t, int deg) {
+    std::vector<Interval> out;
+    out.emplace_back(t.c0_);
+    for (int d = 1; d <= deg; ++d) {
+      TaylorModel p;
+      if (d == 1) p.lin_ = t.lin_;
+      for (const auto& [m, c] : t.high_) if (m.degree == d) p.high_.emplace_hint(p.high_.end(), m, c);
+      out.push_back(p.poly_range());
+    }
+    return out;
   };
+  std::vector<Interval> ra, rb;
   TaylorModel r;
   RoundoffLedger ledger;
   auto add_term = [&](const Monomial* m1, const Monomial* m2, std::uint32_t l1, std::uint32_t l2, int deg, double c) {
@@ -266,9 +273,8 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   for (int d1 = 0; d1 <= da; ++d1) {
     for (int d2 = 0; d2 <= db; ++d2) {
       if (d1 + d2 > order) {
-        const Interval r1 = d1 == 0 ? Interval(a.c0_) : part_range(a, d1);
-        const Interval r2 = d2 == 0 ? Interval(b.c0_) : part_range(b, d2);
-        truncated += r1 * r2;
+        if (ra.empty()) { ra = part_ranges(a, da); rb = part_ranges(b, db); }
+        truncated += ra[static_cast<std::size_t>(d1)] * rb[static_cast<std::size_t>(d2)];
         continue;
       }
       // Enumerate terms of degree d1 in a and d2 in b.
