@@ -38,7 +38,7 @@ from sdcp.conformal import (
 )
 from sdcp.conformal.search import search_brute_force
 from sdcp.conformal.synthetic import make_trajectories
-from sdcp.conformal.timeseries import weights_objective
+from sdcp.conformal.timeseries import weight_floor, weights_objective
 from sdcp.errors import InputError
 
 
@@ -333,13 +333,17 @@ def test_greedy_within_one_percent_of_milp(cal):
 def test_milp_equals_enumeration_on_tiny_data():
     rng = np.random.default_rng(2)
     r = rng.exponential(size=(12, 6)) * rng.uniform(0.5, 3, 6)
+    r[:, 5] = 0.0  # a step no trajectory reaches
+    r[:, :5][rng.random((12, 5)) < 0.3] = 0.0  # and steps some trajectories do not have
     alpha = 0.25  # k = ceil(13 * 0.75) = 10 kept, 2 dropped
     best = math.inf
     for drop in itertools.combinations(range(12), 2):
         kept = np.setdiff1d(np.arange(12), drop)
-        a = 1 / r[kept].max(axis=0)
+        a = 1 / np.maximum(r[kept].max(axis=0), weight_floor(r))
         best = min(best, weights_objective(r, a / a.sum(), alpha))
-    assert weights_milp(r, alpha).quantile == pytest.approx(best, rel=1e-7)
+    milp = weights_milp(r, alpha)
+    assert milp.info["optimal"] and milp.quantile == pytest.approx(best, rel=1e-7)
+    assert np.isfinite(milp.weights).all() and (milp.weights > 0).all()
     assert weights_greedy(r, alpha).quantile >= best * (1 - 1e-12)
 
 

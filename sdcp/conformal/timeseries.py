@@ -10,9 +10,13 @@ m_t = max_{j in S} r_jt, with value 1 / sum_t 1/m_t; so the problem is which n -
   greedy: drop, n - k times, the trajectory whose removal raises sum_t 1/m_t the most;
   milp:   the exact problem (Cleaveland's form, open solver): min q s.t. a_t r_jt <= q + r_jt b_j,
           sum b_j <= n - k, sum a_t = 1, b binary (scipy.optimize.milp / HiGHS).
-Steps where no kept trajectory has a positive error would get an infinite weight; such an m_t is
-raised to the smallest positive error of the first split (any weights are valid; this keeps every
-eta(t) finite).
+Trajectories of different lengths leave steps where no kept trajectory has an error (m_t = 0):
+a weight 1/m_t there would be infinite (and the MILP would put all weight on such a step, q = 0).
+So m_t is taken as max(max_{j in S} r_jt, floor), floor = 1 % of the smallest positive step maximum
+of the first split: a phantom trajectory with that error at every step, always kept. It binds only
+where the kept set has (almost) no error. Steps without any error in the first split do not enter
+the objective (weights_objective renormalises over the others); they get m_t = floor. Greedy and
+MILP optimise this same objective; any weights are valid, and every eta(t) stays finite.
 
 Union bound: eta(t) = conformal bound of the step-t errors at level alpha/(T+1) (steps 0..T).
 """
@@ -42,7 +46,7 @@ from .samples import ErrorSamples
 @dataclass
 class Weights:
     weights: np.ndarray  # (T+1,) a_t, sum 1
-    quantile: float  # k-th smallest R_j on the first split with these weights (the objective)
+    quantile: float  # J(a): the objective on the first split (weights_objective)
     solver: str
     seconds: float
     info: dict[str, Any] = field(default_factory=dict)
@@ -52,18 +56,30 @@ def _kept(n: int, level: Fraction) -> int:
     return min(conformal_rank(n, level), n)
 
 
-def _floor(r: np.ndarray) -> float:
-    """The smallest positive error: a zero column maximum is raised to it (so 1/m_t is finite);
-    every positive m_t is already >= it, so max(m_t, floor) changes only zero columns."""
-    pos = r[r > 0]
-    return float(pos.min()) if pos.size else 1.0
+def weight_floor(r: np.ndarray) -> float:
+    """1 % of the smallest positive step maximum of the first split (1 if none): m_t >= floor."""
+    m = r.max(axis=0)
+    return 0.01 * float(m[m > 0].min()) if (m > 0).any() else 1.0
+
+
+def weights_from_kept(r: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """The optimal weights for a kept set: a_t proportional to 1 / max(m_t, floor), sum 1."""
+    a = 1.0 / np.maximum(r[kept].max(axis=0), weight_floor(r))
+    return a / a.sum()
 
 
 def weights_objective(errors: np.ndarray, weights: np.ndarray, alpha: float | Fraction) -> float:
-    """The k-th smallest of R_j = max_t a_t r_jt (k = ceil((n+1)(1-alpha)), capped at n)."""
+    """J(a) = max(k-th smallest R_j, floor * max_t a_t), R_j = max_t a_t r_jt, k = ceil((n+1)(1-alpha))
+    capped at n: the k-th smallest score with the phantom trajectory (module doc) kept; over the
+    steps with some error, weights renormalised to sum 1 there."""
     r = np.asarray(errors)
+    nz = r.max(axis=0) > 0
+    if not nz.any():
+        return 0.0
+    w = np.asarray(weights)[nz] / np.asarray(weights)[nz].sum()
     k = _kept(r.shape[0], as_level(alpha))
-    return float(np.partition((r * weights).max(axis=1), k - 1)[k - 1])
+    kth = float(np.partition((r[:, nz] * w).max(axis=1), k - 1)[k - 1])
+    return max(kth, weight_floor(r) * float(w.max()))
 
 
 def weights_greedy(errors: np.ndarray, alpha: float | Fraction, *, max_swaps: int = 200) -> Weights:
@@ -73,7 +89,7 @@ def weights_greedy(errors: np.ndarray, alpha: float | Fraction, *, max_swaps: in
     r = np.asarray(errors, dtype=np.float64)
     n, t1 = r.shape
     k = _kept(n, as_level(alpha))
-    floor = _floor(r)
+    floor = weight_floor(r)
     kept = np.ones(n, dtype=bool)
     cols = np.arange(t1)
 
@@ -101,8 +117,7 @@ def weights_greedy(errors: np.ndarray, alpha: float | Fraction, *, max_swaps: in
             break
         kept[movers[j]], kept[out[d]] = False, True
         swaps += 1
-    a = 1.0 / np.maximum(r[kept].max(axis=0), floor)
-    a /= a.sum()
+    a = weights_from_kept(r, kept)
     return Weights(a, weights_objective(r, a, alpha), "greedy", time.perf_counter() - t0, {"dropped": int(n - k), "swaps": swaps})
 
 
@@ -127,25 +142,29 @@ def _quiet_stdout() -> Iterator[None]:
 def weights_milp(errors: np.ndarray, alpha: float | Fraction, *, time_limit: float = 60.0) -> Weights:
     """Exact weights by MILP (HiGHS). info['optimal'] says whether optimality was proven in time.
 
-    Tightening (all exact): q <= the greedy objective; with L_t the (n-k+1)-th largest r_jt, any
-    kept set has max_S r_jt >= L_t, so a_t <= q_ub / L_t, and a trajectory below L_t at every
-    step is never a column maximum, so it is never worth dropping (b_j = 0)."""
+    Tightening (all exact): q <= J(greedy weights) (a feasible point); with L_t the (n-k+1)-th
+    largest r_jt, any kept set has m_t >= max(L_t, floor), so a_t <= q_ub / max(L_t, floor); a
+    trajectory at or below L_t at every step can always be swapped for a kept one without raising
+    any m_t, so it need not be dropped (b_j = 0)."""
     t0 = time.perf_counter()
-    r = np.asarray(errors, dtype=np.float64)
-    # Scaled to max 1: HiGHS's absolute gap tolerance (1e-6) would otherwise stop it early at
-    # objectives of order 1e-4. The weights do not depend on the scale.
-    r = r / (r.max() if r.max() > 0 else 1.0)
+    full = np.asarray(errors, dtype=np.float64)
+    nz = full.max(axis=0) > 0
+    floor = weight_floor(full)
+    r = full[:, nz]  # steps without any error do not enter the objective
     n, t1 = r.shape
     k = _kept(n, as_level(alpha))
+    if t1 == 0:
+        return Weights(weights_from_kept(full, np.ones(n, dtype=bool)), 0.0, "milp", time.perf_counter() - t0,
+                       {"status": "no errors", "optimal": True, "droppable": 0})
     q_ub = weights_greedy(r, alpha).quantile * (1 + 1e-9) + 1e-300
     drop = n - k
     lt = -np.partition(-r, drop, axis=0)[drop] if drop < n else np.zeros(t1)
-    a_ub = np.where(lt > 0, np.minimum(1.0, q_ub / np.where(lt > 0, lt, 1.0)), 1.0)
+    a_ub = np.minimum(1.0, q_ub / np.maximum(lt, floor))
     droppable = (r > lt[None, :]).any(axis=1) if drop else np.zeros(n, dtype=bool)
     # variables: a_0..a_T, q, b_1..b_n
     nv = t1 + 1 + n
     c = np.zeros(nv)
-    c[t1] = 1.0
+    c[t1] = 1.0 / q_ub  # objective near 1: HiGHS's absolute gap tolerance (1e-6) is then negligible
     jj, tt = np.nonzero(r > 0)
     rows = np.arange(jj.size)
     big = r[jj, tt] * a_ub[tt]  # a_t r_jt - q <= r_jt a_ub_t when trajectory j is dropped
@@ -153,12 +172,16 @@ def weights_milp(errors: np.ndarray, alpha: float | Fraction, *, time_limit: flo
     ri = np.concatenate([rows, rows, rows])
     ci = np.concatenate([tt, np.full(jj.size, t1), t1 + 1 + jj])
     a_rows = coo_matrix((data, (ri, ci)), shape=(jj.size, nv)).tocsr()
+    phantom = coo_matrix((np.concatenate([np.full(t1, floor), -np.ones(t1)]),
+                          (np.concatenate([np.arange(t1), np.arange(t1)]), np.concatenate([np.arange(t1), np.full(t1, t1)]))),
+                         shape=(t1, nv)).tocsr()  # a_t floor - q <= 0
     sum_a = np.zeros(nv)
     sum_a[:t1] = 1.0
     sum_b = np.zeros(nv)
     sum_b[t1 + 1:] = 1.0
     cons = [
         LinearConstraint(a_rows, -np.inf, 0.0),
+        LinearConstraint(phantom, -np.inf, 0.0),
         LinearConstraint(sum_a[None, :], 1.0, 1.0),
         LinearConstraint(sum_b[None, :], 0.0, drop),
     ]
@@ -171,16 +194,13 @@ def weights_milp(errors: np.ndarray, alpha: float | Fraction, *, time_limit: flo
     seconds = time.perf_counter() - t0
     info = {"status": res.message, "optimal": bool(res.status == 0), "droppable": int(droppable.sum())}
     if res.x is None:
-        return Weights(np.full(t1, np.nan), math.nan, "milp", seconds, info)
-    # The kept set defines the optimal weights a_t proportional to 1/m_t; keep whichever is better.
+        return Weights(np.full(full.shape[1], np.nan), math.nan, "milp", seconds, info)
+    # The kept set's optimal weights a_t proportional to 1/m_t (the solver's own a may leave slack
+    # a_t = 0 at steps that do not bind, which would make eta(t) infinite).
     kept = res.x[t1 + 1:] < 0.5
-    a = 1.0 / np.maximum(r[kept].max(axis=0), _floor(r))
-    a /= a.sum()
-    a_raw = np.clip(res.x[:t1], 0, None)
-    a_raw = a_raw / a_raw.sum()
-    best = min((a, a_raw), key=lambda w: weights_objective(r, w, alpha))
-    info.update(mip_gap=getattr(res, "mip_gap", None))
-    return Weights(best, weights_objective(np.asarray(errors, dtype=np.float64), best, alpha), "milp", seconds, info)
+    a = weights_from_kept(full, kept)
+    info.update(mip_gap=getattr(res, "mip_gap", None), solver_objective=float(res.fun) * q_ub)
+    return Weights(a, weights_objective(full, a, alpha), "milp", seconds, info)
 
 
 def time_bound(errors_bound: np.ndarray, weights: np.ndarray, alpha: float | Fraction, *, warn: bool = True) -> tuple[np.ndarray, float]:
