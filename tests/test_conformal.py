@@ -231,6 +231,20 @@ def test_searches_are_seeded(cal):
         assert a.idx.tolist() == b.idx.tolist() and a.evaluations == b.evaluations
 
 
+@pytest.mark.parametrize("search, options, match", [
+    ("ga", {"bogus": 1}, "no setting 'bogus'"),
+    ("sa", {"cooling": "fast"}, "must be a float"),
+    ("sa", {"cooling": 1.5}, "0 < cooling < 1"),
+    ("ga", {"population": 1}, "population > elite"),
+    ("de", {"maxiter": 0}, "maxiter >= 1"),
+    ("de", {"updating": "lazy"}, "immediate"),
+    ("dp", {"maxiter": 3}, "no setting"),
+])
+def test_bad_search_settings_are_input_errors(cal, search, options, match):
+    with pytest.raises(InputError, match=match):
+        cal.state(search, "etdl", 3, search_options=options)
+
+
 def test_ga_and_sa_find_the_optimum_on_a_moderate_grid(cal):
     # Real optimisers: on the 90-cell grid they should reach the DP optimum within 1 %.
     for m in (3, 5):

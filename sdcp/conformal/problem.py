@@ -66,6 +66,11 @@ class RegionProblem:
         if unvisited not in UNVISITED_MODES:
             raise InputError(f"unvisited must be one of {UNVISITED_MODES}, got {unvisited!r}")
         g = grid.size - 1
+        pairs = g * (g + 1) // 2
+        if pairs * samples.n > 50_000_000:  # the sorted table takes pairs x N x 8 bytes
+            raise InputError(
+                f"grid of {g} cells x {samples.n} region-search trajectories needs "
+                f"{pairs * samples.n * 8 / 2**30:.1f} GiB of tables (limit 0.4 GiB): use fewer grid cells or trajectories")
         check_inside(samples, grid)
         cell = np.where(samples.valid, region_index(samples.positions, grid), -1)
         n = samples.n

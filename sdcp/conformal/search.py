@@ -8,6 +8,7 @@ from its seed.
 
 from __future__ import annotations
 
+import inspect
 import itertools
 from dataclasses import dataclass, field
 from typing import Any
@@ -143,6 +144,10 @@ def search_ga(
     g, k = obj.problem.cells, obj.m - 1
     settings = dict(population=population, generations=generations, elite=elite, tournament=tournament,
                     crossover_rate=crossover_rate, patience=patience, seed=seed, grid_cells=g)
+    if not (population > elite >= 0 and generations >= 1 and tournament >= 1 and patience >= 1
+            and 0 <= crossover_rate <= 1 and (mutation_rate is None or 0 <= mutation_rate <= 1)):
+        raise InputError("GA needs population > elite >= 0, generations, tournament, patience >= 1 and rates in [0, 1]; "
+                         f"got {settings}")
     if k == 0:
         return _result(obj, np.zeros(0, np.int64), 1, settings)
     pm = 1.0 / k if mutation_rate is None else mutation_rate
@@ -200,8 +205,9 @@ def search_sa(
                     seed=seed, grid_cells=g, acceptance="metropolis")
     if k == 0:
         return _result(obj, np.zeros(0, np.int64), 1, settings)
-    if not (0 < cooling < 1 and 0 < t_end < t_start):
-        raise InputError(f"SA needs 0 < cooling < 1 and 0 < t_end < t_start, got {cooling}, {t_end}, {t_start}")
+    if not (0 < cooling < 1 and 0 < t_end < t_start and proposals_per_level >= 1):
+        raise InputError(f"SA needs 0 < cooling < 1, 0 < t_end < t_start and proposals_per_level >= 1, "
+                         f"got {cooling}, {t_end}, {t_start}, {proposals_per_level}")
     x = uniform_interior(obj)
     cur = float(obj.loss(_full(obj, x)))
     best_x, best = x.copy(), cur
@@ -250,6 +256,8 @@ def search_de(
     generation in one vectorised call (faster, a slightly different algorithm)."""
     g, k = obj.problem.cells, obj.m - 1
     grid = obj.problem.grid
+    if not (maxiter >= 1 and popsize >= 1 and tol >= 0):
+        raise InputError(f"DE needs maxiter >= 1, popsize >= 1, tol >= 0; got {maxiter}, {popsize}, {tol}")
     if updating not in ("immediate", "deferred"):
         raise InputError(f"DE updating must be 'immediate' or 'deferred', got {updating!r}")
     settings = dict(strategy="best1bin", maxiter=maxiter, tol=tol, popsize=popsize, polish=False, seed=seed,
@@ -280,7 +288,23 @@ def search_de(
 SEARCH_FUNCTIONS = {"dp": search_dp, "ga": search_ga, "sa": search_sa, "de": search_de, "uniform": search_uniform}
 
 
+def search_options(name: str) -> dict[str, Any]:
+    """The settings a search accepts, with their defaults."""
+    params = inspect.signature(SEARCH_FUNCTIONS[name]).parameters.values()
+    return {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
 def run_search(name: str, obj: Objective, seed: int | None = 0, **options: Any) -> SearchResult:
+    """Run a search by name; unknown settings or values of the wrong type are InputErrors."""
     if name not in SEARCH_FUNCTIONS:
         raise InputError(f"search must be one of {SEARCHES}, got {name!r}")
+    known = search_options(name)
+    for key, value in options.items():
+        if key not in known:
+            raise InputError(f"search {name} has no setting {key!r} (settings: {', '.join(known) or 'none'})")
+        default = known[key]
+        kind = float if isinstance(default, float) or default is None else type(default)
+        ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
+        if not ok or isinstance(value, bool) != isinstance(default, bool):
+            raise InputError(f"search {name} setting {key} must be a {kind.__name__}, got {value!r}")
     return SEARCH_FUNCTIONS[name](obj, seed, **options)
