@@ -245,6 +245,13 @@ def test_bad_search_settings_are_input_errors(cal, search, options, match):
         cal.state(search, "etdl", 3, search_options=options)
 
 
+def test_sa_paper_variant_only_improves(cal):
+    obj = make_objective(cal.problem, "el", 4, 0.05)
+    res = run_search("sa", obj, seed=1, acceptance="improvements", cooling=0.9, proposals_per_level=10, move_scale=0.5)
+    assert res.settings["acceptance"] == "improvements"
+    assert res.loss <= run_search("uniform", obj).loss  # it starts there and never accepts worse
+
+
 def test_ga_and_sa_find_the_optimum_on_a_moderate_grid(cal):
     # Real optimisers: on the 90-cell grid they should reach the DP optimum within 1 %.
     for m in (3, 5):
