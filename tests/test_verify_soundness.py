@@ -90,5 +90,6 @@ def test_no_sampled_trajectory_escapes(make_controller, bounds, model) -> None:
     # The global hull contains every subset's box where all subsets have one (engine bookkeeping).
     full = np.isfinite(result.subset_hulls).all(axis=(0, 2, 3))
     assert full[:40].all()
-    assert np.all(result.hull[full, :, 0] <= result.subset_hulls[:, full, :, 0].min(axis=0))
-    assert np.all(result.hull[full, :, 1] >= result.subset_hulls[:, full, :, 1].max(axis=0))
+    lo, hi = result.subset_hulls[..., 0][:, full], result.subset_hulls[..., 1][:, full]  # (K, F, n)
+    assert np.all(result.hull[full][..., 0] <= lo.min(axis=0))
+    assert np.all(result.hull[full][..., 1] >= hi.max(axis=0))
