@@ -92,3 +92,16 @@ def test_training_smoke(tmp_path):
     assert set(card["test"]) == {"canonical", "contrast", "blur_0.005"}
     again, _ = train_perception(40, 60, seed=0, epochs=3, positions=20, contrasts=2, progress=False)
     assert cnn.sha256() == again.sha256()  # seeded: the same weights
+
+
+def test_default_cnn_sees_every_car_pixel():
+    # unpadded strided layers ignore the last rows/columns; the default resolution must not hide the car
+    from sdcp.mountain_car.perception import DEFAULT_RESOLUTION
+
+    h, w = DEFAULT_RESOLUTION
+    frames = render(np.linspace(-1.1, 0.5, 161), h, w)
+    moving = (frames != frames[0]).any(axis=0) | (frames[0] != render(np.array([0.3]), h, w)[0])
+    rows, cols = np.nonzero(moving)
+    seen_rows, seen_cols = Architecture.at(h, w).seen
+    assert rows.max() < seen_rows and cols.max() < seen_cols
+    assert Architecture.at(60, 90).seen[1] == 75  # the old default was blind right of column 74

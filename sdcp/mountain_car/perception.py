@@ -16,6 +16,8 @@ CNN (paper appendix B; exact at 400 x 600, reference/PROVENANCE.md): Conv(1, 16,
   Scaling rule: with f = width / 600, kernels k1 = round(32 f), k2 = round(24 f), q = round(16 f)
   (at least 2 each); strides stay 2 (they cannot shrink below 1, and 2 keeps F small); F follows
   from the resolution. At 400 x 600 this is the authors' network (F = 2688) and loads their npz.
+  Unpadded strided layers ignore the last rows/columns that do not fill a window
+  (`Architecture.seen`); pick resolutions whose seen area covers the track up to the goal.
 """
 
 from __future__ import annotations
@@ -47,7 +49,9 @@ _NPZ_NAMES = {
 }
 
 
-DEFAULT_RESOLUTION = (60, 90)  # height, width: see BENCHMARKS.md (speed of 4,000 trajectories on 2 cores)
+# height, width: small for speed (BENCHMARKS.md), 2:3 like the scene, and one whose strided layers
+# see the frame up to the goal (Architecture.seen): 62 x 93 sees 91 of 93 columns, 60 x 90 only 75.
+DEFAULT_RESOLUTION = (62, 93)
 
 
 def default_perception_path(resolution: tuple[int, int] | None = None) -> Path:
@@ -134,6 +138,23 @@ class Architecture:
         for k in (self.k1, self.pool, self.k2, self.pool):
             h, w = (h - k) // self.stride + 1, (w - k) // self.stride + 1
         return h, w
+
+    @property
+    def seen(self) -> tuple[int, int]:
+        """(rows, columns) of the frame the features depend on: valid strided layers drop the last
+        rows/columns that do not fill a window, and the CNN is blind there (at 60 x 90 it saw only
+        columns 0..74, so the car near the goal was invisible)."""
+
+        def last(n: int) -> int:
+            sizes = [n]
+            for k in (self.k1, self.pool, self.k2, self.pool):
+                sizes.append((sizes[-1] - k) // self.stride + 1)
+            i = sizes[-1] - 1
+            for k in (self.pool, self.k2, self.pool, self.k1):
+                i = i * self.stride + k - 1
+            return i + 1
+
+        return last(self.height), last(self.width)
 
     @property
     def features(self) -> int:
