@@ -1,8 +1,9 @@
 """Run the C++ engine on a problem and read its result into NumPy arrays.
 
 What: `reach(problem, threads)` -> `ReachResult` (hulls per step, per subset, branch counts,
-timings, verdict); `ReachResult.to_json()` is REACH.json (the engine's `sdcp-result/1` object, which
-holds `steps[k].hull`, `subsets`, `max_branches`, `time_s`, plus what the caller adds).
+timings, verdict); `ReachResult.to_json()` is REACH.json: the engine's `sdcp-result/1` object
+(`steps[k].hull`, `max_branches`, `time_s`, ...) with `subsets` = K and the per-subset results under
+`subset_results`, plus what the caller adds (`max_set_size`, `lower`, `gap`).
 Metric: `max_set_size()` is the paper's "max reachable set size": for every step the width of the
 hull of the position intervals of all branches of all subsets, maximised over the steps.
 """
@@ -86,7 +87,11 @@ class ReachResult:
         return float(np.mean(times)) if times else self.time_s
 
     def to_json(self) -> dict[str, Any]:
+        """REACH.json: the engine's result with `subsets` = K (the per-subset results move to
+        `subset_results`), as the verify contract has it."""
         out = dict(self.raw)
+        out["subset_results"] = out.pop("subsets", [])
+        out["subsets"] = int(out.get("subset_count", len(out["subset_results"])))
         out.update(self.extra)
         return out
 
