@@ -55,8 +55,25 @@ def collect(
     semantics: str = "simulator",
     batch: int = 1024,
     progress: bool = True,
+    threads: int | None = 1,
 ) -> TrajectorySet:
-    """Simulate `n` closed-loop trajectories of at most `steps` steps; see the module docstring."""
+    """Simulate `n` closed-loop trajectories of at most `steps` steps; see the module docstring.
+
+    `threads`: torch threads for the CNN while collecting (restored afterwards; None leaves torch's
+    setting). 1 is the default because extra threads only spin on a shared 2-core machine."""
+    if threads is None:
+        return _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(int(threads))
+    try:
+        return _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
+    finally:
+        torch.set_num_threads(old)
+
+
+def _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress) -> TrajectorySet:
     check_semantics(semantics)
     if int(n) != n or n < 1:
         raise InputError(f"n must be a positive integer, got {n}")

@@ -67,11 +67,7 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
-    import torch
-
     from .collect import collect
-
-    torch.set_num_threads(args.threads)
     from .figures import plot_perception_errors
 
     from .perception import load_perception
@@ -92,6 +88,7 @@ def _collect(args: argparse.Namespace) -> int:
         resolution=tuple(args.resolution) if args.resolution else None,
         contrast=args.contrast,
         semantics=args.semantics,
+        threads=args.threads,
     )
     trajs.save(args.out)
     reached = int((trajs.lengths < trajs.horizon).sum())
