@@ -70,7 +70,7 @@ class Config:
     search_regions: tuple[int, ...] = (2, 3, 4, 5, 6, 7)
     verify_initial: tuple[float, float] = (-0.51, -0.49)
     subsets: int = 200
-    merge: str = "opp"
+    merge: str = "max"  # tight model: opp never fires (nothing is shrink-wrapped) and max gives the same sets
     merge_policies: tuple[str, ...] = ("none", "opp", "greedy", "max")
     tube_initial: tuple[float, float] = (-0.55, -0.45)
     tube_subsets: int = 1000
@@ -404,7 +404,9 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
     out = []
     for r in run._bar(picks, "gap"):
         name = r["name"]
-        verisig = run.reach(name, bounds[name], folder="verisig", model="verisig")
+        # greedy merging keeps the Verisig-faithful model affordable here (opp costs ~10x more
+        # branches on region bounds; the merge comparison above shows the policies' effect).
+        verisig = run.reach(name, bounds[name], folder="verisig", model="verisig", merge="greedy")
 
         def compute(name: str = name) -> dict[str, Any]:
             lb = lower_bound(run.controller_path(), bounds[name], initial=c.verify_initial, subsets=c.subsets,
@@ -425,7 +427,7 @@ def _gap_markdown(rows: list[dict[str, Any]]) -> str:
         return ""
     out = ["", "How far from the truth: max set size of both engine models against an adversarial lower bound "
            "(real trajectories; the true max set size lies between the lower bound and each model's figure).", "",
-           "| bounds | M | tight model | verisig model | lower bound | gap (tight) | gap (verisig) | verisig ms / subset |",
+           "| bounds | M | tight model | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) | verisig ms / subset |",
            "|---|---|---|---|---|---|---|---|"]
     out += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])} | {_fmt(r['verisig'])} | {_fmt(r['lower_bound'])} | "
             f"{_fmt(r['gap_tight'])} | {_fmt(r['gap_verisig'])} | {_fmt(None if r['verisig_avg_time_s'] is None else 1e3 * r['verisig_avg_time_s'], '.1f')} |"

@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--subsets", type=int, default=200, help="number of equal initial subsets K (default 200)")
     p.add_argument("--steps", type=int, default=90, help="horizon T (default 90)")
     p.add_argument("--out", required=True, help="REACH.json to write")
-    p.add_argument("--merge", choices=MERGES, default="opp", help="branch merge policy (default opp)")
+    p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, opp for verisig)")
     p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator)")
     p.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")

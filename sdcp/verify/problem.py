@@ -72,7 +72,7 @@ def mountain_car_problem(
     *,
     semantics: str = "simulator",
     model: str = "tight",
-    merge: str = "opp",
+    merge: str | None = None,
     options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The problem dict for `sdcp._core.verify` / `sdcp-verify`; bad input raises InputError."""
@@ -89,9 +89,12 @@ def mountain_car_problem(
         raise InputError(f"steps must be a non-negative integer, got {steps!r}")
     if model not in MODELS:
         raise InputError(f"model must be one of {MODELS}, got {model!r}")
-    if merge not in MERGES:
+    if merge is not None and merge not in MERGES:
         raise InputError(f"merge must be one of {MERGES}, got {merge!r}")
-    engine_options: dict[str, Any] = {"model": model, "merge": merge, "order": 1 if model == "tight" else 3}
+    # Unset merge and order take the engine's defaults for the model (docs/problem-format.md).
+    engine_options: dict[str, Any] = {"model": model}
+    if merge is not None:
+        engine_options["merge"] = merge
     engine_options.update(options or {})
     update = [
         {"measure": "y", "expr": "position", "bound": bound_entry(bounds, steps)},
