@@ -255,7 +255,7 @@ def _row(m: Method, b: dict[str, Any], r: dict[str, Any] | None, tube: tuple[flo
     }
 
 
-def _fmt(x: Any, spec: str = ".3f") -> str:
+def _fmt(x: Any, spec: str = ".4f") -> str:
     if x is None:
         return "-"
     if isinstance(x, float) and not math.isfinite(x):
@@ -430,7 +430,7 @@ def _gap_markdown(rows: list[dict[str, Any]]) -> str:
            "| bounds | M | tight model | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) | verisig ms / subset |",
            "|---|---|---|---|---|---|---|---|"]
     out += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])} | {_fmt(r['verisig'])} | {_fmt(r['lower_bound'])} | "
-            f"{_fmt(r['gap_tight'])} | {_fmt(r['gap_verisig'])} | {_fmt(None if r['verisig_avg_time_s'] is None else 1e3 * r['verisig_avg_time_s'], '.1f')} |"
+            f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} | {_fmt(None if r['verisig_avg_time_s'] is None else 1e3 * r['verisig_avg_time_s'], '.1f')} |"
             for r in rows]
     return "\n".join(out) + "\n"
 
