@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from sdcp.mountain_car import dynamics, load_controller
-from sdcp.verify.lower_bound import load_bound, lower_bound
+from sdcp.verify.lower_bound import eta_numpy, load_bound, lower_bound
 
 VERISIG = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "verisig" / "sig16x16.yml"
 
@@ -64,7 +64,7 @@ def main() -> int:
             v = np.zeros_like(p)
             size = p.max() - p.min()
             for k in range(args.steps):
-                p, v = dynamics.step(p, v, ctrl(p + scale[:, k] * bound.numpy_eta(p, k), v), args.semantics)
+                p, v = dynamics.step(p, v, ctrl(p + scale[:, k] * eta_numpy(bound, p, k), v), args.semantics)
                 size = max(size, p.max() - p.min())
             print(f"| {name} noise, {args.random} trajectories, same problem | max set size {size:.5f} | {machine} | "
                   f"`{cmd}` | {date} |")

@@ -82,7 +82,7 @@ def test_bad_input_is_one_line(tmp_path: Path, args: list[str], capsys: pytest.C
 
 def test_verify_bad_bounds_names_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bounds = tmp_path / "b.json"
-    bounds.write_text(json.dumps({"kind": "region", "variable": "position", "edges": [-1.2, 0.0, -0.5, 0.6], "eta": [0.1, 0.1, 0.1]}))
+    bounds.write_text(json.dumps({"kind": "region", "variable": "position", "edges": [-1.2, 0.0, -0.5, 0.6], "eta": [0.1, 0.1, 0.1], "alpha": 0.05}))
     p = sdcp(["verify", "--controller", str(CONTROLLER), "--bounds", str(bounds), "--out", str(tmp_path / "r.json")], capsys)
     assert_one_line_error(p)
     assert "edges" in p.stderr

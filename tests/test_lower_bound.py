@@ -17,6 +17,8 @@ from sdcp.verify.lower_bound import (
     _torch_closed_loop,
     _torch_threads,
     check_witness,
+    eta_numpy,
+    eta_torch,
     load_bound,
     lower_bound,
 )
@@ -97,7 +99,7 @@ def test_witnesses_are_real(random_controller, bounds, semantics):
 
 def test_zero_noise_is_the_nominal_hull(random_controller):
     """With eta = 0 every trajectory is nominal: lo/hi are exactly the hull of rollouts from the starts."""
-    bounds = {"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.0, 0.0]}
+    bounds = {"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.0, 0.0], "alpha": 0.05}
     lb = lower_bound(random_controller, bounds, initial=(-0.52, -0.48), subsets=3, steps=30, budget=3, random_patterns=2)
     assert np.all(lb.noise == 0.0)
     nominal = dynamics.simulate(np.linspace(-0.52, -0.48, 7), random_controller, 30)
@@ -109,7 +111,7 @@ def test_zero_noise_is_the_nominal_hull(random_controller):
 
 
 def test_one_region_equals_the_constant_time_bound(random_controller):
-    region = {"kind": "region", "variable": "position", "edges": [-1.2, 0.6], "eta": [0.02]}
+    region = {"kind": "region", "variable": "position", "edges": [-1.2, 0.6], "eta": [0.02], "alpha": 0.05}
     args = dict(initial=(-0.55, -0.45), subsets=3, steps=30, seed=3, budget=5, random_patterns=4)
     a = lower_bound(random_controller, region, **args)
     b = lower_bound(random_controller, constant_time_bound(0.02, 30), **args)
@@ -120,11 +122,11 @@ def test_one_region_equals_the_constant_time_bound(random_controller):
 def test_region_rule_at_the_edges():
     import torch
 
-    bound = load_bound({"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.01, 0.03]})
+    bound = load_bound({"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.01, 0.03], "alpha": 0.05})
     p = np.array([-1.2, -0.8, -0.5, np.nextafter(-0.5, 1.0), 0.6, -1.3, 0.7])
     expected = np.array([0.01, 0.01, 0.01, 0.03, 0.03, 0.0, 0.0])  # outside the edges: noise 0
-    np.testing.assert_array_equal(bound.numpy_eta(p, 0), expected)
-    np.testing.assert_array_equal(bound.torch_eta(torch.from_numpy(p), 0).numpy(), expected)
+    np.testing.assert_array_equal(eta_numpy(bound, p, 0), expected)
+    np.testing.assert_array_equal(eta_torch(bound, torch.from_numpy(p), 0).numpy(), expected)
 
 
 def test_same_seed_same_result(random_controller):
@@ -157,19 +159,20 @@ def test_to_json(random_controller, tmp_path):
 @pytest.mark.parametrize(
     "bounds, field",
     [
-        ({"kind": "time", "eta": [0.02, float("nan"), 0.02]}, "eta"),
-        ({"kind": "time", "eta": [0.02, -0.01, 0.02]}, "negative"),
-        ({"kind": "time", "eta": [0.02]}, "steps"),
-        ({"kind": "time", "eta": [0.02, float("inf"), 0.02]}, "finite"),
-        ({"kind": "region", "edges": [-1.0, 0.6], "eta": [0.02]}, "cover"),
-        ({"kind": "region", "edges": [-1.2, 0.5], "eta": [0.02]}, "cover"),
-        ({"kind": "region", "edges": [-1.2, 0.0, 0.6], "eta": [0.02]}, "edges"),
-        ({"kind": "region", "edges": [-1.2, 0.1, 0.0, 0.6], "eta": [0.02, 0.01, 0.02]}, "increase"),
-        ({"kind": "region", "edges": [-1.2, float("nan"), 0.6], "eta": [0.02, 0.02]}, "edges"),
-        ({"kind": "region", "variable": "velocity", "edges": [-1.2, 0.6], "eta": [0.02]}, "variable"),
-        ({"kind": "state", "eta": [0.02]}, "kind"),
+        ({"kind": "time", "eta": [0.02, float("nan"), 0.02], "alpha": 0.05}, "eta"),
+        ({"kind": "time", "eta": [0.02, -0.01, 0.02], "alpha": 0.05}, ">= 0"),
+        ({"kind": "time", "eta": [0.02], "alpha": 0.05}, "steps"),
+        ({"kind": "time", "eta": [0.02, float("inf"), 0.02], "alpha": 0.05}, "infinite"),
+        ({"kind": "region", "edges": [-1.0, 0.6], "eta": [0.02], "alpha": 0.05}, "cover"),
+        ({"kind": "region", "edges": [-1.2, 0.5], "eta": [0.02], "alpha": 0.05}, "cover"),
+        ({"kind": "region", "edges": [-1.2, 0.0, 0.6], "eta": [0.02], "alpha": 0.05}, "edges"),
+        ({"kind": "region", "edges": [-1.2, 0.1, 0.0, 0.6], "eta": [0.02, 0.01, 0.02], "alpha": 0.05}, "increasing"),
+        ({"kind": "region", "edges": [-1.2, float("nan"), 0.6], "eta": [0.02, 0.02], "alpha": 0.05}, "edges"),
+        ({"kind": "region", "variable": "velocity", "edges": [-1.2, 0.6], "eta": [0.02], "alpha": 0.05}, "variable"),
+        ({"kind": "state", "eta": [0.02], "alpha": 0.05}, "kind"),
         ({"kind": "time", "eta": [0.02, 0.02, 0.02], "alpha": 2}, "alpha"),
-        ([0.02, 0.02], "mapping"),
+        ({"kind": "time", "eta": [0.02, 0.02, 0.02]}, "alpha"),
+        ([0.02, 0.02], "JSON object"),
     ],
 )
 def test_bad_bounds(random_controller, bounds, field):

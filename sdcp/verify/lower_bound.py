@@ -41,8 +41,10 @@ from typing import Any
 
 import numpy as np
 
+from ..conformal.bounds import Bounds
+from ..conformal.regions import region_index
 from ..errors import InputError
-from ..io import read_json, write_npz
+from ..io import write_npz
 from ..mountain_car import MAX_POS, MIN_POS, Controller
 from ..mountain_car import dynamics
 
@@ -55,101 +57,53 @@ _CHUNK_ROWS = 40_000
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class NoiseBound:
-    """A validated perception bound: e(p) by region of the true position, or e = eta[k] by step."""
+def load_bound(bounds: Any, steps: int | None = None) -> Bounds:
+    """A perception bound checked for the closed loop; bad input -> InputError.
 
-    kind: str  # "region" or "time"
-    eta: np.ndarray  # region: (M,) per region; time: (>= T,) per step
-    edges: np.ndarray | None = None  # region kind only: (M+1,) strictly increasing
-    alpha: float | None = None
-
-    def numpy_eta(self, p: np.ndarray, k: int) -> np.ndarray:
-        """e(p) at step k for positions p (numpy float64)."""
-        p = np.asarray(p, dtype=np.float64)
-        if self.kind == "time":
-            return np.full(p.shape, float(self.eta[k]))
-        idx = np.clip(np.searchsorted(self.edges, p, side="left"), 1, len(self.eta)) - 1
-        inside = (p >= self.edges[0]) & (p <= self.edges[-1])
-        return np.where(inside, self.eta[idx], 0.0)
-
-    def torch_eta(self, p: Any, k: int) -> Any:
-        """Same as `numpy_eta` on a torch tensor (no gradient flows through the piecewise constant e)."""
-        import torch
-
-        if self.kind == "time":
-            return torch.full_like(p, float(self.eta[k]))
-        edges = torch.as_tensor(self.edges, dtype=p.dtype)
-        eta = torch.as_tensor(self.eta, dtype=p.dtype)
-        pd = p.detach()
-        idx = torch.clamp(torch.searchsorted(edges, pd, right=False), 1, len(self.eta)) - 1
-        inside = (pd >= edges[0]) & (pd <= edges[-1])
-        return torch.where(inside, eta[idx], torch.zeros_like(pd))
-
-    def describe(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"kind": self.kind, "eta": [float(x) for x in self.eta]}
-        if self.edges is not None:
-            out["edges"] = [float(x) for x in self.edges]
-        if self.alpha is not None:
-            out["alpha"] = self.alpha
-        return out
-
-
-def _float_list(value: Any, name: str) -> np.ndarray:
-    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
-        raise InputError(f"bounds: '{name}' must be a non-empty list of numbers")
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"bounds: '{name}' must be a list of numbers") from None
-    if arr.ndim != 1:
-        raise InputError(f"bounds: '{name}' must be a flat list of numbers, got shape {arr.shape}")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        raise InputError(f"bounds: '{name}'[{bad[0]}] is {arr[bad[0]]} (must be finite)")
-    return arr
-
-
-def load_bound(bounds: Any, steps: int | None = None) -> NoiseBound:
-    """Validate a BOUNDS.json dict (or read it from a path) into a NoiseBound; bad input -> InputError.
-
-    Region kind: edges must cover the position range [MIN_POS, MAX_POS] and increase strictly;
-    time kind: at least `steps` values (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
+    `bounds`: a BOUNDS.json dict, a path to one, or a `sdcp.conformal.Bounds` (the one bounds type of
+    the project, which validates kind, eta, edges and alpha). On top: the bound must be finite, a region
+    bound's edges must cover the position range [MIN_POS, MAX_POS], and a time bound needs a value for
+    each of the `steps` steps (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
     """
     if isinstance(bounds, (str, os.PathLike)):
-        bounds = read_json(bounds, "bounds file")
-    if not isinstance(bounds, dict):
-        raise InputError(f"bounds: expected a mapping (BOUNDS.json), got {type(bounds).__name__}")
-    kind = bounds.get("kind")
-    if kind not in ("region", "time"):
-        raise InputError(f"bounds: 'kind' must be 'region' or 'time', got {kind!r}")
-    eta = _float_list(bounds.get("eta"), "eta")
-    neg = np.flatnonzero(eta < 0)
-    if neg.size:
-        raise InputError(f"bounds: 'eta'[{neg[0]}] = {eta[neg[0]]} is negative")
-    alpha = bounds.get("alpha")
-    if alpha is not None:
-        if not isinstance(alpha, (int, float)) or isinstance(alpha, bool) or not (0.0 < float(alpha) < 1.0):
-            raise InputError(f"bounds: 'alpha' must be a number in (0, 1), got {alpha!r}")
-        alpha = float(alpha)
-    if kind == "time":
-        if steps is not None and eta.size < steps:
-            raise InputError(f"bounds: a time bound needs a value for each of the {steps} steps, 'eta' has {eta.size}")
-        return NoiseBound("time", eta, None, alpha)
-    variable = bounds.get("variable", "position")
-    if variable != "position":
-        raise InputError(f"bounds: 'variable' must be 'position' (regions are on position), got {variable!r}")
-    edges = _float_list(bounds.get("edges"), "edges")
-    if edges.size != eta.size + 1:
-        raise InputError(f"bounds: {eta.size} regions in 'eta' need {eta.size + 1} 'edges', got {edges.size}")
-    if np.any(np.diff(edges) <= 0):
-        i = int(np.flatnonzero(np.diff(edges) <= 0)[0])
-        raise InputError(f"bounds: 'edges' must increase strictly (edges[{i}] = {edges[i]}, edges[{i + 1}] = {edges[i + 1]})")
-    if edges[0] > MIN_POS or edges[-1] < MAX_POS:
+        bound = Bounds.load(bounds)
+    elif isinstance(bounds, Bounds):
+        bound = bounds
+    else:
+        bound = Bounds.from_json(bounds)
+    if not bound.finite:
+        raise InputError("bounds: an infinite bound cannot be used for reachability (too few calibration trajectories)")
+    if bound.kind == "time":
+        if steps is not None and bound.eta.size < steps:
+            raise InputError(f"bounds: a time bound needs a value for each of the {steps} steps, 'eta' has {bound.eta.size}")
+    elif bound.edges[0] > MIN_POS or bound.edges[-1] < MAX_POS:
         raise InputError(
-            f"bounds: 'edges' [{edges[0]}, {edges[-1]}] must cover the position range [{MIN_POS}, {MAX_POS}]"
+            f"bounds: 'edges' [{bound.edges[0]}, {bound.edges[-1]}] must cover the position range [{MIN_POS}, {MAX_POS}]"
         )
-    return NoiseBound("region", eta, edges, alpha)
+    return bound
+
+
+def eta_numpy(bound: Bounds, p: np.ndarray, k: int) -> np.ndarray:
+    """e(p) at step k for positions p (numpy float64); 0 outside the edges (the bound says nothing there)."""
+    p = np.asarray(p, dtype=np.float64)
+    if bound.kind == "time":
+        return np.full(p.shape, float(bound.eta[k]))
+    idx = region_index(p, bound.edges)
+    return np.where(idx >= 0, bound.eta[np.clip(idx, 0, None)], 0.0)
+
+
+def eta_torch(bound: Bounds, p: Any, k: int) -> Any:
+    """Same as `eta_numpy` on a torch tensor (no gradient flows through the piecewise constant e)."""
+    import torch
+
+    if bound.kind == "time":
+        return torch.full_like(p, float(bound.eta[k]))
+    edges = torch.as_tensor(bound.edges, dtype=p.dtype)
+    eta = torch.as_tensor(bound.eta, dtype=p.dtype)
+    pd = p.detach()
+    idx = torch.clamp(torch.searchsorted(edges, pd, right=False), 1, len(bound.eta)) - 1  # edges[i-1] < p <= edges[i]
+    inside = (pd >= edges[0]) & (pd <= edges[-1])
+    return torch.where(inside, eta[idx], torch.zeros_like(pd))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -186,7 +140,7 @@ class LowerBound:
     replayed_ok: bool  # every reported witness passed `check_witness` (failing candidates are dropped) and lo <= hi
     max_replay_deviation: float  # max |p_search - p_replay| over witnesses (float64 search vs numpy replay)
     semantics: str
-    bound: NoiseBound
+    bound: Bounds
     settings: dict[str, Any] = field(default_factory=dict)
     stages: dict[str, float] = field(default_factory=dict)  # max set size after each search stage
     time_s: float = 0.0
@@ -216,7 +170,7 @@ class LowerBound:
         out: dict[str, Any] = {
             "method": "adversarial lower bound (sampled patterns + projected sign-gradient search), replayed",
             "semantics": self.semantics,
-            "bounds": self.bound.describe(),
+            "bounds": {k: v for k, v in self.bound.to_json().items() if k in ("kind", "variable", "edges", "eta", "alpha")},
             **self.settings,
             "max_set_size": float(self.max_set_size),
             "argmax_step": int(self.argmax_step),
@@ -241,7 +195,7 @@ class LowerBound:
 # ---------------------------------------------------------------------------------------------
 
 
-def _torch_closed_loop(ctrl: Controller, bound: NoiseBound, p0: Any, scale: Any, velocity_relative: Any, steps: int,
+def _torch_closed_loop(ctrl: Controller, bound: Bounds, p0: Any, scale: Any, velocity_relative: Any, steps: int,
                        semantics: str) -> tuple[Any, Any]:
     """Batched closed loop in torch: n_k = s_k e(p_k), with s_k multiplied by sign(v_k) where velocity_relative.
 
@@ -256,7 +210,7 @@ def _torch_closed_loop(ctrl: Controller, bound: NoiseBound, p0: Any, scale: Any,
         s = scale[:, k]
         if velocity_relative is not None:
             s = torch.where(velocity_relative, s * torch.where(v < 0, -1.0, 1.0).to(p.dtype), s)
-        n = bound.torch_eta(p, k) * s
+        n = eta_torch(bound, p, k) * s
         u = ctrl.torch_forward(torch.stack([p + n, v], dim=-1))
         p, v = dynamics.step(p, v, u, semantics)
         positions.append(p)
@@ -264,7 +218,7 @@ def _torch_closed_loop(ctrl: Controller, bound: NoiseBound, p0: Any, scale: Any,
     return torch.stack(positions, dim=1), torch.stack(applied, dim=1)
 
 
-def replay(ctrl: Controller, bound: NoiseBound, p0: np.ndarray, scale: np.ndarray, semantics: str) -> tuple[np.ndarray, np.ndarray]:
+def replay(ctrl: Controller, bound: Bounds, p0: np.ndarray, scale: np.ndarray, semantics: str) -> tuple[np.ndarray, np.ndarray]:
     """Independent numpy float64 replay with the world code: n_k = s_k e(p_k) on the REPLAYED p_k.
 
     p0 (W,), scale (W, T) in [-1, 1] -> states (W, T+1, 2), noise (W, T).
@@ -275,14 +229,14 @@ def replay(ctrl: Controller, bound: NoiseBound, p0: np.ndarray, scale: np.ndarra
     p, v = np.asarray(p0, dtype=np.float64).copy(), np.zeros(w)
     states[:, 0, 0] = p
     for k in range(steps):
-        noise[:, k] = scale[:, k] * bound.numpy_eta(p, k)
+        noise[:, k] = scale[:, k] * eta_numpy(bound, p, k)
         u = ctrl(p + noise[:, k], v)
         p, v = dynamics.step(p, v, u, semantics)
         states[:, k + 1, 0], states[:, k + 1, 1] = p, v
     return states, noise
 
 
-def check_witness(ctrl: Controller, bound: NoiseBound, witness: Witness, semantics: str, atol: float = 1e-12) -> str | None:
+def check_witness(ctrl: Controller, bound: Bounds, witness: Witness, semantics: str, atol: float = 1e-12) -> str | None:
     """Replay a witness's initial state and noise with the world code; None when it is real, else why not.
 
     Real means: initial velocity 0, |n_k| <= e(p_k) for the region of the replayed p_k at every step
@@ -354,7 +308,7 @@ def _switch_patterns(steps: int) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([switch, switch]), relative
 
 
-def _search_patterns(ctrl: Controller, bound: NoiseBound, starts: np.ndarray, steps: int, semantics: str,
+def _search_patterns(ctrl: Controller, bound: Bounds, starts: np.ndarray, steps: int, semantics: str,
                      random_patterns: int, rng: np.random.Generator, best: _Best, progress: bool | None) -> None:
     import torch
     from tqdm import tqdm
@@ -376,7 +330,7 @@ def _search_patterns(ctrl: Controller, bound: NoiseBound, starts: np.ndarray, st
             best.update(p0, pos.numpy(), applied.numpy())
 
 
-def _search_gradient(ctrl: Controller, bound: NoiseBound, initial: tuple[float, float], steps: int, semantics: str,
+def _search_gradient(ctrl: Controller, bound: Bounds, initial: tuple[float, float], steps: int, semantics: str,
                      iterations: int, best: _Best, progress: bool | None) -> None:
     """Projected sign-gradient ascent on dir * p_k for each target (k, dir), from the best pattern for it."""
     import torch
