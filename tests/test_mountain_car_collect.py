@@ -13,15 +13,6 @@ from sdcp.mountain_car.perception import Architecture, PerceptionCNN, default_pe
 torch = pytest.importorskip("torch")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    # 2 threads on a shared 2-core machine were 10x slower (BENCHMARKS.md)
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def _check_consistent(trajs, ctrl, semantics="simulator"):
     for j in range(trajs.n):
         L = int(trajs.lengths[j])

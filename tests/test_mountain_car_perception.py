@@ -10,15 +10,6 @@ from sdcp.mountain_car.render import render
 torch = pytest.importorskip("torch")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    # 2 threads on a shared 2-core machine were 10x slower (BENCHMARKS.md)
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.mark.parametrize("alpha", [0.0, 0.1, 0.3375, 0.5, 1.0, 1.05, 1.7625, 2.0, 3.0])
 def test_contrast_equals_pil(alpha):
     from PIL import Image, ImageEnhance

@@ -48,17 +48,12 @@ def test_gray_levels():
 
 @pytest.mark.skipif(not REFERENCE.exists(), reason="../shared/reference absent (authors' CNN)")
 def test_canonical_cnn_oracle():
-    torch = pytest.importorskip("torch")
+    pytest.importorskip("torch")
     from sdcp.mountain_car.perception import load_perception, to_input
 
     cnn = load_perception(REFERENCE)
     ps = np.linspace(-1.1, 0.5, 17)
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        err = np.abs(cnn.predict(to_input(render(ps))) - ps)
-    finally:
-        torch.set_num_threads(old)
+    err = np.abs(cnn.predict(to_input(render(ps))) - ps)  # one torch thread: tests/conftest.py
     assert err.mean() <= 0.003  # 0.0018 on gymnasium's own frames (PROVENANCE.md)
 
 
