@@ -8,27 +8,19 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import sys
 from collections.abc import Sequence
 
 from . import __version__
 from .errors import InputError
 
-# Modules that define `register(subparsers)`; each adds its subcommands with `func=handler`.
+# Each area registers its own subcommands with `register(subparsers)` (handlers set `func=`).
 _COMMAND_MODULES = (
     "sdcp.mountain_car.commands",
     "sdcp.conformal.commands",
     "sdcp.verify.commands",
     "sdcp.experiments.commands",
 )
-
-
-def _available(name: str) -> bool:
-    try:
-        return importlib.util.find_spec(name) is not None
-    except ModuleNotFoundError:  # its parent package is not there
-        return False
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,8 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"sdcp {__version__}")
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
     for name in _COMMAND_MODULES:
-        if _available(name):
-            importlib.import_module(name).register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 
