@@ -12,7 +12,6 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .errors import InputError
 
 # Each area registers its own subcommands with `register(subparsers)` (handlers set `func=`).
 _COMMAND_MODULES = (
@@ -43,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
-    except (InputError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+    except (ValueError, OSError) as e:  # InputError is a ValueError; bad files are OSErrors
         print(f"sdcp: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -113,7 +113,7 @@ def _cached(path: Path, compute: Callable[[], Any], ledger: dict[str, float] | N
         t0 = time.perf_counter()
         obj = compute()
         obj["compute_s"] = time.perf_counter() - t0
-        write_json(path, _json_safe(obj))
+        write_json(path, obj)
     if ledger is not None:
         ledger[stage] = ledger.get(stage, 0.0) + float(obj.get("compute_s", 0.0))
     return obj
@@ -367,19 +367,8 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     text = table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows)
     write_text(run.out / "table.md", text)
     write_text(run.out / "table.csv", table_csv(rows))
-    write_json(run.out / "summary.json", _json_safe(summary))
+    write_json(run.out / "summary.json", summary)
     return summary
-
-
-def _json_safe(obj: Any) -> Any:
-    """NaN and infinities (no test trajectory in the tube's initial set, an infinite bound) -> null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
 
 
 def _merge_markdown(rows: list[dict[str, Any]]) -> str:

@@ -57,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
            f"max set size {result.max_set_size():.4g}, max branches {result.max_branches}, {result.time_s:.2f} s, "
            f"verdict {result.verdict}")
     if args.lower_bound:
-        msg += f", lower bound {result.extra['lower_max_set_size']:.4g} (gap {result.extra['gap']:.3f})"
+        gap = result.extra["gap"]
+        msg += f", lower bound {result.extra['lower_max_set_size']:.4g} (gap {'undefined' if gap is None else f'{gap:.3f}'})"
     print(msg)
     return 0 if result.status == "ok" else 1
