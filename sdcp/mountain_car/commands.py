@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -27,9 +28,9 @@ def _train_controller(args: argparse.Namespace) -> int:
     save_controller(ctrl, out)
     card = {
         "what": "Mountain Car controller h(p, v) -> u, Verisig DNN YAML, 2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh, raw inputs",
-        "training": "imitation (MSE, full-batch Adam, cosine schedule) of the expert u = a tanh(k (v + c)) found by grid search "
-        "(sdcp.mountain_car.train_controller.search_expert)",
-        "expert": {"gain": expert.gain, "shift": expert.shift, "amplitude": expert.amplitude},
+        "training": "imitation (MSE, full-batch Adam, cosine schedule) of the expert u = a tanh(k (v + c) + kp (p - p_ref)) found by grid search "
+        "(sdcp.mountain_car.train_controller.search_expert: most position-sensitive expert that keeps the property)",
+        "expert": dataclasses.asdict(expert),
         "seed": args.seed,
         "epochs": args.epochs,
         "property": {

@@ -1,9 +1,12 @@
 """Train the project's own controller by imitation of an energy-pumping expert.
 
-What: `search_expert` finds the best policy u = a tanh(k (v + c)) (push with the velocity, a little
-late) on a grid, by the safety property itself: reach the goal from every start in the initial set
-with the largest minimum episode reward, within `max_steps` steps (so that the case study's
-90-step horizon covers the climb, as with the Verisig controller). `train_controller` then fits a
+What: `search_expert` finds a policy u = a tanh(k (v + c) + kp (p - p_ref)) (push with the velocity,
+a little late, with a position term) on a grid: among the policies that keep the safety property
+(reach the goal from every start in the initial set, reward >= 90, within `max_steps` steps, so that
+the case study's 90-step horizon covers the climb; also with uniform position errors of +-0.03), it
+takes the most position-sensitive one (mean |u(p + 0.02, v) - u(p - 0.02, v)| / 2 over its own
+closed-loop states). A velocity-only policy would make perception errors, and so the case study's
+perception bounds, irrelevant to the reach sets. `train_controller` then fits a
 2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh network to the expert by MSE on states from the whole state
 space plus the expert's own closed-loop states (with position and velocity jitter), and checks the
 property on a fine grid of starts.
@@ -29,9 +32,12 @@ class Expert:
     gain: float  # k
     shift: float  # c
     amplitude: float  # a
+    position_gain: float = 0.0  # kp
+    position_ref: float = -0.5  # p_ref
 
     def __call__(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.amplitude * np.tanh(self.gain * (np.asarray(v) + self.shift)) + 0.0 * np.asarray(p)
+        z = self.gain * (np.asarray(v) + self.shift) + self.position_gain * (np.asarray(p) - self.position_ref)
+        return self.amplitude * np.tanh(z)
 
 
 @dataclass(frozen=True)
@@ -52,16 +58,44 @@ def check_property(policy, n_starts: int = 1901, horizon: int = 400, initial=INI
     return PropertyCheck(bool(r.reached.all()), float(r.rewards.min()), float(r.rewards.max()), int(r.lengths.min()), int(r.lengths.max()))
 
 
-def search_expert(max_steps: int = 100, n_starts: int = 77) -> Expert:
-    """Grid search over (k, c, a); gains are capped at 100 to keep the network's slope moderate."""
-    best, best_reward = None, -np.inf
+def position_sensitivity(policy, rollout, delta: float = 0.02) -> float:
+    """Mean |u(p + delta, v) - u(p - delta, v)| / 2 over the visited states of `rollout`."""
+    s = rollout.states[~np.isnan(rollout.states[:, :, 0])]
+    return float(np.mean(np.abs(policy(s[:, 0] + delta, s[:, 1]) - policy(s[:, 0] - delta, s[:, 1]))) / 2)
+
+
+def _holds(r, max_steps: int) -> bool:
+    return bool(r.reached.all() and r.lengths.max() <= max_steps and r.rewards.min() >= 90.0)
+
+
+def search_expert(max_steps: int = 90, n_starts: int = 77, noise: float = 0.03, control_error: float = 0.05, seed: int = 0) -> Expert:
+    """Grid search over (k, c, a, kp, p_ref): the most position-sensitive expert that keeps the property.
+
+    The property must hold with true states, with seeded uniform position errors of +-`noise`
+    (perception errors must not break the climb) and with a constant control offset of
+    +-`control_error` (the network only approximates the expert: near-critical experts whose climb
+    flips with a small control error are rejected); gains are capped at 100 to keep the network's
+    slope moderate.
+    """
+    starts = np.linspace(*INITIAL_SET, n_starts)
+    best, best_score = None, -np.inf
     for k in (40.0, 60.0, 80.0, 100.0):
-        for c in np.linspace(-0.01, 0.01, 17):
-            for a in np.linspace(0.5, 1.0, 11):
-                e = Expert(k, float(c), float(a))
-                chk = check_property(e, n_starts, 300)
-                if chk.reached_all and chk.max_steps <= max_steps and chk.min_reward > best_reward:
-                    best, best_reward = e, chk.min_reward
+        for c in np.linspace(-0.01, 0.01, 9):
+            for a in (0.7, 0.85, 1.0):
+                for kp in (-5.0, -2.0, -1.0, 0.0, 1.0, 2.0, 5.0):
+                    for p_ref in (-0.9, -0.6, -0.5) if kp else (-0.5,):
+                        e = Expert(k, round(float(c), 6), a, kp, p_ref)
+                        r = simulate(starts, e, 300)
+                        if not _holds(r, max_steps):
+                            continue
+                        rng = np.random.default_rng(seed)
+                        perturbed = [lambda p, v: e(p + rng.uniform(-noise, noise, np.shape(p)), v)]
+                        perturbed += [lambda p, v, d=d: np.clip(e(p, v) + d, -1.0, 1.0) for d in (-control_error, control_error)]
+                        if not all(_holds(simulate(starts, f, 300), max_steps) for f in perturbed):
+                            continue
+                        score = position_sensitivity(e, r)
+                        if score > best_score:
+                            best, best_score = e, score
     if best is None:
         raise InputError(f"no expert policy reaches the goal within {max_steps} steps")
     return best
