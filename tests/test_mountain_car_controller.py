@@ -81,7 +81,7 @@ def test_shipped_controller_property():
     # The project's controller: reaches the goal from every start of a fine grid over [-0.59, -0.40]
     # (v0 = 0, true states) with episode reward >= 90, the property the Verisig controller has.
     from sdcp.mountain_car import default_controller_path
-    from sdcp.mountain_car.train_controller import check_property
+    from sdcp.mountain_car.train_controller import check_property, position_sensitivity
 
     c = load_controller(default_controller_path())
     assert c.shape == (2, 16, 16, 1)
@@ -89,3 +89,8 @@ def test_shipped_controller_property():
     chk = check_property(c, n_starts=1901, horizon=300)
     assert chk.reached_all and chk.min_reward >= 90.0
     assert chk.max_steps <= 100  # climbs within about the case study's 90-step horizon
+    # it uses the position (else perception bounds could not change its reach sets): a position
+    # change of +-0.02 moves u by 0.0036 on average on its own paths (the previous velocity-only
+    # controller: 0.00005; Verisig's: 0.0057)
+    r = simulate(np.linspace(-0.59, -0.40, 191), c, 300)
+    assert position_sensitivity(c, r) > 0.002
