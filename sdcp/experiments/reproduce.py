@@ -79,7 +79,7 @@ class Config:
     @staticmethod
     def quick_config(**overrides: Any) -> "Config":
         base = dict(n_trajectories=1000, uniform_regions=(1, 3, 7), searches=("ga", "dp"), losses=("etdl",),
-                    search_regions=(3, 7), subsets=20, tube_subsets=100, quick=True)
+                    search_regions=(3, 5), subsets=20, tube_subsets=100, quick=True)
         base.update(overrides)
         return Config(**base)
 
