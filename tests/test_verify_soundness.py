@@ -1,6 +1,6 @@
 """Soundness of the reach sets by sampling: no trajectory of the abstract closed loop escapes.
 
-For each case (controller x bound kind x engine model) the engine computes per-subset, per-step
+For each case (controller x bound kind x engine model and merge policy) the engine computes per-subset, per-step
 boxes; 10,000 trajectories (initial position uniform in a subset, velocity 0) are replayed with the
 independent world code (`sdcp.mountain_car`), with the noise n_k = s_k e(p_k) drawn independently
 at every step: s_k = +-1 (extremes) for half of them, uniform in [-1, 1] for the other half, plus
@@ -62,11 +62,11 @@ def noise_scales(n: int, steps: int, rng: np.random.Generator) -> np.ndarray:
 
 @pytest.mark.parametrize("make_controller", controllers())
 @pytest.mark.parametrize("bounds", [REGION_BOUND, TIME_BOUND], ids=["region", "time"])
-@pytest.mark.parametrize("model", ["tight", "verisig"])
-def test_no_sampled_trajectory_escapes(make_controller, bounds, model) -> None:
+@pytest.mark.parametrize("model, merge", [("tight", "opp"), ("tight", "max"), ("verisig", "opp"), ("verisig", "greedy")])
+def test_no_sampled_trajectory_escapes(make_controller, bounds, model, merge) -> None:
     ctrl = make_controller()
     steps, subsets, lo, hi = 90, 4, -0.51, -0.49
-    result = reach(mountain_car_problem(ctrl, bounds, (lo, hi), subsets, steps, model=model, merge="opp",
+    result = reach(mountain_car_problem(ctrl, bounds, (lo, hi), subsets, steps, model=model, merge=merge,
                                         options={"record_branches": False}), threads=2)
     if result.status != "ok":
         # The loose Verisig-faithful model may blow up on a wild random controller; it must then say
