@@ -12,13 +12,11 @@ trajectories of 90 steps in <= 60 s on 2 cores; the time baseline on 100 / 1,900
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import subprocess
 import time
 
-import numpy as np
 
 from sdcp.conformal import Calibration
 from sdcp.conformal.synthetic import make_trajectories

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdcp.conformal import Calibration
+from sdcp.conformal import make_splits
 from sdcp.data import load
 from sdcp.errors import InputError
 from sdcp.experiments.reproduce import Config, reproduce
@@ -41,7 +41,7 @@ def test_outputs_and_baseline_row(run_dir: Path) -> None:
 
 def test_tube_contains_the_test_trajectories_it_claims(run_dir: Path) -> None:
     trajs = load(run_dir / "trajectories.npz")
-    test = trajs.subset(Calibration(trajs, alpha=TINY.alpha, seed=TINY.seed).splits.test)
+    test = trajs.subset(make_splits(trajs.n, TINY.seed).test)
     start = test.states[:, 0, 0]
     sel = (start >= TINY.verify_initial[0]) & (start <= TINY.verify_initial[1])
     summary = json.loads((run_dir / "summary.json").read_text())

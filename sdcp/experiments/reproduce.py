@@ -14,7 +14,6 @@ A folder holding a run of another configuration is refused (config.json records 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import time
@@ -99,8 +98,6 @@ class Config:
     def to_json(self) -> dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
-    def digest(self) -> str:
-        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _cached(path: Path, compute: Callable[[], Any], ledger: dict[str, float] | None = None, stage: str = "") -> Any:
@@ -127,7 +124,6 @@ class Run:
     out: Path
     jobs: int = 0
     progress: bool = True
-    log: Callable[[str], None] = print
     timings: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -314,15 +310,15 @@ def table_csv(rows: list[dict[str, Any]]) -> str:
 def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run (or resume) every stage; returns summary.json's content."""
     t_start = time.perf_counter()
-    run = Run(config, Path(out), jobs, progress, log)
+    run = Run(config, Path(out), jobs, progress)
     c = config
     if c.quick:
         log(f"quick run; left out of the full configuration: {c.left_out()}")
     log(f"[1/5] trajectories: {c.n_trajectories} (blur {c.blur}, initial {list(c.data_initial)}, {c.steps} steps)")
     trajs = run.trajectories()
-    from ..conformal import Calibration
+    from ..conformal import make_splits
 
-    test = trajs.subset(Calibration(trajs, alpha=c.alpha, seed=c.seed).splits.test)
+    test = trajs.subset(make_splits(trajs.n, c.seed).test)  # the split Calibration uses (same seed)
     log(f"[2/5] bounds: {len(c.methods())} configurations")
     bounds = run.bounds(trajs)
     log(f"[3/5] reach sets: {c.subsets} subsets x {c.steps} steps each ({c.merge} merging, tight model)")
