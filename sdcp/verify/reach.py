@@ -20,15 +20,6 @@ import numpy as np
 from ..errors import InputError
 
 
-def _hull_array(hulls: list[Any], n_vars: int) -> np.ndarray:
-    """A list of per-step hulls ([[lo, hi], ...] or null) as an array (steps, n_vars, 2), NaN for null."""
-    out = np.full((len(hulls), n_vars, 2), np.nan)
-    for k, h in enumerate(hulls):
-        if h is not None:
-            out[k] = np.asarray(h, dtype=np.float64)
-    return out
-
-
 @dataclass
 class ReachResult:
     """The engine's result; arrays are (T+1, n_vars, 2) [lo, hi] boxes (NaN where a subset failed)."""
@@ -39,16 +30,6 @@ class ReachResult:
     subset_hulls: np.ndarray  # (K, T+1, n_vars, 2)
     branches: np.ndarray  # (T+1,) total branch count per step
     extra: dict[str, Any] = field(default_factory=dict)
-
-    @classmethod
-    def from_json(cls, raw: dict[str, Any]) -> "ReachResult":
-        variables = list(raw["variables"])
-        n = len(variables)
-        hull = _hull_array([s["hull"] for s in raw["steps"]], n)
-        subsets = raw.get("subsets") or []
-        subset_hulls = np.stack([_hull_array([s["hull"] for s in sub["steps"]], n) for sub in subsets]) if subsets else np.empty((0, len(hull), n, 2))
-        branches = np.array([s.get("branches", 0) for s in raw["steps"]], dtype=np.int64)
-        return cls(raw, variables, hull, subset_hulls, branches)
 
     @property
     def status(self) -> str:
@@ -101,7 +82,9 @@ def reach(problem: dict[str, Any], threads: int = 0, base_dir: str | os.PathLike
     from .. import _core
 
     try:
-        text = _core.verify(json.dumps(problem, allow_nan=False), str(base_dir), int(threads))
+        out = _core.verify_arrays(json.dumps(problem, allow_nan=False), str(base_dir), int(threads))
     except ValueError as e:  # the engine reports bad problems as ValueError naming the field
         raise InputError(str(e)) from None
-    return ReachResult.from_json(json.loads(text))
+    raw = json.loads(out["result"])
+    return ReachResult(raw, list(raw["variables"]), np.asarray(out["hull"]), np.asarray(out["subset_hull"]),
+                       np.asarray(out["branches"]).sum(axis=0))
