@@ -3,6 +3,9 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <atomic>
+#include <chrono>
+#include <future>
 #include <string>
 
 #include "sdcp/problem.hpp"
@@ -11,22 +14,42 @@
 namespace py = pybind11;
 
 namespace {
+// Runs run(&cancel) on a worker thread; this thread (Python's main thread, where signal handlers
+// run) waits without the GIL and takes it every 50 ms only to poll for signals. Ctrl-C sets the
+// engine's cancel flag, the engine stops within a step, and the KeyboardInterrupt is raised.
+template <class Run>
+auto cancellable(Run run) {
+  std::atomic<bool> cancel{false};
+  auto done = std::async(std::launch::async, [&] { return run(&cancel); });
+  bool interrupted = false;
+  {
+    py::gil_scoped_release release;
+    while (done.wait_for(std::chrono::milliseconds(50)) != std::future_status::ready) {
+      if (interrupted) continue;
+      py::gil_scoped_acquire acquire;
+      if (PyErr_CheckSignals() != 0) interrupted = cancel = true;
+    }
+  }
+  if (interrupted) {
+    try { done.get(); } catch (...) {}  // Cancelled (or finished anyway): the signal's exception wins
+    throw py::error_already_set();
+  }
+  return done.get();
+}
+
 std::string verify(const std::string& problem_json, const std::string& base_dir, int threads) {
-  py::gil_scoped_release release;
-  return sdcp::verify_json(problem_json, base_dir, threads);
+  return cancellable([&](const std::atomic<bool>* cancel) {
+    const sdcp::Problem p = sdcp::parse_problem(problem_json, base_dir);
+    return sdcp::result_json(p, sdcp::reach(p, threads, cancel));
+  });
 }
 
 // Result JSON plus arrays: hull (T+1, n, 2) over all subsets, subset_hull (K, T+1, n, 2) and
 // branches (K, T+1); NaN where a subset failed.
 py::dict verify_arrays(const std::string& problem_json, const std::string& base_dir, int threads) {
-  sdcp::Problem p = sdcp::parse_problem(problem_json, base_dir);
-  sdcp::ReachResult r;
-  std::string text;
-  {
-    py::gil_scoped_release release;
-    r = sdcp::reach(p, threads);
-    text = sdcp::result_json(p, r);
-  }
+  const sdcp::Problem p = sdcp::parse_problem(problem_json, base_dir);
+  const sdcp::ReachResult r = cancellable([&](const std::atomic<bool>* cancel) { return sdcp::reach(p, threads, cancel); });
+  const std::string text = sdcp::result_json(p, r);
   const auto K = static_cast<py::ssize_t>(r.subsets.size());
   const auto T = static_cast<py::ssize_t>(p.steps) + 1;
   const auto n = static_cast<py::ssize_t>(p.state_size());

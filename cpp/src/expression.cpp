@@ -6,11 +6,6 @@
 
 namespace sdcp {
 
-Interval literal_enclosure(double v, bool exact) {
-  if (exact) return Interval(v);
-  return Interval(rounding::next_down(v), rounding::next_up(v));
-}
-
 void Expr::variables(std::vector<int>& out) const {
   if (kind == Kind::variable) {
     for (int i : out) if (i == index) return;
@@ -42,33 +37,63 @@ class Parser {
     if (pos_ < s_.size() && s_[pos_] == c) { ++pos_; return true; }
     return false;
   }
-  static Expr node(Expr::Kind k, std::vector<Expr> args) {
+  // Nodes are built by moving (an initializer_list would copy the subtree: quadratic in a chain).
+  static Expr node(Expr::Kind k, Expr a) {
     Expr e;
     e.kind = k;
-    e.args = std::move(args);
+    e.args.push_back(std::move(a));
     return e;
   }
+  static Expr node(Expr::Kind k, Expr a, Expr b) {
+    Expr e = node(k, std::move(a));
+    e.args.push_back(std::move(b));
+    return e;
+  }
+  // Nesting (parentheses, function arguments, unary signs, products) is limited, so the recursive
+  // parser and evaluators cannot overflow the stack; a long flat sum is one n-ary node (no depth).
+  void deeper() {
+    if (++depth_ > kMaxExpressionDepth) fail("expression nested deeper than " + std::to_string(kMaxExpressionDepth) + " levels");
+  }
+  struct Deeper {
+    explicit Deeper(Parser& p) : p_(p) { p_.deeper(); }
+    ~Deeper() { --p_.depth_; }
+    Parser& p_;
+  };
 
   Expr sum() {
+    Deeper d(*this);
     Expr e = product();
+    if (!peek('+') && !peek('-')) return e;
+    Expr s;
+    s.kind = Expr::Kind::add;
+    s.args.push_back(std::move(e));
     for (;;) {
-      if (eat('+')) e = node(Expr::Kind::add, {std::move(e), product()});
-      else if (eat('-')) e = node(Expr::Kind::sub, {std::move(e), product()});
-      else return e;
+      if (eat('+')) s.args.push_back(product());
+      else if (eat('-')) s.args.push_back(node(Expr::Kind::neg, product()));  // negation is exact
+      else return s;
     }
   }
-  Expr product() {
+  Expr product() {  // a chain of n factors is a tree n deep: each one counts
     Expr e = unary();
+    const int base = depth_;
     for (;;) {
-      if (eat('*')) e = node(Expr::Kind::mul, {std::move(e), unary()});
-      else if (eat('/')) e = node(Expr::Kind::div, {std::move(e), unary()});
-      else return e;
+      if (peek('*') || peek('/')) deeper();
+      if (eat('*')) e = node(Expr::Kind::mul, std::move(e), unary());
+      else if (eat('/')) e = node(Expr::Kind::div, std::move(e), unary());
+      else break;
     }
+    depth_ = base;
+    return e;
   }
   Expr unary() {
-    if (eat('-')) return node(Expr::Kind::neg, {unary()});
+    Deeper d(*this);
+    if (eat('-')) return node(Expr::Kind::neg, unary());
     if (eat('+')) return unary();
     return power();
+  }
+  bool peek(char c) {
+    skip();
+    return pos_ < s_.size() && s_[pos_] == c;
   }
   Expr power() {
     Expr base = primary();
@@ -79,22 +104,33 @@ class Parser {
     const std::size_t start = pos_;
     while (pos_ < s_.size() && std::isdigit(static_cast<unsigned char>(s_[pos_]))) ++pos_;
     if (start == pos_ || pos_ - start > 3) fail("expected an integer exponent (at most 3 digits)");
-    Expr e = node(Expr::Kind::pow, {std::move(base)});
+    Expr e = node(Expr::Kind::pow, std::move(base));
     e.exponent = std::atoi(s_.substr(start, pos_ - start).c_str()) * (negative ? -1 : 1);
     return e;
   }
-  // A number; `exact` when it is an integer literal below 2^53.
-  double number(bool& exact) {
+  // A decimal number, enclosed (exact when the text is a double, else its two neighbours).
+  Interval number() {
     skip();
-    const char* begin = s_.c_str() + pos_;
-    char* end = nullptr;
-    const double v = std::strtod(begin, &end);
-    if (end == begin) fail("expected a number");
-    const std::string lit(begin, static_cast<std::size_t>(end - begin));
-    pos_ += lit.size();
-    if (!std::isfinite(v)) fail("number out of range");
-    exact = lit.find_first_of(".eExXpP") == std::string::npos && std::fabs(v) < 0x1p53;
-    return v;
+    const std::size_t start = pos_;
+    auto digits = [&] { while (pos_ < s_.size() && std::isdigit(static_cast<unsigned char>(s_[pos_]))) ++pos_; };
+    digits();
+    if (pos_ < s_.size() && s_[pos_] == '.') { ++pos_; digits(); }
+    if (pos_ < s_.size() && (s_[pos_] == 'e' || s_[pos_] == 'E')) {
+      const std::size_t mark = pos_++;
+      if (pos_ < s_.size() && (s_[pos_] == '+' || s_[pos_] == '-')) ++pos_;
+      if (pos_ < s_.size() && std::isdigit(static_cast<unsigned char>(s_[pos_]))) digits();
+      else pos_ = mark;  // "2e" is 2 followed by a name: let the caller complain
+    }
+    if (pos_ < s_.size() && (std::isalpha(static_cast<unsigned char>(s_[pos_])) || s_[pos_] == '_' || s_[pos_] == '.')) {
+      pos_ = start;
+      fail("malformed number (only decimal numbers like 1, 0.5, 2e-3)");
+    }
+    try {
+      return decimal_enclosure(s_.substr(start, pos_ - start));
+    } catch (const std::invalid_argument&) {
+      pos_ = start;
+      fail("expected a finite decimal number");
+    }
   }
   Expr primary() {
     skip();
@@ -108,29 +144,24 @@ class Parser {
     }
     if (c == '[') {
       ++pos_;
-      bool ex1 = false, ex2 = false;
-      skip();
       const bool n1 = eat('-');
-      double a = number(ex1);
+      Interval a = number();
       if (!eat(',')) fail("expected ',' in an interval constant [a, b]");
-      skip();
       const bool n2 = eat('-');
-      double b = number(ex2);
+      Interval b = number();
       if (!eat(']')) fail("expected ']'");
-      a = n1 ? -a : a;
-      b = n2 ? -b : b;
-      if (a > b) fail("interval constant with a > b");
+      if (n1) a = -a;
+      if (n2) b = -b;
+      if (a.lo() > b.hi()) fail("interval constant with a > b");
       Expr e;
       e.kind = Expr::Kind::interval;
-      e.value = Interval(literal_enclosure(a, ex1).lo(), literal_enclosure(b, ex2).hi());
+      e.value = Interval(a.lo(), b.hi());
       return e;
     }
     if (std::isdigit(static_cast<unsigned char>(c)) || c == '.') {
-      bool exact = false;
-      const double v = number(exact);
       Expr e;
       e.kind = Expr::Kind::literal;
-      e.value = literal_enclosure(v, exact);
+      e.value = number();
       return e;
     }
     if (std::isalpha(static_cast<unsigned char>(c)) || c == '_') {
@@ -151,7 +182,7 @@ class Parser {
         for (const auto& [fname, f] : kFuncs) {
           if (name == fname) {
             if (args.size() != 1) fail(name + " takes one argument");
-            Expr e = node(Expr::Kind::func, std::move(args));
+            Expr e = node(Expr::Kind::func, std::move(args.front()));
             e.func = f;
             return e;
           }
@@ -161,7 +192,9 @@ class Parser {
         const std::size_t want = names_.network_inputs(net);
         if (args.size() != want)
           fail("network '" + name + "' takes " + std::to_string(want) + " arguments, got " + std::to_string(args.size()));
-        Expr e = node(Expr::Kind::call, std::move(args));
+        Expr e;
+        e.kind = Expr::Kind::call;
+        e.args = std::move(args);
         e.index = net;
         return e;
       }
@@ -181,6 +214,7 @@ class Parser {
   const std::string& s_;
   const NameTable& names_;
   std::size_t pos_ = 0;
+  int depth_ = 0;
 };
 
 bool is_constant(const TaylorModel& t) { return t.degree() == 0; }
@@ -202,8 +236,11 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
     }
     case K::variable: return env.vars->at(static_cast<std::size_t>(e.index));
     case K::neg: return -arg(0);
-    case K::add: return arg(0) + arg(1);
-    case K::sub: return arg(0) - arg(1);
+    case K::add: {
+      TaylorModel r = arg(0);
+      for (std::size_t i = 1; i < e.args.size(); ++i) r += arg(i);
+      return r;
+    }
     case K::mul: {
       const TaylorModel a = arg(0), b = arg(1);
       if (is_constant(a) || is_constant(b)) {
@@ -218,8 +255,10 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
     case K::div: {
       const TaylorModel a = arg(0), b = arg(1);
       if (is_constant(b)) {
+        const Interval d = b.range();
+        if (d.contains_zero()) throw std::domain_error("division by a range containing 0: " + to_string(d));
         TaylorModel r = a;
-        return r.scale(Interval(1.0) / b.range());
+        return r.scale(Interval(1.0) / d);
       }
       TaylorModel inv = compose(Elementary::reciprocal, b, order);
       env.ctx.symbolize(inv);
@@ -268,8 +307,11 @@ Interval evaluate(const Expr& e, const std::vector<Interval>& vars, const std::v
     case K::interval: return e.value;
     case K::variable: return vars.at(static_cast<std::size_t>(e.index));
     case K::neg: return -arg(0);
-    case K::add: return arg(0) + arg(1);
-    case K::sub: return arg(0) - arg(1);
+    case K::add: {
+      Interval r = arg(0);
+      for (std::size_t i = 1; i < e.args.size(); ++i) r += arg(i);
+      return r;
+    }
     case K::mul: return arg(0) * arg(1);
     case K::div: {
       const Interval b = arg(1);
@@ -313,13 +355,15 @@ std::optional<std::pair<std::vector<Interval>, Interval>> linear_form(const Expr
       if (!a) return std::nullopt;
       return scaled(*a, Interval(-1.0));
     }
-    case K::add:
-    case K::sub: {
-      auto a = linear_form(e.args[0], nvars), b = linear_form(e.args[1], nvars);
-      if (!a || !b) return std::nullopt;
-      const Interval sign(e.kind == K::add ? 1.0 : -1.0);
-      for (std::size_t i = 0; i < nvars; ++i) a->first[i] += sign * b->first[i];
-      a->second += sign * b->second;
+    case K::add: {
+      auto a = linear_form(e.args[0], nvars);
+      if (!a) return std::nullopt;
+      for (std::size_t k = 1; k < e.args.size(); ++k) {
+        auto b = linear_form(e.args[k], nvars);
+        if (!b) return std::nullopt;
+        for (std::size_t i = 0; i < nvars; ++i) a->first[i] += b->first[i];
+        a->second += b->second;
+      }
       return a;
     }
     case K::mul: {

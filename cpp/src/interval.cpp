@@ -1,7 +1,11 @@
 // Interval utilities and powers. The elementary functions live in elementary.cpp.
 #include "sdcp/interval.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <cstdio>
+#include <cstdlib>
+#include <optional>
 
 namespace sdcp {
 
@@ -68,6 +72,67 @@ std::string to_string(const Interval& x) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "[%.17g, %.17g]", x.lo(), x.hi());
   return buf;
+}
+
+}  // namespace sdcp
+
+namespace sdcp {
+
+namespace {
+// A decimal as (negative, significant digits without leading or trailing zeros, exponent of the
+// last digit); nullopt when the text is not [-+]digits[.digits][(e|E)[-+]digits].
+struct Decimal {
+  bool negative = false;
+  std::string digits;
+  long exponent = 0;
+};
+std::optional<Decimal> read_decimal(const std::string& s) {
+  Decimal d;
+  std::size_t i = 0;
+  if (i < s.size() && (s[i] == '-' || s[i] == '+')) d.negative = s[i++] == '-';
+  std::string mantissa;
+  long point = -1;
+  bool any = false;
+  for (; i < s.size() && (std::isdigit(static_cast<unsigned char>(s[i])) || (s[i] == '.' && point < 0)); ++i) {
+    if (s[i] == '.') point = static_cast<long>(mantissa.size());
+    else { mantissa += s[i]; any = true; }
+  }
+  if (!any) return std::nullopt;
+  long exp10 = 0;
+  if (i < s.size() && (s[i] == 'e' || s[i] == 'E')) {
+    ++i;
+    bool neg = false;
+    if (i < s.size() && (s[i] == '-' || s[i] == '+')) neg = s[i++] == '-';
+    if (i == s.size()) return std::nullopt;
+    for (; i < s.size() && std::isdigit(static_cast<unsigned char>(s[i])); ++i)
+      exp10 = std::min(exp10 * 10 + (s[i] - '0'), 100000000L);  // beyond any double: saturate
+    if (neg) exp10 = -exp10;
+  }
+  if (i != s.size()) return std::nullopt;
+  const long frac = point < 0 ? 0 : static_cast<long>(mantissa.size()) - point;
+  const std::size_t first = mantissa.find_first_not_of('0');
+  if (first == std::string::npos) return d;  // zero: no digits
+  const std::size_t last = mantissa.find_last_not_of('0');
+  d.digits = mantissa.substr(first, last - first + 1);
+  d.exponent = exp10 - frac + static_cast<long>(mantissa.size() - 1 - last);
+  return d;
+}
+}  // namespace
+
+Interval decimal_enclosure(const std::string& text) {
+  const auto dec = read_decimal(text);
+  if (!dec) throw std::invalid_argument("'" + text + "' is not a decimal number");
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (!std::isfinite(v)) throw std::invalid_argument("'" + text + "' is out of the range of doubles");
+  // The exact decimal expansion of v (a double has at most 767 significant digits; glibc prints
+  // them exactly) compared with the text's: equal means the text is exactly v.
+  char buf[1100];
+  std::snprintf(buf, sizeof buf, "%.800e", v);
+  const auto exact = read_decimal(buf);
+  const bool same = exact && exact->digits == dec->digits && (dec->digits.empty() || (exact->negative == dec->negative && exact->exponent == dec->exponent));
+  if (same) return Interval(v);
+  return Interval(rounding::next_down(v), rounding::next_up(v));
 }
 
 }  // namespace sdcp

@@ -3,6 +3,12 @@
 
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cstdio>
+
+#include "sdcp/json_reader.hpp"
 #include <regex>
 #include <set>
 #include <sstream>
@@ -71,11 +77,24 @@ std::vector<double> numbers(const json& j, const std::string& path) {
   for (std::size_t i = 0; i < j.size(); ++i) out.push_back(number(j[i], path + "[" + std::to_string(i) + "]"));
   return out;
 }
-Interval pair(const json& j, const std::string& path) {
+// The real number written, enclosed (json_reader.hpp): a bound is rounded up, a set outward.
+Interval enclosed(const JsonDocument& doc, const json& j, const std::string& path) {
+  number(j, path);
+  try {
+    return doc.enclosure(j);
+  } catch (const std::invalid_argument& e) {
+    fail(path, e.what());
+  }
+}
+// [lo, hi] as written: `outward` encloses the real interval (a set that must be covered), else
+// the doubles inside it (a set a proof must stay in).
+Interval pair(const JsonDocument& doc, const json& j, const std::string& path, bool outward) {
   if (!j.is_array() || j.size() != 2) fail(path, "must be [lo, hi]");
-  const double lo = number(j[0], path + "[0]"), hi = number(j[1], path + "[1]");
-  if (lo > hi) fail(path, "lo > hi");
-  return Interval(lo, hi);
+  const Interval lo = enclosed(doc, j[0], path + "[0]"), hi = enclosed(doc, j[1], path + "[1]");
+  if (lo.lo() > hi.hi()) fail(path, "lo > hi");
+  if (outward) return Interval(lo.lo(), hi.hi());
+  if (lo.hi() > hi.lo()) fail(path, "lo > hi (after rounding inward)");
+  return Interval(lo.hi(), hi.lo());
 }
 void check_name(const std::string& name, const std::string& path) {
   static const std::regex re("[A-Za-z_][A-Za-z0-9_]*");
@@ -84,6 +103,8 @@ void check_name(const std::string& name, const std::string& path) {
   if (reserved.count(name)) fail(path, "'" + name + "' is a built-in function name");
 }
 std::string read_file(const std::string& file, const std::string& path) {
+  struct stat st {};
+  if (::stat(file.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) fail(path, "'" + file + "' is not a regular file");
   std::ifstream in(file, std::ios::binary);
   if (!in) fail(path, "cannot read '" + file + "'");
   std::stringstream ss;
@@ -91,13 +112,14 @@ std::string read_file(const std::string& file, const std::string& path) {
   return ss.str();
 }
 
-Network parse_network(const json& j, const std::string& path, const std::string& base_dir) {
+Network parse_network(const json& j, const std::string& path, const std::string& base_dir, std::vector<std::string>& files) {
   check_keys(j, path, {"yaml", "layers"});
   if (j.contains("yaml") == j.contains("layers")) fail(path, "give exactly one of 'yaml' or 'layers'");
   try {
     if (j.contains("yaml")) {
       std::string file = text(j.at("yaml"), path + ".yaml");
       if (!file.empty() && file[0] != '/') file = base_dir + "/" + file;
+      files.push_back(file);
       return Network::from_verisig_yaml(read_file(file, path + ".yaml"));
     }
     const json& ls = j.at("layers");
@@ -129,6 +151,7 @@ Network parse_network(const json& j, const std::string& path, const std::string&
 
 struct Scope {
   const Problem& p;
+  const JsonDocument& doc;
   NameTable names() const {
     NameTable t;
     t.variable = [this](const std::string& n) {
@@ -182,6 +205,24 @@ Guard parse_guard(const json& j, const std::string& path, const Scope& scope) {
   return out;
 }
 
+// A noise bound as written, rounded up; null (no bound: no data were seen there) is +inf where
+// `allow_null`, so the engine stops a subset that meets it instead of assuming anything.
+double eta_value(const JsonDocument& doc, const json& j, const std::string& path, bool allow_null) {
+  if (j.is_null()) {
+    if (allow_null) return rounding::kInf;
+    fail(path, "must be a number (null, no bound, is allowed only for a region)");
+  }
+  const double e = enclosed(doc, j, path).hi();
+  if (e < 0) fail(path, "must be >= 0");
+  return e;
+}
+std::vector<double> etas(const JsonDocument& doc, const json& j, const std::string& path, bool allow_null) {
+  if (!j.is_array()) fail(path, "must be a list of numbers");
+  std::vector<double> out;
+  for (std::size_t i = 0; i < j.size(); ++i) out.push_back(eta_value(doc, j[i], path + "[" + std::to_string(i) + "]", allow_null));
+  return out;
+}
+
 Bound parse_bound(const json& j, const std::string& path, const Scope& scope, int steps) {
   if (!j.is_object()) fail(path, "must be an object");
   Bound b;
@@ -192,26 +233,29 @@ Bound parse_bound(const json& j, const std::string& path, const Scope& scope, in
     b.variable = scope.variable(var);
     if (b.variable < 0 || b.variable >= static_cast<int>(scope.p.state_size()))
       fail(path + ".variable", "unknown state variable '" + var + "'");
-    b.edges = numbers(need(j, "edges", path), path + ".edges");
-    b.eta = numbers(need(j, "eta", path), path + ".eta");
+    const json& edges = need(j, "edges", path);
+    if (!edges.is_array()) fail(path + ".edges", "must be a list of numbers");
+    for (std::size_t i = 0; i < edges.size(); ++i) b.edges.push_back(enclosed(scope.doc, edges[i], path + ".edges[" + std::to_string(i) + "]"));
     if (b.edges.size() < 2) fail(path + ".edges", "needs at least two edges");
     for (std::size_t i = 1; i < b.edges.size(); ++i)
-      if (!(b.edges[i] > b.edges[i - 1])) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
+      if (!(b.edges[i].lo() > b.edges[i - 1].lo())) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
     if (b.eta.size() != b.edges.size() - 1)
       fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected len(edges) - 1 = " + std::to_string(b.edges.size() - 1));
+    bool any = false;
+    for (double e : b.eta) any = any || std::isfinite(e);
+    if (!any) fail(path + ".eta", "no region has a bound");
   } else if (kind == "time") {
     b.kind = Bound::Kind::time;
-    b.eta = numbers(need(j, "eta", path), path + ".eta");
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", false);
     if (static_cast<int>(b.eta.size()) < steps)
       fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, the problem has " + std::to_string(steps) + " steps");
   } else if (kind == "constant") {
     b.kind = Bound::Kind::constant;
-    b.eta = {number(need(j, "eta", path), path + ".eta")};
+    b.eta = {eta_value(scope.doc, need(j, "eta", path), path + ".eta", false)};
   } else {
     fail(path + ".kind", "must be 'region', 'time' or 'constant'");
   }
-  for (std::size_t i = 0; i < b.eta.size(); ++i)
-    if (b.eta[i] < 0) fail(path + ".eta[" + std::to_string(i) + "]", "must be >= 0");
   return b;
 }
 
@@ -254,12 +298,13 @@ std::vector<std::vector<Interval>> Problem::subsets() const {
 }
 
 Problem parse_problem(const std::string& json_text, const std::string& base_dir) {
-  json j;
+  std::unique_ptr<JsonDocument> doc;
   try {
-    j = json::parse(json_text);
-  } catch (const json::exception& e) {
+    doc = std::make_unique<JsonDocument>(json_text);
+  } catch (const std::invalid_argument& e) {
     fail("problem", std::string("invalid JSON: ") + e.what());
   }
+  const json& j = doc->root();
   const std::string P = "problem";
   check_keys(j, P, {"format", "description", "variables", "locals", "initial", "steps", "modes", "networks", "property", "options"});
   if (text(need(j, "format", P), P + ".format") != "sdcp-problem/1") fail(P + ".format", "must be \"sdcp-problem/1\"");
@@ -292,7 +337,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       const std::string path = P + ".networks." + name;
       check_name(name, path);
       if (!seen.insert(name).second) fail(path, "name '" + name + "' is already used");
-      Network net = parse_network(nj, path, base_dir);
+      Network net = parse_network(nj, path, base_dir, p.input_files);
       if (net.outputs() != 1) fail(path, "must have one output, has " + std::to_string(net.outputs()));
       p.network_names.push_back(name);
       p.networks.push_back(std::move(net));
@@ -320,13 +365,13 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   if (p.initial_mode < 0) fail(IP + ".mode", "unknown mode '" + m0 + "'");
   const json& box = need(init, "box", IP);
   if (!box.is_object()) fail(IP + ".box", "must be an object variable -> [lo, hi]");
-  Scope scope{p};
+  Scope scope{p, *doc};
   p.initial_box.assign(p.state_size(), Interval(0.0));
   std::vector<bool> given(p.state_size(), false);
   for (const auto& [name, v] : box.items()) {
     const int i = scope.variable(name);
     if (i < 0 || i >= static_cast<int>(p.state_size())) fail(IP + ".box." + name, "unknown state variable '" + name + "'");
-    p.initial_box[static_cast<std::size_t>(i)] = pair(v, IP + ".box." + name);
+    p.initial_box[static_cast<std::size_t>(i)] = pair(*doc, v, IP + ".box." + name, true);
     given[static_cast<std::size_t>(i)] = true;
   }
   for (std::size_t i = 0; i < given.size(); ++i) if (!given[i]) fail(IP + ".box", "missing state variable '" + p.variables[i] + "'");
@@ -344,6 +389,18 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
     for (int c : p.split) {
       total *= c;
       if (total > 10000000) fail(IP + ".split", "more than 10,000,000 subsets");
+    }
+  }
+  {  // the result holds a box per subset, step and variable (more with branches): say so up front
+    double subsets = 1;
+    for (int c : p.split) subsets *= c;
+    const double need = subsets * (p.steps + 1.0) * static_cast<double>(p.state_size()) * 120.0;  // bytes, JSON text included
+    const double have = static_cast<double>(sysconf(_SC_PHYS_PAGES)) * static_cast<double>(sysconf(_SC_PAGE_SIZE));
+    if (have > 0 && need > 0.5 * have) {
+      char msg[256];
+      std::snprintf(msg, sizeof msg, "%.0f subsets x %d steps need about %.1f GiB for the result, more than half of this machine's %.1f GiB: use fewer subsets or steps",
+                    subsets, p.steps + 1, need / 1073741824.0, have / 1073741824.0);
+      fail(IP + ".split", msg);
     }
   }
 
@@ -436,7 +493,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       for (const auto& [name, v] : b.items()) {
         const int i = scope.variable(name);
         if (i < 0 || i >= static_cast<int>(p.state_size())) fail(PP + ".box." + name, "unknown state variable '" + name + "'");
-        p.property.box[static_cast<std::size_t>(i)] = pair(v, PP + ".box." + name);
+        p.property.box[static_cast<std::size_t>(i)] = pair(*doc, v, PP + ".box." + name, false);
       }
     } else {
       fail(PP + ".kind", "must be 'reach' or 'stay'");

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <map>
 #include <optional>
 #include <nlohmann/json.hpp>
@@ -16,8 +17,12 @@ namespace {
 
 using rounding::sub_up;
 
-// Thrown when a region-bounded measurement meets no region (no bound holds there).
+// Thrown when a region-bounded measurement leaves the regions' range, or meets a region that has
+// no bound (no calibration data there): no bound holds, so the subset stops.
 struct LeftRegions : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+struct NoBound : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
@@ -39,7 +44,6 @@ struct Branch {
   std::vector<Interval> known;
   std::uint64_t seq = 0;            // next sequence number in the current item
   int family = -1;                  // greedy: the set this branch was split from in this step
-  bool wrapped = false;             // shrink-wrapped in this step (opp)
 
   std::uint32_t add_symbol(std::uint64_t id) {
     ids.push_back(id);
@@ -72,7 +76,8 @@ std::pair<double, double> center_radius(const Interval& x) {
 
 class SubsetEngine {
  public:
-  SubsetEngine(const Problem& p, SubsetResult& out) : p_(p), o_(p.options), out_(out) {}
+  SubsetEngine(const Problem& p, SubsetResult& out, const std::atomic<bool>* cancel)
+      : p_(p), o_(p.options), out_(out), cancel_(cancel) {}
 
   void run(const std::vector<Interval>& initial) {
     Branch b;
@@ -80,6 +85,7 @@ class SubsetEngine {
     b.values.assign(p_.value_size(), TaylorModel());
     b.known.assign(p_.value_size(), Interval::entire());
     for (std::size_t i = 0; i < p_.state_size(); ++i) {
+      b.known[i] = initial[i];  // the model's range rounds outward; the true points are in the subset
       const auto [c, r] = center_radius(initial[i]);
       if (r == 0.0) b.values[i] = TaylorModel(Interval(c));
       else b.values[i] = TaylorModel::symbol(b.add_symbol(i), c, r);
@@ -88,9 +94,9 @@ class SubsetEngine {
     record(branches);
     for (step_ = 0; step_ < p_.steps; ++step_) {
       std::vector<Branch> done;
+      if (cancel_ && cancel_->load()) throw Cancelled();
       for (Branch& br : branches) {
         br.family = -1;
-        br.wrapped = false;
         if (p_.modes[static_cast<std::size_t>(br.mode)].update.empty()) done.push_back(std::move(br));
         else process(std::move(br), 0, done);
       }
@@ -211,7 +217,6 @@ class SubsetEngine {
       const auto [c, r] = center_radius(x);
       b.values[i] = r == 0.0 ? TaylorModel(Interval(c)) : TaylorModel::symbol(b.add_symbol(symbol_id(step_, kTagWrap, i)), c, r);
     }
-    b.wrapped = true;
     ++out_.shrink_wraps;
   }
 
@@ -243,19 +248,26 @@ class SubsetEngine {
           if (!xb) return;  // infeasible branch
           const Interval x = *xb;
           const std::size_t M = bd.eta.size();
-          if (!(x.lo() >= bd.edges.front() && x.hi() <= bd.edges.back()))
+          if (!(x.lo() >= bd.edges.front().lo() && x.hi() <= bd.edges.back().hi()))
             throw LeftRegions("step " + std::to_string(step_) + ": " + p_.variables[bound_var] + " range " + to_string(x) +
-                              " leaves the regions' range [" + std::to_string(bd.edges.front()) + ", " + std::to_string(bd.edges.back()) + "]");
+                              " leaves the regions' range [" + std::to_string(bd.edges.front().lo()) + ", " + std::to_string(bd.edges.back().hi()) + "]");
           // Region r (0-based) is edges[r] < x <= edges[r+1]; region 0 also takes x = edges[0].
+          // With inexact edges a region reaches over the rounding of both of its edges.
           std::vector<std::size_t> met;
           for (std::size_t r = 0; r < M; ++r) {
-            const bool above_left = r == 0 ? x.hi() >= bd.edges[0] : x.hi() > bd.edges[r];
-            if (above_left && x.lo() <= bd.edges[r + 1]) met.push_back(r);
+            const bool above_left = r == 0 ? x.hi() >= bd.edges[0].lo() : x.hi() > bd.edges[r].lo();
+            if (above_left && x.lo() <= bd.edges[r + 1].hi()) met.push_back(r);
           }
+          auto region_eta = [&](std::size_t r) {
+            if (!std::isfinite(bd.eta[r]))
+              throw NoBound("step " + std::to_string(step_) + ": " + p_.variables[bound_var] + " range " + to_string(x) + " meets region " +
+                            std::to_string(r) + " (" + to_string(Interval(bd.edges[r].lo(), bd.edges[r + 1].hi())) + "), which has no bound");
+            return bd.eta[r];
+          };
           const std::uint64_t noise_id = symbol_id(step_, i, b.seq++);
           if (met.size() == 1 || o_.merge == Merge::max) {
             double e = 0.0;
-            for (std::size_t r : met) e = std::fmax(e, bd.eta[r]);
+            for (std::size_t r : met) e = std::fmax(e, region_eta(r));
             TaylorModel y = evaluate(it.expr, env(b, i));
             add_noise(b, y, e, noise_id);
             b.values[var] = std::move(y);
@@ -269,11 +281,12 @@ class SubsetEngine {
           const std::uint64_t seq_after = b.seq;
           for (std::size_t r : met) {
             Branch child = b;
-            if (!contract_to(child, bound_var, bd.edges[r], bd.edges[r + 1])) continue;
-            if (!restrict(child, bound_var, Interval(bd.edges[r], bd.edges[r + 1]))) continue;
+            const double lo = bd.edges[r].lo(), hi = bd.edges[r + 1].hi();
+            if (!contract_to(child, bound_var, lo, hi)) continue;
+            if (!restrict(child, bound_var, Interval(lo, hi))) continue;
             child.seq = seq_after;
             TaylorModel y = evaluate(it.expr, env(child, i));
-            add_noise(child, y, bd.eta[r], noise_id);
+            add_noise(child, y, region_eta(r), noise_id);
             child.values[var] = std::move(y);
             child.known[var] = Interval::entire();
             process(std::move(child), i + 1, done);
@@ -397,9 +410,11 @@ class SubsetEngine {
     out.ids = shared;
     out.values.assign(p_.value_size(), TaylorModel());
     out.known.assign(p_.value_size(), Interval::entire());
-    for (std::size_t v = 0; v < n; ++v) {  // true values of branch b lie in its (feasible) box
-      out.known[v] = *value_box(group[0], v);
-      for (const Branch& b : group) out.known[v] = hull(out.known[v], *value_box(b, v));
+    for (std::size_t v = 0; v < n; ++v) {  // true values of branch b lie in its box (none: infeasible)
+      std::optional<Interval> k;
+      for (const Branch& b : group)
+        if (const auto x = value_box(b, v)) k = k ? hull(*k, *x) : *x;
+      out.known[v] = k ? *k : Interval::entire();
     }
     for (std::size_t v = 0; v < n; ++v) {
       TaylorModel common;
@@ -454,11 +469,9 @@ class SubsetEngine {
         Branch m = g[0];
         for (std::size_t v = 0; v < p_.state_size(); ++v) {
           std::optional<Interval> h;
-          for (const Branch& b : g) {
-            const auto x = value_box(b, v);  // feasible: finish_step dropped the others
-            h = h ? hull(*h, *x) : *x;
-          }
-          m.values[v] = TaylorModel(*h);
+          for (const Branch& b : g)
+            if (const auto x = value_box(b, v)) h = h ? hull(*h, *x) : *x;  // finish_step dropped infeasible ones
+          m.values[v] = h ? TaylorModel(*h) : m.values[v];
           m.known[v] = Interval::entire();
         }
         shrink_wrap(m);
@@ -475,11 +488,36 @@ class SubsetEngine {
     return true;
   }
 
+  // The set a branch shrink-wrapped at the end of the step stands for, exactly: per variable the
+  // real interval [c - r, c + r] of its identity model (taken inward to doubles) within what is
+  // known. Only such a branch may drop others (opp): a branch wrapped earlier in the step was
+  // transformed after the wrap, so its box no longer describes its set.
+  // nullopt when that set cannot be shown to hold a box (then the branch drops nothing).
+  std::optional<std::vector<Interval>> wrapped_set(const Branch& b) const {
+    using rounding::add_down;
+    using rounding::add_up;
+    std::vector<Interval> set;
+    for (std::size_t v = 0; v < p_.state_size(); ++v) {
+      const TaylorModel& t = b.values[v];
+      if (!t.high().empty() || !t.remainder().contains(0.0)) return std::nullopt;
+      double a = 0.0;  // the one linear coefficient of the identity model
+      for (double c : t.linear()) {
+        if (c == 0.0) continue;
+        if (a != 0.0) return std::nullopt;
+        a = std::fabs(c);
+      }
+      // c + a s + R over s in [-1, 1] holds [c - a + R.lo, c + a + R.hi], rounded inward.
+      const double lo = add_up(add_up(t.constant(), -a), t.remainder().lo());
+      const double hi = add_down(add_down(t.constant(), a), t.remainder().hi());
+      if (lo > hi || !overlaps(Interval(lo, hi), b.known[v])) return std::nullopt;
+      set.push_back(intersect(Interval(lo, hi), b.known[v]));
+    }
+    return set;
+  }
+
   std::vector<Branch> finish_step(std::vector<Branch> bs) {
     const std::size_t n = p_.state_size();
-    std::vector<Branch> feasible;
-    for (Branch& b : bs) if (box_of(b, n)) feasible.push_back(std::move(b));
-    bs = std::move(feasible);
+    std::vector<bool> wrapped;  // shrink-wrapped here, after every item of the step (opp)
     for (Branch& b : bs) {
       for (std::size_t v = n; v < b.values.size(); ++v) {  // locals end with the step
         b.values[v] = TaylorModel();
@@ -493,15 +531,31 @@ class SubsetEngine {
         if (rw > o_.shrink_wrap_abs && rw > o_.shrink_wrap_rel * b.values[v].range().width()) wrap = true;
       }
       if (wrap) shrink_wrap(b);
+      wrapped.push_back(wrap);
+    }
+    {  // infeasible branches (no true point) go; checked last, as reduce() may narrow a range
+      std::vector<Branch> feasible;
+      std::vector<bool> w;
+      for (std::size_t a = 0; a < bs.size(); ++a) {
+        if (!box_of(bs[a], n)) continue;
+        feasible.push_back(std::move(bs[a]));
+        w.push_back(wrapped[a]);
+      }
+      bs = std::move(feasible);
+      wrapped = std::move(w);
     }
     if (o_.merge == Merge::opp) {
       std::vector<std::vector<Interval>> boxes;
-      for (const Branch& b : bs) boxes.push_back(*box_of(b, n));
+      std::vector<std::optional<std::vector<Interval>>> sets(bs.size());
+      for (std::size_t a = 0; a < bs.size(); ++a) {
+        boxes.push_back(*box_of(bs[a], n));
+        if (wrapped[a]) sets[a] = wrapped_set(bs[a]);
+      }
       std::vector<bool> alive(bs.size(), true);
       for (std::size_t a = 0; a < bs.size(); ++a) {
-        if (!alive[a] || !bs[a].wrapped) continue;
+        if (!alive[a] || !sets[a]) continue;
         for (std::size_t c = 0; c < bs.size(); ++c)
-          if (c != a && alive[c] && bs[c].mode == bs[a].mode && box_contains(boxes[a], boxes[c])) alive[c] = false;
+          if (c != a && alive[c] && bs[c].mode == bs[a].mode && box_contains(*sets[a], boxes[c])) alive[c] = false;
       }
       std::vector<Branch> kept;
       for (std::size_t a = 0; a < bs.size(); ++a) if (alive[a]) kept.push_back(std::move(bs[a]));
@@ -535,6 +589,7 @@ class SubsetEngine {
   const Problem& p_;
   const Options& o_;
   SubsetResult& out_;
+  const std::atomic<bool>* cancel_;
   long step_ = -1;
   int next_family_ = 0;
 };
@@ -555,15 +610,20 @@ std::string verdict_of(const Problem& p, const SubsetResult& s) {
 
 }  // namespace
 
-SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& initial, int index) {
+SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& initial, int index, const std::atomic<bool>* cancel) {
   SubsetResult out;
   out.index = index;
   out.initial = initial;
   const auto t0 = std::chrono::steady_clock::now();
   try {
-    SubsetEngine(problem, out).run(initial);
+    SubsetEngine(problem, out, cancel).run(initial);
+  } catch (const Cancelled&) {
+    throw;
   } catch (const LeftRegions& e) {
     out.status = "left_regions";
+    out.error = e.what();
+  } catch (const NoBound& e) {
+    out.status = "no_bound";
     out.error = e.what();
   } catch (const std::domain_error& e) {
     out.status = "domain_error";
@@ -577,7 +637,7 @@ SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& i
   return out;
 }
 
-ReachResult reach(const Problem& problem, int threads) {
+ReachResult reach(const Problem& problem, int threads, const std::atomic<bool>* cancel) {
   const auto t0 = std::chrono::steady_clock::now();
   const auto subsets = problem.subsets();
   if (threads <= 0) threads = problem.options.threads;
@@ -587,8 +647,16 @@ ReachResult reach(const Problem& problem, int threads) {
   r.threads = threads;
   r.subsets.resize(subsets.size());
   std::atomic<std::size_t> next{0};
+  std::atomic<bool> cancelled{false};
   auto worker = [&] {
-    for (std::size_t i = next++; i < subsets.size(); i = next++) r.subsets[i] = reach_subset(problem, subsets[i], static_cast<int>(i));
+    try {
+      for (std::size_t i = next++; i < subsets.size() && !cancelled; i = next++) {
+        if (cancel && cancel->load()) throw Cancelled();
+        r.subsets[i] = reach_subset(problem, subsets[i], static_cast<int>(i), cancel);
+      }
+    } catch (const Cancelled&) {
+      cancelled = true;
+    }
   };
   if (threads == 1) {
     worker();
@@ -597,6 +665,7 @@ ReachResult reach(const Problem& problem, int threads) {
     for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
     for (auto& t : pool) t.join();
   }
+  if (cancelled) throw Cancelled();
   r.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }

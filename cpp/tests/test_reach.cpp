@@ -158,8 +158,9 @@ TEST_CASE("expression parser") {
   CHECK(v.lo() <= lo);
   CHECK(v.hi() >= hi);
   CHECK(v.width() < hi - lo + 1e-9);
-  CHECK(literal_enclosure(0.1, false).contains(0.1));
+  CHECK(parse_expression("0.1", names).value.width() > 0.0);  // 0.1 is no double: enclosed
   CHECK(parse_expression("3", names).value.width() == 0.0);
+  CHECK(parse_expression("0.5", names).value.width() == 0.0);
   CHECK_THROWS_AS(parse_expression("x + z", names), ExpressionError);
   CHECK_THROWS_AS(parse_expression("x +", names), ExpressionError);
   CHECK_THROWS_AS(parse_expression("cos(x, y)", names), ExpressionError);

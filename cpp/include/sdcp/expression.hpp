@@ -4,8 +4,9 @@
 // What:   parse(text, names) -> Expr (names resolved to indices); evaluation on Taylor models (the
 //         engine) and on intervals (rigorous point/box evaluation, used by tests and samplers);
 //         linear_form() for guards.
-// Sound:  a decimal literal that may not be a double is enclosed by its two neighbouring doubles, so
-//         "0.0015" denotes the real 0.0015; integers below 2^53 are exact.
+// Sound:  a decimal literal is exact when its text is a double ("0.5", "3") and else enclosed by the
+//         two neighbouring doubles, so "0.0015" denotes the real 0.0015. Division by a range
+//         containing 0 is a std::domain_error naming that range.
 #pragma once
 
 #include <functional>
@@ -26,7 +27,7 @@ struct ExpressionError : std::invalid_argument {
 };
 
 struct Expr {
-  enum class Kind { literal, interval, variable, neg, add, sub, mul, div, pow, func, call };
+  enum class Kind { literal, interval, variable, neg, add, mul, div, pow, func, call };  // add: n-ary (a - b is a + (-b))
   Kind kind = Kind::literal;
   Interval value{0.0};  // literal / interval
   int index = -1;       // variable or network index
@@ -63,7 +64,7 @@ Interval evaluate(const Expr& e, const std::vector<Interval>& vars, const std::v
 // e = sum coeff[i] x_i + constant, when e is affine in the variables (coefficients as intervals).
 std::optional<std::pair<std::vector<Interval>, Interval>> linear_form(const Expr& e, std::size_t nvars);
 
-// A literal's enclosure (exact for integers below 2^53, else the two neighbouring doubles).
-Interval literal_enclosure(double v, bool exact);
+// Nesting limit of the parser (parentheses, calls, unary signs, products); see Parser::Deeper.
+constexpr int kMaxExpressionDepth = 200;
 
 }  // namespace sdcp

@@ -264,4 +264,9 @@ Interval sigmoid(const Interval& x);
 
 std::string to_string(const Interval& x);
 
+// The real number a decimal text denotes ("-0.015", "1e-3", "42"), enclosed: the double itself
+// when the text is exactly that double, else its two neighbours (strtod rounds to nearest). Any
+// other form strtod reads (hex, "inf") throws std::invalid_argument; so does text it cannot read.
+Interval decimal_enclosure(const std::string& text);
+
 }  // namespace sdcp

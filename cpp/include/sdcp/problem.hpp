@@ -25,8 +25,13 @@ struct Bound {
   enum class Kind { region, time, constant };
   Kind kind = Kind::constant;
   int variable = -1;          // region: the state variable the regions are guards over
-  std::vector<double> edges;  // region: b_0 < ... < b_M
-  std::vector<double> eta;    // region: e_1..e_M; time: e_0..; constant: one value
+  // region: enclosures of b_0 < ... < b_M as written; region r is b_r < x <= b_{r+1} (region 0
+  // also takes b_0), so the engine treats it as [edges[r].lo, edges[r+1].hi] (neighbours overlap
+  // by the rounding: a point there gets both bounds, and the regions cover the real domain).
+  std::vector<Interval> edges;
+  // region: e_1..e_M (+inf: no bound there, a set meeting it stops); time: e_0..; constant: one.
+  // Each is rounded up from the number written.
+  std::vector<double> eta;
 };
 
 // sum coeff[i] x_i + constant <= 0 (a closed half-space; strict guards are over-approximated by it).
@@ -91,6 +96,7 @@ struct Problem {
   std::vector<Mode> modes;
   Property property;
   Options options;
+  std::vector<std::string> input_files;  // files the problem read (network YAML), for callers' checks
 
   std::size_t state_size() const { return variables.size(); }
   std::size_t value_size() const { return variables.size() + locals.size(); }

@@ -12,6 +12,8 @@
 //         domain contraction, which keeps every point that satisfies the guard (reach.cpp).
 #pragma once
 
+#include <atomic>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -28,7 +30,7 @@ struct BranchBox {
 struct SubsetResult {
   int index = 0;
   std::vector<Interval> initial;
-  std::string status = "ok";  // ok | left_regions | domain_error | error
+  std::string status = "ok";  // ok | left_regions | no_bound | domain_error | error
   std::string error;
   std::string verdict = "none";
   double time_s = 0.0;
@@ -44,9 +46,16 @@ struct ReachResult {
   int threads = 1;
 };
 
+// Thrown by reach() when *cancel became true (checked between steps and subsets: within about
+// one step's time); no partial result is returned.
+struct Cancelled : std::runtime_error {
+  Cancelled() : std::runtime_error("cancelled") {}
+};
+
 // threads: 0 = the problem's option (0 there = hardware concurrency).
-ReachResult reach(const Problem& problem, int threads = 0);
-SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& initial, int index);
+ReachResult reach(const Problem& problem, int threads = 0, const std::atomic<bool>* cancel = nullptr);
+SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& initial, int index,
+                          const std::atomic<bool>* cancel = nullptr);
 std::string result_json(const Problem& problem, const ReachResult& result);
 // parse + reach + result_json; throws ProblemError for a bad problem.
 std::string verify_json(const std::string& problem_json, const std::string& base_dir, int threads);
