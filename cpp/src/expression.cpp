@@ -86,9 +86,14 @@ class Parser {
     return e;
   }
   Expr unary() {
-    Deeper d(*this);
-    if (eat('-')) return node(Expr::Kind::neg, unary());
-    if (eat('+')) return unary();
+    if (eat('-')) {
+      Deeper d(*this);
+      return node(Expr::Kind::neg, unary());
+    }
+    if (eat('+')) {
+      Deeper d(*this);
+      return unary();
+    }
     return power();
   }
   bool peek(char c) {
@@ -218,6 +223,10 @@ class Parser {
 };
 
 bool is_constant(const TaylorModel& t) { return t.degree() == 0; }
+const Interval& nonzero(const Interval& divisor) {
+  if (divisor.contains_zero()) throw std::domain_error("division by a range containing 0: " + to_string(divisor));
+  return divisor;
+}
 
 }  // namespace
 
@@ -255,11 +264,10 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
     case K::div: {
       const TaylorModel a = arg(0), b = arg(1);
       if (is_constant(b)) {
-        const Interval d = b.range();
-        if (d.contains_zero()) throw std::domain_error("division by a range containing 0: " + to_string(d));
         TaylorModel r = a;
-        return r.scale(Interval(1.0) / d);
+        return r.scale(Interval(1.0) / nonzero(b.range()));
       }
+      nonzero(b.range());  // the expansion inside compose() would name its centre, not the divisor
       TaylorModel inv = compose(Elementary::reciprocal, b, order);
       env.ctx.symbolize(inv);
       TaylorModel r = is_constant(a) ? inv.scale(a.range()) : multiply(a, inv, order);
@@ -270,6 +278,7 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
       TaylorModel base = arg(0);
       const int n = std::abs(e.exponent);
       if (e.exponent < 0) {
+        nonzero(base.range());
         base = compose(Elementary::reciprocal, base, order);
         env.ctx.symbolize(base);
       }

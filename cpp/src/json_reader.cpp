@@ -106,9 +106,12 @@ JsonDocument::JsonDocument(const std::string& text, std::size_t max_depth) {
 }
 
 Interval JsonDocument::enclosure(const json& number) const {
-  if (number.is_number_integer()) {
+  if (number.is_number_integer()) {  // exact when the nearest double converts back to it
     const double v = number.get<double>();
-    if (std::fabs(v) <= 0x1p53) return Interval(v);
+    const bool exact = number.is_number_unsigned()
+                           ? v < 0x1p64 && static_cast<std::uint64_t>(v) == number.get<std::uint64_t>()
+                           : v >= -0x1p63 && v < 0x1p63 && static_cast<std::int64_t>(v) == number.get<std::int64_t>();
+    if (exact) return Interval(v);
     return Interval(rounding::next_down(v), rounding::next_up(v));
   }
   const auto it = number_text_.find(&number);

@@ -2,6 +2,8 @@
 #include "sdcp/network.hpp"
 
 #include <cctype>
+#include <cmath>
+#include <cstdlib>
 #include <map>
 #include <sstream>
 #include <stdexcept>
@@ -52,18 +54,34 @@ Network::Network(std::vector<Layer> layers) : layers_(std::move(layers)) {
 }
 
 namespace {
-double parse_number(const std::string& s, int line) {
-  std::size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(s, &used);
-  } catch (const std::exception&) {
-    used = 0;
+// A number as JSON writes it (-?(0|[1-9]d*)(.d+)?([eE][+-]?d+)?). Python's YAML 1.1 reader takes
+// `010` as octal 8 and `1:30` as sexagesimal; refusing every other form means one reading everywhere.
+bool json_number_syntax(const std::string& s) {
+  std::size_t i = 0;
+  auto digits = [&] {
+    const std::size_t a = i;
+    while (i < s.size() && std::isdigit(static_cast<unsigned char>(s[i]))) ++i;
+    return i > a;
+  };
+  if (i < s.size() && s[i] == '-') ++i;
+  if (i < s.size() && s[i] == '0') ++i;
+  else if (!digits()) return false;
+  if (i < s.size() && s[i] == '.') {
+    ++i;
+    if (!digits()) return false;
   }
-  std::size_t rest = used;
-  while (rest < s.size() && std::isspace(static_cast<unsigned char>(s[rest]))) ++rest;
-  if (used == 0 || rest != s.size() || !std::isfinite(v))
-    throw std::invalid_argument("line " + std::to_string(line) + ": expected a finite number, got '" + s + "'");
+  if (i < s.size() && (s[i] == 'e' || s[i] == 'E')) {
+    ++i;
+    if (i < s.size() && (s[i] == '+' || s[i] == '-')) ++i;
+    if (!digits()) return false;
+  }
+  return i == s.size();
+}
+double parse_number(const std::string& s, int line) {
+  const std::string t = s.substr(0, s.find_last_not_of(" \t\r") + 1);
+  const double v = json_number_syntax(t) ? std::strtod(t.c_str(), nullptr) : std::nan("");
+  if (!std::isfinite(v))
+    throw std::invalid_argument("line " + std::to_string(line) + ": expected a finite decimal number like -0.25 or 1e-3 (no leading zeros, hex, .inf or 1:30), got '" + s + "'");
   return v;
 }
 std::string trim(const std::string& s) {

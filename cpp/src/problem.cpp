@@ -30,7 +30,20 @@ const char* name_of(Merge m) {
 namespace {
 using json = nlohmann::json;
 
-[[noreturn]] void fail(const std::string& path, const std::string& what) { throw ProblemError(path + ": " + what); }
+// Messages are one line: control characters from the file (a key with a newline) are escaped.
+[[noreturn]] void fail(const std::string& path, const std::string& what) {
+  std::string msg;
+  for (const char c : path + ": " + what) {
+    if (static_cast<unsigned char>(c) >= 0x20 && c != 0x7f) {
+      msg += c;
+    } else {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "\\x%02x", static_cast<unsigned>(static_cast<unsigned char>(c)));
+      msg += hex;
+    }
+  }
+  throw ProblemError(msg);
+}
 
 void check_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
   if (!j.is_object()) fail(path, "must be an object");
@@ -210,7 +223,7 @@ Guard parse_guard(const json& j, const std::string& path, const Scope& scope) {
 double eta_value(const JsonDocument& doc, const json& j, const std::string& path, bool allow_null) {
   if (j.is_null()) {
     if (allow_null) return rounding::kInf;
-    fail(path, "must be a number (null, no bound, is allowed only for a region)");
+    fail(path, "must be a number (null, no bound, is allowed only per region or per step)");
   }
   const double e = enclosed(doc, j, path).hi();
   if (e < 0) fail(path, "must be >= 0");
@@ -247,7 +260,7 @@ Bound parse_bound(const json& j, const std::string& path, const Scope& scope, in
     if (!any) fail(path + ".eta", "no region has a bound");
   } else if (kind == "time") {
     b.kind = Bound::Kind::time;
-    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", false);
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
     if (static_cast<int>(b.eta.size()) < steps)
       fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, the problem has " + std::to_string(steps) + " steps");
   } else if (kind == "constant") {

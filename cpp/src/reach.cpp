@@ -237,6 +237,7 @@ class SubsetEngine {
           const Bound& bd = it.bound;
           if (bd.kind != Bound::Kind::region) {
             const double e = bd.kind == Bound::Kind::time ? bd.eta[static_cast<std::size_t>(step_)] : bd.eta[0];
+            if (!std::isfinite(e)) throw NoBound("step " + std::to_string(step_) + " has no bound");
             TaylorModel y = evaluate(it.expr, env(b, i));
             add_noise(b, y, e, symbol_id(step_, i, b.seq++));
             b.values[var] = std::move(y);

@@ -1,0 +1,184 @@
+"""The engine and `sdcp-verify` under hostile input: the opp counterexample, exit codes, files.
+
+Each case here was a real failure (issue 10): a false "proved" from opp after a mid-step
+shrink-wrap, a crash on deep nesting, a silent exit 0 on a stopped subset, an input overwritten,
+a device replaced by a regular file, Ctrl-C ignored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sdcp import _core
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+VERIFY = shutil.which("sdcp-verify")
+needs_binary = pytest.mark.skipif(VERIFY is None, reason="sdcp-verify is not on PATH (pip install the package)")
+
+OPP_COUNTEREXAMPLE = {
+    "format": "sdcp-problem/1", "variables": ["x", "y"],
+    "initial": {"mode": "run", "box": {"x": [-1, 1], "y": [-2, -2]}}, "steps": 2,
+    "modes": {"run": {"update": [
+        {"jump": {"guard": "y >= x + 0.5", "target": "goal"}},
+        {"assign": "x", "expr": "x + [-0.1, 0.1]"},
+        {"jump": {"guard": "x >= 0.9", "reset": {"x": "0.5", "y": "-3.5"}}},
+        {"assign": "y", "expr": "y + x + 3"}]},
+        "goal": {"update": []}},
+    "property": {"kind": "reach", "mode": "goal"},
+    "options": {"model": "verisig", "merge": "opp", "threads": 1},
+}
+
+
+def run_verify(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([VERIFY, *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("model", ["verisig", "tight"])
+@pytest.mark.parametrize("merge", ["opp", "none", "greedy", "join", "max"])
+def test_opp_counterexample_is_not_proved(model: str, merge: str) -> None:
+    # The true run x0 = 1, w = 0 is at (0.5, 0) in `run` after step 1 and still in `run` after step 2.
+    problem = json.loads(json.dumps(OPP_COUNTEREXAMPLE))
+    problem["options"].update(model=model, merge=merge)
+    result = json.loads(_core.verify(json.dumps(problem)))
+    assert result["verdict"] == "unknown"
+    last = result["subsets"][0]["steps"][2]["branches"]
+    assert any(b["mode"] == "run" and b["box"][0][0] <= 0.5 <= b["box"][0][1] and b["box"][1][0] <= 0 <= b["box"][1][1] for b in last)
+
+
+@pytest.mark.parametrize("expr", ["(" * 10000 + "x" + ")" * 10000, "-" * 100000 + "x", "cos(" * 100000 + "x" + ")" * 100000])
+def test_deep_expressions_are_a_clear_error_not_a_crash(expr: str) -> None:
+    problem = {"format": "sdcp-problem/1", "variables": ["x"], "initial": {"mode": "m", "box": {"x": [0, 1]}},
+               "steps": 1, "modes": {"m": {"update": [{"assign": "x", "expr": expr}]}}}
+    with pytest.raises(ValueError, match="nested deeper than"):
+        _core.verify(json.dumps(problem))
+
+
+def test_long_flat_sum_is_fast_and_exact() -> None:
+    expr = " + ".join(["x"] * 20000)
+    problem = {"format": "sdcp-problem/1", "variables": ["x"], "initial": {"mode": "m", "box": {"x": [1, 1]}},
+               "steps": 1, "modes": {"m": {"update": [{"assign": "x", "expr": expr}]}}}
+    t0 = time.perf_counter()
+    result = json.loads(_core.verify(json.dumps(problem)))
+    assert time.perf_counter() - t0 < 5.0  # was quadratic: 7 s at 10k terms
+    assert result["steps"][1]["hull"][0] == [20000.0, 20000.0]
+
+
+def test_duplicate_keys_are_refused() -> None:
+    text = json.dumps(OPP_COUNTEREXAMPLE).replace('"steps": 2', '"steps": 2, "steps": 50')
+    with pytest.raises(ValueError, match='duplicate key "steps"'):
+        _core.verify(text)
+
+
+@needs_binary
+def test_stopped_subset_exits_3_with_its_reason(tmp_path: Path) -> None:
+    problem = {"format": "sdcp-problem/1", "variables": ["x"], "locals": ["y"],
+               "initial": {"mode": "m", "box": {"x": [0, 1]}, "split": {"x": 4}}, "steps": 3,
+               "modes": {"m": {"update": [
+                   {"measure": "y", "expr": "x", "bound": {"kind": "region", "variable": "x", "edges": [0, 0.6, 1], "eta": [0.01, None]}},
+                   {"assign": "x", "expr": "x + 0 * y"}]}}}
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(problem))
+    r = run_verify(str(src), "-o", str(tmp_path / "r.json"))
+    assert r.returncode == 3
+    assert r.stderr.count("\n") == 1 and "subset 2: no_bound: step 0" in r.stderr, r.stderr
+    result = json.loads((tmp_path / "r.json").read_text())  # the complete result is still written
+    assert [s["status"] for s in result["subsets"]] == ["ok", "ok", "no_bound", "no_bound"]
+
+
+@needs_binary
+def test_initial_box_touching_the_regions_is_inside(tmp_path: Path) -> None:
+    problem = {"format": "sdcp-problem/1", "variables": ["x"], "locals": ["y"],
+               "initial": {"mode": "m", "box": {"x": [0.3, 0.7]}, "split": {"x": 9}}, "steps": 1,
+               "modes": {"m": {"update": [
+                   {"measure": "y", "expr": "x", "bound": {"kind": "region", "variable": "x", "edges": [0.3, 0.7], "eta": [0.01]}},
+                   {"assign": "x", "expr": "x + 0 * y"}]}}}
+    (tmp_path / "p.json").write_text(json.dumps(problem))
+    r = run_verify(str(tmp_path / "p.json"), "-o", str(tmp_path / "r.json"))
+    assert r.returncode == 0, r.stderr
+
+
+@needs_binary
+def test_output_never_replaces_an_input(tmp_path: Path) -> None:
+    problem = json.loads((EXAMPLES / "mountain_car.json").read_text())
+    controller = tmp_path / "ctrl.yml"
+    shutil.copy(EXAMPLES / problem["networks"]["controller"]["yaml"], controller)
+    problem["networks"]["controller"]["yaml"] = "ctrl.yml"
+    problem["initial"]["split"] = {"position": 2}
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(problem))
+    (tmp_path / "link.json").symlink_to(src)
+    before = {p: p.read_bytes() for p in (src, controller)}
+    for out in (src, tmp_path / "link.json", tmp_path / "." / "p.json", controller):
+        r = run_verify(str(src), "-o", str(out))
+        assert r.returncode == 2 and "is the input" in r.stderr, (out, r.stderr)
+    assert {p: p.read_bytes() for p in before} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ctrl.yml", "link.json", "p.json"]  # no temporary left
+
+
+@needs_binary
+def test_special_files(tmp_path: Path) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    r = run_verify(str(fifo), "-o", str(tmp_path / "r.json"), timeout=10)  # must not block
+    assert r.returncode == 2 and "not a regular file" in r.stderr
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(OPP_COUNTEREXAMPLE))
+    r = run_verify(str(src), "-o", "/dev/null")
+    assert r.returncode == 0, r.stderr
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)  # written to, not replaced
+
+
+@needs_binary
+def test_output_mode_honours_the_umask(tmp_path: Path) -> None:
+    src = tmp_path / "p.json"
+    src.write_text(json.dumps(OPP_COUNTEREXAMPLE))
+    for mask in (0o022, 0o077, 0o002):
+        out = tmp_path / f"r{mask:o}.json"
+        subprocess.run(["sh", "-c", f'umask {mask:o} && "$0" "$1" -o "$2"', VERIFY, str(src), str(out)], check=True)
+        assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
+
+
+def slow_problem(tmp_path: Path) -> Path:
+    problem = json.loads((EXAMPLES / "mountain_car.json").read_text())
+    problem["networks"]["controller"]["yaml"] = str((EXAMPLES / problem["networks"]["controller"]["yaml"]).resolve())
+    problem["initial"]["split"] = {"position": 100000}  # minutes of work
+    problem["options"].update(threads=1, record_branches=False)
+    path = tmp_path / "slow.json"
+    path.write_text(json.dumps(problem))
+    return path
+
+
+@needs_binary
+def test_sigint_stops_sdcp_verify_quickly_with_no_output(tmp_path: Path) -> None:
+    out = tmp_path / "r.json"
+    proc = subprocess.Popen([VERIFY, str(slow_problem(tmp_path)), "-o", str(out)], stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert time.perf_counter() - t0 < 2.0
+    assert proc.returncode == 130 and "interrupted" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["slow.json"]
+
+
+def test_sigint_stops_the_binding_quickly(tmp_path: Path) -> None:
+    code = ("import sys, pathlib; from sdcp import _core\n"
+            "p = pathlib.Path(sys.argv[1])\n"
+            "try:\n    _core.verify(p.read_text(), str(p.parent), 1)\nexcept KeyboardInterrupt:\n    sys.exit(42)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(slow_problem(tmp_path))])
+    time.sleep(3.0)  # import and start
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    assert time.perf_counter() - t0 < 2.0
+    assert proc.returncode == 42
