@@ -1,15 +1,18 @@
 """The `sdcp` command line. Each area of the package registers its own subcommands.
 
-Errors in user input (sdcp.errors.InputError, missing files, bad values) print one line and exit 2;
-no traceback reaches the user.
+Exit status: 0 done; 1 a check failed (e.g. `sdcp coverage` below target); 2 bad input
+(sdcp.errors.InputError, missing files, bad values: one line `sdcp: error: ...`, no traceback, nothing
+written); 3 the engine finished but some subset did not (`sdcp verify`: status != ok); 130 interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
 
 from . import __version__
 
@@ -22,8 +25,40 @@ _COMMAND_MODULES = (
 )
 
 
+def _number(kind: type, test: Callable[[float], bool], rule: str) -> Callable[[str], Any]:
+    """An argparse type: `kind(text)` that passes `test` (and is finite), else a one-line usage error."""
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}") from None
+        if not (math.isfinite(v) and test(v)):
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
+        return v
+    parse.__name__ = rule  # argparse names the type in its messages
+    return parse
+
+
+positive_int = _number(int, lambda v: v >= 1, "a positive integer")
+non_negative_int = _number(int, lambda v: v >= 0, "a non-negative integer")
+finite_float = _number(float, lambda v: True, "a finite number")
+positive_float = _number(float, lambda v: v > 0, "a positive number")
+non_negative_float = _number(float, lambda v: v >= 0, "a non-negative number")
+level = _number(float, lambda v: 0 < v < 1, "a number in (0, 1)")
+
+
+class _Parser(argparse.ArgumentParser):
+    """A usage error is bad input like any other: one line `sdcp: error: ...`, exit 2 (see `main`)."""
+
+    def error(self, message: str) -> NoReturn:
+        from .errors import InputError
+
+        command = self.prog.removeprefix("sdcp").strip()
+        raise InputError(f"{command + ': ' if command else ''}{message} (see {self.prog} --help)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sdcp",
         description="State-dependent conformal perception bounds and reachability for neural closed loops.",
     )
@@ -36,14 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "func"):
-        parser.print_help()
-        return 0
     try:
+        args = parser.parse_args(argv)
+        if not hasattr(args, "func"):
+            parser.print_help()
+            return 0
         return int(args.func(args) or 0)
     except (ValueError, OSError) as e:  # InputError is a ValueError; bad files are OSErrors
-        print(f"sdcp: error: {e}", file=sys.stderr)
+        print("sdcp: error: " + " ".join(str(e).split()), file=sys.stderr)  # one line, whatever the message holds
         return 2
     except KeyboardInterrupt:
         print("sdcp: interrupted", file=sys.stderr)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .io import write_npz
+from .io import parse_json, read_npz, write_npz
 
 
 @dataclass(frozen=True)
@@ -106,19 +106,17 @@ def validate(states: np.ndarray, estimates: np.ndarray, controls: np.ndarray, le
 
 def load(path: str | os.PathLike[str]) -> TrajectorySet:
     """Read and validate a trajectory file; bad files raise InputError naming the problem."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            missing = [k for k in ("states", "estimates", "controls", "lengths") if k not in f.files]
-            if missing:
-                raise InputError(f"{path}: not a trajectory file (missing {', '.join(missing)})")
-            meta = json.loads(str(f["meta"])) if "meta" in f.files else {}
-            arrays = {k: f[k] for k in ("states", "estimates", "controls", "lengths")}
-    except FileNotFoundError:
-        raise InputError(f"trajectory file {path}: no such file") from None
-    except (OSError, ValueError) as e:
-        if isinstance(e, InputError):
-            raise
-        raise InputError(f"trajectory file {path}: cannot be read as .npz ({e})") from None
+    what = f"trajectory file {path}"
+    arrays = read_npz(path, "trajectory file")
+    missing = [k for k in ("states", "estimates", "controls", "lengths") if k not in arrays]
+    if missing:
+        raise InputError(f"{what}: not a trajectory file (missing {', '.join(missing)})")
+    for k in ("states", "estimates", "controls"):  # complex or text would be coerced silently
+        if arrays[k].dtype.kind not in "fiu":
+            raise InputError(f"{what}: {k} must be a real number array, got dtype {arrays[k].dtype}")
+    meta = parse_json(str(arrays["meta"]), f"{what}: meta") if "meta" in arrays else {}
+    if not isinstance(meta, dict):
+        raise InputError(f"{what}: meta must be a JSON object")
     try:
         return TrajectorySet(
             np.asarray(arrays["states"], dtype=np.float64),
@@ -128,4 +126,4 @@ def load(path: str | os.PathLike[str]) -> TrajectorySet:
             meta,
         )
     except InputError as e:
-        raise InputError(f"trajectory file {path}: {e}") from None
+        raise InputError(f"{what}: {e}") from None

@@ -1,28 +1,101 @@
-"""Atomic file writes: a result is either complete on disk or not there (never half-written)."""
+"""Files in and out, safely: every reader and writer of sdcp goes through here.
+
+Reading: `input_file` refuses what is not a regular file (a FIFO would block forever, a device
+never ends); `read_json` is strict (duplicate keys, NaN/Infinity refused); `read_npz` opens a
+.npz whatever damage it has and turns every failure into one InputError.
+Writing: `atomic_write` puts a result on disk complete or not at all (temp file + rename), with
+the mode the umask gives; a special file (/dev/null, a FIFO) is written directly, never replaced.
+`check_paths` refuses, before any work, an output that is one of the inputs (or another output).
+"""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import stat
 import tempfile
+import zipfile
+import zlib
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Callable, IO
 
 import numpy as np
 
+from .errors import InputError
+
+
+def input_file(path: str | os.PathLike[str], what: str = "file") -> Path:
+    """`path` if it names an existing regular file (after symlinks), else InputError naming it."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise InputError(f"{what} {path}: no such file") from None
+    except OSError as e:
+        raise InputError(f"{what} {path}: cannot be read ({e.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise InputError(f"{what} {path}: {kind}")
+    return Path(path)
+
+
+def _same(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Same file: by inode when both exist, else by their resolved paths (an output may not exist yet)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_paths(inputs: Iterable[tuple[str, Any]], outputs: Iterable[tuple[str, Any]]) -> None:
+    """Refuse an output that names an input or another output (same file, not same spelling).
+
+    `inputs`, `outputs`: (label, path) pairs, e.g. ("--bounds", args.bounds); None paths are skipped."""
+    ins = [(k, p) for k, p in inputs if p is not None]
+    outs = [(k, p) for k, p in outputs if p is not None]
+    for i, (k, p) in enumerate(outs):
+        for k2, p2 in ins + outs[:i]:
+            if _same(p, p2):
+                raise InputError(f"{k} {p} is the same file as {k2} {p2}: nothing is written over {'an input' if (k2, p2) in ins else 'another output'}")
+
+
+def check_outside(folder: str | os.PathLike[str], inputs: Iterable[tuple[str, Any]]) -> None:
+    """Refuse inputs inside an output folder (a run there could write over them)."""
+    root = os.path.realpath(folder)
+    for k, p in inputs:
+        if p is not None and os.path.realpath(p).startswith(root + os.sep):
+            raise InputError(f"{k} {p} lies inside the output folder {folder}: keep inputs out of it")
+
+
+def _umask() -> int:
+    mask = os.umask(0o22)
+    os.umask(mask)
+    return mask
+
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> Path:
-    """Call `write(f)` on a temporary file beside `path`, fsync it, then rename it over `path`."""
+    """Call `write(f)` on a temporary file beside `path`, fsync it, then rename it over `path`.
+
+    The file gets mode 0666 & ~umask, like any file a program creates. A symlink is followed (the
+    link stays); an existing non-regular target (a device, a FIFO) is written directly."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    real = Path(os.path.realpath(path))
+    if real.exists() and not real.is_file():
+        if real.is_dir():
+            raise InputError(f"output {path}: is a directory")
+        with open(real, "wb") as f:
+            write(f)
+        return path
+    real.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
+        os.replace(tmp, real)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -53,14 +126,67 @@ def write_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
     return atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
 
-def read_json(path: str | os.PathLike[str], what: str = "file") -> Any:
-    """Parse a JSON file; a missing or malformed file raises InputError naming it."""
-    from .errors import InputError
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"duplicate key {k!r}")
+        out[k] = v
+    return out
 
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def parse_json(text: str, what: str = "JSON") -> Any:
+    """Strict JSON: a duplicate key (which would silently win) and NaN/Infinity are refused."""
     try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise InputError(f"{what} {path}: no such file") from None
+        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
     except json.JSONDecodeError as e:
-        raise InputError(f"{what} {path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+        raise InputError(f"{what}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    except ValueError as e:
+        raise InputError(f"{what}: not valid JSON ({e})") from None
+    except RecursionError:
+        raise InputError(f"{what}: not valid JSON (nested too deeply)") from None
+
+
+def number(value: Any, what: str) -> float:
+    """A JSON number as a float; a bool, a string or null is refused (json reads true as 1)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{what} must be a number, got {json.dumps(value)[:40]}")
+    return float(value)
+
+
+def number_list(value: Any, what: str, null: bool = False) -> list[float | None]:
+    """A JSON list of numbers (and nulls, if `null`), as floats; anything else raises InputError."""
+    if not isinstance(value, list):
+        raise InputError(f"{what} must be a list of numbers, got {json.dumps(value)[:40]}")
+    return [None if (null and v is None) else number(v, f"{what}[{i}]") for i, v in enumerate(value)]
+
+
+def read_json(path: str | os.PathLike[str], what: str = "file") -> Any:
+    """Parse a JSON file strictly (see `parse_json`); a missing, special or malformed file raises InputError naming it."""
+    try:
+        text = input_file(path, what).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{what} {path}: not UTF-8 text") from None
+    except OSError as e:
+        raise InputError(f"{what} {path}: cannot be read ({e.strerror})") from None
+    return parse_json(text, f"{what} {path}")
+
+
+def read_npz(path: str | os.PathLike[str], what: str = "file") -> dict[str, np.ndarray]:
+    """All arrays of a .npz file, read now; any damage (empty, truncated, corrupt member, a .npy
+    or pickle instead) raises InputError naming the file."""
+    input_file(path, what)
+    try:
+        f = np.load(path, allow_pickle=False)
+        if not isinstance(f, np.lib.npyio.NpzFile):
+            raise InputError(f"{what} {path}: a single .npy array, not a .npz archive")
+        with f:
+            return {k: f[k] for k in f.files}
+    except InputError:
+        raise
+    except (OSError, ValueError, EOFError, TypeError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as e:
+        raise InputError(f"{what} {path}: cannot be read as .npz ({type(e).__name__}: {e})") from None

@@ -7,8 +7,13 @@ Region i holds b_{i-1} < p <= b_i (region 1 also p = b_0); at step t of a time b
 measurement error is within e_t. Extra keys (method, loss, loss_name, splits, search settings,
 seed, region_alpha, coverage ...) are information for people; the engine ignores them.
 
-Infinite bounds: JSON has no infinity and the engine cannot verify with one, so `to_json` (and the
-CLI) refuse to write a bound with an infinite entry and say how many trajectories it needs.
+No bound: an entry is +inf where the data give none (too few scores, or a region no calibration
+trajectory visited); it is written as null. A bound with no finite entry at all is refused.
+
+What a bound is valid for (written by `sdcp calibrate`, checked by `check_use` before any use):
+"horizon" T of the calibration data, its "initial" position interval, the "controller_sha256" and
+"perception_sha256" it was measured with, and per region the number of visiting trajectories
+("visits"). A file without these keys (written by hand) is taken as the writer's claim.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..io import read_json, write_json
+from ..io import number, number_list, read_json, write_json
 from .regions import region_index, validate_edges
 
 KINDS = ("region", "time")
@@ -74,22 +79,41 @@ class Bounds:
         s = np.asarray(steps if steps is not None else np.broadcast_to(np.arange(np.shape(positions)[-1]), np.shape(positions)))
         return np.where(s < self.eta.size, self.eta[np.clip(s, 0, self.eta.size - 1)], np.nan)
 
+    def unbounded(self) -> str:
+        """Where the bound is infinite and why, in words ("" when it is finite everywhere)."""
+        bad = np.flatnonzero(~np.isfinite(self.eta))
+        if bad.size == 0:
+            return ""
+        what = "region" if self.kind == "region" else "step"
+        need = self.info.get("trajectories_needed")
+        more = f"; a finite bound needs at least {need} scores" if need else ""
+        return (f"{self.kind} bound is infinite at {what}(s) {', '.join(str(int(i) + (self.kind == 'region')) for i in bad[:8])}"
+                f"{' ...' if bad.size > 8 else ''} (too few trajectories for the level{more}, or none visited)")
+
+    def check_use(self, steps: int, initial: tuple[float, float] | None = None, controller_sha256: str | None = None) -> None:
+        """Refuse a use beyond the data that made the bound: a longer horizon, an initial set outside
+        the data's, another controller (the checks whose record the file holds)."""
+        horizon = self.info.get("horizon")
+        if horizon is not None and steps > horizon:
+            raise InputError(f"bounds: made from data of {horizon} steps, they say nothing about step {steps}: "
+                             f"use --steps <= {horizon} or calibrate on longer trajectories")
+        data_initial = self.info.get("initial")
+        if initial is not None and data_initial is not None and not data_initial[0] <= initial[0] <= initial[1] <= data_initial[1]:
+            raise InputError(f"bounds: made from trajectories starting in {list(data_initial)}, they say nothing about "
+                             f"the initial set {list(initial)}")
+        sha = self.info.get("controller_sha256")
+        if controller_sha256 and sha and sha != controller_sha256:
+            raise InputError(f"bounds: measured with controller sha256 {sha[:12]}..., not this one ({controller_sha256[:12]}...): "
+                             "collect and calibrate with this controller")
+
     def to_json(self) -> dict[str, Any]:
-        if not self.finite:
-            bad = np.flatnonzero(~np.isfinite(self.eta))
-            what = "region" if self.kind == "region" else "step"
-            need = self.info.get("trajectories_needed")
-            more = f"; a finite bound needs at least {need} scores" if need else ""
-            raise InputError(
-                f"{self.kind} bound is infinite at {what}(s) {', '.join(str(int(i) + (self.kind == 'region')) for i in bad[:8])}"
-                f"{' ...' if bad.size > 8 else ''} (too few trajectories for the level{more}); "
-                "the engine cannot verify with an infinite bound, so it is not written"
-            )
+        if not np.isfinite(self.eta).any():
+            raise InputError(f"{self.unbounded()}: no entry has a bound, so it is not written")
         out: dict[str, Any] = {"kind": self.kind}
         if self.kind == "region":
             out["variable"] = self.variable
             out["edges"] = [float(b) for b in self.edges]
-        out["eta"] = [float(e) for e in self.eta]
+        out["eta"] = [float(e) if math.isfinite(e) else None for e in self.eta]
         out["alpha"] = float(self.alpha)
         for k, v in self.info.items():
             if k not in out:
@@ -106,12 +130,19 @@ class Bounds:
         kind = obj["kind"]
         if kind == "region" and "edges" not in obj:
             raise InputError(f"{what}: region bounds need 'edges'")
-        try:
-            eta = np.asarray(obj["eta"], dtype=np.float64)
-            edges = np.asarray(obj["edges"], dtype=np.float64) if kind == "region" else None
-            alpha = float(obj["alpha"])
-        except (TypeError, ValueError) as e:
-            raise InputError(f"{what}: eta, edges and alpha must be numbers ({e})") from None
+        if not isinstance(obj.get("variable", "position"), str):
+            raise InputError(f"{what}: 'variable' must be a string")
+        # null = no bound there (+inf); JSON true/false or "0.1" are not numbers.
+        eta = np.array([np.inf if e is None else e for e in number_list(obj["eta"], f"{what}: eta", null=True)], dtype=np.float64)
+        edges = np.array(number_list(obj["edges"], f"{what}: edges"), dtype=np.float64) if kind == "region" else None
+        alpha = number(obj["alpha"], f"{what}: alpha")
+        for key in ("horizon",):
+            if key in obj and not (isinstance(obj[key], int) and not isinstance(obj[key], bool) and obj[key] >= 0):
+                raise InputError(f"{what}: {key} must be a non-negative integer, got {obj[key]!r}")
+        if "initial" in obj:
+            number_list(obj["initial"], f"{what}: initial")
+            if len(obj["initial"]) != 2:
+                raise InputError(f"{what}: initial must be [LO, HI]")
         info = {k: v for k, v in obj.items() if k not in ("kind", "eta", "alpha", "edges", "variable")}
         try:
             return Bounds(kind, eta, alpha, edges, obj.get("variable", "position"), info)
@@ -119,7 +150,7 @@ class Bounds:
             raise InputError(f"{what}: {e}") from None
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write BOUNDS.json atomically (refuses infinite bounds, see module doc)."""
+        """Write BOUNDS.json atomically (infinite entries as null; refuses a bound with none finite)."""
         write_json(path, self.to_json())
 
     @staticmethod

@@ -25,7 +25,7 @@ from .bounds import Bounds
 from .coverage import CoverageReport, coverage
 from .problem import LOSS_TITLES, RegionProblem, direct_loss, make_objective
 from .quantile import as_level, required_samples
-from .regions import POSITION_DOMAIN, UNVISITED_MODES, regional_bound, uniform_edges
+from .regions import POSITION_DOMAIN, UNVISITED_MODES, region_visits, regional_bound, uniform_edges
 from .samples import ErrorSamples, as_samples
 from .search import SEARCHES, run_search
 from .timeseries import time_bound, union_bound, weights_greedy, weights_milp
@@ -34,6 +34,8 @@ METHODS = ("state", "uniform", "time", "union")
 UNVISITED_TEXT = {
     "zero": "a trajectory that never visits a region scores 0 there (kept among the N scores)",
     "omit": "a trajectory that never visits a region is left out of that region's scores",
+    "assume-zero": "a trajectory that never visits a region scores 0 there, and a region no trajectory "
+                   "visited gets eta 0 (no perception error assumed where nothing was observed)",
 }
 
 
@@ -121,6 +123,7 @@ class Calibration:
         **split_sizes: int | None,
     ) -> None:
         self.samples = as_samples(trajectories)
+        self.meta = trajectories.meta if isinstance(trajectories, TrajectorySet) else {}
         self.level = as_level(alpha)
         self.alpha = float(alpha)
         self.seed = int(seed)
@@ -154,11 +157,23 @@ class Calibration:
         return self._problem
 
     def _base_info(self, method: str) -> dict[str, Any]:
-        return {"method": method, "seed": self.seed, "splits": self.splits.sizes(), "n_trajectories": self.samples.n}
+        """Who made the bound and what it is valid for (see sdcp.conformal.bounds: check_use)."""
+        info: dict[str, Any] = {"method": method, "seed": self.seed, "splits": self.splits.sizes(),
+                                "n_trajectories": self.samples.n, "horizon": self.samples.horizon}
+        if "initial" in self.meta:
+            info["initial"] = [float(x) for x in self.meta["initial"]]
+        for part in ("controller", "perception"):
+            sha = (self.meta.get(part) or {}).get("sha256") if isinstance(self.meta.get(part), dict) else None
+            if sha:
+                info[f"{part}_sha256"] = str(sha)
+        return info
 
     def _finish(self, bounds: Bounds, allow_infinite: bool, test_coverage: bool) -> Bounds:
-        if not bounds.finite and not allow_infinite:
-            bounds.to_json()  # raises the InputError that says what is infinite and why
+        """Refuse an infinite bound unless allowed; a region bound may lack bounds in some regions
+        (null: the engine ends a subset that enters one), never in all."""
+        partial = bounds.kind == "region" and np.isfinite(bounds.eta).any()
+        if not bounds.finite and not allow_infinite and not partial:
+            raise InputError(f"{bounds.unbounded()}; the engine cannot verify with it, so it is not written")
         if test_coverage and self.splits.test.size:
             bounds.info["coverage"] = self.coverage(bounds).to_dict()
         return bounds
@@ -198,6 +213,7 @@ class Calibration:
         eta = regional_bound(bound_data, res.edges, self.level, region_alpha=res.levels, unvisited=self.unvisited, warn=False)
         info = self._base_info("state")
         info.update(
+            visits=region_visits(bound_data, res.edges).tolist(),
             search=search, loss=res.loss, loss_name=loss, loss_title=LOSS_TITLES[loss], loss_data="region split",
             decay=self.decay, regions=int(regions), unvisited=self.unvisited, unvisited_rule=UNVISITED_TEXT[self.unvisited],
             alpha_split=alpha_split, region_alpha=[float(a) for a in res.levels],
@@ -220,6 +236,7 @@ class Calibration:
         eta = regional_bound(cal, edges, self.level, unvisited=self.unvisited, warn=False)
         info = self._base_info("uniform")
         info.update(
+            visits=region_visits(cal, edges).tolist(),
             regions=int(regions), unvisited=self.unvisited, unvisited_rule=UNVISITED_TEXT[self.unvisited],
             alpha_split="bonferroni", region_alpha=[float(a) for a in levels], bound_data="region + bound splits",
             trajectories_needed=required_samples(self.level / regions), loss_name=loss, loss_title=LOSS_TITLES[loss],
@@ -231,7 +248,7 @@ class Calibration:
 
     def _check_bound_split(self, n: int, regions: int) -> None:
         need = required_samples(self.level / regions)
-        if self.unvisited == "zero" and n < need:
+        if self.unvisited != "omit" and n < need:
             raise InputError(
                 f"M = {regions} regions at alpha = {self.alpha} need at least {need} trajectories for the bounds, "
                 f"got {n}: use fewer regions or more data")

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
+import warnings
 from typing import Any
 
+from ..cli import level, non_negative_float, non_negative_int, positive_float, positive_int
 from ..data import load
 from ..errors import InputError
-from ..io import write_json
+from ..io import check_paths, write_json
 from .bounds import Bounds
 from .calibrate import METHODS, calibrate
 from .coverage import coverage
 from .problem import LOSSES
+from .regions import UNVISITED_MODES
 from .search import SEARCHES
 
 
@@ -35,36 +40,41 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "sizes, search settings, seed and the coverage on the test split. state: regions searched on the "
         "region split, bounds on the bound split; uniform: M equal regions, bounds on the whole calibration "
         "split; time: Cleaveland et al. weights (greedy, optionally the exact MILP) and bound; union: union "
-        "bound over steps 0..T. An infinite bound (too few trajectories) is an error: nothing is written.",
+        "bound over steps 0..T. BOUNDS.json records what it is valid for (horizon, initial set, controller and "
+        "perception sha256, visits per region); sdcp verify refuses other uses. A region with no bound (too few "
+        "scores, or no trajectory visited it) is written as null; a bound with none finite, or an infinite time "
+        "bound, is an error: nothing is written.",
     )
     p.add_argument("--trajectories", required=True, help="trajectory file (.npz, sdcp.data format)")
     p.add_argument("--method", choices=METHODS, default="state", help="bound method (default state)")
     p.add_argument("--search", choices=SEARCHES, default="dp", help="region search for --method state (default dp: exact on the grid)")
     p.add_argument("--loss", choices=LOSSES, default="etdl",
                    help="region loss: el = the paper's EL, el-code = the authors' code variant of EL, etdl = ETDL (default)")
-    p.add_argument("--regions", type=int, default=3, help="number of regions M (default 3)")
-    p.add_argument("--alpha", type=float, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the splits and the search (default 0)")
+    p.add_argument("--regions", type=positive_int, default=3, help="number of regions M (default 3)")
+    p.add_argument("--alpha", type=level, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the splits and the search (default 0)")
     p.add_argument("--out", required=True, help="BOUNDS.json to write (atomically)")
     g = p.add_argument_group("splits (defaults: the paper's proportions, e.g. 500/1500/2000 and 100/1900 of 4000)")
-    g.add_argument("--n-test", type=int, help="test trajectories (default half)")
-    g.add_argument("--n-region", type=int, help="region-search trajectories (default 1/4 of the calibration split)")
-    g.add_argument("--n-bound", type=int, help="bound trajectories (default the rest of the calibration split)")
-    g.add_argument("--n-weights", type=int, help="time baseline: weight trajectories (default 1/20 of the calibration split)")
-    g.add_argument("--n-time-bound", type=int, help="time baseline: bound trajectories (default the rest)")
+    g.add_argument("--n-test", type=non_negative_int, help="test trajectories (default half)")
+    g.add_argument("--n-region", type=non_negative_int, help="region-search trajectories (default 1/4 of the calibration split)")
+    g.add_argument("--n-bound", type=non_negative_int, help="bound trajectories (default the rest of the calibration split)")
+    g.add_argument("--n-weights", type=non_negative_int, help="time baseline: weight trajectories (default 1/20 of the calibration split)")
+    g.add_argument("--n-time-bound", type=non_negative_int, help="time baseline: bound trajectories (default the rest)")
     s = p.add_argument_group("state method")
-    s.add_argument("--grid-cells", type=int, default=180, help="candidate edges: this many equal cells over [-1.2, 0.6] (default 180: 0.01 apart)")
-    s.add_argument("--unvisited", choices=("zero", "omit"), default="zero",
-                   help="a trajectory that never visits a region: scores 0 there (zero, default) or is left out (omit)")
-    s.add_argument("--decay", type=float, default=0.9, help="ETDL weight lambda_t = decay^t (default 0.9)")
+    s.add_argument("--grid-cells", type=positive_int, default=180, help="candidate edges: this many equal cells over [-1.2, 0.6] (default 180: 0.01 apart)")
+    s.add_argument("--unvisited", choices=UNVISITED_MODES, default="zero",
+                   help="a trajectory that never visits a region: scores 0 there (zero, default) or is left out (omit); "
+                   "either way a region NO trajectory visited has no bound (null: a reach set entering it ends its subset). "
+                   "assume-zero: the old rule, eta 0 there (assumes no perception error where nothing was observed; warns)")
+    s.add_argument("--decay", type=positive_float, default=0.9, help="ETDL weight lambda_t = decay^t (default 0.9)")
     s.add_argument("--alpha-split", choices=("bonferroni", "optimized"), default="bonferroni",
                    help="per-region levels: alpha/M each, or a split summing to alpha optimised with the regions")
-    s.add_argument("--split-units", type=int, default=4, help="optimized split: alpha in units of alpha/(units*M) (default 4)")
+    s.add_argument("--split-units", type=positive_int, default=4, help="optimized split: alpha in units of alpha/(units*M) (default 4)")
     s.add_argument("--search-option", type=_option, action="append", default=[], metavar="KEY=VALUE",
                    help="search setting, e.g. generations=300 (GA), cooling=0.9 (SA), maxiter=500 (DE); repeatable")
     t = p.add_argument_group("time method")
     t.add_argument("--weights", choices=("greedy", "milp"), default="greedy", help="weights that make the bound (default greedy)")
-    t.add_argument("--milp-time-limit", type=float, default=30.0,
+    t.add_argument("--milp-time-limit", type=non_negative_float, default=30.0,
                    help="also solve the exact MILP (HiGHS) within this many seconds and report both (0: skip; default 30)")
     p.set_defaults(func=run_calibrate)
 
@@ -74,7 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        "when the covered fraction is below 1 - alpha.")
     c.add_argument("--bounds", required=True, help="BOUNDS.json")
     c.add_argument("--trajectories", required=True, help="trajectory file (.npz); all of it is used")
-    c.add_argument("--confidence", type=float, default=0.95, help="confidence of the interval (default 0.95)")
+    c.add_argument("--confidence", type=level, default=0.95, help="confidence of the interval (default 0.95)")
     c.add_argument("--out", help="also write the report as JSON")
     c.set_defaults(func=run_coverage)
 
@@ -84,12 +94,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.add_argument("--trajectories", required=True, help="trajectory file (.npz)")
     f.add_argument("--bounds", required=True, action="append", help="BOUNDS.json (repeat for several)")
     f.add_argument("--label", action="append", help="legend label per --bounds (default: the method in the file)")
-    f.add_argument("--index", type=int, default=0, help="trajectory index in the file (default 0)")
+    f.add_argument("--index", type=non_negative_int, default=0, help="trajectory index in the file (default 0)")
     f.add_argument("--out", required=True, help="PNG to write")
     f.set_defaults(func=run_plot)
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
+    check_paths([("--trajectories", args.trajectories)], [("--out", args.out)])
     traj = load(args.trajectories)
     sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}
     options: dict[str, Any] = dict(sizes)
@@ -99,15 +110,22 @@ def run_calibrate(args: argparse.Namespace) -> int:
         options.update(alpha_split=args.alpha_split, split_units=args.split_units, search_options=dict(args.search_option))
     if args.method == "time":
         options.update(weights=args.weights, milp_time_limit=args.milp_time_limit)
-    bounds = calibrate(traj, args.method, alpha=args.alpha, seed=args.seed, search=args.search, loss=args.loss,
-                       regions=args.regions, **options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
+        bounds = calibrate(traj, args.method, alpha=args.alpha, seed=args.seed, search=args.search, loss=args.loss,
+                           regions=args.regions, **options)
+    for text in dict.fromkeys(str(w.message) for w in caught if "assume-zero" in str(w.message)):
+        print(f"sdcp: warning: {text}", file=sys.stderr)
+    if not bounds.finite:
+        print(f"sdcp: warning: {bounds.unbounded()}: a reach set that enters such a region ends its subset (status no_bound)",
+              file=sys.stderr)
     bounds.info["trajectories_file"] = str(args.trajectories)
     bounds.save(args.out)
     info = bounds.info
     msg = f"{args.method}"
     if bounds.kind == "region":
         msg += f" M={bounds.regions}" + (f" {info['search']}+{info['loss_name']}" if args.method == "state" else "")
-        msg += f": edges {[round(float(b), 4) for b in bounds.edges]}, eta {[round(float(e), 5) for e in bounds.eta]}"
+        msg += f": edges {[round(float(b), 4) for b in bounds.edges]}, eta {[round(float(e), 5) if math.isfinite(e) else None for e in bounds.eta]}"
         if "loss" in info:
             msg += f", loss {info['loss']:.6g}"
     else:
@@ -123,6 +141,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 def run_coverage(args: argparse.Namespace) -> int:
+    check_paths([("--bounds", args.bounds), ("--trajectories", args.trajectories)], [("--out", args.out)])
     bounds = Bounds.load(args.bounds)
     report = coverage(bounds, load(args.trajectories), confidence=args.confidence)
     d = report.to_dict()
@@ -139,6 +158,7 @@ def run_coverage(args: argparse.Namespace) -> int:
 def run_plot(args: argparse.Namespace) -> int:
     from .figure import plot_bounds_along_trajectory
 
+    check_paths([("--trajectories", args.trajectories)] + [("--bounds", b) for b in args.bounds], [("--out", args.out)])
     bounds = [Bounds.load(b) for b in args.bounds]
     labels = args.label or [
         (f"{b.info.get('method', b.kind)}" + (f" M={b.regions}" if b.kind == "region" else "")) for b in bounds

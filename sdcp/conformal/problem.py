@@ -118,9 +118,11 @@ class RegionProblem:
         key = ("eta", level)
         if key not in self._cache:
             n = self.n_traj
-            if self.unvisited == "zero":
+            if self.unvisited != "omit":
                 k = rank_table(n, level)[n]
                 eta = np.full(self.pair_l.size, np.inf) if k > n else np.maximum(self.sorted_scores[:, k - 1], 0.0)
+                if self.unvisited == "zero":  # a region nobody visited has no bound (sdcp.conformal.regions)
+                    eta = np.where(self.visitors > 0, eta, np.inf)
             else:
                 nv = self.visitors
                 k = rank_table(n, level)[nv]
@@ -267,7 +269,7 @@ def make_objective(
     # Some region always gets a level <= alpha/M (split or not); with unvisited = "zero" every
     # region has N scores, so this decides whether any finite partition exists.
     smallest = level / m
-    if problem.unvisited == "zero" and problem.n_traj < required_samples(smallest):
+    if problem.unvisited != "omit" and problem.n_traj < required_samples(smallest):
         raise InputError(
             f"M = {m} regions at alpha = {float(level)} need at least {required_samples(smallest)} trajectories "
             f"in the region-search split (level alpha/M = {float(smallest):.4g}), got {problem.n_traj}: use fewer regions or more data"

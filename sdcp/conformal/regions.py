@@ -9,11 +9,16 @@ Region score of trajectory j in region i: the max perception error over its step
 violate that region's bound; how it enters region i's scores is `unvisited`:
   "zero" (default): it is kept with score 0, so every region has N scores (valid: the test
           trajectory's score is then exchangeable with all N);
-  "omit": it is left out, region i uses only its visitors (valid conditionally on visiting).
+  "omit": it is left out, region i uses only its visitors (valid conditionally on visiting);
+  "assume-zero": as "zero", and also a region NO trajectory visited gets eta 0 (the old rule:
+          it assumes no perception error where nothing was observed; with a warning).
+Under "zero" and "omit" a region no trajectory visited has no bound (+inf): zero is not a bound
+where nothing was observed (the reach set must not enter such a region).
 """
 
 from __future__ import annotations
 
+import warnings
 from fractions import Fraction
 from typing import Sequence
 
@@ -24,7 +29,7 @@ from .quantile import as_level, conformal_quantile
 from .samples import ErrorSamples
 
 POSITION_DOMAIN = (-1.2, 0.6)
-UNVISITED_MODES = ("zero", "omit")
+UNVISITED_MODES = ("zero", "omit", "assume-zero")
 
 
 def validate_edges(edges: Sequence[float] | np.ndarray, what: str = "edges") -> np.ndarray:
@@ -113,6 +118,18 @@ def regional_bound(
     scores, visited = region_scores(samples, edges)
     eta = np.empty(edges.size - 1)
     for i, level in enumerate(levels):
-        s = scores[:, i] if unvisited == "zero" else scores[visited[:, i], i]
+        s = scores[visited[:, i], i] if unvisited == "omit" else scores[:, i]
         eta[i] = conformal_quantile(s, level, what=f"region {i + 1} scores", warn=warn)
+    nobody = ~visited.any(axis=0)
+    if unvisited == "assume-zero":
+        if nobody.any():
+            warnings.warn(f"regions {(np.flatnonzero(nobody) + 1).tolist()}: no trajectory visited them; "
+                          "--unvisited assume-zero gives them eta 0 (no perception error assumed there)", stacklevel=2)
+    else:
+        eta[nobody] = np.inf
     return eta
+
+
+def region_visits(samples: ErrorSamples, edges: np.ndarray) -> np.ndarray:
+    """(M,) the number of trajectories with at least one step in each region."""
+    return region_scores(samples, validate_edges(edges))[1].sum(axis=0)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+from ..cli import non_negative_int, positive_int
 from ..errors import InputError
+from ..io import check_outside
 from .reproduce import Config, reproduce
 
 
@@ -21,16 +23,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
     p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
     p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped models/controller.yml)")
-    p.add_argument("--resolution", nargs=2, type=int, metavar=("H", "W"), help="perception resolution (default: the shipped CNN's)")
-    p.add_argument("--jobs", type=int, default=0, help="worker threads for the engine (0 = all cores)")
+    p.add_argument("--resolution", nargs=2, type=positive_int, metavar=("H", "W"), help="perception resolution (default: the shipped CNN's)")
+    p.add_argument("--jobs", type=non_negative_int, default=0, help="worker threads for the engine (0 = all cores)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    p.add_argument("--trajectories", type=int, help="number of trajectories to collect (default 4000; quick 1000)")
-    p.add_argument("--subsets", type=int, help="initial subsets of the verification set (default 200; quick 20)")
+    p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000)")
+    p.add_argument("--subsets", type=positive_int, help="initial subsets of the verification set (default 200; quick 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outside(args.out, [("--controller", args.controller)])
     overrides = {"seed": args.seed}
     if args.controller:
         overrides["controller"] = args.controller

@@ -24,7 +24,7 @@ from .. import __version__
 from ..data import TrajectorySet
 from ..errors import InputError
 from .controller import Controller, default_controller_path, load_controller
-from .dynamics import check_semantics, reached_goal, step
+from .dynamics import MAX_POS, MIN_POS, check_semantics, reached_goal, step
 from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, default_perception_path, load_perception
 
 
@@ -40,6 +40,19 @@ def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
     if resolution is not None and (cnn.arch.height, cnn.arch.width) != tuple(resolution):
         raise InputError(f"resolution {tuple(resolution)} does not match the perception CNN's {(cnn.arch.height, cnn.arch.width)} ({path})")
     return cnn, str(path)
+
+
+def check_initial(initial: tuple[float, float]) -> tuple[float, float]:
+    """The initial position interval as floats; it must lie in the position domain with LO <= HI."""
+    lo, hi = (float(v) for v in initial)
+    if not MIN_POS <= lo <= hi <= MAX_POS:  # also refuses NaN
+        raise InputError(f"initial position interval [{lo}, {hi}] must satisfy {MIN_POS} <= LO <= HI <= {MAX_POS}")
+    return lo, hi
+
+
+def collect_bytes(n: int, steps: int) -> int:
+    """Memory the arrays of `n` trajectories of `steps` steps take, about twice over (save, validate)."""
+    return 2 * 8 * 4 * int(n) * (int(steps) + 1)
 
 
 def collect(
@@ -79,11 +92,7 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
         raise InputError(f"n must be a positive integer, got {n}")
     if int(steps) != steps or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps}")
-    lo, hi = (float(v) for v in initial)
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        raise InputError(f"initial interval must be finite, got [{lo}, {hi}]")
-    if not lo < hi:
-        raise InputError(f"initial interval [{lo}, {hi}] is empty (need low < high)")
+    lo, hi = check_initial(initial)
     if not np.isfinite(blur) or blur < 0:
         raise InputError(f"blur must be finite and >= 0, got {blur}")
     if contrast is not None and not np.isfinite(contrast):

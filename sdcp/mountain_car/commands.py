@@ -7,8 +7,10 @@ import dataclasses
 import time
 from pathlib import Path
 
+from ..cli import finite_float, non_negative_float, positive_float, positive_int
 from ..errors import InputError
-from ..io import write_json
+from ..io import check_paths, write_json
+from ..resources import check_memory, torch_device
 
 
 def _train_controller(args: argparse.Namespace) -> int:
@@ -17,6 +19,8 @@ def _train_controller(args: argparse.Namespace) -> int:
 
     import torch
 
+    out = Path(args.out)
+    check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     ctrl, expert, chk = train_controller(seed=args.seed, epochs=args.epochs)
@@ -24,7 +28,6 @@ def _train_controller(args: argparse.Namespace) -> int:
         raise InputError(
             f"trained controller fails the property (reached all: {chk.reached_all}, min reward {chk.min_reward:.2f}); try another --seed or more --epochs"
         )
-    out = Path(args.out)
     save_controller(ctrl, out)
     card = {
         "what": "Mountain Car controller h(p, v) -> u, Verisig DNN YAML, 2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh, raw inputs",
@@ -55,10 +58,11 @@ def _train_perception(args: argparse.Namespace) -> int:
     from .perception import default_perception_path
     from .train_perception import train_perception
 
-    torch.set_num_threads(args.threads)
     h, w = args.resolution
-    cnn, card = train_perception(h, w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
     out = Path(args.out) if args.out else default_perception_path((h, w))
+    check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
+    torch.set_num_threads(args.threads)
+    cnn, card = train_perception(h, w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
     card["command"] = f"sdcp train-perception --resolution {h} {w} --seed {args.seed} --epochs {args.epochs} --positions {args.positions} --contrasts {args.contrasts}"
     card["sha256_weights"] = cnn.sha256()
     cnn.save(out, card)
@@ -68,16 +72,25 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
-    from .collect import collect
+    from .collect import check_initial, collect, collect_bytes
     from .figures import plot_perception_errors
 
     from .perception import load_perception
 
+    from .controller import default_controller_path
+    from .perception import default_perception_path
+
+    check_initial(args.initial)
+    device = torch_device(args.device) if args.device != "cpu" else None
+    controller = args.controller or default_controller_path()
+    perception = args.perception or default_perception_path(tuple(args.resolution) if args.resolution else None)
+    check_paths([("--controller", controller), ("--perception", perception)], [("--out", args.out), ("--figure", args.figure)])
+    check_memory(collect_bytes(args.n, args.steps), f"--n {args.n} trajectories of {args.steps} steps")
     perception = args.perception
-    if args.device != "cpu":
+    if device is not None:
         if perception is None:
             raise InputError("--device needs --perception PATH")
-        perception = load_perception(perception).to(args.device)
+        perception = load_perception(perception).to(device)
     trajs = collect(
         args.n,
         blur=args.blur,
@@ -104,6 +117,7 @@ def _figure(args: argparse.Namespace) -> int:
     from ..data import load
     from .figures import plot_perception_errors, region_error_table
 
+    check_paths([("trajectories", args.trajectories)], [("--out", args.out)])
     trajs = load(args.trajectories)
     plot_perception_errors(trajs, args.out, max_trajectories=args.max_trajectories)
     print(f"wrote {args.out}")
@@ -112,55 +126,48 @@ def _figure(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return v
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     from .controller import default_controller_path
     from .perception import DEFAULT_RESOLUTION
 
     p = sub.add_parser("train-controller", help="train the project's Mountain Car controller (imitation of an energy-pumping expert)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--epochs", type=int, default=3000, help="full-batch Adam steps (default 3000)")
+    p.add_argument("--epochs", type=positive_int, default=3000, help="full-batch Adam steps (default 3000)")
     p.add_argument("--out", default=str(default_controller_path()), help="output Verisig YAML (a JSON card is written beside it)")
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     p.set_defaults(func=_train_controller)
 
     p = sub.add_parser("train-perception", help="train the perception CNN on canonical + contrasted frames")
-    p.add_argument("--resolution", type=_positive_int, nargs=2, metavar=("H", "W"), default=list(DEFAULT_RESOLUTION), help=f"frame size (default {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
+    p.add_argument("--resolution", type=positive_int, nargs=2, metavar=("H", "W"), default=list(DEFAULT_RESOLUTION), help=f"frame size (default {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--epochs", type=_positive_int, default=120, help="training epochs (default 120; the paper used 1000 on 1,000 samples)")
-    p.add_argument("--positions", type=_positive_int, default=500, help="equally spaced training positions in [-1.2, 0.6] (default 500; the paper's 100 generalise badly below 400 x 600, see BENCHMARKS.md)")
-    p.add_argument("--contrasts", type=_positive_int, default=9, help="contrast levels equally spaced in [0.1, 2.0] (default 9)")
-    p.add_argument("--batch", type=_positive_int, default=32, help="minibatch size (default 32)")
-    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
+    p.add_argument("--epochs", type=positive_int, default=120, help="training epochs (default 120; the paper used 1000 on 1,000 samples)")
+    p.add_argument("--positions", type=positive_int, default=500, help="equally spaced training positions in [-1.2, 0.6] (default 500; the paper's 100 generalise badly below 400 x 600, see BENCHMARKS.md)")
+    p.add_argument("--contrasts", type=positive_int, default=9, help="contrast levels equally spaced in [0.1, 2.0] (default 9)")
+    p.add_argument("--batch", type=positive_int, default=32, help="minibatch size (default 32)")
+    p.add_argument("--lr", type=positive_float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
     p.add_argument("--out", default=None, help="output .npz (default models/perception_HxW.npz; a .json card beside it)")
     p.set_defaults(func=_train_perception)
 
     p = sub.add_parser("collect", help="simulate closed-loop trajectories with image perception (render -> perturb -> CNN -> controller -> dynamics)")
-    p.add_argument("--n", type=_positive_int, default=4000, help="number of trajectories (default 4000)")
-    p.add_argument("--blur", type=float, default=0.005, help="blur delta d of the perception map (default 0.005; 0 = canonical)")
-    p.add_argument("--contrast", type=float, default=None, help="also contrast every frame with this PIL factor (default: none)")
-    p.add_argument("--initial", type=float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform (default -0.55 -0.45; v0 = 0)")
-    p.add_argument("--steps", type=_positive_int, default=90, help="horizon T (default 90)")
+    p.add_argument("--n", type=positive_int, default=4000, help="number of trajectories (default 4000)")
+    p.add_argument("--blur", type=non_negative_float, default=0.005, help="blur delta d of the perception map (default 0.005; 0 = canonical)")
+    p.add_argument("--contrast", type=non_negative_float, default=None, help="also contrast every frame with this PIL factor (default: none)")
+    p.add_argument("--initial", type=finite_float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform, inside [-1.2, 0.6] with LO < HI (default -0.55 -0.45; v0 = 0)")
+    p.add_argument("--steps", type=positive_int, default=90, help="horizon T (default 90)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial states (default 0)")
     p.add_argument("--out", required=True, help="output trajectory file (.npz)")
     p.add_argument("--controller", default=None, help="Verisig DNN YAML controller (default models/controller.yml)")
     p.add_argument("--perception", default=None, help="perception CNN .npz (ours or the authors'; default models/perception_HxW.npz)")
-    p.add_argument("--resolution", type=_positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default: the CNN's; shipped {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
+    p.add_argument("--resolution", type=positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default: the CNN's; shipped {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator = gymnasium)")
     p.add_argument("--figure", default=None, help="also write the perception-error figure (PNG) here")
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads for the CNN (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads for the CNN (default 1)")
     p.add_argument("--device", default="cpu", help="torch device for the CNN, e.g. cuda for 400 x 600 (default cpu)")
     p.set_defaults(func=_collect)
 
     p = sub.add_parser("perception-figure", help="plot perception error against position and time (paper fig. 2a) and print per-region quantiles")
     p.add_argument("trajectories", help="trajectory file (.npz) from sdcp collect")
     p.add_argument("--out", required=True, help="output PNG")
-    p.add_argument("--max-trajectories", type=_positive_int, default=500, help="trajectories drawn (default 500)")
+    p.add_argument("--max-trajectories", type=positive_int, default=500, help="trajectories drawn (default 500)")
     p.set_defaults(func=_figure)

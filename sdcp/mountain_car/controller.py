@@ -6,6 +6,9 @@ Format (Verisig `examples/mountain_car/sig16x16.yml`): a YAML mapping with `acti
 {1: Sigmoid, ...}, `offsets` {1: [b...]}, `weights` {1: [[row...] ...]} keyed by layer 1..L;
 `weights[l]` is out x in; inputs are raw [position, velocity]; the output is the force u.
 Activations read case-insensitively: sigmoid, tanh, relu, linear.
+Numbers: JSON's decimal grammar only (`0`, `-0.5`, `1e-3`), read the same by the C++ reader;
+forms YAML 1.1 would turn into other numbers (`010` octal = 8, `0x1f`, `1:30` sexagesimal,
+`1_000`, `.inf`, `.nan`, `+1`) and quoted numbers are refused, and so are duplicate keys.
 Numerics: float64 throughout; the numpy forward pass is the reference (collected controls are
 computed with it); the torch forward pass is the same formula, for differentiable use.
 """
@@ -13,7 +16,9 @@ computed with it); the torch forward pass is the same formula, for differentiabl
 from __future__ import annotations
 
 import hashlib
+import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +27,7 @@ import numpy as np
 import yaml
 
 from ..errors import InputError
-from ..io import write_text
+from ..io import input_file, write_text
 
 ACTIVATIONS = ("sigmoid", "tanh", "relu", "linear")
 _YAML_NAMES = {"sigmoid": "Sigmoid", "tanh": "Tanh", "relu": "Relu", "linear": "Linear"}
@@ -159,6 +164,58 @@ def _torch_act(name: str) -> Any:
     return {"sigmoid": torch.sigmoid, "tanh": torch.tanh, "relu": torch.relu, "linear": lambda x: x}[name]
 
 
+_DECIMAL = re.compile(r"^-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?$")
+_DECIMAL_TAG, _REFUSED_TAG = "tag:sdcp,2026:decimal", "tag:sdcp,2026:refused-number"
+
+
+class _NetworkLoader(yaml.SafeLoader):
+    """YAML for network files: a plain decimal is a number, any other YAML 1.1 number form is an error."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        mapping = super().construct_mapping(node, deep)
+        if len(mapping) != len(node.value):  # the last of two equal keys would win silently
+            seen: set = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+                seen.add(key)
+        return mapping
+
+
+def _decimal(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> int | float:
+    value = float(node.value) if any(c in node.value for c in ".eE") else int(node.value)
+    if not math.isfinite(value):
+        raise yaml.constructor.ConstructorError(None, None, f"number {node.value} is out of range", node.start_mark)
+    return value
+
+
+def _refused(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> None:
+    raise yaml.constructor.ConstructorError(
+        None, None, f"{node.value!r} is not a plain decimal number (leading zeros, hex, octal, sexagesimal, "
+        "underscores, a + sign, .inf and .nan are refused)", node.start_mark)
+
+
+_NetworkLoader.yaml_implicit_resolvers = {
+    ch: [(_REFUSED_TAG if tag in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float") else tag, rx) for tag, rx in rs]
+    for ch, rs in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+for _ch in "-0123456789":  # tried first, so only what _DECIMAL rejects reaches the refused forms
+    _NetworkLoader.yaml_implicit_resolvers.setdefault(_ch, []).insert(0, (_DECIMAL_TAG, _DECIMAL))
+_NetworkLoader.add_constructor(_DECIMAL_TAG, _decimal)
+_NetworkLoader.add_constructor(_REFUSED_TAG, _refused)
+
+
+def _numbers(value: Any, what: str) -> Any:
+    """`value` if it is a number or nested lists of numbers (never a bool or a string), else InputError."""
+    if isinstance(value, list):
+        for v in value:
+            _numbers(v, what)
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{what}: {value!r} is not a number")
+    return value
+
+
 def _torch_act_module(name: str) -> Any:
     import torch
 
@@ -177,7 +234,7 @@ def _layer_list(doc: dict, key: str, path: str) -> dict[int, Any]:
 
 def from_yaml(text: str, path: str = "<string>") -> Controller:
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_NetworkLoader)
     except yaml.YAMLError as e:
         raise InputError(f"controller file {path}: not valid YAML ({e})") from None
     if not isinstance(doc, dict):
@@ -192,9 +249,11 @@ def from_yaml(text: str, path: str = "<string>") -> Controller:
     layers = []
     for i in range(1, n + 1):
         try:
-            w = np.array(ws[i], dtype=np.float64)
-            b = np.array(offs[i], dtype=np.float64)
-        except (TypeError, ValueError):
+            w = np.array(_numbers(ws[i], f"controller file {path}: layer {i} weights"), dtype=np.float64)
+            b = np.array(_numbers(offs[i], f"controller file {path}: layer {i} offsets"), dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            if isinstance(e, InputError):
+                raise
             raise InputError(f"controller file {path}: layer {i} weights/offsets are not numeric (or ragged)") from None
         if w.ndim == 1 and b.size == 1:  # a one-output layer may be written as a single row
             w = w[None, :]
@@ -220,9 +279,7 @@ def load_controller(path: str | os.PathLike[str] | None = None) -> Controller:
     """Read a Verisig DNN YAML file (default: the shipped models/controller.yml)."""
     path = default_controller_path() if path is None else Path(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"controller file {path}: no such file") from None
+        text = input_file(path, "controller file").read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"controller file {path}: cannot be read ({e})") from None
     return from_yaml(text, str(path))

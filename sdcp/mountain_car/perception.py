@@ -23,7 +23,6 @@ CNN (paper appendix B; exact at 400 x 600, reference/PROVENANCE.md): Conv(1, 16,
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import read_json, read_npz
 from .render import render
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
@@ -243,13 +243,7 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN
     """Load CNN weights from .npz: ours (with `resolution`) or the authors' (400 x 600, their tensor names)."""
     torch = _torch()
     path = default_perception_path() if path is None else Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except FileNotFoundError:
-        raise InputError(f"perception weights {path}: no such file") from None
-    except (OSError, ValueError) as e:
-        raise InputError(f"perception weights {path}: cannot be read as .npz ({e})") from None
+    arrays = read_npz(path, "perception weights")
     if "resolution" in arrays:
         h, w = (int(v) for v in arrays.pop("resolution"))
         state = {k.replace("_", ".", 1) if k.startswith(("conv", "fc")) else k: v for k, v in arrays.items()}
@@ -275,4 +269,4 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN
 
 def read_card(path: str | os.PathLike[str]) -> dict:
     p = Path(path).with_suffix(".json")
-    return json.loads(p.read_text()) if p.exists() else {}
+    return read_json(p, "perception card") if p.exists() else {}

@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from ..io import write_json
+from ..cli import finite_float, non_negative_int, positive_int
+from ..io import check_paths, write_json
+from ..resources import check_memory
 from .problem import MERGES, MODELS, mountain_car_problem
 from .reach import reach
+
+# Memory of a result per subset and step (engine JSON text, its parse, the arrays), measured in
+# benchmarks/BENCHMARKS.md ("verify memory") and rounded up.
+REACH_BYTES_PER_SUBSET_STEP = 4096
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -16,18 +23,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="compute reachable sets under perception bounds (C++ Taylor-model engine)",
         description="Reach tubes of the Mountain Car closed loop: the initial set [LO, HI] x {0} split into K "
         "equal position subsets, perception noise within BOUNDS.json (by region or by time), the controller "
-        "from a Verisig YAML file. Writes REACH.json (per-step hulls, per-subset results, branch counts, timings).",
+        "from a Verisig YAML file. Writes REACH.json (per-step hulls, per-subset results, branch counts, timings). "
+        "Exit status: 0 every subset finished (status ok); 2 bad input (nothing written); 3 the engine finished "
+        "but some subset did not (left_regions, domain_error, no_bound: the set left the bounded regions or an "
+        "operation's domain): REACH.json is still written with each subset's status, and one line names the "
+        "first failing subset and why.",
     )
     p.add_argument("--controller", required=True, help="controller network: Verisig DNN YAML, or ONNX (.onnx)")
     p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind)")
-    p.add_argument("--initial", nargs=2, type=float, metavar=("LO", "HI"), default=(-0.51, -0.49), help="initial position interval (default -0.51 -0.49)")
-    p.add_argument("--subsets", type=int, default=200, help="number of equal initial subsets K (default 200)")
-    p.add_argument("--steps", type=int, default=90, help="horizon T (default 90)")
+    p.add_argument("--initial", nargs=2, type=finite_float, metavar=("LO", "HI"), default=(-0.51, -0.49), help="initial position interval, inside [-1.2, 0.6] with LO <= HI (default -0.51 -0.49)")
+    p.add_argument("--subsets", type=positive_int, default=200, help="number of equal initial subsets K (default 200)")
+    p.add_argument("--steps", type=non_negative_int, default=90, help="horizon T, at most the calibration data's (default 90)")
     p.add_argument("--out", required=True, help="REACH.json to write")
     p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, opp for verisig)")
     p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator)")
-    p.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
+    p.add_argument("--threads", type=non_negative_int, default=0, help="worker threads (0 = all cores)")
     p.add_argument("--lower-bound", action="store_true", help="also search adversarial trajectories (an under-approximation) and report the gap")
     p.add_argument("--seed", type=int, default=0, help="seed of the lower-bound search (default 0)")
     p.add_argument("--problem-out", help="also write the generated problem JSON (input of sdcp-verify)")
@@ -35,6 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    check_paths([("--controller", args.controller), ("--bounds", args.bounds)], [("--out", args.out), ("--problem-out", args.problem_out)])
+    check_memory(REACH_BYTES_PER_SUBSET_STEP * args.subsets * (args.steps + 1), f"--subsets {args.subsets} x {args.steps + 1} steps")
+    if args.lower_bound:  # before the engine runs: the search needs a bound everywhere
+        from .lower_bound import load_bound
+
+        load_bound(args.bounds, steps=args.steps)
     problem = mountain_car_problem(
         args.controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
         semantics=args.semantics, model=args.model, merge=args.merge,
@@ -60,4 +77,9 @@ def run(args: argparse.Namespace) -> int:
         gap = result.extra["gap"]
         msg += f", lower bound {result.extra['lower_max_set_size']:.4g} (gap {'undefined' if gap is None else f'{gap:.3f}'})"
     print(msg)
-    return 0 if result.status == "ok" else 1
+    if result.status == "ok":
+        return 0
+    failed = next((s for s in result.raw.get("subsets", []) if s.get("status") != "ok"), None)
+    where = f"subset {failed['index']}: {failed['status']}: {failed.get('error') or 'no reason given'}" if failed else f"status {result.status}"
+    print("sdcp: " + " ".join(where.split()), file=sys.stderr)
+    return 3

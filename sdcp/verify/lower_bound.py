@@ -57,13 +57,15 @@ _CHUNK_ROWS = 40_000
 # ---------------------------------------------------------------------------------------------
 
 
-def load_bound(bounds: Any, steps: int | None = None) -> Bounds:
+def load_bound(bounds: Any, steps: int | None = None, unbounded_regions: bool = False) -> Bounds:
     """A perception bound checked for the closed loop; bad input -> InputError.
 
     `bounds`: a BOUNDS.json dict, a path to one, or a `sdcp.conformal.Bounds` (the one bounds type of
-    the project, which validates kind, eta, edges and alpha). On top: the bound must be finite, a region
-    bound's edges must cover the position range [MIN_POS, MAX_POS], and a time bound needs a value for
-    each of the `steps` steps (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
+    the project, which validates kind, eta, edges and alpha). On top: the bound must be finite (with
+    `unbounded_regions`, for the engine, a region bound may lack a bound in some regions, not all), a
+    region bound's edges must cover the position range [MIN_POS, MAX_POS], and a time bound needs a
+    finite value for each of the `steps` steps (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
+    The lower-bound search refuses a bound with a region without bound: it cannot sample noise there.
     """
     if isinstance(bounds, (str, os.PathLike)):
         bound = Bounds.load(bounds)
@@ -71,11 +73,14 @@ def load_bound(bounds: Any, steps: int | None = None) -> Bounds:
         bound = bounds
     else:
         bound = Bounds.from_json(bounds)
-    if not bound.finite:
-        raise InputError("bounds: an infinite bound cannot be used for reachability (too few calibration trajectories)")
     if bound.kind == "time":
         if steps is not None and bound.eta.size < steps:
             raise InputError(f"bounds: a time bound needs a value for each of the {steps} steps, 'eta' has {bound.eta.size}")
+        if not np.isfinite(bound.eta[:steps]).all():
+            raise InputError(f"bounds: {bound.unbounded()}; a time bound needs a finite value at every step")
+    elif not np.isfinite(bound.eta).any() or not (bound.finite or unbounded_regions):
+        raise InputError(f"bounds: {bound.unbounded()}; the adversarial search needs a bound in every region"
+                         if np.isfinite(bound.eta).any() else f"bounds: {bound.unbounded()}; no region has a bound")
     elif bound.edges[0] > MIN_POS or bound.edges[-1] < MAX_POS:
         raise InputError(
             f"bounds: 'edges' [{bound.edges[0]}, {bound.edges[-1]}] must cover the position range [{MIN_POS}, {MAX_POS}]"

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import input_file
 from ..mountain_car import Controller, Layer
 
 _ACTIVATIONS = {"Sigmoid": "sigmoid", "Tanh": "tanh", "Relu": "relu", "Identity": "linear"}
@@ -29,23 +30,39 @@ def _attr(node: Any, name: str, default: Any) -> Any:
     return default
 
 
+def _constant(node: Any) -> np.ndarray:
+    """The value of a Constant node: a tensor, or the scalar / list forms value_float(s), value_int(s)."""
+    import onnx
+    from onnx import numpy_helper
+
+    for a in node.attribute:
+        v = onnx.helper.get_attribute_value(a)
+        if a.name == "value":
+            return numpy_helper.to_array(v).astype(np.float64)
+        if a.name in ("value_float", "value_int", "value_floats", "value_ints"):
+            return np.asarray(v, dtype=np.float64)
+    raise ValueError(f"Constant node {node.name!r} has no value, value_float(s) or value_int(s)")
+
+
 def load_onnx(path: str | os.PathLike[str]) -> Controller:
     try:
         import onnx
         from onnx import numpy_helper
     except ImportError:
         raise InputError("reading ONNX networks needs the onnx package: please install onnx (pip install onnx)") from None
+    input_file(path, "ONNX file")
     try:
         model = onnx.load(os.fspath(path))
-    except FileNotFoundError:
-        raise InputError(f"ONNX file {path}: no such file") from None
     except Exception as e:  # onnx raises DecodeError and friends for a corrupt file
         raise InputError(f"ONNX file {path}: cannot be parsed ({e})") from None
     graph = model.graph
-    consts = {t.name: numpy_helper.to_array(t).astype(np.float64) for t in graph.initializer}
-    for node in graph.node:  # Constant nodes carry weights in some exporters
-        if node.op_type == "Constant":
-            consts[node.output[0]] = numpy_helper.to_array(_attr(node, "value", None)).astype(np.float64)
+    try:
+        consts = {t.name: numpy_helper.to_array(t).astype(np.float64) for t in graph.initializer}
+        for node in graph.node:  # Constant nodes carry weights in some exporters
+            if node.op_type == "Constant":
+                consts[node.output[0]] = _constant(node)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"ONNX file {path}: a constant is not numeric ({e})") from None
     inputs = [i.name for i in graph.input if i.name not in consts]
     if len(inputs) != 1 or len(graph.output) != 1:
         raise InputError(f"ONNX file {path}: expected one input and one output, got {len(inputs)} and {len(graph.output)}")

@@ -12,9 +12,11 @@ clip, position clip with the left wall, goal as an absorbing mode) or the paper'
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
+from ..conformal.bounds import Bounds
 from ..errors import InputError
 from ..mountain_car import GOAL, GRAVITY, MAX_POS, MAX_SPEED, MIN_POS, POWER, Controller
 from ..mountain_car.dynamics import check_semantics
@@ -33,13 +35,13 @@ def controller_layers(controller: Controller) -> list[dict[str, Any]]:
     ]
 
 
-def bound_entry(bounds: Any, steps: int) -> dict[str, Any]:
-    """A validated BOUNDS.json (dict or path) as the measurement's `bound` object."""
-    bound = load_bound(bounds, steps=steps)
+def bound_entry(bound: Bounds) -> dict[str, Any]:
+    """A checked bound as the measurement's `bound` object; a region without bound is null (the
+    engine ends a subset that meets it with status no_bound)."""
+    eta = [float(e) if math.isfinite(e) else None for e in bound.eta]
     if bound.kind == "time":
-        return {"kind": "time", "eta": [float(e) for e in bound.eta]}
-    return {"kind": "region", "variable": "position", "edges": [float(b) for b in bound.edges],
-            "eta": [float(e) for e in bound.eta]}
+        return {"kind": "time", "eta": eta}
+    return {"kind": "region", "variable": "position", "edges": [float(b) for b in bound.edges], "eta": eta}
 
 
 def _plant(semantics: str) -> list[dict[str, Any]]:
@@ -91,13 +93,15 @@ def mountain_car_problem(
         raise InputError(f"model must be one of {MODELS}, got {model!r}")
     if merge is not None and merge not in MERGES:
         raise InputError(f"merge must be one of {MERGES}, got {merge!r}")
+    bound = load_bound(bounds, steps=steps, unbounded_regions=True)
+    bound.check_use(steps, (lo, hi), ctrl.sha256)
     # Unset merge and order take the engine's defaults for the model (docs/problem-format.md).
     engine_options: dict[str, Any] = {"model": model}
     if merge is not None:
         engine_options["merge"] = merge
     engine_options.update(options or {})
     update = [
-        {"measure": "y", "expr": "position", "bound": bound_entry(bounds, steps)},
+        {"measure": "y", "expr": "position", "bound": bound_entry(bound)},
         {"assign": "u", "expr": "controller(y, velocity)"},
         *_plant(semantics),
         {"jump": {"guard": f"position >= {GOAL}", "target": "goal"}},
