@@ -14,7 +14,7 @@ from .reach import reach
 
 # Memory of a result per subset and step (engine JSON text, its parse, the arrays), measured in
 # benchmarks/BENCHMARKS.md ("verify memory") and rounded up.
-REACH_BYTES_PER_SUBSET_STEP = 4096
+REACH_BYTES_PER_SUBSET_STEP = 8192
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
