@@ -49,12 +49,14 @@ def _same(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
 
 
 def check_paths(inputs: Iterable[tuple[str, Any]], outputs: Iterable[tuple[str, Any]]) -> None:
-    """Refuse an output that names an input or another output (same file, not same spelling).
+    """Refuse an output that names an input or another output (same file, not same spelling), or a directory.
 
     `inputs`, `outputs`: (label, path) pairs, e.g. ("--bounds", args.bounds); None paths are skipped."""
     ins = [(k, p) for k, p in inputs if p is not None]
     outs = [(k, p) for k, p in outputs if p is not None]
     for i, (k, p) in enumerate(outs):
+        if os.path.isdir(p):
+            raise InputError(f"{k} {p}: is a directory")
         for k2, p2 in ins + outs[:i]:
             if _same(p, p2):
                 raise InputError(f"{k} {p} is the same file as {k2} {p2}: nothing is written over {'an input' if (k2, p2) in ins else 'another output'}")

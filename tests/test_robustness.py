@@ -455,3 +455,26 @@ def test_bounds_record_what_they_are_valid_for(tmp_path: Path) -> None:
     # and the file round-trips it
     b.save(tmp_path / "b.json")
     assert Bounds.load(tmp_path / "b.json").info["visits"] == b.info["visits"]
+
+
+def test_no_partial_output(work: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """A refusal writes nothing: an output that is a directory is refused before the first file, and
+    --problem-out is written only once the engine accepted the problem."""
+    import sdcp.verify.commands as commands
+
+    (work / "dir").mkdir()
+    assert_refused(*sdcp(["collect", "--n", 2, "--steps", 2, "--out", work / "t.npz", "--figure", work / "dir"], capsys), "is a directory")
+
+    def refuse(problem, threads=0):
+        raise InputError("problem.steps: the engine says no")
+
+    monkeypatch.setattr(commands, "reach", refuse)
+    assert_refused(*sdcp(["verify", "--controller", work / "ctrl.yml", "--bounds", work / "bounds.json", "--subsets", 2, "--steps", 3,
+                          "--out", work / "r.json", "--problem-out", work / "p.json"], capsys), "the engine says no")
+    assert not (work / "t.npz").exists() and not (work / "p.json").exists() and not (work / "r.json").exists()
+
+
+def test_reproduce_sizes_checked_up_front(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert_refused(*sdcp(["reproduce", "--trajectories", 1_000_000_000, "--out", tmp_path / "r"], capsys), "GiB of memory")
+    assert_refused(*sdcp(["reproduce", "--subsets", 100_000_000, "--out", tmp_path / "r"], capsys), "GiB of memory")
+    assert not (tmp_path / "r").exists()

@@ -8,6 +8,7 @@ import dataclasses
 from ..cli import non_negative_int, positive_int
 from ..errors import InputError
 from ..io import check_outside
+from ..resources import check_memory
 from .reproduce import Config, reproduce
 
 
@@ -33,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..mountain_car.collect import collect_bytes
+    from ..verify.commands import REACH_BYTES_PER_SUBSET_STEP
+
     check_outside(args.out, [("--controller", args.controller)])
     overrides = {"seed": args.seed}
     if args.controller:
@@ -50,6 +54,9 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("--subsets must be positive")
         overrides["subsets"] = args.subsets
     config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
+    check_memory(collect_bytes(config.n_trajectories, config.steps), f"--trajectories {config.n_trajectories} of {config.steps} steps")
+    subsets = max(config.subsets, config.tube_subsets)
+    check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (config.steps + 1), f"{subsets} subsets x {config.steps + 1} steps")
     summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress)
     with open(f"{args.out}/table.md", encoding="utf-8") as f:
         print(f.read())

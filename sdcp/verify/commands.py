@@ -56,9 +56,9 @@ def run(args: argparse.Namespace) -> int:
         args.controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
         semantics=args.semantics, model=args.model, merge=args.merge,
     )
-    if args.problem_out:
-        write_json(args.problem_out, problem)
     result = reach(problem, threads=args.threads)
+    if args.problem_out:  # after the engine accepted it: a refused problem leaves no file behind
+        write_json(args.problem_out, problem)
     if args.lower_bound:
         from .lower_bound import lower_bound
 
