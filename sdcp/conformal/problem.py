@@ -121,8 +121,6 @@ class RegionProblem:
             if self.unvisited != "omit":
                 k = rank_table(n, level)[n]
                 eta = np.full(self.pair_l.size, np.inf) if k > n else np.maximum(self.sorted_scores[:, k - 1], 0.0)
-                if self.unvisited == "zero":  # a region nobody visited has no bound (sdcp.conformal.regions)
-                    eta = np.where(self.visitors > 0, eta, np.inf)
             else:
                 nv = self.visitors
                 k = rank_table(n, level)[nv]
@@ -305,5 +303,7 @@ def direct_loss(
             w = steps * float((decay ** t[here].astype(np.float64)).sum()) / n
         else:
             raise InputError(f"loss must be one of {LOSSES}, got {loss!r}")
+        if steps == 0 and unvisited != "omit":
+            continue  # no step there, no cost (as in the tables); its bound is null, not 0 (regions.py)
         total += np.inf if np.isinf(eta[i]) else w * eta[i]
     return float(total)

@@ -45,8 +45,12 @@ def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
 def check_initial(initial: tuple[float, float]) -> tuple[float, float]:
     """The initial position interval as floats; it must lie in the position domain with LO <= HI."""
     lo, hi = (float(v) for v in initial)
-    if not MIN_POS <= lo <= hi <= MAX_POS:  # also refuses NaN
-        raise InputError(f"initial position interval [{lo}, {hi}] must satisfy {MIN_POS} <= LO <= HI <= {MAX_POS}")
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise InputError(f"initial position interval must be finite, got [{lo}, {hi}]")
+    if lo > hi:
+        raise InputError(f"initial position interval [{lo}, {hi}] is empty (need LO <= HI)")
+    if not MIN_POS <= lo <= hi <= MAX_POS:
+        raise InputError(f"initial position interval [{lo}, {hi}] must lie in the position domain [{MIN_POS}, {MAX_POS}]")
     return lo, hi
 
 
