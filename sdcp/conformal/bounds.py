@@ -86,9 +86,16 @@ class Bounds:
             return ""
         what = "region" if self.kind == "region" else "step"
         need = self.info.get("trajectories_needed")
-        more = f"; a finite bound needs at least {need} scores" if need else ""
+        few = f"too few trajectories for the level{f'; a finite bound needs at least {need} scores' if need else ''}"
+        visits = self.info.get("visits")
+        if self.kind == "region" and isinstance(visits, list) and len(visits) == self.eta.size:
+            nobody = [int(i) + 1 for i in bad if visits[i] == 0]
+            some = [int(i) + 1 for i in bad if visits[i] != 0]
+            parts = ([f"region(s) {nobody} (no calibration trajectory visited them)"] if nobody else []) + \
+                    ([f"region(s) {some} ({few})"] if some else [])
+            return "no bound in " + " and in ".join(parts)
         return (f"{self.kind} bound is infinite at {what}(s) {', '.join(str(int(i) + (self.kind == 'region')) for i in bad[:8])}"
-                f"{' ...' if bad.size > 8 else ''} (too few trajectories for the level{more}, or none visited)")
+                f"{' ...' if bad.size > 8 else ''} ({few})")
 
     def check_use(self, steps: int, initial: tuple[float, float] | None = None, controller_sha256: str | None = None) -> None:
         """Refuse a use beyond the data that made the bound: a longer horizon, an initial set outside
