@@ -21,6 +21,7 @@ import numpy as np
 
 from ..data import TrajectorySet
 from ..errors import InputError
+from ..io import number_list
 from .bounds import Bounds
 from .coverage import CoverageReport, coverage
 from .problem import LOSS_TITLES, RegionProblem, direct_loss, make_objective
@@ -161,11 +162,14 @@ class Calibration:
         info: dict[str, Any] = {"method": method, "seed": self.seed, "splits": self.splits.sizes(),
                                 "n_trajectories": self.samples.n, "horizon": self.samples.horizon}
         if "initial" in self.meta:
-            info["initial"] = [float(x) for x in self.meta["initial"]]
+            initial = number_list(self.meta["initial"], "trajectory meta: initial")
+            if len(initial) != 2:
+                raise InputError(f"trajectory meta: initial must be [LO, HI], got {initial}")
+            info["initial"] = initial
         for part in ("controller", "perception"):
-            sha = (self.meta.get(part) or {}).get("sha256") if isinstance(self.meta.get(part), dict) else None
-            if sha:
-                info[f"{part}_sha256"] = str(sha)
+            identity = self.meta.get(part)
+            if isinstance(identity, dict) and isinstance(identity.get("sha256"), str):
+                info[f"{part}_sha256"] = identity["sha256"]
         return info
 
     def _finish(self, bounds: Bounds, allow_infinite: bool, test_coverage: bool) -> Bounds:

@@ -73,18 +73,16 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 def _collect(args: argparse.Namespace) -> int:
     from .collect import check_initial, collect, collect_bytes
-    from .figures import plot_perception_errors
-
-    from .perception import load_perception
-
     from .controller import default_controller_path
-    from .perception import default_perception_path
+    from .figures import plot_perception_errors
+    from .perception import default_perception_path, load_perception
 
+    # Everything that can be refused is, before the first frame is rendered.
     check_initial(args.initial)
     device = torch_device(args.device) if args.device != "cpu" else None
-    controller = args.controller or default_controller_path()
-    perception = args.perception or default_perception_path(tuple(args.resolution) if args.resolution else None)
-    check_paths([("--controller", controller), ("--perception", perception)], [("--out", args.out), ("--figure", args.figure)])
+    inputs = [("--controller", args.controller or default_controller_path()),
+              ("--perception", args.perception or default_perception_path(tuple(args.resolution) if args.resolution else None))]
+    check_paths(inputs, [("--out", args.out), ("--figure", args.figure)])
     check_memory(collect_bytes(args.n, args.steps), f"--n {args.n} trajectories of {args.steps} steps")
     perception = args.perception
     if device is not None:
@@ -153,7 +151,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--n", type=positive_int, default=4000, help="number of trajectories (default 4000)")
     p.add_argument("--blur", type=non_negative_float, default=0.005, help="blur delta d of the perception map (default 0.005; 0 = canonical)")
     p.add_argument("--contrast", type=non_negative_float, default=None, help="also contrast every frame with this PIL factor (default: none)")
-    p.add_argument("--initial", type=finite_float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform, inside [-1.2, 0.6] with LO < HI (default -0.55 -0.45; v0 = 0)")
+    p.add_argument("--initial", type=finite_float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform, inside [-1.2, 0.6] with LO <= HI (default -0.55 -0.45; v0 = 0)")
     p.add_argument("--steps", type=positive_int, default=90, help="horizon T (default 90)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial states (default 0)")
     p.add_argument("--out", required=True, help="output trajectory file (.npz)")
