@@ -34,10 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..mountain_car import default_controller_path
     from ..mountain_car.collect import collect_bytes
+    from ..mountain_car.perception import default_perception_path
     from ..verify.commands import REACH_BYTES_PER_SUBSET_STEP
 
-    check_outside(args.out, [("--controller", args.controller)])
+    check_outside(args.out, [("--controller", args.controller or default_controller_path()),
+                             ("the perception CNN", default_perception_path(tuple(args.resolution) if args.resolution else None))])
     overrides = {"seed": args.seed}
     if args.controller:
         overrides["controller"] = args.controller
