@@ -118,7 +118,7 @@ class RegionProblem:
         key = ("eta", level)
         if key not in self._cache:
             n = self.n_traj
-            if self.unvisited == "zero":
+            if self.unvisited != "omit":
                 k = rank_table(n, level)[n]
                 eta = np.full(self.pair_l.size, np.inf) if k > n else np.maximum(self.sorted_scores[:, k - 1], 0.0)
             else:
@@ -267,7 +267,7 @@ def make_objective(
     # Some region always gets a level <= alpha/M (split or not); with unvisited = "zero" every
     # region has N scores, so this decides whether any finite partition exists.
     smallest = level / m
-    if problem.unvisited == "zero" and problem.n_traj < required_samples(smallest):
+    if problem.unvisited != "omit" and problem.n_traj < required_samples(smallest):
         raise InputError(
             f"M = {m} regions at alpha = {float(level)} need at least {required_samples(smallest)} trajectories "
             f"in the region-search split (level alpha/M = {float(smallest):.4g}), got {problem.n_traj}: use fewer regions or more data"
@@ -303,5 +303,7 @@ def direct_loss(
             w = steps * float((decay ** t[here].astype(np.float64)).sum()) / n
         else:
             raise InputError(f"loss must be one of {LOSSES}, got {loss!r}")
+        if steps == 0 and unvisited != "omit":
+            continue  # no step there, no cost (as in the tables); its bound is null, not 0 (regions.py)
         total += np.inf if np.isinf(eta[i]) else w * eta[i]
     return float(total)
