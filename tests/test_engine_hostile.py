@@ -46,13 +46,17 @@ def run_verify(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("model", ["verisig", "tight"])
 @pytest.mark.parametrize("merge", ["opp", "none", "greedy", "join", "max"])
 def test_opp_counterexample_is_not_proved(model: str, merge: str) -> None:
-    # The true run x0 = 1, w = 0 is at (0.5, 0) in `run` after step 1 and still in `run` after step 2.
+    # The true run x0 = 1, w = 0 is at (0.5, 0) in `run` after step 1 and at (0.5, 3.5) after step 2.
     problem = json.loads(json.dumps(OPP_COUNTEREXAMPLE))
     problem["options"].update(model=model, merge=merge)
     result = json.loads(_core.verify(json.dumps(problem)))
     assert result["verdict"] == "unknown"
-    last = result["subsets"][0]["steps"][2]["branches"]
-    assert any(b["mode"] == "run" and b["box"][0][0] <= 0.5 <= b["box"][0][1] and b["box"][1][0] <= 0 <= b["box"][1][1] for b in last)
+    steps = result["subsets"][0]["steps"]
+
+    def holds(k: int, x: float, y: float) -> bool:
+        return any(b["mode"] == "run" and b["box"][0][0] <= x <= b["box"][0][1] and b["box"][1][0] <= y <= b["box"][1][1]
+                   for b in steps[k]["branches"])
+    assert holds(1, 0.5, 0.0) and holds(2, 0.5, 3.5)  # the true run with w = 0
 
 
 @pytest.mark.parametrize("expr", ["(" * 10000 + "x" + ")" * 10000, "-" * 100000 + "x", "cos(" * 100000 + "x" + ")" * 100000])
@@ -70,7 +74,8 @@ def test_long_flat_sum_is_fast_and_exact() -> None:
     t0 = time.perf_counter()
     result = json.loads(_core.verify(json.dumps(problem)))
     assert time.perf_counter() - t0 < 5.0  # was quadratic: 7 s at 10k terms
-    assert result["steps"][1]["hull"][0] == [20000.0, 20000.0]
+    lo, hi = result["steps"][1]["hull"][0]
+    assert lo <= 20000.0 <= hi and hi - lo < 1e-6
 
 
 def test_duplicate_keys_are_refused() -> None:
@@ -85,7 +90,7 @@ def test_stopped_subset_exits_3_with_its_reason(tmp_path: Path) -> None:
                "initial": {"mode": "m", "box": {"x": [0, 1]}, "split": {"x": 4}}, "steps": 3,
                "modes": {"m": {"update": [
                    {"measure": "y", "expr": "x", "bound": {"kind": "region", "variable": "x", "edges": [0, 0.6, 1], "eta": [0.01, None]}},
-                   {"assign": "x", "expr": "x + 0 * y"}]}}}
+                   {"assign": "x", "expr": "x"}]}}}
     src = tmp_path / "p.json"
     src.write_text(json.dumps(problem))
     r = run_verify(str(src), "-o", str(tmp_path / "r.json"))

@@ -425,13 +425,10 @@ def test_problem_passes_null_for_a_region_without_bound() -> None:
 
 
 def test_engine_ends_a_subset_in_a_region_without_bound(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Engine contract (C++ half, the lead): null eta = no bound; a branch meeting it ends its subset
-    with status no_bound. The verification set starts in region 2 ([-0.5, 0.6]) of this bound: null."""
+    """Engine contract: null eta = no bound; a branch meeting it ends its subset with status no_bound. The verification set starts in region 2 ([-0.5, 0.6]) of this bound: null."""
     write_json(work / "b.json", {**REGION, "eta": [0.01, None]})
     code, out, err = sdcp(["verify", "--controller", work / "ctrl.yml", "--bounds", work / "b.json", "--subsets", 2,
                            "--steps", 5, "--initial", -0.45, -0.44, "--out", work / "r.json"], capsys)
-    if code == 2 and "eta" in err:
-        pytest.skip(f"this engine does not read null eta yet (the lead's C++ half): {err.strip()}")
     assert code == 3 and err.startswith("sdcp: subset 0: no_bound:"), err
     assert json.loads((work / "r.json").read_text())["subset_results"][0]["status"] == "no_bound"
 
