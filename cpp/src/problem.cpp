@@ -1,6 +1,7 @@
 // Problem-file parsing and checking (docs/problem-format.md).
 #include "sdcp/problem.hpp"
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sys/stat.h>
@@ -236,28 +237,121 @@ std::vector<double> etas(const JsonDocument& doc, const json& j, const std::stri
   return out;
 }
 
+int state_variable(const json& j, const std::string& path, const Scope& scope) {
+  const std::string var = text(j, path);
+  const int v = scope.variable(var);
+  if (v < 0 || v >= static_cast<int>(scope.p.state_size())) fail(path, "unknown state variable '" + var + "'");
+  return v;
+}
+
+// Boxes tile their hull exactly (checked on the doubles given): every cell of the grid of all their
+// edges lies in exactly one box. A gap would be a state with no bound, an overlap two bounds.
+using Corners = std::vector<std::vector<double>>;  // [box][axis], the doubles given
+void check_tiling(const Corners& lower, const Corners& upper, const std::string& path) {
+  const std::size_t k = lower.front().size(), M = lower.size();
+  std::vector<std::vector<double>> cuts(k);
+  for (std::size_t a = 0; a < k; ++a) {
+    for (std::size_t i = 0; i < M; ++i) {
+      cuts[a].push_back(lower[i][a]);
+      cuts[a].push_back(upper[i][a]);
+    }
+    std::sort(cuts[a].begin(), cuts[a].end());
+    cuts[a].erase(std::unique(cuts[a].begin(), cuts[a].end()), cuts[a].end());
+  }
+  double cells = 1;
+  for (const auto& c : cuts) cells *= static_cast<double>(c.size() - 1);
+  if (cells > 1e6) fail(path + ".boxes", "more than 10^6 grid cells to check the tiling; use fewer boxes");
+  std::vector<std::size_t> idx(k, 0);
+  for (;;) {
+    int covered = 0;
+    for (std::size_t i = 0; i < M; ++i) {
+      bool in = true;
+      for (std::size_t a = 0; a < k && in; ++a)
+        in = lower[i][a] <= cuts[a][idx[a]] && cuts[a][idx[a] + 1] <= upper[i][a];
+      covered += in;
+    }
+    if (covered != 1) {
+      std::string cell;
+      for (std::size_t a = 0; a < k; ++a) cell += (a ? " x " : "") + to_string(Interval(cuts[a][idx[a]], cuts[a][idx[a] + 1]));
+      fail(path + ".boxes", covered == 0 ? "the boxes leave a gap at " + cell : "boxes overlap at " + cell);
+    }
+    std::size_t a = 0;
+    while (a < k && ++idx[a] + 1 >= cuts[a].size()) idx[a++] = 0;
+    if (a == k) break;
+  }
+}
+
+void finish_partition(Bound& b, const std::string& path) {
+  const std::size_t k = b.variables.size();
+  b.domain.assign(k, Interval(0.0));
+  for (std::size_t a = 0; a < k; ++a) {
+    double lo = rounding::kInf, hi = -rounding::kInf;
+    for (std::size_t i = 0; i < b.lower.size(); ++i) {
+      lo = std::fmin(lo, b.lower[i][a].lo());
+      hi = std::fmax(hi, b.upper[i][a].hi());
+    }
+    b.domain[a] = Interval(lo, hi);
+  }
+  if (b.eta.size() != b.lower.size())
+    fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected one per " + (k == 1 ? "region" : "box") + " (" + std::to_string(b.lower.size()) + ")");
+  bool any = false;
+  for (double e : b.eta) any = any || std::isfinite(e);
+  if (!any) fail(path + ".eta", std::string("no ") + (k == 1 ? "region" : "box") + " has a bound");
+}
+
 Bound parse_bound(const json& j, const std::string& path, const Scope& scope, int steps) {
   if (!j.is_object()) fail(path, "must be an object");
   Bound b;
   const std::string kind = text(need(j, "kind", path), path + ".kind");
   if (kind == "region") {
-    b.kind = Bound::Kind::region;
-    const std::string var = text(need(j, "variable", path), path + ".variable");
-    b.variable = scope.variable(var);
-    if (b.variable < 0 || b.variable >= static_cast<int>(scope.p.state_size()))
-      fail(path + ".variable", "unknown state variable '" + var + "'");
+    b.kind = Bound::Kind::partition;
+    b.variables = {state_variable(need(j, "variable", path), path + ".variable", scope)};
     const json& edges = need(j, "edges", path);
     if (!edges.is_array()) fail(path + ".edges", "must be a list of numbers");
-    for (std::size_t i = 0; i < edges.size(); ++i) b.edges.push_back(enclosed(scope.doc, edges[i], path + ".edges[" + std::to_string(i) + "]"));
-    if (b.edges.size() < 2) fail(path + ".edges", "needs at least two edges");
-    for (std::size_t i = 1; i < b.edges.size(); ++i)
-      if (!(b.edges[i].lo() > b.edges[i - 1].lo())) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
+    std::vector<Interval> e;
+    for (std::size_t i = 0; i < edges.size(); ++i) e.push_back(enclosed(scope.doc, edges[i], path + ".edges[" + std::to_string(i) + "]"));
+    if (e.size() < 2) fail(path + ".edges", "needs at least two edges");
+    for (std::size_t i = 1; i < e.size(); ++i) {
+      if (!(edges[i].get<double>() > edges[i - 1].get<double>())) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
+      b.lower.push_back({e[i - 1]});
+      b.upper.push_back({e[i]});
+    }
     b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
-    if (b.eta.size() != b.edges.size() - 1)
-      fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected len(edges) - 1 = " + std::to_string(b.edges.size() - 1));
-    bool any = false;
-    for (double e : b.eta) any = any || std::isfinite(e);
-    if (!any) fail(path + ".eta", "no region has a bound");
+    finish_partition(b, path);
+  } else if (kind == "partition") {
+    b.kind = Bound::Kind::partition;
+    const json& vars = need(j, "variables", path);
+    if (!vars.is_array() || vars.empty()) fail(path + ".variables", "must be a non-empty list of state variables");
+    for (std::size_t a = 0; a < vars.size(); ++a) {
+      const int v = state_variable(vars[a], path + ".variables[" + std::to_string(a) + "]", scope);
+      for (int w : b.variables) if (w == v) fail(path + ".variables[" + std::to_string(a) + "]", "variable named twice");
+      b.variables.push_back(v);
+    }
+    const std::size_t k = b.variables.size();
+    const json& boxes = need(j, "boxes", path);
+    if (!boxes.is_array() || boxes.empty()) fail(path + ".boxes", "must be a non-empty list of boxes");
+    Corners given_lo, given_hi;
+    for (std::size_t i = 0; i < boxes.size(); ++i) {
+      const std::string bp = path + ".boxes[" + std::to_string(i) + "]";
+      if (!boxes[i].is_array() || boxes[i].size() != k) fail(bp, "must be a list of " + std::to_string(k) + " intervals [lo, hi], one per variable");
+      std::vector<Interval> lo, hi;
+      given_lo.emplace_back();
+      given_hi.emplace_back();
+      for (std::size_t a = 0; a < k; ++a) {
+        const std::string ap = bp + "[" + std::to_string(a) + "]";
+        if (!boxes[i][a].is_array() || boxes[i][a].size() != 2) fail(ap, "must be [lo, hi]");
+        lo.push_back(enclosed(scope.doc, boxes[i][a][0], ap + "[0]"));
+        hi.push_back(enclosed(scope.doc, boxes[i][a][1], ap + "[1]"));
+        given_lo.back().push_back(boxes[i][a][0].get<double>());
+        given_hi.back().push_back(boxes[i][a][1].get<double>());
+        if (!(given_hi.back().back() > given_lo.back().back())) fail(ap, "a box needs lo < hi");
+      }
+      b.lower.push_back(std::move(lo));
+      b.upper.push_back(std::move(hi));
+    }
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
+    finish_partition(b, path);
+    check_tiling(given_lo, given_hi, path);
   } else if (kind == "time") {
     b.kind = Bound::Kind::time;
     b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
@@ -267,7 +361,7 @@ Bound parse_bound(const json& j, const std::string& path, const Scope& scope, in
     b.kind = Bound::Kind::constant;
     b.eta = {eta_value(scope.doc, need(j, "eta", path), path + ".eta", false)};
   } else {
-    fail(path + ".kind", "must be 'region', 'time' or 'constant'");
+    fail(path + ".kind", "must be 'region', 'partition', 'time' or 'constant'");
   }
   return b;
 }

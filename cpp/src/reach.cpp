@@ -235,7 +235,7 @@ class SubsetEngine {
         }
         case Item::Kind::measure: {
           const Bound& bd = it.bound;
-          if (bd.kind != Bound::Kind::region) {
+          if (bd.kind != Bound::Kind::partition) {
             const double e = bd.kind == Bound::Kind::time ? bd.eta[static_cast<std::size_t>(step_)] : bd.eta[0];
             if (!std::isfinite(e)) throw NoBound("step " + std::to_string(step_) + " has no bound");
             TaylorModel y = evaluate(it.expr, env(b, i));
@@ -244,31 +244,43 @@ class SubsetEngine {
             b.known[var] = Interval::entire();
             break;
           }
-          const auto bound_var = static_cast<std::size_t>(bd.variable);
-          const auto xb = value_box(b, bound_var);
-          if (!xb) return;  // infeasible branch
-          const Interval x = *xb;
-          const std::size_t M = bd.eta.size();
-          if (!(x.lo() >= bd.edges.front().lo() && x.hi() <= bd.edges.back().hi()))
-            throw LeftRegions("step " + std::to_string(step_) + ": " + p_.variables[bound_var] + " range " + to_string(x) +
-                              " leaves the regions' range [" + std::to_string(bd.edges.front().lo()) + ", " + std::to_string(bd.edges.back().hi()) + "]");
-          // Region r (0-based) is edges[r] < x <= edges[r+1]; region 0 also takes x = edges[0].
-          // With inexact edges a region reaches over the rounding of both of its edges.
-          std::vector<std::size_t> met;
-          for (std::size_t r = 0; r < M; ++r) {
-            const bool above_left = r == 0 ? x.hi() >= bd.edges[0].lo() : x.hi() > bd.edges[r].lo();
-            if (above_left && x.lo() <= bd.edges[r + 1].hi()) met.push_back(r);
+          // The set's box on the partition's axes; it must lie in the domain (else no bound holds).
+          const std::size_t k = bd.variables.size();
+          std::vector<Interval> x;
+          for (std::size_t a = 0; a < k; ++a) {
+            const auto xa = value_box(b, static_cast<std::size_t>(bd.variables[a]));
+            if (!xa) return;  // infeasible branch
+            x.push_back(*xa);
           }
-          auto region_eta = [&](std::size_t r) {
-            if (!std::isfinite(bd.eta[r]))
-              throw NoBound("step " + std::to_string(step_) + ": " + p_.variables[bound_var] + " range " + to_string(x) + " meets region " +
-                            std::to_string(r) + " (" + to_string(Interval(bd.edges[r].lo(), bd.edges[r + 1].hi())) + "), which has no bound");
-            return bd.eta[r];
+          auto describe = [&] {
+            std::string d;
+            for (std::size_t a = 0; a < k; ++a) d += (a ? ", " : "") + p_.variables[static_cast<std::size_t>(bd.variables[a])] + " range " + to_string(x[a]);
+            return "step " + std::to_string(step_) + ": " + d;
+          };
+          for (std::size_t a = 0; a < k; ++a)
+            if (!bd.domain[a].contains(x[a]))
+              throw LeftRegions(describe() + " leaves the " + (k == 1 ? "regions' range " : "partition's domain on that axis ") + to_string(bd.domain[a]));
+          // Box r is lower < x <= upper on every axis (closed at the domain's lower edge); with
+          // inexact edges a box reaches over the rounding of both of its edges.
+          std::vector<std::size_t> met;
+          for (std::size_t r = 0; r < bd.eta.size(); ++r) {
+            bool meets = true;
+            for (std::size_t a = 0; a < k && meets; ++a) {
+              const double lo = bd.lower[r][a].lo();
+              meets = (bd.at_domain_floor(r, a) ? x[a].hi() >= lo : x[a].hi() > lo) && x[a].lo() <= bd.upper[r][a].hi();
+            }
+            if (meets) met.push_back(r);
+          }
+          auto box_eta = [&](std::size_t r) {
+            if (std::isfinite(bd.eta[r])) return bd.eta[r];
+            std::string box;
+            for (std::size_t a = 0; a < k; ++a) box += (a ? " x " : "") + to_string(Interval(bd.lower[r][a].lo(), bd.upper[r][a].hi()));
+            throw NoBound(describe() + " meets " + (k == 1 ? "region " : "box ") + std::to_string(r) + " (" + box + "), which has no bound");
           };
           const std::uint64_t noise_id = symbol_id(step_, i, b.seq++);
           if (met.size() == 1 || o_.merge == Merge::max) {
             double e = 0.0;
-            for (std::size_t r : met) e = std::fmax(e, region_eta(r));
+            for (std::size_t r : met) e = std::fmax(e, box_eta(r));
             TaylorModel y = evaluate(it.expr, env(b, i));
             add_noise(b, y, e, noise_id);
             b.values[var] = std::move(y);
@@ -282,12 +294,16 @@ class SubsetEngine {
           const std::uint64_t seq_after = b.seq;
           for (std::size_t r : met) {
             Branch child = b;
-            const double lo = bd.edges[r].lo(), hi = bd.edges[r + 1].hi();
-            if (!contract_to(child, bound_var, lo, hi)) continue;
-            if (!restrict(child, bound_var, Interval(lo, hi))) continue;
+            bool feasible = true;  // contracted to the box on every axis
+            for (std::size_t a = 0; a < k && feasible; ++a) {
+              const auto v = static_cast<std::size_t>(bd.variables[a]);
+              const double lo = bd.lower[r][a].lo(), hi = bd.upper[r][a].hi();
+              feasible = contract_to(child, v, lo, hi) && restrict(child, v, Interval(lo, hi));
+            }
+            if (!feasible) continue;
             child.seq = seq_after;
             TaylorModel y = evaluate(it.expr, env(child, i));
-            add_noise(child, y, region_eta(r), noise_id);
+            add_noise(child, y, box_eta(r), noise_id);
             child.values[var] = std::move(y);
             child.known[var] = Interval::entire();
             process(std::move(child), i + 1, done);

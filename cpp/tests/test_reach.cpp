@@ -54,9 +54,24 @@ json small_problem(const Network& net, const json& bound) {
           {"modes", {{"run", {{"update", update}}}, {"goal", {{"update", json::array()}}}}}};
 }
 
-double eta_at(const json& bound, double p, int k) {
+double eta_at(const json& bound, double p, double v, int k) {
   if (bound["kind"] == "time") return bound["eta"][static_cast<std::size_t>(k)].get<double>();
   if (bound["kind"] == "constant") return bound["eta"].get<double>();
+  if (bound["kind"] == "partition") {  // over (p, v): lo < x <= hi, closed at the domain's floor
+    const json& boxes = bound["boxes"];
+    const double x[2] = {p, v};
+    for (std::size_t b = 0; b < boxes.size(); ++b) {
+      bool in = true;
+      for (std::size_t a = 0; a < 2; ++a) {
+        double floor = 1e300;
+        for (const json& o : boxes) floor = std::fmin(floor, o[a][0].get<double>());
+        const double lo = boxes[b][a][0].get<double>(), hi = boxes[b][a][1].get<double>();
+        in = in && (x[a] > lo || (lo == floor && x[a] == lo)) && x[a] <= hi;
+      }
+      if (in) return bound["eta"][b].get<double>();
+    }
+    return 1e300;  // outside: the engine must have stopped
+  }
   const auto edges = bound["edges"].get<std::vector<double>>();
   const auto eta = bound["eta"].get<std::vector<double>>();
   for (std::size_t i = 0; i + 1 < edges.size(); ++i) if (p <= edges[i + 1]) return eta[i];
@@ -77,7 +92,7 @@ int escapes(const Network& net, const json& prob, const json& result, std::uint6
     const double sign = u(rng) < 0.5 ? -1.0 : 1.0;
     for (int k = 0; k < prob["steps"].get<int>(); ++k) {
       if (!goal) {
-        const double e = eta_at(bound, p, k);
+        const double e = eta_at(bound, p, v, k);
         const double w = pattern == 0 ? sign * e : pattern == 1 ? (u(rng) < 0.5 ? -e : e) : e * (2 * u(rng) - 1);
         const double uu = net.evaluate({p + w, v})[0];
         v = std::fmin(0.07, std::fmax(-0.07, v + 0.0015 * uu - 0.0025 * std::cos(3 * p)));
@@ -242,10 +257,13 @@ TEST_CASE("engine soundness by sampling: region, time and constant bounds, both 
   const json bounds[] = {
       {{"kind", "region"}, {"variable", "p"}, {"edges", {-1.2, -0.52, -0.5, -0.45, 0.6}}, {"eta", {0.01, 0.03, 0.005, 0.02}}},
       {{"kind", "time"}, {"eta", std::vector<double>(40, 0.015)}},
-      {{"kind", "constant"}, {"eta", 0.02}}};
+      {{"kind", "constant"}, {"eta", 0.02}},
+      {{"kind", "partition"}, {"variables", {"p", "v"}},  // a guillotine partition of (p, v)
+       {"boxes", {{{-1.2, -0.5}, {-0.07, 0.07}}, {{-0.5, 0.6}, {-0.07, 0.0}}, {{-0.5, 0.6}, {0.0, 0.07}}}},
+       {"eta", {0.01, 0.03, 0.005}}}};
   for (const json& bound : bounds) {
     for (const char* model : {"tight", "verisig"}) {
-      for (const char* merge : {"opp", "join", "max", "greedy"}) {
+      for (const char* merge : {"none", "opp", "join", "max", "greedy"}) {
         json prob = small_problem(net, bound);
         prob["options"] = {{"model", model}, {"merge", merge}};
         const std::string out = verify_json(prob.dump(), ".", 1);
@@ -309,7 +327,7 @@ TEST_CASE("Mountain Car example with the Verisig controller: sound, and within 1
     const int flip = static_cast<int>(u(rng) * T), pattern = t % 3;
     bool goal = false, out = false;
     for (int k = 0; k < T && !goal; ++k) {
-      const double e = eta_at(bound, p, k);
+      const double e = eta_at(bound, p, v, k);
       const double w = pattern == 0 ? sign * e : pattern == 1 ? (k < flip ? sign * e : -sign * e) : e * (2 * u(rng) - 1);
       const double force = std::fmax(-1.0, std::fmin(1.0, net.evaluate({p + w, v})[0]));
       v = std::fmin(0.07, std::fmax(-0.07, v + 0.0015 * force - 0.0025 * std::cos(3 * p)));

@@ -122,11 +122,12 @@ TEST_CASE("numbers are enclosed as written: eta up, the box outward, edges cover
   const Bound& b = p.modes[0].update[0].bound;
   CHECK(b.eta[0] > 0.015);
   CHECK(b.eta[1] == 0.25);
-  CHECK(b.edges[0].lo() < 0.3);
-  CHECK(b.edges[2].hi() > 0.7);
-  CHECK(b.edges[1] == Interval(0.5));
-  CHECK(p.initial_box[0].lo() <= b.edges[0].lo());
-  CHECK(p.initial_box[0].hi() >= b.edges[2].hi());
+  CHECK(b.lower[0][0].lo() < 0.3);
+  CHECK(b.upper[1][0].hi() > 0.7);
+  CHECK(b.upper[0][0] == Interval(0.5));
+  CHECK(b.lower[1][0] == Interval(0.5));
+  CHECK(p.initial_box[0].lo() <= b.domain[0].lo());
+  CHECK(p.initial_box[0].hi() >= b.domain[0].hi());
 }
 
 TEST_CASE("an initial box touching the regions' range does not leave it at step 0") {
@@ -201,4 +202,42 @@ TEST_CASE("error messages stay on one line (control characters from the file are
     CHECK(std::string(e.what()).find('\n') == std::string::npos);
     CHECK(std::string(e.what()).find("a\\x0ab") != std::string::npos);
   }
+}
+
+TEST_CASE("partition bounds: boxes must tile their hull exactly; membership per box") {
+  auto bound = [](const std::string& boxes, const std::string& eta) {
+    return R"({"kind": "partition", "variables": ["x", "v"], "boxes": )" + boxes + R"(, "eta": )" + eta + "}";
+  };
+  auto problem = [&](const std::string& b, const std::string& merge = "max") {
+    return R"({"format": "sdcp-problem/1", "variables": ["x", "v"], "locals": ["y"],
+      "initial": {"mode": "m", "box": {"x": [0, 1], "v": [0, 1]}, "split": {"x": 4, "v": 4}}, "steps": 1,
+      "modes": {"m": {"update": [{"measure": "y", "expr": "x", "bound": )" + b + R"(}, {"assign": "x", "expr": "x"}]}},
+      "options": {"merge": ")" + merge + R"("}})";
+  };
+  const std::string tiles = "[[[0, 0.5], [0, 1]], [[0.5, 1], [0, 0.5]], [[0.5, 1], [0.5, 1]]]";
+  const Problem ok = parse_problem(problem(bound(tiles, "[0.1, 0.2, null]")), ".");
+  CHECK(ok.modes[0].update[0].bound.lower.size() == 3);
+  CHECK_THROWS_WITH_AS(parse_problem(problem(bound("[[[0, 0.5], [0, 1]], [[0.5, 1], [0, 0.5]]]", "[0.1, 0.2]")), "."),
+                       doctest::Contains("leave a gap"), ProblemError);
+  CHECK_THROWS_WITH_AS(parse_problem(problem(bound("[[[0, 0.6], [0, 1]], [[0.5, 1], [0, 1]]]", "[0.1, 0.2]")), "."),
+                       doctest::Contains("overlap"), ProblemError);
+  CHECK_THROWS_AS(parse_problem(problem(bound("[[[0, 0.5]]]", "[0.1]")), "."), ProblemError);  // one interval for two variables
+  CHECK_THROWS_AS(parse_problem(problem(bound(tiles, "[0.1, 0.2]")), "."), ProblemError);      // eta count
+  // A subset meeting the null box stops (no_bound); the others finish. max and none agree.
+  for (const char* merge : {"max", "none", "opp"}) {
+    CAPTURE(merge);
+    const ReachResult r = reach(parse_problem(problem(bound(tiles, "[0.1, 0.2, null]"), merge), "."), 1);
+    int stopped = 0;
+    for (const SubsetResult& s : r.subsets) {
+      const bool meets_null = s.initial[0].hi() > 0.5 && s.initial[1].hi() > 0.5;
+      CHECK(s.status == (meets_null ? "no_bound" : "ok"));
+      stopped += s.status == "no_bound";
+    }
+    CHECK(stopped == 4);
+  }
+  // Leaving the domain on any axis is left_regions.
+  std::string wide = problem(bound(tiles, "[0.1, 0.2, 0.3]"));
+  wide.replace(wide.find(R"("v": [0, 1])"), 11, R"("v": [0, 1.5])");
+  const ReachResult r = reach(parse_problem(wide, "."), 1);
+  CHECK(r.subsets.back().status == "left_regions");
 }

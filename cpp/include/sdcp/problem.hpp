@@ -20,18 +20,22 @@ struct ProblemError : std::invalid_argument {
   using std::invalid_argument::invalid_argument;
 };
 
-// A perception bound: the measured value is expr + w, |w| <= e, e by region, by time or constant.
+// A perception bound: the measured value is expr + w, |w| <= e, with e by box of a partition of
+// the state space, by time or constant. A 1-D `region` bound is the partition with one variable.
 struct Bound {
-  enum class Kind { region, time, constant };
+  enum class Kind { partition, time, constant };
   Kind kind = Kind::constant;
-  int variable = -1;          // region: the state variable the regions are guards over
-  // region: enclosures of b_0 < ... < b_M as written; region r is b_r < x <= b_{r+1} (region 0
-  // also takes b_0), so the engine treats it as [edges[r].lo, edges[r+1].hi] (neighbours overlap
-  // by the rounding: a point there gets both bounds, and the regions cover the real domain).
-  std::vector<Interval> edges;
-  // region: e_1..e_M (+inf: no bound there, a set meeting it stops); time: e_0..; constant: one.
-  // Each is rounded up from the number written.
+  // partition: the state variables the boxes are over (k of them) and per box and axis the
+  // enclosures of its edges as written. Box b is lo < x <= hi on every axis (closed at the
+  // domain's lower edge); the engine treats it as [lower.lo, upper.hi], so neighbours overlap by
+  // the rounding (a point there gets both bounds) and the boxes cover the real domain.
+  std::vector<int> variables;
+  std::vector<std::vector<Interval>> lower, upper;  // [box][axis]
+  std::vector<Interval> domain;                     // per axis: [min lower.lo, max upper.hi]
+  // partition: one per box (+inf: no bound there, a set meeting it stops); time: e_0..;
+  // constant: one. Each is rounded up from the number written.
   std::vector<double> eta;
+  bool at_domain_floor(std::size_t box, std::size_t axis) const { return lower[box][axis].lo() <= domain[axis].lo(); }
 };
 
 // sum coeff[i] x_i + constant <= 0 (a closed half-space; strict guards are over-approximated by it).
