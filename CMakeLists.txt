@@ -29,10 +29,20 @@ if(NOT NLOHMANN_JSON_INCLUDE)
   message(FATAL_ERROR "nlohmann/json.hpp not found: please install nlohmann-json (pip) or nlohmann-json3-dev (apt)")
 endif()
 
+# The version written into results (sdcp/version.hpp): pyproject's in a pip build, else the one
+# in sdcp/__init__.py (the single place it is set) for a plain CMake build.
+if(DEFINED SKBUILD_PROJECT_VERSION)
+  set(SDCP_VERSION "${SKBUILD_PROJECT_VERSION}")
+else()
+  file(STRINGS sdcp/__init__.py SDCP_VERSION_LINE REGEX "^__version__ = ")
+  string(REGEX REPLACE "^__version__ = \"([^\"]*)\".*" "\\1" SDCP_VERSION "${SDCP_VERSION_LINE}")
+endif()
+
 # The C++ core: a static library with no Python in it.
 file(GLOB SDCP_CORE_SOURCES CONFIGURE_DEPENDS cpp/src/*.cpp)
 add_library(sdcp_core STATIC ${SDCP_CORE_SOURCES})
 target_include_directories(sdcp_core PUBLIC cpp/include)
+target_compile_definitions(sdcp_core PUBLIC SDCP_VERSION="${SDCP_VERSION}")
 target_include_directories(sdcp_core SYSTEM PUBLIC "${NLOHMANN_JSON_INCLUDE}")
 target_compile_options(sdcp_core PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
 find_package(Threads REQUIRED)

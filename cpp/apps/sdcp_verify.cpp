@@ -8,6 +8,7 @@
 
 #include "sdcp/problem.hpp"
 #include "sdcp/reach.hpp"
+#include "sdcp/version.hpp"
 
 namespace {
 const char* kUsage =
@@ -17,6 +18,7 @@ const char* kUsage =
     "docs/problem-format.md) and writes the result JSON (written to a temporary file, then renamed).\n"
     "  -o, --output FILE   result file (required)\n"
     "  --threads N         worker threads over initial subsets (0 = the problem's option, or all cores)\n"
+    "  --version           the sdcp version (also in every result, \"sdcp_version\")\n"
     "  -h, --help          this text\n";
 
 int usage_error(const std::string& what) {
@@ -32,6 +34,9 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a == "-h" || a == "--help") {
       std::fputs(kUsage, stdout);
+      return 0;
+    } else if (a == "--version") {
+      std::printf("sdcp-verify %s\n", sdcp::version);
       return 0;
     } else if (a == "-o" || a == "--output") {
       if (++i >= argc) return usage_error(a + " needs a file name");

@@ -1,5 +1,6 @@
 // The reachability engine: branches of Taylor models through a hybrid automaton's steps.
 #include "sdcp/reach.hpp"
+#include "sdcp/version.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -614,6 +615,7 @@ std::string result_json(const Problem& p, const ReachResult& r) {
   const Options& o = p.options;
   json out;
   out["format"] = "sdcp-result/1";
+  out["sdcp_version"] = version;
   out["model"] = name_of(o.model);
   out["options"] = {{"model", name_of(o.model)}, {"order", o.order}, {"max_symbols", o.max_symbols},
                     {"shrink_wrap", {{"remainder_abs", o.shrink_wrap_abs}, {"remainder_rel", o.shrink_wrap_rel}}},

@@ -5,7 +5,8 @@ BOUNDS.json, region kind:  {"kind": "region", "variable": "position", "edges": [
             time kind:     {"kind": "time", "eta": [e_0, ..., e_T], "alpha": 0.05, ...extra keys}
 Region i holds b_{i-1} < p <= b_i (region 1 also p = b_0); at step t of a time bound the
 measurement error is within e_t. Extra keys (method, loss, loss_name, splits, search settings,
-seed, region_alpha, coverage ...) are information for people; the engine ignores them.
+seed, region_alpha, coverage ...) are information for people; the engine ignores them. Every file
+also says which sdcp wrote it ("sdcp_version").
 
 Infinite bounds: JSON has no infinity and the engine cannot verify with one, so `to_json` (and the
 CLI) refuse to write a bound with an infinite entry and say how many trajectories it needs.
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import __version__
 from ..errors import InputError
 from ..io import read_json, write_json
 from .regions import region_index, validate_edges
@@ -85,7 +87,7 @@ class Bounds:
                 f"{' ...' if bad.size > 8 else ''} (too few trajectories for the level{more}); "
                 "the engine cannot verify with an infinite bound, so it is not written"
             )
-        out: dict[str, Any] = {"kind": self.kind}
+        out: dict[str, Any] = {"kind": self.kind, "sdcp_version": __version__}
         if self.kind == "region":
             out["variable"] = self.variable
             out["edges"] = [float(b) for b in self.edges]
@@ -112,7 +114,8 @@ class Bounds:
             alpha = float(obj["alpha"])
         except (TypeError, ValueError) as e:
             raise InputError(f"{what}: eta, edges and alpha must be numbers ({e})") from None
-        info = {k: v for k, v in obj.items() if k not in ("kind", "eta", "alpha", "edges", "variable")}
+        # sdcp_version says who wrote the file; a re-saved bound gets the writer's own
+        info = {k: v for k, v in obj.items() if k not in ("kind", "sdcp_version", "eta", "alpha", "edges", "variable")}
         try:
             return Bounds(kind, eta, alpha, edges, obj.get("variable", "position"), info)
         except InputError as e:

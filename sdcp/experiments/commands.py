@@ -20,8 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
     p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
-    p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped models/controller.yml)")
-    p.add_argument("--resolution", nargs=2, type=int, metavar=("H", "W"), help="perception resolution (default: the shipped CNN's)")
+    p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped controller.yml, see `sdcp models`)")
+    p.add_argument("--perception", help="perception CNN .npz (ours or the authors'; default: the shipped one, see `sdcp models`)")
+    p.add_argument("--resolution", nargs=2, type=int, metavar=("H", "W"), help="perception resolution (default: the CNN's)")
     p.add_argument("--jobs", type=int, default=0, help="worker threads for the engine (0 = all cores)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     p.add_argument("--trajectories", type=int, help="number of trajectories to collect (default 4000; quick 1000)")
@@ -34,6 +35,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = {"seed": args.seed}
     if args.controller:
         overrides["controller"] = args.controller
+    if args.perception:
+        overrides["perception"] = args.perception
     if args.resolution:
         if min(args.resolution) < 8:
             raise InputError(f"--resolution {args.resolution}: height and width must be at least 8 pixels")

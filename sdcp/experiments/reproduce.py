@@ -24,6 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .. import __version__
 from ..data import TrajectorySet, load
 from ..errors import InputError
 from ..io import read_json, write_json, write_text
@@ -62,7 +63,8 @@ class Config:
     seed: int = 0
     alpha: float = 0.05
     controller: str = ""  # "" = the shipped controller
-    resolution: tuple[int, int] | None = None  # None = the shipped perception CNN's resolution
+    perception: str = ""  # "" = the shipped perception CNN (for `resolution`)
+    resolution: tuple[int, int] | None = None  # None = the perception CNN's resolution
     uniform_regions: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
     searches: tuple[str, ...] = ("ga", "sa", "de", "dp")
     losses: tuple[str, ...] = ("el", "etdl")
@@ -155,7 +157,7 @@ class Run:
             if c.resolution is not None:
                 kwargs["resolution"] = tuple(c.resolution)
             trajs = collect(n=c.n_trajectories, blur=c.blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
-                            controller=self.controller_path(), progress=self.progress, **kwargs)
+                            controller=self.controller_path(), perception=c.perception or None, progress=self.progress, **kwargs)
             trajs.save(path)
             write_json(timing, {"compute_s": time.perf_counter() - t0})
         self.timings["collect_s"] = float(read_json(timing)["compute_s"]) if timing.exists() else 0.0
@@ -347,6 +349,8 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
 
     figures = _figures(run, trajs, test, bounds, best, baseline)
     summary = {
+        "sdcp_version": __version__,
+        "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},  # paths and sha256 (`sdcp models`)
         "baseline": {k: baseline[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches")},
         "union": next({k: r[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage")} for r in rows if r["method"] == "union"),
         "methods": [{k: r[k] for k in ("search", "loss", "M", "max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches", "label", "name")}

@@ -1,4 +1,4 @@
-"""`sdcp` subcommands of the Mountain Car world: train-controller, train-perception, collect, perception-figure."""
+"""`sdcp` subcommands of the Mountain Car world: models, train-controller, train-perception, collect, perception-figure."""
 
 from __future__ import annotations
 
@@ -52,13 +52,12 @@ def _train_controller(args: argparse.Namespace) -> int:
 def _train_perception(args: argparse.Namespace) -> int:
     import torch
 
-    from .perception import default_perception_path
     from .train_perception import train_perception
 
     torch.set_num_threads(args.threads)
     h, w = args.resolution
     cnn, card = train_perception(h, w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
-    out = Path(args.out) if args.out else default_perception_path((h, w))
+    out = Path(args.out or f"perception_{h}x{w}.npz")
     card["command"] = f"sdcp train-perception --resolution {h} {w} --seed {args.seed} --epochs {args.epochs} --positions {args.positions} --contrasts {args.contrasts}"
     card["sha256_weights"] = cnn.sha256()
     cnn.save(out, card)
@@ -112,6 +111,14 @@ def _figure(args: argparse.Namespace) -> int:
     return 0
 
 
+def _models(args: argparse.Namespace) -> int:
+    from .shipped import shipped_models
+
+    for m in shipped_models():
+        print(f"{m['name']}  sha256 {m['sha256']}\n    {m['path']}\n    {m['what']}")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     v = int(text)
     if v < 1:
@@ -120,13 +127,19 @@ def _positive_int(text: str) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from .controller import default_controller_path
-    from .perception import DEFAULT_RESOLUTION
+    from .shipped import DEFAULT_RESOLUTION
+
+    p = sub.add_parser("models", help="list the shipped models (the defaults of collect and reproduce) with their sha256 and location",
+                       description="List the shipped model files with the sha256 that trajectory metadata records. Every "
+                       "command that uses one by default takes --controller / --perception to use another.")
+    p.set_defaults(func=_models)
 
     p = sub.add_parser("train-controller", help="train the project's Mountain Car controller (imitation of an energy-pumping expert)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--epochs", type=int, default=3000, help="full-batch Adam steps (default 3000)")
-    p.add_argument("--out", default=str(default_controller_path()), help="output Verisig YAML (a JSON card is written beside it)")
+    # Training writes to the current folder, never into the installed package: the shipped model
+    # changes only when someone copies the result into the checkout's models/.
+    p.add_argument("--out", default="controller.yml", help="output Verisig YAML (default controller.yml; a JSON card is written beside it)")
     p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1)")
     p.set_defaults(func=_train_controller)
 
@@ -139,7 +152,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=_positive_int, default=32, help="minibatch size (default 32)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
     p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
-    p.add_argument("--out", default=None, help="output .npz (default models/perception_HxW.npz; a .json card beside it)")
+    p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; a .json card beside it)")
     p.set_defaults(func=_train_perception)
 
     p = sub.add_parser("collect", help="simulate closed-loop trajectories with image perception (render -> perturb -> CNN -> controller -> dynamics)")
@@ -150,8 +163,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=_positive_int, default=90, help="horizon T (default 90)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial states (default 0)")
     p.add_argument("--out", required=True, help="output trajectory file (.npz)")
-    p.add_argument("--controller", default=None, help="Verisig DNN YAML controller (default models/controller.yml)")
-    p.add_argument("--perception", default=None, help="perception CNN .npz (ours or the authors'; default models/perception_HxW.npz)")
+    p.add_argument("--controller", default=None, help="Verisig DNN YAML controller (default: the shipped controller.yml, see `sdcp models`)")
+    p.add_argument("--perception", default=None, help="perception CNN .npz (ours or the authors'; default: the shipped perception_HxW.npz, see `sdcp models`)")
     p.add_argument("--resolution", type=_positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default: the CNN's; shipped {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator = gymnasium)")
     p.add_argument("--figure", default=None, help="also write the perception-error figure (PNG) here")

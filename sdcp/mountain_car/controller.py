@@ -23,16 +23,14 @@ import yaml
 
 from ..errors import InputError
 from ..io import write_text
+from . import shipped
 
 ACTIVATIONS = ("sigmoid", "tanh", "relu", "linear")
 _YAML_NAMES = {"sigmoid": "Sigmoid", "tanh": "Tanh", "relu": "Relu", "linear": "Linear"}
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
-
-
 def default_controller_path() -> Path:
     """The project's own controller, shipped in models/ (2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh)."""
-    return MODELS_DIR / "controller.yml"
+    return shipped.controller_path()
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from . import shipped
 from .render import render
-
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+from .shipped import DEFAULT_RESOLUTION
 
 # authors' npz tensor names -> our module's state_dict names
 _NPZ_NAMES = {
@@ -49,15 +49,9 @@ _NPZ_NAMES = {
 }
 
 
-# height, width: small for speed (BENCHMARKS.md), 2:3 like the scene, and one whose strided layers
-# see the frame up to the goal (Architecture.seen): 62 x 93 sees 91 of 93 columns, 60 x 90 only 75.
-DEFAULT_RESOLUTION = (62, 93)
-
-
 def default_perception_path(resolution: tuple[int, int] | None = None) -> Path:
     """The shipped CNN for a resolution (default: DEFAULT_RESOLUTION); a JSON card sits beside it."""
-    h, w = resolution or DEFAULT_RESOLUTION
-    return MODELS_DIR / f"perception_{h}x{w}.npz"
+    return shipped.perception_path(resolution)
 
 
 # ----------------------------------------------------------------------------- perception maps

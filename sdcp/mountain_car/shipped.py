@@ -1,0 +1,46 @@
+"""The shipped models: the controller and perception CNN files that the default run uses.
+
+What: `models_dir()`, `controller_path()`, `perception_path(resolution)`, `shipped_models()`.
+Where: the checkout's top-level `models/` is the source of truth; pyproject.toml maps it to the
+package data folder `sdcp/models/` (wheel.packages), so a wheel carries it and an editable install
+serves the checkout's folder under the same name. This module is the only one that looks for it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+# height, width: small for speed (BENCHMARKS.md), 2:3 like the scene, and one whose strided layers
+# see the frame up to the goal (perception.Architecture.seen): 62 x 93 sees 91 of 93 columns, 60 x 90 only 75.
+DEFAULT_RESOLUTION = (62, 93)
+
+
+def models_dir() -> Path:
+    """The folder of the shipped models (package data `sdcp/models`, via importlib.resources)."""
+    return Path(str(resources.files("sdcp") / "models"))
+
+
+def controller_path() -> Path:
+    """The project's own controller (Verisig YAML; 2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh)."""
+    return models_dir() / "controller.yml"
+
+
+def perception_path(resolution: tuple[int, int] | None = None) -> Path:
+    """The shipped CNN for a resolution (default: DEFAULT_RESOLUTION); it may not exist for others."""
+    h, w = resolution or DEFAULT_RESOLUTION
+    return models_dir() / f"perception_{h}x{w}.npz"
+
+
+def shipped_models() -> list[dict[str, Any]]:
+    """Every shipped model file with its sha256 (the hash that trajectory metadata records) and
+    the `what` line of the JSON card beside it."""
+    out = []
+    for path in sorted(p for p in models_dir().iterdir() if p.suffix in (".yml", ".npz")):
+        card = path.with_suffix(".json")
+        what = json.loads(card.read_text(encoding="utf-8")).get("what", "") if card.is_file() else ""
+        out.append({"name": path.name, "path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "what": what})
+    return out

@@ -1,0 +1,98 @@
+"""The shipped models and the version, as an installed package finds them: the lookup in this
+(editable) install, `sdcp models`, the version in every output, and (slow) the same from a built
+wheel unpacked outside the source tree."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zipfile
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+import sdcp
+from sdcp import _core
+from sdcp.cli import main
+from sdcp.conformal import Bounds
+from sdcp.data import load
+from sdcp.mountain_car import load_controller, load_perception, shipped
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKOUT_MODELS = ROOT / "models"
+
+
+def test_editable_install_finds_the_checkouts_models() -> None:
+    if not Path(sdcp.__file__).resolve().is_relative_to(ROOT):
+        pytest.skip("sdcp is not imported from this checkout (not an editable install)")
+    assert shipped.models_dir().resolve() == CHECKOUT_MODELS.resolve()
+    assert shipped.controller_path().is_file() and shipped.perception_path().is_file()
+
+
+def test_shipped_models_load_and_match_their_cards() -> None:
+    ctrl = load_controller()  # the default is the shipped file
+    assert Path(ctrl.source) == shipped.controller_path()
+    card = json.loads(shipped.controller_path().with_suffix(".json").read_text())
+    assert ctrl.sha256 == card["sha256"]
+    cnn = load_perception()
+    assert (cnn.arch.height, cnn.arch.width) == shipped.DEFAULT_RESOLUTION
+    listed = {m["name"]: m for m in shipped.shipped_models()}
+    assert set(listed) == {"controller.yml", f"perception_{shipped.DEFAULT_RESOLUTION[0]}x{shipped.DEFAULT_RESOLUTION[1]}.npz"}
+    # the hash `sdcp models` prints is the one trajectory metadata records
+    assert listed["controller.yml"]["sha256"] == ctrl.sha256
+    assert listed[shipped.perception_path().name]["sha256"] == cnn.identity
+
+
+def test_sdcp_models_lists_names_and_hashes(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    for m in shipped.shipped_models():
+        assert f"{m['name']}  sha256 {m['sha256']}" in out and m["path"] in out
+
+
+def test_version_is_one_value_everywhere(capsys: pytest.CaptureFixture[str]) -> None:
+    assert metadata.version("sdcp") == sdcp.__version__
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.strip() == f"sdcp {sdcp.__version__}"
+    problem = {"format": "sdcp-problem/1", "variables": ["x"], "initial": {"mode": "m", "box": {"x": [0, 1]}},
+               "steps": 1, "modes": {"m": {"update": [{"assign": "x", "expr": "x + 1"}]}}}
+    assert json.loads(_core.verify(json.dumps(problem)))["sdcp_version"] == sdcp.__version__
+
+
+def test_bounds_file_says_which_version_wrote_it(tmp_path: Path) -> None:
+    b = Bounds("region", [0.01, 0.02], 0.05, edges=[-1.2, -0.5, 0.6])
+    assert b.to_json()["sdcp_version"] == sdcp.__version__
+    old = dict(b.to_json(), sdcp_version="0.0.1")  # re-saving an old file records the writer, not the old version
+    assert Bounds.from_json(old).to_json()["sdcp_version"] == sdcp.__version__
+
+
+@pytest.mark.slow
+def test_wheel_carries_the_models_and_runs_outside_the_tree(tmp_path: Path) -> None:
+    """Build the wheel (its own build folder), unpack it as a site folder and run from an empty
+    folder: the lookup must find the wheel's copy, and `sdcp collect` must work with its defaults."""
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels),
+                    f"-Cbuild-dir={tmp_path / 'build'}", str(ROOT)], check=True, timeout=1200)
+    (wheel,) = wheels.glob("sdcp-*.whl")
+    site = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as z:
+        names = z.namelist()
+        z.extractall(site)
+    for m in ("controller.yml", "controller.json", "perception_62x93.npz", "perception_62x93.json"):
+        assert f"sdcp/models/{m}" in names
+        assert (site / "sdcp" / "models" / m).read_bytes() == (CHECKOUT_MODELS / m).read_bytes()
+    assert not [n for n in names if n.startswith(("build/", ".venv/")) or "__pycache__" in n]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
+    probe = "import sdcp, sdcp._core; from sdcp.mountain_car import shipped; print(sdcp.__file__); print(shipped.models_dir())"
+    out = subprocess.run([sys.executable, "-c", probe], cwd=empty, env=env, capture_output=True, text=True, check=True).stdout.split()
+    assert all(Path(p).resolve().is_relative_to(site.resolve()) for p in out)
+    r = subprocess.run([sys.executable, "-m", "sdcp", "collect", "--n", "4", "--steps", "5", "--out", "t.npz"],
+                       cwd=empty, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    meta = load(empty / "t.npz").meta
+    assert meta["controller"]["path"].startswith(str(site)) and meta["sdcp_version"] == sdcp.__version__
