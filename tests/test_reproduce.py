@@ -9,10 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import sdcp
 from sdcp.conformal import make_splits
 from sdcp.data import load
 from sdcp.errors import InputError
 from sdcp.experiments.reproduce import Config, reproduce
+from sdcp.mountain_car.shipped import shipped_models
 
 TINY = Config(n_trajectories=400, steps=30, uniform_regions=(1, 2), searches=("dp",), losses=("etdl",),
               search_regions=(2,), subsets=3, merge_policies=("none", "max"), tube_subsets=4, quick=True)
@@ -31,6 +33,10 @@ def test_outputs_and_baseline_row(run_dir: Path) -> None:
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["baseline"]["max_set_size"] > 0 and math.isfinite(summary["baseline"]["max_set_size"])
     assert "Time-based baseline" in (run_dir / "table.md").read_text()
+    assert summary["sdcp_version"] == sdcp.__version__
+    shipped = {m["name"]: m["sha256"] for m in shipped_models()}  # the defaults are the shipped models
+    assert summary["models"]["controller"]["sha256"] == shipped["controller.yml"]
+    assert summary["models"]["perception"]["sha256"] == shipped["perception_62x93.npz"]
     for m in summary["methods"]:
         if m["max_set_size"] is not None:
             assert 0 < m["max_set_size"] < 1.8 and m["avg_time_s"] > 0

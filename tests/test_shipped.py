@@ -96,3 +96,14 @@ def test_wheel_carries_the_models_and_runs_outside_the_tree(tmp_path: Path) -> N
     assert r.returncode == 0, r.stderr
     meta = load(empty / "t.npz").meta
     assert meta["controller"]["path"].startswith(str(site)) and meta["sdcp_version"] == sdcp.__version__
+
+
+@pytest.mark.parametrize("option", ["--controller", "--perception"])
+def test_reproduce_model_overrides_are_used(option: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """reproduce takes each model from its option (a missing file is the proof that it is read),
+    and a wrong file fails in one line before any output exists."""
+    out = tmp_path / "run"
+    assert main(["reproduce", "--quick", option, str(tmp_path / "missing.file"), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sdcp: error: ") and "missing.file" in err[0]
+    assert not out.exists()

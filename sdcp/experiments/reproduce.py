@@ -129,6 +129,13 @@ class Run:
     timings: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        # The model files first: a mistyped --controller / --perception must fail before the run
+        # folder (and its config.json, which a corrected rerun would not match) exists.
+        from ..mountain_car import load_controller, load_perception
+
+        load_controller(self.controller_path())
+        if self.config.perception:
+            load_perception(self.config.perception)
         self.out.mkdir(parents=True, exist_ok=True)
         cfg_path = self.out / "config.json"
         cfg = self.config.to_json()

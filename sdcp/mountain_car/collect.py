@@ -5,7 +5,7 @@ What: `collect(n, ...) -> TrajectorySet`. Each step, for every car still running
   velocity; (p, v) <- step(p, v, u). A car stops at the goal (p >= 0.45): its trajectory ends
   there (lengths = steps taken) and the estimate of that final state is recorded too.
 Inputs: n cars with p0 ~ U(initial) (seeded), v0 = 0; blur d, optional contrast alpha; controller
-  and CNN files (defaults: models/); step semantics ("simulator" or "paper").
+  and CNN files (defaults: the shipped models, see shipped.py); step semantics ("simulator" or "paper").
 Output: sdcp.data.TrajectorySet with meta: seed, blur, contrast, resolution, initial, steps,
   semantics, controller/perception paths and sha256 hashes, sdcp version, seconds.
 Soundness of the data: the stored controls are exactly the controller applied to the stored
