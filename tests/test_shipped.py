@@ -107,3 +107,14 @@ def test_reproduce_model_overrides_are_used(option: str, tmp_path: Path, capsys:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("sdcp: error: ") and "missing.file" in err[0]
     assert not out.exists()
+
+
+def test_verify_defaults_to_the_shipped_controller_and_records_the_version(tmp_path: Path) -> None:
+    bounds = tmp_path / "BOUNDS.json"
+    Bounds("region", [0.01, 0.02], 0.05, edges=[-1.2, -0.5, 0.6]).save(bounds)
+    common = ["verify", "--bounds", str(bounds), "--initial", "-0.51", "-0.49", "--subsets", "2", "--steps", "10"]
+    assert main([*common, "--out", str(tmp_path / "default.json")]) == 0
+    assert main([*common, "--controller", str(shipped.controller_path()), "--out", str(tmp_path / "explicit.json")]) == 0
+    default, explicit = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("default", "explicit"))
+    assert default["sdcp_version"] == sdcp.__version__ and default["format"] == "sdcp-result/1"
+    assert [s["hull"] for s in default["steps"]] == [s["hull"] for s in explicit["steps"]]

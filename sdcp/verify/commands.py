@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "equal position subsets, perception noise within BOUNDS.json (by region or by time), the controller "
         "from a Verisig YAML file. Writes REACH.json (per-step hulls, per-subset results, branch counts, timings).",
     )
-    p.add_argument("--controller", required=True, help="controller network: Verisig DNN YAML, or ONNX (.onnx)")
+    p.add_argument("--controller", help="controller network: Verisig DNN YAML, or ONNX (.onnx) (default: the shipped controller.yml, see `sdcp models`)")
     p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind)")
     p.add_argument("--initial", nargs=2, type=float, metavar=("LO", "HI"), default=(-0.51, -0.49), help="initial position interval (default -0.51 -0.49)")
     p.add_argument("--subsets", type=int, default=200, help="number of equal initial subsets K (default 200)")
@@ -35,8 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..mountain_car import default_controller_path
+
+    controller = args.controller or str(default_controller_path())
     problem = mountain_car_problem(
-        args.controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
+        controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
         semantics=args.semantics, model=args.model, merge=args.merge,
     )
     if args.problem_out:
@@ -45,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     if args.lower_bound:
         from .lower_bound import lower_bound
 
-        lb = lower_bound(args.controller, args.bounds, initial=tuple(args.initial), subsets=args.subsets,
+        lb = lower_bound(controller, args.bounds, initial=tuple(args.initial), subsets=args.subsets,
                          steps=args.steps, seed=args.seed, semantics=args.semantics)
         for step, (lo, hi) in zip(result.raw["steps"], zip(lb.lo, lb.hi)):
             step["lower"] = [float(lo), float(hi)]
