@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from importlib import metadata
 from pathlib import Path
@@ -87,11 +88,14 @@ def test_wheel_carries_the_models_and_runs_outside_the_tree(tmp_path: Path) -> N
     assert not [n for n in names if n.startswith(("build/", ".venv/")) or "__pycache__" in n]
     empty = tmp_path / "empty"
     empty.mkdir()
-    env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
+    # -S: no .pth files, so this environment's editable-install hook cannot redirect `import sdcp`
+    # to the checkout; its site-packages still provide numpy and torch.
+    env = {"PYTHONPATH": f"{site}:{sysconfig.get_paths()['purelib']}", "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
+    python = [sys.executable, "-S"]
     probe = "import sdcp, sdcp._core; from sdcp.mountain_car import shipped; print(sdcp.__file__); print(shipped.models_dir())"
-    out = subprocess.run([sys.executable, "-c", probe], cwd=empty, env=env, capture_output=True, text=True, check=True).stdout.split()
-    assert all(Path(p).resolve().is_relative_to(site.resolve()) for p in out)
-    r = subprocess.run([sys.executable, "-m", "sdcp", "collect", "--n", "4", "--steps", "5", "--out", "t.npz"],
+    out = subprocess.run([*python, "-c", probe], cwd=empty, env=env, capture_output=True, text=True, check=True).stdout.split()
+    assert len(out) == 2 and all(Path(p).resolve().is_relative_to(site.resolve()) for p in out), out
+    r = subprocess.run([*python, "-m", "sdcp", "collect", "--n", "4", "--steps", "5", "--out", "t.npz"],
                        cwd=empty, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     meta = load(empty / "t.npz").meta
