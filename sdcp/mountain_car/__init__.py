@@ -5,8 +5,8 @@ Stable API (others build on it):
               reached_goal, step_reward, simulate(p0, policy, steps, v0, semantics)
   controller: Controller, load_controller(path), save_controller(ctrl, path), default_controller_path()
   render:     render(positions, height=400, width=600) -> uint8 (N, H, W)
-  perception: contrast, blur_input, to_input, PerceptionCNN, load_perception, DEFAULT_RESOLUTION,
-              default_perception_path
+  perception: contrast, blur_input, to_input, PerceptionCNN, load_perception, default_perception_path
+  shipped:    DEFAULT_RESOLUTION, models_dir(), shipped_models() (the shipped model files)
   collect:    collect(n, blur, initial, steps, seed, controller, perception, ...) -> TrajectorySet
 (torch is imported only when a CNN or a torch tensor is used.)
 """
@@ -27,8 +27,9 @@ from .dynamics import (
     step,
     step_reward,
 )
-from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, contrast, default_perception_path, load_perception, to_input
+from .perception import PerceptionCNN, blur_input, contrast, default_perception_path, load_perception, to_input
 from .render import render, to_gray
+from .shipped import DEFAULT_RESOLUTION
 
 __all__ = [
     "GOAL", "GRAVITY", "MAX_POS", "MAX_SPEED", "MIN_POS", "POWER", "SEMANTICS", "DEFAULT_RESOLUTION",

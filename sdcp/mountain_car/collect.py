@@ -25,7 +25,8 @@ from ..data import TrajectorySet
 from ..errors import InputError
 from .controller import Controller, default_controller_path, load_controller
 from .dynamics import check_semantics, reached_goal, step
-from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, default_perception_path, load_perception
+from .perception import PerceptionCNN, blur_input, default_perception_path, load_perception
+from .shipped import DEFAULT_RESOLUTION
 
 
 def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:

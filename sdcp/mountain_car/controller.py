@@ -28,6 +28,7 @@ from . import shipped
 ACTIVATIONS = ("sigmoid", "tanh", "relu", "linear")
 _YAML_NAMES = {"sigmoid": "Sigmoid", "tanh": "Tanh", "relu": "Relu", "linear": "Linear"}
 
+
 def default_controller_path() -> Path:
     """The project's own controller, shipped in models/ (2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh)."""
     return shipped.controller_path()

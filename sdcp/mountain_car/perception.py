@@ -34,7 +34,6 @@ import numpy as np
 from ..errors import InputError
 from . import shipped
 from .render import render
-from .shipped import DEFAULT_RESOLUTION
 
 # authors' npz tensor names -> our module's state_dict names
 _NPZ_NAMES = {
