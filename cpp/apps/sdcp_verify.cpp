@@ -16,6 +16,7 @@
 
 #include "sdcp/problem.hpp"
 #include "sdcp/reach.hpp"
+#include "sdcp/version.hpp"
 
 namespace {
 const char* kUsage =
@@ -26,6 +27,7 @@ const char* kUsage =
     "so RESULT.json is complete or untouched; honours the umask).\n"
     "  -o, --output FILE   result file (required; must not be the problem or a file it reads)\n"
     "  --threads N         worker threads over initial subsets (0 = the problem's option, or all cores)\n"
+    "  --version           the sdcp version (also in every result, \"sdcp_version\")\n"
     "  -h, --help          this text\n"
     "\n"
     "Exit status: 0 every subset finished (status ok); 3 the result is written but some subset\n"
@@ -98,6 +100,9 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a == "-h" || a == "--help") {
       std::fputs(kUsage, stdout);
+      return 0;
+    } else if (a == "--version") {
+      std::printf("sdcp-verify %s\n", sdcp::version);
       return 0;
     } else if (a == "-o" || a == "--output") {
       if (++i >= argc) return fail(a + " needs a file name (see --help)");

@@ -5,7 +5,8 @@ BOUNDS.json, region kind:  {"kind": "region", "variable": "position", "edges": [
             time kind:     {"kind": "time", "eta": [e_0, ..., e_T], "alpha": 0.05, ...extra keys}
 Region i holds b_{i-1} < p <= b_i (region 1 also p = b_0); at step t of a time bound the
 measurement error is within e_t. Extra keys (method, loss, loss_name, splits, search settings,
-seed, region_alpha, coverage ...) are information for people; the engine ignores them.
+seed, region_alpha, coverage ...) are information for people; the engine ignores them. Every file
+also says which sdcp wrote it ("sdcp_version").
 
 No bound: an entry is +inf where the data give none (too few scores, or a region no calibration
 trajectory visited); it is written as null. A bound with no finite entry at all is refused.
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import __version__
 from ..errors import InputError
 from ..io import number, number_list, read_json, write_json
 from .regions import region_index, validate_edges
@@ -116,7 +118,7 @@ class Bounds:
     def to_json(self) -> dict[str, Any]:
         if not np.isfinite(self.eta).any():
             raise InputError(f"{self.unbounded()}: no entry has a bound, so it is not written")
-        out: dict[str, Any] = {"kind": self.kind}
+        out: dict[str, Any] = {"kind": self.kind, "sdcp_version": __version__}
         if self.kind == "region":
             out["variable"] = self.variable
             out["edges"] = [float(b) for b in self.edges]
@@ -150,7 +152,8 @@ class Bounds:
             number_list(obj["initial"], f"{what}: initial")
             if len(obj["initial"]) != 2:
                 raise InputError(f"{what}: initial must be [LO, HI]")
-        info = {k: v for k, v in obj.items() if k not in ("kind", "eta", "alpha", "edges", "variable")}
+        # sdcp_version says who wrote the file; a re-saved bound gets the writer's own
+        info = {k: v for k, v in obj.items() if k not in ("kind", "sdcp_version", "eta", "alpha", "edges", "variable")}
         try:
             return Bounds(kind, eta, alpha, edges, obj.get("variable", "position"), info)
         except InputError as e:

@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "operation's domain): REACH.json is still written with each subset's status, and one line names the "
         "first failing subset and why.",
     )
-    p.add_argument("--controller", required=True, help="controller network: Verisig DNN YAML, or ONNX (.onnx)")
+    p.add_argument("--controller", help="controller network: Verisig DNN YAML, or ONNX (.onnx) (default: the shipped controller.yml, see `sdcp models`)")
     p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind)")
     p.add_argument("--initial", nargs=2, type=finite_float, metavar=("LO", "HI"), default=(-0.51, -0.49), help="initial position interval, inside [-1.2, 0.6] with LO <= HI (default -0.51 -0.49)")
     p.add_argument("--subsets", type=positive_int, default=200, help="number of equal initial subsets K (default 200)")
@@ -46,14 +46,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    check_paths([("--controller", args.controller), ("--bounds", args.bounds)], [("--out", args.out), ("--problem-out", args.problem_out)])
+    from ..mountain_car import default_controller_path
+
+    controller = args.controller or str(default_controller_path())
+    check_paths([("--controller", controller), ("--bounds", args.bounds)], [("--out", args.out), ("--problem-out", args.problem_out)])
     check_memory(REACH_BYTES_PER_SUBSET_STEP * args.subsets * (args.steps + 1), f"--subsets {args.subsets} x {args.steps + 1} steps")
     if args.lower_bound:  # before the engine runs: the search needs a bound everywhere
         from .lower_bound import load_bound
 
         load_bound(args.bounds, steps=args.steps)
     problem = mountain_car_problem(
-        args.controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
+        controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
         semantics=args.semantics, model=args.model, merge=args.merge,
     )
     result = reach(problem, threads=args.threads)
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.lower_bound:
         from .lower_bound import lower_bound
 
-        lb = lower_bound(args.controller, args.bounds, initial=tuple(args.initial), subsets=args.subsets,
+        lb = lower_bound(controller, args.bounds, initial=tuple(args.initial), subsets=args.subsets,
                          steps=args.steps, seed=args.seed, semantics=args.semantics)
         for step, (lo, hi) in zip(result.raw["steps"], zip(lb.lo, lb.hi)):
             step["lower"] = [float(lo), float(hi)]
