@@ -16,6 +16,7 @@ from . import __version__
 # Each area registers its own subcommands with `register(subparsers)` (handlers set `func=`).
 _COMMAND_MODULES = (
     "sdcp.mountain_car.commands",
+    "sdcp.csv_import",
     "sdcp.conformal.commands",
     "sdcp.verify.commands",
     "sdcp.experiments.commands",

@@ -3,12 +3,20 @@
 BOUNDS.json, region kind:  {"kind": "region", "variable": "position", "edges": [b_0, ..., b_M],
                             "eta": [e_1, ..., e_M], "alpha": 0.05, ...extra keys}
             time kind:     {"kind": "time", "eta": [e_0, ..., e_T], "alpha": 0.05, ...extra keys}
-Region i holds b_{i-1} < p <= b_i (region 1 also p = b_0); at step t of a time bound the
-measurement error is within e_t. Extra keys (method, loss, loss_name, splits, search settings,
+            partition kind: {"kind": "partition", "variables": [x_1, ..., x_k], "domain": [[lo, hi] x k],
+                            "boxes": [[[lo, hi] x k] x B], "eta": [e_1, ..., e_B] (one measured
+                            quantity) or [[e_b1, ..., e_bm] x B] (m quantities, named in "measured"),
+                            "alpha": 0.05, ...extra keys}; null = no bound (a box no calibration
+                            trajectory visited); the boxes tile the domain (`boxes.py`)
+Region i holds b_{i-1} < p <= b_i (region 1 also p = b_0), over `variable` (position by default);
+a partition box holds lo < x_a <= hi on every axis (closed at the domain's lower edge); at step t
+of a time bound the measurement error is within e_t. Extra keys (method, loss, loss_name, splits, search settings,
 seed, region_alpha, coverage ...) are information for people; the engine ignores them.
 
 Infinite bounds: JSON has no infinity and the engine cannot verify with one, so `to_json` (and the
-CLI) refuse to write a bound with an infinite entry and say how many trajectories it needs.
+CLI) refuse to write a region or time bound with an infinite entry and say how many trajectories
+it needs. A partition bound writes null for a box without a bound (the state space has boxes the
+data never reach; a verifier must treat entering one as unproved).
 """
 
 from __future__ import annotations
@@ -22,25 +30,33 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import read_json, write_json
+from ..measured import check_name
+from .boxes import box_index, validate_partition
 from .regions import region_index, validate_edges
 
-KINDS = ("region", "time")
+KINDS = ("region", "time", "partition")
 
 
 @dataclass
 class Bounds:
-    kind: str  # "region" or "time"
-    eta: np.ndarray  # (M,) per region or (T+1,) per step
+    kind: str  # "region", "time" or "partition"
+    eta: np.ndarray  # (M,) per region, (T+1,) per step, or (B, m) per box and measured quantity
     alpha: float
     edges: np.ndarray | None = None  # (M+1,) for kind "region"
     variable: str = "position"
     info: dict[str, Any] = field(default_factory=dict)
+    variables: tuple[str, ...] = ()  # partition kind: the k state variables of the boxes
+    domain: np.ndarray | None = None  # partition kind: (k, 2)
+    boxes: np.ndarray | None = None  # partition kind: (B, k, 2)
+    measured: tuple[str, ...] = ("y",)  # partition kind: the m quantities (columns of eta)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise InputError(f"bounds kind must be one of {KINDS}, got {self.kind!r}")
         self.eta = np.asarray(self.eta, dtype=np.float64)
-        if self.eta.ndim != 1 or self.eta.size == 0:
+        if self.kind == "partition":
+            self._check_partition()
+        elif self.eta.ndim != 1 or self.eta.size == 0:
             raise InputError(f"bounds eta must be a non-empty list, got shape {self.eta.shape}")
         if np.isnan(self.eta).any() or (self.eta < 0).any():
             raise InputError(f"bounds eta must be >= 0 (not NaN), got {self.eta.tolist()}")
@@ -52,12 +68,24 @@ class Bounds:
             self.edges = validate_edges(self.edges, "bounds edges")
             if self.edges.size != self.eta.size + 1:
                 raise InputError(f"region bounds need len(edges) = len(eta) + 1, got {self.edges.size} and {self.eta.size}")
-            if self.variable != "position":
-                raise InputError(f"region bounds variable must be 'position', got {self.variable!r}")
+            check_name(self.variable, "region bounds variable")
+
+    def _check_partition(self) -> None:
+        if not isinstance(self.variables, (list, tuple)) or not self.variables or len(set(self.variables)) != len(self.variables):
+            raise InputError(f"partition bounds need distinct variables, got {self.variables!r}")
+        self.variables = tuple(check_name(v, "partition variable") for v in self.variables)
+        self.measured = tuple(check_name(q, "measured quantity") for q in self.measured)
+        self.domain, self.boxes = validate_partition(self.domain, self.boxes, len(self.variables))
+        b, m = self.boxes.shape[0], len(self.measured)
+        if self.eta.ndim == 1 and m == 1:
+            self.eta = self.eta[:, None]
+        if self.eta.shape != (b, m):
+            raise InputError(f"partition bounds need eta for each of the {b} boxes and {m} measured quantities, got shape {self.eta.shape}")
 
     @property
     def regions(self) -> int:
-        return int(self.eta.size) if self.kind == "region" else 0
+        """M: regions or boxes (0 for a time bound)."""
+        return {"region": int(self.eta.size), "partition": int(self.eta.shape[0])}.get(self.kind, 0)
 
     @property
     def finite(self) -> bool:
@@ -71,10 +99,15 @@ class Bounds:
         if self.kind == "region":
             idx = region_index(positions, self.edges)
             return np.where(idx >= 0, self.eta[np.clip(idx, 0, None)], np.nan)
+        if self.kind == "partition":  # positions: states (..., k) of the partition variables -> (..., m)
+            idx = box_index(positions, self.boxes, self.domain)
+            return np.where((idx >= 0)[..., None], self.eta[np.clip(idx, 0, None)], np.nan)
         s = np.asarray(steps if steps is not None else np.broadcast_to(np.arange(np.shape(positions)[-1]), np.shape(positions)))
         return np.where(s < self.eta.size, self.eta[np.clip(s, 0, self.eta.size - 1)], np.nan)
 
     def to_json(self) -> dict[str, Any]:
+        if self.kind == "partition":
+            return self._partition_json()
         if not self.finite:
             bad = np.flatnonzero(~np.isfinite(self.eta))
             what = "region" if self.kind == "region" else "step"
@@ -96,6 +129,18 @@ class Bounds:
                 out[k] = _jsonable(v)
         return out
 
+    def _partition_json(self) -> dict[str, Any]:
+        eta = [[e if math.isfinite(e) else None for e in map(float, row)] for row in self.eta]
+        out: dict[str, Any] = {
+            "kind": "partition", "variables": list(self.variables), "domain": self.domain.tolist(),
+            "boxes": self.boxes.tolist(), "measured": list(self.measured),
+            "eta": [row[0] for row in eta] if len(self.measured) == 1 else eta, "alpha": float(self.alpha),
+        }
+        for k, v in self.info.items():
+            if k not in out:
+                out[k] = _jsonable(v)
+        return out
+
     @staticmethod
     def from_json(obj: dict[str, Any], what: str = "bounds") -> "Bounds":
         if not isinstance(obj, dict):
@@ -106,6 +151,8 @@ class Bounds:
         kind = obj["kind"]
         if kind == "region" and "edges" not in obj:
             raise InputError(f"{what}: region bounds need 'edges'")
+        if kind == "partition":
+            return Bounds._partition_from_json(obj, what)
         try:
             eta = np.asarray(obj["eta"], dtype=np.float64)
             edges = np.asarray(obj["edges"], dtype=np.float64) if kind == "region" else None
@@ -115,6 +162,28 @@ class Bounds:
         info = {k: v for k, v in obj.items() if k not in ("kind", "eta", "alpha", "edges", "variable")}
         try:
             return Bounds(kind, eta, alpha, edges, obj.get("variable", "position"), info)
+        except InputError as e:
+            raise InputError(f"{what}: {e}") from None
+
+    @staticmethod
+    def _partition_from_json(obj: dict[str, Any], what: str) -> "Bounds":
+        for key in ("variables", "domain", "boxes"):
+            if key not in obj:
+                raise InputError(f"{what}: partition bounds need {key!r}")
+        measured = obj.get("measured", ["y"])
+        if not isinstance(measured, list) or not isinstance(obj["variables"], list):
+            raise InputError(f"{what}: partition variables and measured must be lists of names")
+        raw = obj["eta"]
+        rows = raw if len(measured) > 1 else [[e] for e in raw] if isinstance(raw, list) else raw
+        try:
+            eta = np.array([[np.inf if e is None else float(e) for e in row] for row in rows], dtype=np.float64)
+            alpha = float(obj["alpha"])
+        except (TypeError, ValueError) as e:
+            raise InputError(f"{what}: partition eta must be one number (or null) per box and measured quantity ({e})") from None
+        info = {k: v for k, v in obj.items() if k not in ("kind", "eta", "alpha", "variables", "domain", "boxes", "measured")}
+        try:
+            return Bounds("partition", eta, alpha, info=info, variables=tuple(obj["variables"]), domain=obj["domain"],
+                          boxes=obj["boxes"], measured=tuple(measured))
         except InputError as e:
             raise InputError(f"{what}: {e}") from None
 

@@ -6,12 +6,16 @@ import argparse
 import json
 from typing import Any
 
+import numpy as np
+
 from ..data import load
 from ..errors import InputError
 from ..io import write_json
 from .bounds import Bounds
 from .calibrate import METHODS, calibrate
 from .coverage import coverage
+from .partition import PartitionCalibration
+from .samples import as_samples
 from .problem import LOSSES
 from .search import SEARCHES
 
@@ -39,10 +43,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--trajectories", required=True, help="trajectory file (.npz, sdcp.data format)")
     p.add_argument("--method", choices=METHODS, default="state", help="bound method (default state)")
-    p.add_argument("--search", choices=SEARCHES, default="dp", help="region search for --method state (default dp: exact on the grid)")
+    p.add_argument("--search", choices=SEARCHES, default="dp",
+                   help="region search for --method state (default dp: exact on the grid; boxes: dp over guillotine "
+                   "partitions, ga, sa over cut trees, uniform product grids)")
     p.add_argument("--loss", choices=LOSSES, default="etdl",
                    help="region loss: el = the paper's EL, el-code = the authors' code variant of EL, etdl = ETDL (default)")
-    p.add_argument("--regions", type=int, default=3, help="number of regions M (default 3)")
+    p.add_argument("--regions", type=int, default=3, help="number of regions (boxes) M (default 3)")
+    p.add_argument("--over", nargs="+", metavar="VARIABLE",
+                   help="state variables the regions partition (default position); two or more give boxes "
+                   "(BOUNDS.json kind partition, guillotine search), as do several measured quantities")
+    p.add_argument("--domain", action="append", type=_domain, default=[], metavar="NAME=LO,HI",
+                   help="domain of a partition variable (default: the file's meta domains; Mountain Car's ranges for its files)")
     p.add_argument("--alpha", type=float, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
     p.add_argument("--seed", type=int, default=0, help="seed of the splits and the search (default 0)")
     p.add_argument("--out", required=True, help="BOUNDS.json to write (atomically)")
@@ -53,7 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--n-weights", type=int, help="time baseline: weight trajectories (default 1/20 of the calibration split)")
     g.add_argument("--n-time-bound", type=int, help="time baseline: bound trajectories (default the rest)")
     s = p.add_argument_group("state method")
-    s.add_argument("--grid-cells", type=int, default=180, help="candidate edges: this many equal cells over [-1.2, 0.6] (default 180: 0.01 apart)")
+    s.add_argument("--grid-cells", type=int,
+                   help="candidate edges: this many equal cells per variable over its domain (default 180 for one "
+                   "variable: 0.01 apart on [-1.2, 0.6]; 24 per variable for boxes)")
     s.add_argument("--unvisited", choices=("zero", "omit"), default="zero",
                    help="a trajectory that never visits a region: scores 0 there (zero, default) or is left out (omit)")
     s.add_argument("--decay", type=float, default=0.9, help="ETDL weight lambda_t = decay^t (default 0.9)")
@@ -89,18 +102,42 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.set_defaults(func=run_plot)
 
 
+def _domain(text: str) -> tuple[str, tuple[float, float]]:
+    try:
+        name, rest = text.split("=", 1)
+        lo, hi = (float(v) for v in rest.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. velocity=-0.07,0.07), got {text!r}") from None
+    return name.strip(), (lo, hi)
+
+
 def run_calibrate(args: argparse.Namespace) -> int:
     traj = load(args.trajectories)
     sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}
+    over = args.over or ["position"]
+    for v in over:
+        traj.state(v)  # an unknown variable is an error before any work
+    domains = dict(args.domain)
+    if set(domains) - set(over):
+        raise InputError(f"--domain names {sorted(set(domains) - set(over))[0]!r}, which is not among --over {over}")
+    if args.method in ("state", "uniform") and (len(over) > 1 or len(traj.measured) > 1):
+        return _calibrate_partition(args, traj, over, domains, sizes)
+    if args.over is not None and args.method in ("time", "union"):
+        raise InputError(f"--over applies to --method state and uniform, not {args.method}")
     options: dict[str, Any] = dict(sizes)
     if args.method in ("state", "uniform"):
-        options.update(grid_cells=args.grid_cells, unvisited=args.unvisited, decay=args.decay)
+        domain = domains.get(over[0]) or traj.domain(over[0])
+        if domain is None:
+            raise InputError(f"no domain for state variable {over[0]!r}: give --domain {over[0]}=LO,HI")
+        options.update(grid_cells=args.grid_cells or 180, unvisited=args.unvisited, decay=args.decay, domain=domain)
     if args.method == "state":
         options.update(alpha_split=args.alpha_split, split_units=args.split_units, search_options=dict(args.search_option))
     if args.method == "time":
         options.update(weights=args.weights, milp_time_limit=args.milp_time_limit)
-    bounds = calibrate(traj, args.method, alpha=args.alpha, seed=args.seed, search=args.search, loss=args.loss,
+    data = as_samples(traj, over[0]) if args.method in ("state", "uniform") else traj
+    bounds = calibrate(data, args.method, alpha=args.alpha, seed=args.seed, search=args.search, loss=args.loss,
                        regions=args.regions, **options)
+    bounds.variable = over[0]
     bounds.info["trajectories_file"] = str(args.trajectories)
     bounds.save(args.out)
     info = bounds.info
@@ -122,15 +159,38 @@ def run_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate_partition(args: argparse.Namespace, traj: Any, over: list[str], domains: dict, sizes: dict) -> int:
+    if args.method == "uniform":
+        raise InputError("boxes: use --method state --search uniform for the uniform product grid baseline")
+    if args.alpha_split != "bonferroni":
+        raise InputError("boxes: only --alpha-split bonferroni (alpha/M per box) is implemented")
+    cal = PartitionCalibration(traj, over, regions=(args.regions,), alpha=args.alpha, seed=args.seed,
+                               grid_cells=args.grid_cells or 24, domains=domains, unvisited=args.unvisited,
+                               decay=args.decay, **sizes)
+    bounds = cal.state(args.search, args.loss, args.regions, search_options=dict(args.search_option))
+    bounds.info["trajectories_file"] = str(args.trajectories)
+    bounds.save(args.out)
+    info = bounds.info
+    msg = (f"state M={bounds.regions} boxes over {', '.join(over)} {info['search']}+{info['loss_name']}: loss {info['loss']:.6g}, "
+           f"eta in [{np.nanmin(np.where(np.isinf(bounds.eta), np.nan, bounds.eta)):.5g}, "
+           f"{np.nanmax(np.where(np.isinf(bounds.eta), np.nan, bounds.eta)):.5g}], {info['unbounded_boxes']} boxes without a bound")
+    if "coverage" in info:
+        cov = info["coverage"]
+        msg += f"; test coverage {cov['fraction']:.4f} [{cov['interval'][0]:.4f}, {cov['interval'][1]:.4f}] (n={cov['n_test']})"
+    print(msg)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def run_coverage(args: argparse.Namespace) -> int:
     bounds = Bounds.load(args.bounds)
     report = coverage(bounds, load(args.trajectories), confidence=args.confidence)
     d = report.to_dict()
-    what = "region" if bounds.kind == "region" else "step"
+    what = {"region": "region", "partition": "box"}.get(bounds.kind, "step")
     worst = int(report.violation_rate.argmax())
     print(f"coverage {d['fraction']:.4f} ({d['covered']}/{d['n_test']}), {100 * args.confidence:g}% interval "
           f"[{d['interval'][0]:.4f}, {d['interval'][1]:.4f}], target {d['target']:.4f}; "
-          f"highest violation rate {report.violation_rate[worst]:.4f} at {what} {worst + (bounds.kind == 'region')}")
+          f"highest violation rate {report.violation_rate[worst]:.4f} at {what} {worst + (bounds.kind != 'time')}")
     if args.out:
         write_json(args.out, d)
     return 0 if d["fraction"] >= d["target"] else 1

@@ -4,7 +4,8 @@ A trajectory is covered when its error is within the bound at every one of its s
 (error <= eta(state or step)). Reported: the covered fraction with its Clopper-Pearson (exact
 binomial) interval, and per region (or per step) the violation rate: the fraction of all test
 trajectories that exceed the bound somewhere in that region (Proposition 2 bounds this by the
-region's level), plus the rate among the trajectories that visit the region.
+region's level), plus the rate among the trajectories that visit the region. Partition bounds: per
+box, a step is violated when any measured quantity exceeds its bound there.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from scipy.stats import beta
 from ..data import TrajectorySet
 from ..errors import InputError
 from .bounds import Bounds
+from .boxes import StateSamples, box_index
 from .regions import check_inside, region_index
 from .samples import ErrorSamples, as_samples
 
@@ -63,16 +65,34 @@ class CoverageReport:
         }
 
 
-def coverage(bounds: Bounds, trajectories: TrajectorySet | ErrorSamples, *, confidence: float = 0.95) -> CoverageReport:
-    """Covered fraction of `trajectories` under `bounds`, with a Clopper-Pearson interval."""
-    s = as_samples(trajectories)
+def coverage(bounds: Bounds, trajectories: TrajectorySet | ErrorSamples | StateSamples, *, confidence: float = 0.95) -> CoverageReport:
+    """Covered fraction of `trajectories` under `bounds`, with a Clopper-Pearson interval.
+    A partition bound needs a TrajectorySet (or StateSamples) with its variables and quantities."""
     if not 0 < confidence < 1:
         raise InputError(f"confidence must lie in (0, 1), got {confidence}")
+    if bounds.kind == "partition":
+        where, exceed = _partition_exceed(bounds, trajectories)
+    else:
+        where, exceed = _exceed(bounds, as_samples(trajectories, bounds.variable))
+    slots = bounds.regions if bounds.kind != "time" else bounds.eta.size
+    n = exceed.shape[0]
+    covered = ~exceed.any(axis=1)
+    viol = np.zeros(slots)
+    visits = np.zeros(slots, dtype=np.int64)
+    for i in range(slots):
+        here = where == i
+        visits[i] = int(here.any(axis=1).sum())
+        viol[i] = (exceed & here).any(axis=1).sum() / n
+    k = int(covered.sum())
+    return CoverageReport(n, k, confidence, clopper_pearson(k, n, confidence), 1 - float(bounds.alpha), viol, visits, covered)
+
+
+def _exceed(bounds: Bounds, s: ErrorSamples) -> tuple[np.ndarray, np.ndarray]:
+    """(region or step of each step, -1 where none) and (error above the bound) for region and time kinds."""
     if bounds.kind == "region":
         check_inside(s, bounds.edges)
         where = np.where(s.valid, region_index(s.positions, bounds.edges), -1)
         eta_here = bounds.eta[np.clip(where, 0, None)]
-        slots = bounds.regions
     else:
         steps = s.valid.sum(axis=1) - 1
         if steps.max() >= bounds.eta.size:
@@ -82,14 +102,16 @@ def coverage(bounds: Bounds, trajectories: TrajectorySet | ErrorSamples, *, conf
         where = np.where(s.valid[:, :t1], np.arange(t1)[None, :], -1)
         eta_here = np.broadcast_to(bounds.eta[:t1], where.shape)
         s = ErrorSamples(s.positions[:, :t1], s.errors[:, :t1], s.valid[:, :t1])  # only steps past every end dropped
-        slots = bounds.eta.size
-    exceed = s.valid & (s.errors > eta_here)
-    covered = ~exceed.any(axis=1)
-    viol = np.zeros(slots)
-    visits = np.zeros(slots, dtype=np.int64)
-    for i in range(slots):
-        here = where == i
-        visits[i] = int(here.any(axis=1).sum())
-        viol[i] = (exceed & here).any(axis=1).sum() / s.n
-    k = int(covered.sum())
-    return CoverageReport(s.n, k, confidence, clopper_pearson(k, s.n, confidence), 1 - float(bounds.alpha), viol, visits, covered)
+    return where, s.valid & (s.errors > eta_here)
+
+
+def _partition_exceed(bounds: Bounds, data: TrajectorySet | StateSamples) -> tuple[np.ndarray, np.ndarray]:
+    """Box of each step and whether any quantity's error is above its bound there (null = no bound)."""
+    s = data if isinstance(data, StateSamples) else StateSamples.of(data, bounds.variables)
+    if s.variables != bounds.variables or s.quantities != bounds.measured:
+        raise InputError(f"partition bound over {list(bounds.variables)} measuring {list(bounds.measured)} does not fit "
+                         f"trajectories over {list(s.variables)} measuring {list(s.quantities)}")
+    s.check_inside(bounds.domain)
+    where = np.where(s.valid, box_index(s.coords, bounds.boxes, bounds.domain), -1)
+    eta_here = bounds.eta[np.clip(where, 0, None)]  # (N, T+1, m)
+    return where, s.valid & (s.errors > eta_here).any(axis=2)

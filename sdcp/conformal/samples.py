@@ -79,10 +79,10 @@ def from_arrays(positions: np.ndarray, errors: np.ndarray, lengths: np.ndarray |
     return ErrorSamples(np.where(valid, p, 0.0), np.where(valid, e, 0.0), valid)
 
 
-def as_samples(data: TrajectorySet | ErrorSamples) -> ErrorSamples:
-    """Accept a TrajectorySet (sdcp.data) or ready ErrorSamples."""
+def as_samples(data: TrajectorySet | ErrorSamples, variable: str = "position") -> ErrorSamples:
+    """Accept a TrajectorySet (sdcp.data; its state `variable` plays the position) or ready ErrorSamples."""
     if isinstance(data, ErrorSamples):
         return data
     if isinstance(data, TrajectorySet):
-        return from_arrays(data.positions, data.errors, data.lengths)
+        return from_arrays(data.state(variable), data.errors, data.lengths)
     raise InputError(f"trajectories must be a TrajectorySet or ErrorSamples, got {type(data).__name__}")

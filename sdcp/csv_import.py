@@ -1,0 +1,178 @@
+"""`sdcp import-trajectories`: a CSV log (one row per step) into a TRAJ.npz trajectory file.
+
+The CSV has a header naming its columns; each row is one step of one trajectory: a trajectory id,
+a step number, the true state, the estimates and optionally the controls. Rows may come in any
+order; a trajectory's steps must be exactly 0..L (contiguous, no repeats), every used cell a finite
+number. Trajectories shorter than the longest are padded with NaN and recorded in `lengths`.
+The control at a trajectory's last step is not part of it (controls hold steps 0..L-1), so it may
+be left empty there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from typing import Any
+
+import numpy as np
+
+from .data import TrajectorySet
+from .errors import InputError
+from .measured import check_name, parse
+
+
+def _number(text: str, where: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise InputError(f"{where}: not a number: {text!r}") from None
+    if not math.isfinite(x):
+        raise InputError(f"{where}: not a finite number: {text!r}")
+    return x
+
+
+def read_csv(
+    path: str,
+    states: list[str],
+    estimates: list[tuple[str, str]],
+    *,
+    controls: list[str] = (),
+    id_column: str = "trajectory",
+    step_column: str = "step",
+    domains: dict[str, tuple[float, float]] | None = None,
+) -> TrajectorySet:
+    """Read the CSV at `path`: state columns `states`, estimate columns with what they measure
+    (name, expression over the states), control columns; InputError names the first problem."""
+    for v in states:
+        check_name(v, "state variable name")
+    if not states:
+        raise InputError("give at least one state column (--states)")
+    if not estimates:
+        raise InputError("give at least one estimate column (--estimates NAME=EXPR)")
+    for name, expr in estimates:
+        check_name(name, "estimate name")
+        parse(expr, states)
+    wanted = [id_column, step_column, *states, *(e for e, _ in estimates), *controls]
+    if len(set(wanted)) != len(wanted):
+        raise InputError(f"a column is named twice among {wanted}")
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise InputError(f"{path}: empty file (no header)")
+            header = [h.strip() for h in header]
+            missing = [c for c in wanted if c not in header]
+            if missing:
+                raise InputError(f"{path}: unknown column {missing[0]!r} (header: {', '.join(header)})")
+            col = {c: header.index(c) for c in wanted}
+            rows: dict[str, dict[int, list[str]]] = {}
+            for line, row in enumerate(reader, start=2):
+                if not row:
+                    continue
+                if len(row) != len(header):
+                    raise InputError(f"{path} line {line}: {len(row)} fields, the header has {len(header)}")
+                step_text = row[col[step_column]].strip()
+                if not step_text.isdigit():
+                    raise InputError(f"{path} line {line}: step must be a non-negative integer, got {step_text!r}")
+                steps = rows.setdefault(row[col[id_column]].strip(), {})
+                if int(step_text) in steps:
+                    raise InputError(f"{path} line {line}: trajectory {row[col[id_column]].strip()!r} repeats step {int(step_text)}")
+                steps[int(step_text)] = [row[col[c]].strip() for c in wanted[2:]] + [str(line)]
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a UTF-8 text file ({e.reason})") from None
+    if not rows:
+        raise InputError(f"{path}: no data rows")
+    ids = list(rows)
+    lengths = np.array([len(rows[i]) - 1 for i in ids], dtype=np.int64)
+    t1 = int(lengths.max()) + 1
+    n, nx, ne, nc = len(ids), len(states), len(estimates), len(controls)
+    x, y, u = np.full((n, t1, nx), np.nan), np.full((n, t1, ne), np.nan), np.full((n, t1 - 1, nc), np.nan)
+    for j, tid in enumerate(ids):
+        steps = rows[tid]
+        if sorted(steps) != list(range(len(steps))):
+            gap = next(t for t in range(len(steps) + 1) if t not in steps)
+            raise InputError(f"{path}: trajectory {tid!r} misses step {gap} (steps must run 0, 1, 2, ... without gaps)")
+        for t, cells in steps.items():
+            line = cells[-1]
+            names = wanted[2:]
+            for k in range(nx + ne):
+                v = _number(cells[k], f"{path} line {line} column {names[k]}")
+                if k < nx:
+                    x[j, t, k] = v
+                else:
+                    y[j, t, k - nx] = v
+            if t < lengths[j]:
+                for k in range(nc):
+                    u[j, t, k] = _number(cells[nx + ne + k], f"{path} line {line} column {names[nx + ne + k]}")
+    meta: dict[str, Any] = {
+        "source": f"sdcp import-trajectories {path}",
+        "variables": list(states),
+        "measured": [{"name": e, "expr": expr} for e, expr in estimates],
+        "controls": list(controls),
+        "trajectory_ids": ids,
+    }
+    for v, (lo, hi) in (domains or {}).items():
+        if v not in states:
+            raise InputError(f"--domain names {v!r}, which is not a state column ({', '.join(states)})")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InputError(f"domain of {v} must be two increasing finite numbers, got {lo}, {hi}")
+    if domains:
+        meta["domains"] = {k: list(v) for k, v in domains.items()}
+    return TrajectorySet(x, y, u, lengths, meta)
+
+
+def _estimate(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected NAME=EXPR (e.g. y=position), got {text!r}")
+    name, expr = text.split("=", 1)
+    return name.strip(), expr.strip()
+
+
+def _domain(text: str) -> tuple[str, tuple[float, float]]:
+    try:
+        name, rest = text.split("=", 1)
+        lo, hi = (float(v) for v in rest.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. position=-1.2,0.6), got {text!r}") from None
+    return name.strip(), (lo, hi)
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "import-trajectories",
+        help="read a CSV log (one row per step) into a trajectory file (.npz)",
+        description="Each CSV row is one step: trajectory id, step, state columns, estimate columns "
+        "(and control columns). Column names come from the header. Steps must run 0, 1, 2, ... per "
+        "trajectory; shorter trajectories are padded and recorded in lengths. Each estimate says "
+        "which linear expression of the state it measures (NAME=EXPR: y=position, d=x-y, z=0.5*x+0.5*y).",
+    )
+    p.add_argument("--csv", required=True, help="CSV file with a header row")
+    p.add_argument("--states", nargs="+", required=True, metavar="COLUMN", help="true state columns (the state variables)")
+    p.add_argument("--estimates", nargs="+", required=True, type=_estimate, metavar="NAME=EXPR",
+                   help="estimate columns and what each measures (a linear expression of the state variables)")
+    p.add_argument("--controls", nargs="*", default=[], metavar="COLUMN", help="control columns (optional)")
+    p.add_argument("--id-column", default="trajectory", help="trajectory id column (default trajectory)")
+    p.add_argument("--step-column", default="step", help="step number column (default step)")
+    p.add_argument("--domain", action="append", type=_domain, default=[], metavar="NAME=LO,HI",
+                   help="domain of a state variable, recorded for calibration (repeatable)")
+    p.add_argument("--out", required=True, help="TRAJ.npz to write (atomically)")
+    p.set_defaults(func=run_import)
+
+
+def run_import(args: argparse.Namespace) -> int:
+    import os
+
+    if os.path.abspath(args.out) == os.path.abspath(args.csv):
+        raise InputError("--out must not be the input CSV")
+    domains = dict(args.domain)
+    if len(domains) != len(args.domain):
+        raise InputError("a --domain variable is given twice")
+    traj = read_csv(args.csv, args.states, args.estimates, controls=args.controls, id_column=args.id_column,
+                    step_column=args.step_column, domains=domains)
+    traj.save(args.out)
+    print(f"{traj.n} trajectories of at most {traj.horizon} steps, states {', '.join(traj.variables)}, "
+          f"estimates {', '.join(q['name'] + '=' + q['expr'] for q in traj.measured)}")
+    print(f"wrote {args.out}")
+    return 0
