@@ -5,7 +5,9 @@ Mountain-car dynamics in the simulator's order (DESIGN.md 3), with a stronger en
 controller (push along the velocity), from p0 ~ U[-0.55, -0.45], v0 = 0; a trajectory ends when
 p >= 0.45 or after T steps. Perception error e_t = sigma(p_t, t) z_t with z an AR(1) Gaussian
 (correlation `rho`), sigma large near p = -0.9 and beyond p = 0.2 and a little larger early on:
-heteroskedastic over the state and over time, like the paper's blurred data.
+heteroskedastic over the state and over time, like the paper's blurred data. With `motion_blur`
+> 0 the error also grows with the velocity (sigma += motion_blur when v > 0.02), so that the best
+partition needs boxes over position and velocity.
 """
 
 from __future__ import annotations
@@ -15,11 +17,13 @@ import numpy as np
 from ..data import TrajectorySet
 
 
-def noise_scale(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return (0.004 + 0.03 * np.exp(-(((p + 0.9) / 0.12) ** 2)) + 0.012 * (p > 0.2)) * (1.0 + 0.5 * np.exp(-t / 15.0))
+def noise_scale(p: np.ndarray, t: np.ndarray, v: np.ndarray | None = None, motion_blur: float = 0.0) -> np.ndarray:
+    moving = motion_blur * (v > 0.02) if v is not None else 0.0
+    return (0.004 + 0.03 * np.exp(-(((p + 0.9) / 0.12) ** 2)) + 0.012 * (p > 0.2) + moving) * (1.0 + 0.5 * np.exp(-t / 15.0))
 
 
-def make_trajectories(n: int, horizon: int = 90, seed: int = 0, rho: float = 0.7, power: float = 0.0025) -> TrajectorySet:
+def make_trajectories(n: int, horizon: int = 90, seed: int = 0, rho: float = 0.7, power: float = 0.0025,
+                      motion_blur: float = 0.0) -> TrajectorySet:
     """N trajectories of at most `horizon` steps, seeded."""
     rng = np.random.default_rng(seed)
     states = np.full((n, horizon + 1, 2), np.nan)
@@ -33,7 +37,7 @@ def make_trajectories(n: int, horizon: int = 90, seed: int = 0, rho: float = 0.7
     lengths = np.full(n, horizon, dtype=np.int64)
     for t in range(horizon + 1):
         states[alive, t, 0], states[alive, t, 1] = p[alive], v[alive]
-        estimates[alive, t] = p[alive] + noise_scale(p[alive], np.full(alive.sum(), t)) * z[alive]
+        estimates[alive, t] = p[alive] + noise_scale(p[alive], np.full(alive.sum(), t), v[alive], motion_blur) * z[alive]
         if t == horizon:
             break
         done = alive & (p >= 0.45)
@@ -47,4 +51,5 @@ def make_trajectories(n: int, horizon: int = 90, seed: int = 0, rho: float = 0.7
         p = np.clip(p + v, -1.2, 0.6)
         v = np.where((p == -1.2) & (v < 0), 0.0, v)
         z = rho * z + np.sqrt(1 - rho**2) * rng.normal(size=n)
-    return TrajectorySet(states, estimates, controls, lengths, {"source": "sdcp.conformal.synthetic", "seed": seed, "rho": rho})
+    return TrajectorySet(states, estimates, controls, lengths, {"source": "sdcp.conformal.synthetic", "seed": seed, "rho": rho,
+                                                                   "motion_blur": motion_blur})

@@ -4,7 +4,8 @@ Each re-draw makes a fresh heteroskedastic trajectory set (sdcp.conformal.synthe
 splits from its own seed, calibrates every method, and records its test coverage. Split conformal
 guarantees E[coverage] >= 1 - alpha over the draws, so the mean over R draws must be >= 1 - alpha up
 to Monte Carlo error (its standard error is reported). An infinite bound (too few scores for a
-region) is kept: it is valid and covers everything.
+region) is kept: it is valid and covers everything. `simulate_partition_validity` does the same for
+boxes over position and velocity, on data whose error depends on both (`motion_blur`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .calibrate import Calibration
+from .partition import PartitionCalibration
 from .synthetic import make_trajectories
 
 # Cheap settings: validity does not depend on how well a search optimises.
@@ -25,6 +27,7 @@ QUICK_SEARCH = {
     "sa": {"cooling": 0.7, "proposals_per_level": 10},
     "de": {"maxiter": 30, "popsize": 8, "updating": "deferred"},
     "dp": {},
+    "uniform": {},
 }
 
 
@@ -78,6 +81,34 @@ def simulate_validity(
             add(f"uniform M={m}", cal.coverage(cal.uniform(m, test_coverage=False, allow_infinite=True)).fraction)
         add("time (Cleaveland, greedy)", cal.coverage(cal.time(test_coverage=False, allow_infinite=True)).fraction)
         add("union", cal.coverage(cal.union(test_coverage=False, allow_infinite=True)).fraction)
+    return ValidityResult(alpha, redraws, {k: np.array(v) for k, v in cov.items()})
+
+
+def simulate_partition_validity(
+    redraws: int,
+    *,
+    alpha: float = 0.05,
+    n: int = 2000,
+    horizon: int = 45,
+    regions: Iterable[int] = range(2, 9),
+    searches: Iterable[str] = ("dp", "uniform"),
+    losses: Iterable[str] = ("etdl",),
+    over: tuple[str, ...] = ("position", "velocity"),
+    grid_cells: int = 8,
+    motion_blur: float = 0.02,
+    first_seed: int = 20000,
+    progress: bool = True,
+) -> ValidityResult:
+    """Test coverage of partition bounds (each search x loss x M) per re-draw of synthetic data."""
+    regions, searches, losses = list(regions), list(searches), list(losses)
+    cov: dict[str, list[float]] = {}
+    for r in tqdm(range(redraws), desc="partition validity re-draws", disable=not progress):
+        seed = first_seed + r
+        cal = PartitionCalibration(make_trajectories(n, horizon, seed, motion_blur=motion_blur), over, regions=regions,
+                                   alpha=alpha, seed=seed, grid_cells=grid_cells)
+        for m, search, loss in itertools.product(regions, searches, losses):
+            b = cal.state(search, loss, m, search_options=QUICK_SEARCH.get(search, {}), test_coverage=False)
+            cov.setdefault(f"boxes {search}+{loss} M={m}", []).append(cal.coverage(b).fraction)
     return ValidityResult(alpha, redraws, {k: np.array(v) for k, v in cov.items()})
 
 
