@@ -211,6 +211,16 @@ def test_ga_sa_uniform_are_seeded_and_never_beat_the_dp(blurred):
     assert best <= uni.loss and sorted(uni.settings["shape"]) in ([1, 6], [2, 3])
 
 
+def test_dp_with_at_most_m_boxes(blurred):
+    cal = PartitionCalibration(blurred, PV, regions=(6,), grid_cells=6)
+    obj = make_partition_objective(cal.problem, "el", 6, ALPHA)
+    exact, at_most = search_dp(obj), search_dp(obj, leaves="at_most")
+    assert at_most.loss == min(exact.settings["loss_by_boxes"]) <= exact.loss
+    assert len(at_most.grid_boxes) == at_most.settings["boxes"] == 1 + int(np.argmin(exact.settings["loss_by_boxes"]))
+    b = cal.state("dp", "el", 6, search_options={"leaves": "at_most"})
+    assert b.regions == len(at_most.grid_boxes) and b.info["region_alpha"] == [0.05 / 6] * b.regions
+
+
 def test_cut_tree_genes_decode_to_tilings():
     rng = np.random.default_rng(0)
     for _ in range(200):
@@ -277,6 +287,20 @@ def test_calibrate_unknown_variable_is_one_line(blurred, tmp_path, capsys):
     assert not (tmp_path / "b.json").exists()
 
 
+def test_calibrate_without_position_needs_over(tmp_path, capsys):
+    states = np.random.default_rng(0).normal(size=(200, 5, 2))
+    TrajectorySet(states, states[:, :, 0] + 0.01, np.zeros((200, 4)), np.full(200, 4),
+                  {"variables": ["a", "b"], "measured": [{"name": "y", "expr": "a"}]}).save(tmp_path / "t.npz")
+    rc, out, err = cli("calibrate", "--trajectories", str(tmp_path / "t.npz"), "--out", str(tmp_path / "b.json"), capsys=capsys)
+    assert rc == 2 and "name the state variables to partition with --over (variables: a, b)" in err and err.count("\n") == 1
+    rc, out, err = cli("calibrate", "--trajectories", str(tmp_path / "t.npz"), "--over", "a", "b", "--out", str(tmp_path / "b.json"), capsys=capsys)
+    assert rc == 2 and "no domain for state variable 'a'" in err and not (tmp_path / "b.json").exists()
+    rc, out, err = cli("calibrate", "--trajectories", str(tmp_path / "t.npz"), "--over", "a", "b", "--regions", "2", "--grid-cells", "3",
+                       "--domain", "a=-9,9", "--domain", "b=-9,9", "--n-test", "0", "--out", str(tmp_path / "b.json"), capsys=capsys)
+    assert rc == 0, err
+    assert json.loads((tmp_path / "b.json").read_text())["domain"] == [[-9, 9], [-9, 9]]
+
+
 @pytest.mark.parametrize("third, message", [([[-1.0, 0.6], [-0.07, 0.08]], "leaves the domain"),
                                             ([[-1.1, 0.6], [-0.07, 0.07]], "overlap"),
                                             ([[-0.9, 0.6], [-0.07, 0.07]], "gap")])
@@ -298,6 +322,10 @@ def check(result, alpha: float = 0.05) -> None:
 
 def test_partition_validity_quick():
     check(simulate_partition_validity(12, regions=(2, 5, 8), searches=("dp", "uniform"), progress=False))
+
+
+def test_partition_validity_quick_unvisited_omitted():
+    check(simulate_partition_validity(8, regions=(2, 3), searches=("dp",), unvisited="omit", first_seed=50000, progress=False))
 
 
 def test_partition_validity_quick_ga_sa():

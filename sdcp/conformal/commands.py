@@ -114,6 +114,9 @@ def _domain(text: str) -> tuple[str, tuple[float, float]]:
 def run_calibrate(args: argparse.Namespace) -> int:
     traj = load(args.trajectories)
     sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}
+    if args.over is None and "position" not in traj.variables:
+        raise InputError(f"the trajectories have no position: name the state variables to partition with --over "
+                         f"(variables: {', '.join(traj.variables)})")
     over = args.over or ["position"]
     for v in over:
         traj.state(v)  # an unknown variable is an error before any work
@@ -200,6 +203,10 @@ def run_plot(args: argparse.Namespace) -> int:
     from .figure import plot_bounds_along_trajectory
 
     bounds = [Bounds.load(b) for b in args.bounds]
+    for b in bounds:
+        if b.kind == "partition" or b.variable != "position":
+            raise InputError(f"plot-bounds draws region bounds over position and time bounds, not a {b.kind} bound over "
+                             f"{', '.join(b.variables) or b.variable}")
     labels = args.label or [
         (f"{b.info.get('method', b.kind)}" + (f" M={b.regions}" if b.kind == "region" else "")) for b in bounds
     ]

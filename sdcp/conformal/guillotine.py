@@ -11,7 +11,8 @@ argument of `problem.py` holds per box), so all box costs are precomputed in den
     F(box, 1) = cost(box);  F(box, m) = min over cuts (axis, line) and m_1 + m_2 = m of
                                         F(part_1, m_1) + F(part_2, m_2)
 
-is the exact optimum over guillotine partitions with exactly M boxes (each at level alpha/M).
+is the exact optimum over guillotine partitions with exactly M boxes (each at level alpha/M; the
+DP's `leaves="at_most"` takes the best of 1..M boxes at that level).
 With k = 1 this is the interval DP of `search.py` on the same costs.
 """
 
@@ -194,10 +195,13 @@ def make_partition_objective(problem: PartitionProblem, loss: str, m: int, alpha
 
 
 # ---------------------------------------------------------------- exact: dynamic programming
-def search_dp(obj: PartitionObjective, seed: int | None = None) -> PartitionResult:
+def search_dp(obj: PartitionObjective, seed: int | None = None, *, leaves: str = "exactly") -> PartitionResult:
     """Exact optimum over guillotine partitions with M boxes (recursion in the module doc), every
     box shape in lexicographic order (a part is smaller on its cut axis, equal on the others), all
-    boxes of one shape at once. `seed` is unused (deterministic)."""
+    boxes of one shape at once. leaves "at_most": the best of 1..M boxes, each still at level
+    alpha/M (valid: the levels sum to at most alpha). `seed` is unused (deterministic)."""
+    if leaves not in ("exactly", "at_most"):
+        raise InputError(f"DP leaves must be 'exactly' or 'at_most', got {leaves!r}")
     g, m_max = obj.problem.cells, obj.m
     k = len(g)
     cost = obj.cost
@@ -236,10 +240,13 @@ def search_dp(obj: PartitionObjective, seed: int | None = None) -> PartitionResu
         unfold(l, w[:a] + (c,) + w[a + 1:], m1)
         unfold(l[:a] + (l[a] + c,) + l[a + 1:], w[:a] + (w[a] - c,) + w[a + 1:], m - m1)
 
-    if not np.isfinite(f[(m_max,) + box_key(((0,) * k, g))]):
+    root = f[(slice(None),) + box_key(((0,) * k, g))]
+    m_best = int(np.argmin(root)) if leaves == "at_most" else m_max
+    if not np.isfinite(root[m_best]):
         raise InputError(f"no guillotine partition into M = {m_max} boxes has finite bounds on the region split; use fewer boxes")
-    unfold((0,) * k, g, m_max)
-    return obj.result(boxes, evaluations, {"grid_cells": list(g), "partitions": "guillotine, exactly M boxes"})
+    unfold((0,) * k, g, m_best)
+    return obj.result(boxes, evaluations, {"grid_cells": list(g), "leaves": leaves, "boxes": m_best,
+                                           "loss_by_boxes": [float(v) for v in root[1:]]})
 
 
 def search_brute_force(obj: PartitionObjective, seed: int | None = None) -> PartitionResult:
@@ -399,6 +406,7 @@ def run_partition_search(name: str, obj: PartitionObjective, seed: int | None = 
     for key, value in options.items():
         if key not in known:
             raise InputError(f"search {name} has no setting {key!r} (settings: {', '.join(known) or 'none'})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or (isinstance(known[key], int) and not isinstance(value, int)):
-            raise InputError(f"search {name} setting {key} must be a {type(known[key]).__name__}, got {value!r}")
+        kind = type(known[key])
+        if isinstance(value, bool) or not (isinstance(value, kind) or (kind is float and isinstance(value, int))):
+            raise InputError(f"search {name} setting {key} must be a {kind.__name__}, got {value!r}")
     return PARTITION_SEARCH_FUNCTIONS[name](obj, seed, **options)

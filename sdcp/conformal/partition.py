@@ -109,12 +109,12 @@ class PartitionCalibration:
         seconds = time.perf_counter() - t0
         if not math.isfinite(res.loss):
             raise InputError(f"no partition into M = {regions} boxes has finite bounds on the region split; use fewer boxes")
-        levels = [self.level / regions] * regions
+        levels = [self.level / regions] * len(res.grid_boxes)  # alpha/M each, also when the DP kept fewer boxes
         eta, visits = partition_bound(bound, res.boxes, self.domain, levels, self.scales, self.unvisited)
         info = {
             "method": "state", "seed": self.seed, "splits": self.splits.sizes(), "n_trajectories": self.samples.n,
             "search": search, "loss": res.loss, "loss_name": loss, "loss_title": LOSS_TITLES[loss], "loss_data": "region split",
-            "decay": self.decay, "regions": int(regions), "unvisited": self.unvisited, "unvisited_rule": UNVISITED_TEXT[self.unvisited],
+            "decay": self.decay, "regions": int(regions), "boxes": len(res.grid_boxes), "unvisited": self.unvisited, "unvisited_rule": UNVISITED_TEXT[self.unvisited],
             "alpha_split": "bonferroni", "region_alpha": [float(a) for a in levels], "visits": visits,
             "unbounded_boxes": int((visits == 0).sum()), "score": SCORE_RULE, "scales": self.scales,
             "grid_cells": [g.size - 1 for g in self.grids], "search_settings": res.settings, "evaluations": res.evaluations,

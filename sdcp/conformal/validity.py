@@ -96,6 +96,7 @@ def simulate_partition_validity(
     over: tuple[str, ...] = ("position", "velocity"),
     grid_cells: int = 8,
     motion_blur: float = 0.02,
+    unvisited: str = "zero",
     first_seed: int = 20000,
     progress: bool = True,
 ) -> ValidityResult:
@@ -105,7 +106,7 @@ def simulate_partition_validity(
     for r in tqdm(range(redraws), desc="partition validity re-draws", disable=not progress):
         seed = first_seed + r
         cal = PartitionCalibration(make_trajectories(n, horizon, seed, motion_blur=motion_blur), over, regions=regions,
-                                   alpha=alpha, seed=seed, grid_cells=grid_cells)
+                                   alpha=alpha, seed=seed, grid_cells=grid_cells, unvisited=unvisited)
         for m, search, loss in itertools.product(regions, searches, losses):
             b = cal.state(search, loss, m, search_options=QUICK_SEARCH.get(search, {}), test_coverage=False)
             cov.setdefault(f"boxes {search}+{loss} M={m}", []).append(cal.coverage(b).fraction)
