@@ -224,7 +224,7 @@ def test_dp_with_at_most_m_boxes(blurred):
 def test_cut_tree_genes_decode_to_tilings():
     rng = np.random.default_rng(0)
     for _ in range(200):
-        boxes = decode(rng.random((6, 3)), (4, 3))
+        boxes = decode(rng.random((6, 4)), (4, 3))
         coords = np.array([[[l, l + w] for l, w in zip(*b)] for b in boxes], dtype=float)
         validate_partition([[0, 4], [0, 3]], coords, 2)
         assert len(boxes) == 7

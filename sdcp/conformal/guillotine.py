@@ -287,34 +287,42 @@ def search_uniform(obj: PartitionObjective, seed: int | None = None) -> Partitio
 
 # ---------------------------------------------------------------- cut trees (GA and SA)
 def decode(genes: np.ndarray, g: tuple[int, ...]) -> list[GridBox]:
-    """A cut tree from M - 1 genes (leaf, axis, line) in [0, 1): each splits one current box.
-    The leaf gene picks a box (the next cuttable one if it is a single cell), the axis gene an axis
-    (the next one where the box is wider than a cell), the line gene where to cut. Every guillotine
+    """A cut tree from M - 1 genes, each k + 2 numbers in [0, 1): a point (k), an axis, a line.
+    Each gene splits the current box that holds its point (the next cuttable one if that box is a
+    single cell) along the axis (the next one where the box is wider than a cell) at the grid line
+    the line gene names in the whole domain, clamped into the box. Points and lines are absolute,
+    so a small change of one gene moves one cut and leaves the others in place; every guillotine
     partition with M boxes is the decoding of some genes."""
     k = len(g)
     leaves: list[GridBox] = [((0,) * k, g)]
-    for u_leaf, u_axis, u_line in genes:
-        i0 = int(u_leaf * len(leaves))
-        for di in range(len(leaves)):
-            l, w = leaves[(i0 + di) % len(leaves)]
-            if max(w) > 1:
-                break
-        i = (i0 + di) % len(leaves)
-        a = next(ax for ax in ((int(u_axis * k) + d) % k for d in range(k)) if w[ax] > 1)
-        c = 1 + int(u_line * (w[a] - 1))
+    for gene in genes:
+        cell = [min(int(gene[a] * g[a]), g[a] - 1) for a in range(k)]
+        i0 = next(i for i, (l, w) in enumerate(leaves) if all(l[a] <= cell[a] < l[a] + w[a] for a in range(k)))
+        i = next(j for j in ((i0 + d) % len(leaves) for d in range(len(leaves))) if max(leaves[j][1]) > 1)
+        l, w = leaves[i]
+        a = next(ax for ax in ((int(gene[k] * k) + d) % k for d in range(k)) if w[ax] > 1)
+        c = min(max(1 + int(gene[k + 1] * (g[a] - 1)), l[a] + 1), l[a] + w[a] - 1) - l[a]
         leaves[i] = (l, w[:a] + (c,) + w[a + 1:])
         leaves.append((l[:a] + (l[a] + c,) + l[a + 1:], w[:a] + (w[a] - c,) + w[a + 1:]))
     return leaves
 
 
+def _genes(obj: PartitionObjective) -> int:
+    return (len(obj.problem.cells) + 2) * (obj.m - 1)
+
+
+def _tree(obj: PartitionObjective, x: np.ndarray) -> list[GridBox]:
+    return decode(x.reshape(obj.m - 1, len(obj.problem.cells) + 2), obj.problem.cells)
+
+
 def _gene_loss(obj: PartitionObjective, x: np.ndarray) -> float:
-    return obj.loss(decode(x.reshape(-1, 3), obj.problem.cells))
+    return obj.loss(_tree(obj, x))
 
 
 def search_ga(obj: PartitionObjective, seed: int | None = 0, *, population: int = 60, generations: int = 200,
-              elite: int = 2, tournament: int = 3, crossover_rate: float = 0.9, mutation_sigma: float = 0.15,
+              elite: int = 2, tournament: int = 3, crossover_rate: float = 0.9, mutation_sigma: float = 0.3,
               patience: int = 50) -> PartitionResult:
-    """Genetic algorithm on cut trees: real genes (3 per cut), tournament selection, one-point
+    """Genetic algorithm on cut trees: real genes (k + 2 per cut, `decode`), tournament selection, one-point
     crossover between cuts (children inherit the first cuts of one parent and the rest of the
     other), Gaussian mutation (wrapped into [0, 1)) at rate 1/len, elitism; stops after
     `generations` or `patience` generations without improvement."""
@@ -325,9 +333,9 @@ def search_ga(obj: PartitionObjective, seed: int | None = 0, *, population: int 
     if not (population > elite >= 0 and generations >= 1 and tournament >= 1 and patience >= 1
             and 0 <= crossover_rate <= 1 and mutation_sigma > 0):
         raise InputError(f"GA needs population > elite >= 0, generations, tournament, patience >= 1, rates in [0, 1]; got {settings}")
-    n_genes = 3 * (obj.m - 1)
+    n_genes = _genes(obj)
     if n_genes == 0:
-        return obj.result(decode(np.zeros((0, 3)), obj.problem.cells), 1, settings)
+        return obj.result(_tree(obj, np.zeros(0)), 1, settings)
     pop = rng.random((population, n_genes))
     fit = np.array([_gene_loss(obj, x) for x in pop])
     evals, best, stale, gen = population, float(fit.min()), 0, 0
@@ -336,7 +344,7 @@ def search_ga(obj: PartitionObjective, seed: int | None = 0, *, population: int 
         n_child = population - elite
         contestants = rng.integers(0, population, size=(2, n_child, tournament))
         winners = np.take_along_axis(contestants, np.argmin(fit[contestants], axis=2)[..., None], axis=2)[..., 0]
-        cut = 3 * rng.integers(0, obj.m, size=n_child)
+        cut = (n_genes // max(obj.m - 1, 1)) * rng.integers(0, obj.m, size=n_child)
         take_a = (np.arange(n_genes)[None, :] < cut[:, None]) | (rng.random(n_child) > crossover_rate)[:, None]
         child = np.where(take_a, pop[winners[0]], pop[winners[1]])
         mutate = rng.random(child.shape) < 1.0 / n_genes
@@ -351,21 +359,23 @@ def search_ga(obj: PartitionObjective, seed: int | None = 0, *, population: int 
             if stale >= patience:
                 break
     settings["generations_run"] = gen
-    return obj.result(decode(pop[int(np.argmin(fit))].reshape(-1, 3), obj.problem.cells), evals, settings)
+    return obj.result(_tree(obj, pop[int(np.argmin(fit))]), evals, settings)
 
 
 def search_sa(obj: PartitionObjective, seed: int | None = 0, *, t_start: float = 1.0, t_end: float = 1e-4,
-              cooling: float = 0.95, proposals_per_level: int = 30, move_scale: float = 0.5) -> PartitionResult:
-    """Simulated annealing (Metropolis) on cut trees from random genes: change one gene by a
-    Gaussian step of deviation move_scale * T (wrapped into [0, 1)); accept if better, else with
+              cooling: float = 0.95, proposals_per_level: int = 30, move_scale: float = 0.5,
+              redraw: float = 0.3) -> PartitionResult:
+    """Simulated annealing (Metropolis) on cut trees from random genes: change one gene, with
+    probability `redraw` to a uniform new value (a far move: the cut jumps to another box or line),
+    else by a Gaussian step of deviation move_scale * T (wrapped into [0, 1)); accept if better, else with
     probability exp(-dL / (T L_0)), L_0 the first finite loss; geometric cooling from t_start to
     t_end; returns the best partition seen."""
     rng = np.random.default_rng(seed)
     settings = dict(t_start=t_start, t_end=t_end, cooling=cooling, proposals_per_level=proposals_per_level,
-                    move_scale=move_scale, seed=seed, grid_cells=list(obj.problem.cells), acceptance="metropolis")
-    if not (0 < cooling < 1 and 0 < t_end < t_start and proposals_per_level >= 1 and move_scale > 0):
-        raise InputError(f"SA needs 0 < cooling < 1, 0 < t_end < t_start, proposals_per_level >= 1, move_scale > 0; got {settings}")
-    n_genes = 3 * (obj.m - 1)
+                    move_scale=move_scale, redraw=redraw, seed=seed, grid_cells=list(obj.problem.cells), acceptance="metropolis")
+    if not (0 < cooling < 1 and 0 < t_end < t_start and proposals_per_level >= 1 and move_scale > 0 and 0 <= redraw <= 1):
+        raise InputError(f"SA needs 0 < cooling < 1, 0 < t_end < t_start, proposals_per_level >= 1, move_scale > 0, redraw in [0, 1]; got {settings}")
+    n_genes = _genes(obj)
     x = rng.random(n_genes)
     cur = _gene_loss(obj, x)
     best_x, best = x.copy(), cur
@@ -375,7 +385,7 @@ def search_sa(obj: PartitionObjective, seed: int | None = 0, *, t_start: float =
         for _ in range(proposals_per_level):
             y = x.copy()
             i = rng.integers(n_genes)
-            y[i] = (y[i] + rng.normal(0.0, move_scale * temp)) % 1.0
+            y[i] = rng.random() if rng.random() < redraw else (y[i] + rng.normal(0.0, move_scale * temp)) % 1.0
             new = _gene_loss(obj, y)
             evals += 1
             if not np.isfinite(new):
@@ -390,7 +400,7 @@ def search_sa(obj: PartitionObjective, seed: int | None = 0, *, t_start: float =
                     best_x, best = x.copy(), cur
         temp *= cooling
     settings["accepted"] = accepted
-    return obj.result(decode(best_x.reshape(-1, 3), obj.problem.cells), evals, settings)
+    return obj.result(_tree(obj, best_x), evals, settings)
 
 
 PARTITION_SEARCH_FUNCTIONS = {"dp": search_dp, "ga": search_ga, "sa": search_sa, "uniform": search_uniform}
