@@ -31,12 +31,11 @@ class Linear:
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         """Evaluate on states (..., n); a plain name returns that variable exactly (no rounding)."""
-        out: np.ndarray | float = self.const
+        out = np.zeros(states.shape[:-1])
         for i, c in enumerate(self.coef):
             if c:
-                term = states[..., i] if c == 1 else c * states[..., i]
-                out = term if isinstance(out, float) and out == 0.0 else out + term
-        return np.broadcast_to(np.asarray(out, dtype=np.float64), states.shape[:-1]).copy()
+                out = out + (states[..., i] if c == 1 else c * states[..., i])
+        return out + self.const if self.const else out
 
 
 def check_name(name: object, what: str) -> str:

@@ -344,4 +344,7 @@ def test_two_quantities_validity_quick():
 
 @pytest.mark.slow
 def test_partition_validity_200_redraws():
-    check(simulate_partition_validity(200, regions=range(2, 9), searches=("dp", "uniform", "ga", "sa"), progress=False))
+    result = simulate_partition_validity(200, regions=range(2, 9), searches=("dp", "uniform", "ga", "sa"), progress=False)
+    for label, s in result.summary().items():  # shown with pytest -s (BENCHMARKS.md records them)
+        print(f"{label}: mean {s['mean']:.4f} se {s['se']:.4f} min {s['min']:.3f}")
+    check(result)

@@ -125,8 +125,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
         raise InputError(f"--domain names {sorted(set(domains) - set(over))[0]!r}, which is not among --over {over}")
     if args.method in ("state", "uniform") and (len(over) > 1 or len(traj.measured) > 1):
         return _calibrate_partition(args, traj, over, domains, sizes)
-    if args.over is not None and args.method in ("time", "union"):
-        raise InputError(f"--over applies to --method state and uniform, not {args.method}")
+    if args.method in ("time", "union") and (args.over is not None or len(traj.measured) > 1):
+        raise InputError(f"--method {args.method} takes one measured quantity and no --over "
+                         f"(the file measures {', '.join(q['name'] for q in traj.measured)})")
     options: dict[str, Any] = dict(sizes)
     if args.method in ("state", "uniform"):
         domain = domains.get(over[0]) or traj.domain(over[0])
