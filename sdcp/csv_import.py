@@ -53,6 +53,11 @@ def read_csv(
     for name, expr in estimates:
         check_name(name, "estimate name")
         parse(expr, states)
+    for v, (lo, hi) in (domains or {}).items():
+        if v not in states:
+            raise InputError(f"--domain names {v!r}, which is not a state column ({', '.join(states)})")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InputError(f"domain of {v} must be two increasing finite numbers, got {lo}, {hi}")
     wanted = [id_column, step_column, *states, *(e for e, _ in estimates), *controls]
     if len(set(wanted)) != len(wanted):
         raise InputError(f"a column is named twice among {wanted}")
@@ -95,17 +100,12 @@ def read_csv(
             gap = next(t for t in range(len(steps) + 1) if t not in steps)
             raise InputError(f"{path}: trajectory {tid!r} misses step {gap} (steps must run 0, 1, 2, ... without gaps)")
         for t, cells in steps.items():
-            line = cells[-1]
-            names = wanted[2:]
-            for k in range(nx + ne):
-                v = _number(cells[k], f"{path} line {line} column {names[k]}")
-                if k < nx:
-                    x[j, t, k] = v
-                else:
-                    y[j, t, k - nx] = v
+            # the control at the last step is not part of the trajectory (controls hold steps 0..L-1)
+            used = nx + ne + (nc if t < lengths[j] else 0)
+            values = [_number(cells[c], f"{path} line {cells[-1]} column {wanted[2 + c]}") for c in range(used)]
+            x[j, t], y[j, t] = values[:nx], values[nx:nx + ne]
             if t < lengths[j]:
-                for k in range(nc):
-                    u[j, t, k] = _number(cells[nx + ne + k], f"{path} line {line} column {names[nx + ne + k]}")
+                u[j, t] = values[nx + ne:]
     meta: dict[str, Any] = {
         "source": f"sdcp import-trajectories {path}",
         "variables": list(states),
@@ -113,11 +113,6 @@ def read_csv(
         "controls": list(controls),
         "trajectory_ids": ids,
     }
-    for v, (lo, hi) in (domains or {}).items():
-        if v not in states:
-            raise InputError(f"--domain names {v!r}, which is not a state column ({', '.join(states)})")
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise InputError(f"domain of {v} must be two increasing finite numbers, got {lo}, {hi}")
     if domains:
         meta["domains"] = {k: list(v) for k, v in domains.items()}
     return TrajectorySet(x, y, u, lengths, meta)
