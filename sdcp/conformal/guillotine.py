@@ -18,6 +18,7 @@ With k = 1 this is the interval DP of `search.py` on the same costs.
 
 from __future__ import annotations
 
+import inspect
 import itertools
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -45,6 +46,14 @@ def interval_reduce(x: np.ndarray, axis: int, ufunc: np.ufunc, fill: float) -> n
     for l in range(g):
         om[l, : g - l] = ufunc.accumulate(xm[l:], axis=0)
     return out
+
+
+def box_sums(per_cell: np.ndarray, cells: tuple[int, ...]) -> np.ndarray:
+    """Dense table of the sum over each box of a per-cell quantity (flattened cells)."""
+    x = per_cell.reshape(cells)
+    for a in range(len(cells)):
+        x = interval_reduce(x, 2 * a, np.add, 0.0)
+    return x
 
 
 def box_key(box: GridBox) -> tuple[int, ...]:
@@ -117,15 +126,8 @@ class PartitionProblem:
             lw = (np.arange(c)[:, None] + np.arange(1, c + 1)[None, :]) <= c
             valid &= lw.reshape((1,) * (2 * a) + (c, c) + (1,) * (2 * (k - a - 1)))
         t = np.broadcast_to(np.arange(ok.shape[1]), ok.shape)[ok]
-        prob = PartitionProblem(grids, unvisited, n, eta, np.zeros(shape), valid, int(ok.sum()), t, flat)
-        prob.steps = prob._box_sum(np.bincount(flat, minlength=int(np.prod(g))).astype(np.float64))
-        return prob
-
-    def _box_sum(self, per_cell: np.ndarray) -> np.ndarray:
-        x = per_cell.reshape(self.cells)
-        for a in range(len(self.cells)):
-            x = interval_reduce(x, 2 * a, np.add, 0.0)
-        return x
+        steps = box_sums(np.bincount(flat, minlength=int(np.prod(g))).astype(np.float64), g)
+        return PartitionProblem(grids, unvisited, n, eta, steps, valid, int(ok.sum()), t, flat)
 
     def box_cost(self, loss: str, level: Fraction, decay: float = 0.9) -> np.ndarray:
         """Dense table of each box's share of the loss (+inf where the bound is infinite or the box invalid)."""
@@ -140,7 +142,7 @@ class PartitionProblem:
                 w = self.steps / n
             elif loss == "etdl":
                 per_cell = np.bincount(self._cell_flat, weights=decay ** self._cell_t.astype(np.float64), minlength=int(np.prod(self.cells)))
-                w = self.steps * self._box_sum(per_cell) / n
+                w = self.steps * box_sums(per_cell, self.cells) / n
             else:
                 raise InputError(f"loss must be one of {LOSSES}, got {loss!r}")
             eta = self.eta[level]
@@ -407,10 +409,9 @@ PARTITION_SEARCH_FUNCTIONS = {"dp": search_dp, "ga": search_ga, "sa": search_sa,
 
 
 def run_partition_search(name: str, obj: PartitionObjective, seed: int | None = 0, **options: Any) -> PartitionResult:
+    """Run a partition search by name; unknown settings or values of the wrong type are InputErrors."""
     if name not in PARTITION_SEARCH_FUNCTIONS:
         raise InputError(f"partition search must be one of {PARTITION_SEARCHES}, got {name!r}")
-    import inspect
-
     known = {p.name: p.default for p in inspect.signature(PARTITION_SEARCH_FUNCTIONS[name]).parameters.values()
              if p.kind is inspect.Parameter.KEYWORD_ONLY}
     for key, value in options.items():

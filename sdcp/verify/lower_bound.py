@@ -72,8 +72,8 @@ def load_bound(bounds: Any, steps: int | None = None) -> Bounds:
     else:
         bound = Bounds.from_json(bounds)
     if bound.kind == "partition" or (bound.kind == "region" and bound.variable != "position"):
-        raise InputError(f"bounds: the Mountain Car closed loop takes region bounds over position or time bounds, "
-                         f"got a {bound.kind} bound over {', '.join(bound.variables) or bound.variable}")
+        raise InputError(f"bounds: the Mountain Car closed loop takes time bounds or region bounds over the variable "
+                         f"'position', got a {bound.kind} bound over {', '.join(bound.variables) or bound.variable}")
     if not bound.finite:
         raise InputError("bounds: an infinite bound cannot be used for reachability (too few calibration trajectories)")
     if bound.kind == "time":
