@@ -121,9 +121,10 @@ class Calibration:
         domain: tuple[float, float] = POSITION_DOMAIN,
         unvisited: str = "zero",
         decay: float = 0.9,
+        variable: str = "position",
         **split_sizes: int | None,
     ) -> None:
-        self.samples = as_samples(trajectories)
+        self.samples = as_samples(trajectories, variable)  # `variable` plays the position
         self.meta = trajectories.meta if isinstance(trajectories, TrajectorySet) else {}
         self.level = as_level(alpha)
         self.alpha = float(alpha)
@@ -329,9 +330,10 @@ def calibrate(
     """One call: split, calibrate by `method`, and (when a test split exists) measure test coverage.
 
     Options: split sizes (n_test, n_region, n_bound, n_weights, n_time_bound), grid_cells, domain,
-    unvisited, decay go to Calibration; the rest to the method (see Calibration.state/uniform/time/union).
+    unvisited, decay, variable (the state variable of the regions) go to Calibration; the rest to the method (see Calibration.state/uniform/time/union).
     """
-    keys = ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound", "grid_cells", "domain", "unvisited", "decay", "splits")
+    keys = ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound", "grid_cells", "domain", "unvisited", "decay", "splits",
+            "variable")
     cal_opts = {k: options.pop(k) for k in keys if k in options}
     cal = Calibration(trajectories, alpha=alpha, seed=seed, **cal_opts)
     if method == "state":

@@ -73,6 +73,9 @@ def load_bound(bounds: Any, steps: int | None = None, unbounded_regions: bool = 
         bound = bounds
     else:
         bound = Bounds.from_json(bounds)
+    if bound.kind == "partition" or (bound.kind == "region" and bound.variable != "position"):
+        raise InputError(f"bounds: the Mountain Car closed loop takes time bounds or region bounds over the variable "
+                         f"'position', got a {bound.kind} bound over {', '.join(bound.variables) or bound.variable}")
     if bound.kind == "time":
         if steps is not None and bound.eta.size < steps:
             raise InputError(f"bounds: a time bound needs a value for each of the {steps} steps, 'eta' has {bound.eta.size}")
