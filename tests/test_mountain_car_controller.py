@@ -52,8 +52,11 @@ def test_bad_files(tmp_path):
     with pytest.raises(InputError, match="layer 2: weights take 2 inputs but layer 1 has 3 outputs"):
         load_controller(f)
     f.write_text("activations: {1: Tanh}\noffsets: {1: [0]}\nweights: {1: [[1, 2, 3]]}\n")
-    with pytest.raises(InputError, match="must take 2 inputs"):
-        load_controller(f)
+    assert load_controller(f).shape == (3, 1)  # any closed loop; Mountain Car itself needs (p_hat, v)
+    from sdcp.mountain_car import collect
+
+    with pytest.raises(InputError, match=r"must map \(position, velocity\)"):
+        collect(n=1, steps=1, controller=load_controller(f))
     f.write_text("weights: [1, 2")
     with pytest.raises(InputError, match="not valid YAML"):
         load_controller(f)

@@ -105,6 +105,8 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
     t0 = time.perf_counter()
     ctrl_path = "<in memory>" if isinstance(controller, Controller) else str(controller or default_controller_path())
     ctrl = controller if isinstance(controller, Controller) else load_controller(ctrl_path)
+    if ctrl.shape[0] != 2:
+        raise InputError(f"controller must map (position, velocity) to the force, it takes {ctrl.shape[0]} inputs")
     cnn, cnn_path = _resolve_perception(perception, resolution)
     h, w = cnn.arch.height, cnn.arch.width
     n, steps = int(n), int(steps)

@@ -57,7 +57,8 @@ class Layer:
 
 @dataclass(frozen=True)
 class Controller:
-    """h(p_hat, v) -> u: a feed-forward network; `source`/`sha256` identify the file it came from."""
+    """u = h(inputs): a feed-forward network with one output (Mountain Car: h(p_hat, v));
+    `source`/`sha256` identify the file it came from."""
 
     layers: tuple[Layer, ...]
     source: str = ""
@@ -84,8 +85,6 @@ class Controller:
             if not (np.isfinite(w).all() and np.isfinite(b).all()):
                 raise InputError(f"controller layer {i}: non-finite weight or offset")
             fixed.append(Layer(w, b, act))
-        if fixed[0].weights.shape[1] != 2:
-            raise InputError(f"controller: the first layer must take 2 inputs (position, velocity), got {fixed[0].weights.shape[1]}")
         if fixed[-1].weights.shape[0] != 1:
             raise InputError(f"controller: the last layer must have 1 output (the force), got {fixed[-1].weights.shape[0]}")
         object.__setattr__(self, "layers", tuple(fixed))
@@ -97,10 +96,10 @@ class Controller:
         return (self.layers[0].weights.shape[1], *(l.weights.shape[0] for l in self.layers))
 
     def forward(self, x: np.ndarray) -> np.ndarray:
-        """x (N, 2) raw [p_hat, v] -> u (N,), numpy float64."""
+        """x (N, k) raw inputs (Mountain Car: [p_hat, v]) -> u (N,), numpy float64."""
         a = np.asarray(x, dtype=np.float64)
-        if a.ndim != 2 or a.shape[1] != 2:
-            raise InputError(f"controller input must have shape (N, 2), got {a.shape}")
+        if a.ndim != 2 or a.shape[1] != self.shape[0]:
+            raise InputError(f"controller input must have shape (N, {self.shape[0]}), got {a.shape}")
         for layer in self.layers:
             a = _NUMPY_ACT[layer.activation](a @ layer.weights.T + layer.biases)
         return a[:, 0]

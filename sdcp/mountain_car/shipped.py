@@ -1,6 +1,7 @@
 """The shipped models: the controller and perception CNN files that the default run uses.
 
-What: `models_dir()`, `controller_path()`, `perception_path(resolution)`, `shipped_models()`.
+What: `models_dir()`, `controller_path()`, `perception_path(resolution)`, `system_path(name)`,
+`shipped_models()`.
 Where: the checkout's top-level `models/` is the source of truth; pyproject.toml maps it to the
 package data folder `sdcp/models/` (wheel.packages), so a wheel carries it and an editable install
 serves the checkout's folder under the same name. This module is the only one that looks for it.
@@ -33,6 +34,11 @@ def perception_path(resolution: tuple[int, int] | None = None) -> Path:
     """The shipped CNN for a resolution (default: DEFAULT_RESOLUTION); it may not exist for others."""
     h, w = resolution or DEFAULT_RESOLUTION
     return models_dir() / f"perception_{h}x{w}.npz"
+
+
+def system_path(name: str = "mountain_car") -> Path:
+    """A shipped SYSTEM.json (docs/system-format.md): mountain_car, mountain_car_paper."""
+    return models_dir() / f"{name}.system.json"
 
 
 def shipped_models() -> list[dict[str, Any]]:

@@ -1,68 +1,38 @@
 """The Mountain Car closed loop as an `sdcp-problem/1` hybrid automaton (docs/problem-format.md).
 
-What: `mountain_car_problem(controller, bounds, ...)` returns the problem dict the C++ engine reads.
+What: `mountain_car_problem(controller, bounds, ...)` returns the problem dict the C++ engine reads:
+the shipped SYSTEM.json of Mountain Car (`models/mountain_car.system.json`, or the paper's printed
+form) through `sdcp.System.problem`, the one path every closed loop takes.
 Inputs: a controller (Verisig YAML or ONNX path, or `sdcp.mountain_car.Controller`; inlined as exact
-doubles so the problem file stands alone), a perception bound in BOUNDS.json form (region or time),
-the initial position interval (velocity 0) split into equal subsets, the horizon, the step
-semantics and engine options.
-Model: per step y = position + [-e, e] (e by region of the true position, or by step), u =
+doubles so the problem file stands alone), a perception bound in BOUNDS.json form (region or time
+over the position, or a partition over position and velocity), the initial position interval
+(velocity 0) split into equal subsets, the horizon, the step semantics and engine options.
+Model: per step y = position + [-e, e] (e by region or box of the true state, or by step), u =
 controller(y, velocity) with the true velocity, then the plant in the simulator order (velocity
 clip, position clip with the left wall, goal as an absorbing mode) or the paper's printed form.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any
 
 from ..conformal.bounds import Bounds
 from ..errors import InputError
-from ..mountain_car import GOAL, GRAVITY, MAX_POS, MAX_SPEED, MIN_POS, POWER, Controller
+from ..mountain_car import MAX_POS, MIN_POS, Controller
 from ..mountain_car.dynamics import check_semantics
+from ..mountain_car.shipped import system_path
+from ..system import MERGES, MODELS, System
 from .lower_bound import load_bound
 from .onnx import load_any_controller
 
-MODELS = ("tight", "verisig")
-MERGES = ("none", "opp", "greedy", "join", "max")
+__all__ = ["MERGES", "MODELS", "mountain_car_problem", "mountain_car_system"]
 
 
-def controller_layers(controller: Controller) -> list[dict[str, Any]]:
-    """A controller as inline problem-format layers (weights out x in, exact doubles)."""
-    return [
-        {"weights": layer.weights.tolist(), "biases": layer.biases.tolist(), "activation": layer.activation}
-        for layer in controller.layers
-    ]
-
-
-def bound_entry(bound: Bounds) -> dict[str, Any]:
-    """A checked bound as the measurement's `bound` object; a region without bound is null (the
-    engine ends a subset that meets it with status no_bound)."""
-    eta = [float(e) if math.isfinite(e) else None for e in bound.eta]
-    if bound.kind == "time":
-        return {"kind": "time", "eta": eta}
-    return {"kind": "region", "variable": "position", "edges": [float(b) for b in bound.edges], "eta": eta}
-
-
-def _plant(semantics: str) -> list[dict[str, Any]]:
-    cos_term = f"{POWER}*u - {GRAVITY}*cos(3*position)"
-    if semantics == "paper":  # p' = p + v with the old v; no clipping, no wall
-        return [
-            {"assign": "v_next", "expr": f"velocity + {cos_term}"},
-            {"assign": "position", "expr": "position + velocity"},
-            {"assign": "velocity", "expr": "v_next"},
-        ]
-    return [
-        {"jump": {"guard": "u > 1", "reset": {"u": "1"}}},
-        {"jump": {"guard": "u < -1", "reset": {"u": "-1"}}},
-        {"assign": "velocity", "expr": f"velocity + {cos_term}"},
-        {"jump": {"guard": f"velocity > {MAX_SPEED}", "reset": {"velocity": f"{MAX_SPEED}"}}},
-        {"jump": {"guard": f"velocity < -{MAX_SPEED}", "reset": {"velocity": f"-{MAX_SPEED}"}}},
-        {"assign": "position", "expr": "position + velocity"},
-        # After the clip p = MIN_POS with v < 0 the wall stops the car; p <= MIN_POS implies v <= 0.
-        {"jump": {"guard": f"position <= {MIN_POS}", "reset": {"position": f"{MIN_POS}", "velocity": "0"}}},
-        {"jump": {"guard": f"position > {MAX_POS}", "reset": {"position": f"{MAX_POS}"}}},
-    ]
+def mountain_car_system(semantics: str = "simulator", controller: Any = None) -> System:
+    """The shipped Mountain Car System (simulator step order, or the paper's printed form)."""
+    check_semantics(semantics)
+    return System.load(system_path("mountain_car" if semantics == "simulator" else "mountain_car_paper"), controller=controller)
 
 
 def mountain_car_problem(
@@ -89,32 +59,10 @@ def mountain_car_problem(
         raise InputError(f"subsets must be a positive integer, got {subsets!r}")
     if not isinstance(steps, int) or steps < 0:
         raise InputError(f"steps must be a non-negative integer, got {steps!r}")
-    if model not in MODELS:
-        raise InputError(f"model must be one of {MODELS}, got {model!r}")
-    if merge is not None and merge not in MERGES:
-        raise InputError(f"merge must be one of {MERGES}, got {merge!r}")
-    bound = load_bound(bounds, steps=steps, unbounded_regions=True)
+    bound = bounds if isinstance(bounds, Bounds) else (Bounds.load(bounds) if isinstance(bounds, (str, os.PathLike)) else Bounds.from_json(bounds))
+    if bound.kind != "partition":  # the position region and time checks of the closed loop
+        bound = load_bound(bound, steps=steps, unbounded_regions=True)
     bound.check_use(steps, (lo, hi), ctrl.sha256)
-    # Unset merge and order take the engine's defaults for the model (docs/problem-format.md).
-    engine_options: dict[str, Any] = {"model": model}
-    if merge is not None:
-        engine_options["merge"] = merge
-    engine_options.update(options or {})
-    update = [
-        {"measure": "y", "expr": "position", "bound": bound_entry(bound)},
-        {"assign": "u", "expr": "controller(y, velocity)"},
-        *_plant(semantics),
-        {"jump": {"guard": f"position >= {GOAL}", "target": "goal"}},
-    ]
-    return {
-        "format": "sdcp-problem/1",
-        "description": f"Mountain Car ({semantics} step order), controller {ctrl.source or 'inline'}",
-        "variables": ["position", "velocity"],
-        "locals": ["y", "u"] + (["v_next"] if semantics == "paper" else []),
-        "initial": {"mode": "run", "box": {"position": [lo, hi], "velocity": [0.0, 0.0]}, "split": {"position": subsets}},
-        "steps": steps,
-        "networks": {"controller": {"layers": controller_layers(ctrl)}},
-        "modes": {"run": {"update": update}, "goal": {"update": []}},
-        "property": {"kind": "reach", "mode": "goal"},
-        "options": engine_options,
-    }
+    system = mountain_car_system(semantics, ctrl)
+    return system.problem(bound, {"position": (lo, hi), "velocity": (0.0, 0.0)}, subsets, steps,
+                          model=model, merge=merge, options=options)

@@ -1,0 +1,55 @@
+"""sdcp.System: SYSTEM.json -> PROBLEM.json and a float64 simulator, for any closed loop.
+
+Mountain Car is one shipped SYSTEM.json; the builder through it gives the same reach sets as the
+hand-written builder it replaced (reference hulls stored in tests/data, made at commit 66f422b).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdcp.conformal.bounds import Bounds
+from sdcp.errors import InputError
+from sdcp.mountain_car import dynamics, load_controller
+from sdcp.mountain_car.shipped import controller_path, system_path
+from sdcp.system import System
+from sdcp.verify.problem import mountain_car_problem, mountain_car_system
+from sdcp.verify.reach import reach
+
+REFERENCE = Path(__file__).parent / "data" / "mountain_car_reference.json"
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_mountain_car_through_the_system_gives_the_reference_hulls(case: int) -> None:
+    ref = json.loads(REFERENCE.read_text())
+    c = ref["cases"][case]
+    prob = mountain_car_problem(controller_path(), ref[c["bound"]], (-0.51, -0.49), 4, c["steps"], semantics=c["semantics"],
+                                model=c["model"], merge=c["merge"], options={"record_branches": False})
+    r = reach(prob, threads=2)
+    assert r.raw["status"] == c["status"]
+    assert [s["hull"] for s in r.raw["steps"]] == c["hulls"]
+
+
+@pytest.mark.parametrize("semantics", ["simulator", "paper"])
+def test_simulate_is_the_world_code(semantics: str) -> None:
+    """System.simulate on Mountain Car = the world's own numpy step (sdcp.mountain_car.dynamics)."""
+    ctrl = load_controller(controller_path())
+    system = mountain_car_system(semantics)
+    rng = np.random.default_rng(3)
+    n, steps = 500, 90
+    x0 = np.stack([rng.uniform(-0.6, -0.4, n), np.zeros(n)], axis=1)
+    noise = rng.uniform(-0.02, 0.02, (n, steps + 1, 1))
+    sim = system.simulate(x0, steps, noise)
+    p, v = x0[:, 0].copy(), x0[:, 1].copy()
+    done = np.zeros(n, dtype=bool)
+    for k in range(steps):
+        u = ctrl(p + noise[:, k, 0], v)
+        p2, v2 = dynamics.step(p, v, u, semantics)
+        p, v = np.where(done, p, p2), np.where(done, v, v2)
+        done |= dynamics.reached_goal(p)
+        np.testing.assert_array_equal(sim.states[:, k + 1, 0], p)
+        np.testing.assert_array_equal(sim.states[:, k + 1, 1], v)
