@@ -442,6 +442,22 @@ class Simulation:
     alive: np.ndarray  # (N,): False when the run met a state without a bound
 
 
+def noise_patterns(n: int, steps: int, m: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, steps, m) noise scales in [-1, 1] for sampling a closed loop under a bound: a quarter
+    each of extremes (random signs), uniform, the same sign every step, and one sign switch at a
+    random step (the adversarial patterns of DESIGN.md, section 5)."""
+    q = n // 4
+    sign = rng.choice([-1.0, 1.0], size=(q, 1, m))
+    switch_at = rng.integers(0, steps, size=(q, 1, 1))
+    first = rng.choice([-1.0, 1.0], size=(q, 1, m))
+    return np.concatenate([
+        rng.choice([-1.0, 1.0], size=(q, steps, m)),
+        rng.uniform(-1.0, 1.0, size=(n - 3 * q, steps, m)),
+        np.broadcast_to(sign, (q, steps, m)),
+        np.where(np.arange(steps)[None, :, None] < switch_at, first, -first),
+    ])
+
+
 def bound_entry(bound: Bounds, quantity: int = 0) -> dict[str, Any]:
     """A Bounds as a measurement's `bound` object (null = no bound: the engine stops a subset there)."""
     def eta(values: np.ndarray) -> list[float | None]:
