@@ -338,16 +338,17 @@ class System:
         self,
         x0: np.ndarray,
         steps: int,
-        noise: np.ndarray | None = None,
+        noise: np.ndarray | Callable[[np.ndarray, int], np.ndarray] | None = None,
         *,
         bounds: Any = None,
         scale: np.ndarray | None = None,
     ) -> "Simulation":
         """Closed-loop runs from x0 (N, n): at every visited state estimate_q = expr_q(x) + w_q; for
         k < T the controller reads the estimates, then its saturation, the plant and the goal act.
-        The noise w is `noise` (N, T+1, m), or `scale` (N, T+1, m) in [-1, 1] times the bound at the
-        current state and step (`bounds` as for `problem`); a run that reaches a state without a
-        bound stops there (alive False, NaN after). A run at the goal stays there."""
+        The noise w is `noise` (N, T+1, m), or `noise(x, k)` -> (N, m) of the states x (N, n) at
+        step k (a perception error model, to make data), or `scale` (N, T+1, m) in [-1, 1] times
+        the bound at the current state and step (`bounds` as for `problem`); a run that reaches a
+        state without a bound stops there (alive False, NaN after). A run at the goal stays there."""
         x0 = np.asarray(x0, dtype=np.float64)
         n, m = len(self.variables), len(self.measured)
         if x0.ndim != 2 or x0.shape[1] != n:
@@ -357,8 +358,9 @@ class System:
         if (noise is None) == (scale is None) or (scale is not None and per_quantity is None):
             raise InputError("give either noise, or bounds and scale")
         shape = (N, steps + 1, m)
-        given = np.asarray(noise if noise is not None else scale, dtype=np.float64)
-        if given.shape != shape:
+        model = noise if callable(noise) else None
+        given = None if model else np.asarray(noise if noise is not None else scale, dtype=np.float64)
+        if given is not None and given.shape != shape:
             raise InputError(f"{'noise' if noise is not None else 'scale'} must have shape {shape}, got {given.shape}")
         measure = [parse(q["expr"], self.variables) for q in self.measured]
         states = np.full((N, steps + 1, n), np.nan)
@@ -378,6 +380,8 @@ class System:
                 if k < steps:  # the last estimate is recorded, not acted on
                     alive &= np.isfinite(eta).all(axis=1) | at_goal
                 w = given[:, k] * eta
+            elif model is not None:
+                w = np.asarray(model(x, k), dtype=np.float64).reshape(N, m)
             else:
                 w = given[:, k]
             used[:, k] = w

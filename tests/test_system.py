@@ -7,6 +7,7 @@ hand-written builder it replaced (reference hulls stored in tests/data, made at 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -53,3 +54,48 @@ def test_simulate_is_the_world_code(semantics: str) -> None:
         done |= dynamics.reached_goal(p)
         np.testing.assert_array_equal(sim.states[:, k + 1, 0], p)
         np.testing.assert_array_equal(sim.states[:, k + 1, 1], v)
+
+
+BYO = Path(__file__).resolve().parents[1] / "examples" / "byo" / "double_integrator.system.json"
+
+
+def mutated(tmp_path: Path, change) -> Path:
+    obj = json.loads(BYO.read_text())
+    change(obj)
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(obj))
+    return path
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda o: o["update"].append({"assign": "x", "expr": "x + speed"}), "unknown variable 'speed'"),
+    (lambda o: o["controller"].update(inputs=["y"]), "maps 2 inputs to 1 outputs, but controller.inputs lists 1"),
+    (lambda o: o.update(colour="red"), "unknown key 'colour'"),
+    (lambda o: o["variables"][0].update(domain=[1, -1]), "domain must be"),
+    (lambda o: o["measured"][0].update(expr="x*v"), "measured expression"),
+    (lambda o: o["update"].append({"assign": "x", "expr": "x + [-0.1, 0.1]"}), "only numbers, names"),
+    (lambda o: o["update"].append({"jump": {"guard": "x > 1"}}), "needs a guard and a reset"),
+    (lambda o: o["controller"].update(network="missing.yml"), "no such file"),
+    (lambda o: o["safe"].update(w=[0, 1]), "not a state variable"),
+    (lambda o: o["update"].append({"assign": "x", "expr": "(" * 500 + "x" + ")" * 500}), "nested"),
+])
+def test_bad_system_files_are_one_clear_error(tmp_path: Path, change, message: str) -> None:
+    with pytest.raises(InputError, match=re.escape(message)):
+        System.load(mutated(tmp_path, change))
+
+
+def test_verify_a_system_rejects_a_bad_initial_box(tmp_path: Path, capsys) -> None:
+    from sdcp.cli import main
+
+    bounds = tmp_path / "b.json"
+    Bounds("region", np.array([0.01, 0.02]), 0.05, np.array([-2.0, 0.0, 2.0]), "x").save(bounds)
+    base = ["verify", "--system", str(BYO), "--bounds", str(bounds), "--steps", "5", "--out", str(tmp_path / "r.json")]
+    assert main(base + ["--box", "x=0.9,1.1"]) == 2
+    assert "missing v" in capsys.readouterr().err
+    assert main(base + ["--box", "x=0.9,1.1", "--box", "v=-5,0"]) == 2
+    assert "initial v" in capsys.readouterr().err
+    assert main(base + ["--box", "x=0.9,1.1", "--box", "v=0,0", "--box", "w=0,1"]) == 2
+    assert not (tmp_path / "r.json").exists()
+    assert main(base + ["--box", "x=0.9,1.1", "--box", "v=0,0", "--split", "x=3"]) == 0
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["subset_count"] == 3 and result["variables"] == ["x", "v"]

@@ -1,8 +1,9 @@
-"""`sdcp verify`: reach tubes of the Mountain Car closed loop under perception bounds."""
+"""`sdcp verify`: reach tubes of a closed loop (Mountain Car by default, or any SYSTEM.json) under perception bounds."""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -42,12 +43,66 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--lower-bound", action="store_true", help="also search adversarial trajectories (an under-approximation) and report the gap")
     p.add_argument("--seed", type=int, default=0, help="seed of the lower-bound search (default 0)")
     p.add_argument("--problem-out", help="also write the generated problem JSON (input of sdcp-verify)")
+    g = p.add_argument_group("any closed loop (docs/system-format.md)")
+    g.add_argument("--system", help="SYSTEM.json of the closed loop (default: the shipped Mountain Car); its controller "
+                   "unless --controller is given; the initial set comes from --box and --split")
+    g.add_argument("--box", action="append", type=_named_interval, default=[], metavar="NAME=LO,HI",
+                   help="with --system: the initial interval of a state variable (one per variable)")
+    g.add_argument("--split", action="append", type=_named_count, default=[], metavar="NAME=K",
+                   help="with --system: K equal subsets along a state variable (repeatable; default none)")
     p.set_defaults(func=run)
 
 
+def _named_interval(text: str) -> tuple[str, tuple[float, float]]:
+    try:
+        name, rest = text.split("=", 1)
+        lo, hi = (finite_float(v) for v in rest.split(","))
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. theta=-0.1,0.1), got {text!r}") from None
+    return name.strip(), (lo, hi)
+
+
+def _named_count(text: str) -> tuple[str, int]:
+    try:
+        name, k = text.split("=", 1)
+        return name.strip(), positive_int(k)
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(f"expected NAME=K with K a positive integer, got {text!r}") from None
+
+
+def _system_problem(args: argparse.Namespace) -> dict:
+    from ..conformal.bounds import Bounds
+    from ..errors import InputError
+    from ..system import System
+
+    if args.lower_bound:
+        raise InputError("--lower-bound is implemented for the Mountain Car closed loop only (no --system)")
+    system = System.load(args.system, controller=args.controller)
+    check_paths([("the system's controller", system.controller.source if os.path.isfile(system.controller.source) else None)],
+                [("--out", args.out), ("--problem-out", args.problem_out)])
+    box = dict(args.box)
+    if len(box) != len(args.box):
+        raise InputError("--box names a variable twice")
+    split = dict(args.split)
+    subsets = 1
+    for k in split.values():
+        subsets *= k
+    check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (args.steps + 1), f"{subsets} subsets x {args.steps + 1} steps")
+    return system.problem(Bounds.load(args.bounds), box, split or {system.variables[0]: 1}, args.steps,
+                          model=args.model, merge=args.merge)
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..errors import InputError
     from ..mountain_car import default_controller_path
 
+    if args.system:
+        check_paths([("--system", args.system), ("--controller", args.controller), ("--bounds", args.bounds)],
+                    [("--out", args.out), ("--problem-out", args.problem_out)])
+        problem = _system_problem(args)
+        return _run_problem(args, problem, None)
+    if args.box or args.split:
+        raise InputError("--box and --split go with --system (Mountain Car takes --initial and --subsets)")
     controller = args.controller or str(default_controller_path())
     check_paths([("--controller", controller), ("--bounds", args.bounds)], [("--out", args.out), ("--problem-out", args.problem_out)])
     check_memory(REACH_BYTES_PER_SUBSET_STEP * args.subsets * (args.steps + 1), f"--subsets {args.subsets} x {args.steps + 1} steps")
@@ -59,7 +114,12 @@ def run(args: argparse.Namespace) -> int:
         controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
         semantics=args.semantics, model=args.model, merge=args.merge,
     )
+    return _run_problem(args, problem, controller)
+
+
+def _run_problem(args: argparse.Namespace, problem: dict, controller: str | None) -> int:
     result = reach(problem, threads=args.threads)
+    first = problem["variables"][0]  # the set size is reported on the first state variable
     if args.problem_out:  # after the engine accepted it: a refused problem leaves no file behind
         write_json(args.problem_out, problem)
     if args.lower_bound:
@@ -70,11 +130,11 @@ def run(args: argparse.Namespace) -> int:
         for step, (lo, hi) in zip(result.raw["steps"], zip(lb.lo, lb.hi)):
             step["lower"] = [float(lo), float(hi)]
         result.extra["lower_max_set_size"] = lb.max_set_size
-        result.extra["gap"] = result.max_set_size() / lb.max_set_size if lb.max_set_size > 0 else None
-    result.extra["max_set_size"] = result.max_set_size()
+        result.extra["gap"] = result.max_set_size(first) / lb.max_set_size if lb.max_set_size > 0 else None
+    result.extra["max_set_size"] = result.max_set_size(first)
     write_json(Path(args.out), result.to_json())
-    msg = (f"{result.raw.get('subset_count', args.subsets)} subsets x {args.steps} steps ({result.raw.get('model', args.model)} model): "
-           f"max set size {result.max_set_size():.4g}, max branches {result.max_branches}, {result.time_s:.2f} s, "
+    msg = (f"{result.raw.get('subset_count')} subsets x {args.steps} steps ({result.raw.get('model', args.model)} model): "
+           f"max set size {result.max_set_size(first):.4g}, max branches {result.max_branches}, {result.time_s:.2f} s, "
            f"verdict {result.verdict}")
     if args.lower_bound:
         gap = result.extra["gap"]
