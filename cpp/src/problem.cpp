@@ -648,8 +648,10 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
     if (oj.contains("threads")) o.threads = static_cast<int>(integer(oj.at("threads"), OP + ".threads", 0, 1024));
   }
   if (!order_given) o.order = o.model == Model::tight ? 1 : 3;
-  // opp only acts on shrink-wrapped branches, which the tight model (almost) never has.
-  if (!merge_given) o.merge = o.model == Model::tight ? Merge::max : Merge::opp;
+  // opp only acts on shrink-wrapped branches, which the tight model (almost) never has; in the
+  // verisig model opp keeps hundreds of branches a subset (only end-of-step wraps may drop), so
+  // greedy, the paper's other policy, is the default there.
+  if (!merge_given) o.merge = o.model == Model::tight ? Merge::max : Merge::greedy;
   return p;
 }
 
