@@ -187,3 +187,15 @@ def test_sigint_stops_the_binding_quickly(tmp_path: Path) -> None:
     proc.wait(timeout=30)
     assert time.perf_counter() - t0 < 2.0
     assert proc.returncode == 42
+
+
+@pytest.mark.parametrize("initial", [("0.5", "0.6"), ("-1.2", "0.6"), ("-1.2", "-1.1")])
+def test_verify_initial_at_the_regions_edges_is_inside(tmp_path: Path, initial: tuple[str, str]) -> None:
+    from sdcp.cli import main
+
+    bounds = tmp_path / "b.json"
+    bounds.write_text(json.dumps({"kind": "region", "variable": "position", "edges": [-1.2, -0.5, 0.6], "eta": [0.01, 0.02], "alpha": 0.05}))
+    out = tmp_path / "r.json"
+    code = main(["verify", "--bounds", str(bounds), "--initial", *initial, "--subsets", "5", "--steps", "3", "--out", str(out)])
+    assert code == 0
+    assert json.loads(out.read_text())["status"] == "ok"
