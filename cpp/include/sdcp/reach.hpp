@@ -9,7 +9,8 @@
 //         reduction boxes the smallest symbols beyond max_symbols. "verisig": Taylor models over
 //         the initial-set symbols, noise and errors in the interval remainder, shrink-wrapping.
 // Sound:  every operation encloses the exact real result (taylor_model.hpp); guards are applied by
-//         domain contraction, which keeps every point that satisfies the guard (reach.cpp).
+//         domain contraction, which keeps every point that satisfies the guard (reach_contraction.cpp;
+//         the engine: cpp/src/reach_engine.hpp, one file per concept).
 #pragma once
 
 #include <atomic>

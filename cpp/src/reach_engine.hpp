@@ -1,0 +1,107 @@
+// The reachability engine's internals (private to cpp/src): a branch, and the engine that runs one
+// initial subset through the steps. The methods live in one file per concept:
+//   reach_step.cpp         the update items of a step, jumps, the record of boxes
+//   reach_contraction.cpp  guards, regions and boxes by domain contraction
+//   reach_models.cpp       the tight and verisig models (noise, shrink-wrap, order reduction)
+//   reach_merge.cpp        end of step: merge policies (opp, greedy, join), the branch cap
+//   reach_branch.cpp       boxes of a branch, symbol bookkeeping
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <utility>
+#include <vector>
+
+#include "sdcp/reach.hpp"
+
+namespace sdcp::engine {
+
+// Thrown when a region-bounded measurement leaves the regions' range, or meets a region that has
+// no bound (no calibration data there): no bound holds, so the subset stops.
+struct LeftRegions : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+struct NoBound : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Symbol ids: unique within a branch; siblings that do the same operation get the same id, so a
+// join can line up their coefficients (any alignment is sound, see join()). Layout: step (24 bits),
+// tag = update item or a special tag (16 bits), sequence number within the item (24 bits).
+constexpr std::uint64_t kTagWrap = 0xFFFF, kTagJoin = 0xFFFE, kTagReduce = 0xFFFD;
+std::uint64_t symbol_id(long step, std::uint64_t tag, std::uint64_t seq);
+
+struct Branch {
+  int mode = 0;
+  std::vector<TaylorModel> values;  // state variables then locals
+  std::vector<std::uint64_t> ids;   // symbol index -> id
+  // Interval every TRUE value of each variable is known to lie in (from guards and regions the
+  // branch satisfied since the variable was last assigned): the reported box is range ∩ known.
+  std::vector<Interval> known;
+  std::uint64_t seq = 0;            // next sequence number in the current item
+  int family = -1;                  // greedy: the set this branch was split from in this step
+
+  std::uint32_t add_symbol(std::uint64_t id) {
+    ids.push_back(id);
+    return static_cast<std::uint32_t>(ids.size() - 1);
+  }
+};
+
+// The box of variable v: its Taylor model's range intersected with what is known; nullopt when
+// they do not meet (no true point: the branch is infeasible).
+std::optional<Interval> value_box(const Branch& b, std::size_t v);
+std::optional<std::vector<Interval>> box_of(const Branch& b, std::size_t n);
+
+// [c - r, c + r] containing [lo, hi] (c, r doubles).
+std::pair<double, double> center_radius(const Interval& x);
+
+class SubsetEngine {
+ public:
+  SubsetEngine(const Problem& p, SubsetResult& out, const std::atomic<bool>* cancel)
+      : p_(p), o_(p.options), out_(out), cancel_(cancel) {}
+  void run(const std::vector<Interval>& initial);
+
+ private:
+  const std::vector<Item>& items(const Branch& b) const { return p_.modes[static_cast<std::size_t>(b.mode)].update; }
+  bool tight() const { return o_.model == Model::tight; }
+
+  // reach_step.cpp
+  void process(Branch b, std::size_t i, std::vector<Branch>& done);
+  bool apply_jump(Branch& b, const Item& it, std::size_t i);
+  void record(const std::vector<Branch>& bs);
+
+  // reach_models.cpp
+  TMEnv env(Branch& b, std::size_t item) const;
+  void add_noise(Branch& b, TaylorModel& y, double e, std::uint64_t id) const;
+  void shrink_wrap(Branch& b);
+  void reduce(Branch& b);
+
+  // reach_contraction.cpp
+  TaylorModel guard_model(const Branch& b, const Guard& g) const;
+  bool contract(Branch& b, TaylorModel g) const;
+  bool contract_to(Branch& b, std::size_t v, double lo, double hi) const;
+  bool restrict(Branch& b, std::size_t v, const Interval& allowed);
+  static std::optional<std::pair<std::size_t, Interval>> half_line(const Guard& g, bool complement);
+  bool restrict_guard(Branch& b, const Guard& g, bool complement);
+
+  // reach_merge.cpp
+  static void compact(Branch& b);
+  Branch join(std::vector<Branch>& group);
+  std::vector<Branch> join_by_mode(std::vector<Branch> bs, bool by_family);
+  static bool box_contains(const std::vector<Interval>& outer, const std::vector<Interval>& inner);
+  std::optional<std::vector<Interval>> wrapped_set(const Branch& b) const;
+  std::vector<Branch> finish_step(std::vector<Branch> bs);
+
+  const Problem& p_;
+  const Options& o_;
+  SubsetResult& out_;
+  const std::atomic<bool>* cancel_;
+  long step_ = -1;
+  int next_family_ = 0;
+};
+
+std::string verdict_of(const Problem& p, const SubsetResult& s);
+
+}  // namespace sdcp::engine
