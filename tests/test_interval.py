@@ -83,6 +83,8 @@ def _points(rng: np.random.Generator, n: int, fn: str) -> np.ndarray:
             709.78 + rng.uniform(-0.01, 0.02, n),  # overflow threshold 709.7827
             rng.uniform(-746, -708, n),  # results in the subnormal range
             ln2_multiples,
+            _ulps(rng, (rng.integers(-1075, 1024, n) + 0.5) * math.log(2), 8),  # |r| at its largest
+            _signed(rng, 1000 * math.log(2) + rng.uniform(-1, 1, n)),  # fast exp: scaling in two steps
         ]
     elif fn in ("log", "sqrt"):
         parts = [
@@ -105,6 +107,8 @@ def _points(rng: np.random.Generator, n: int, fn: str) -> np.ndarray:
         parts = g + [
             _signed(rng, 0.5 + _signed(rng, 10.0 ** rng.uniform(-16, -2, n))),  # branch at 0.5
             _signed(rng, 20.0 + _signed(rng, 10.0 ** rng.uniform(-14, 0, n))),  # branch at 20
+            _signed(rng, 0.175 + _signed(rng, 10.0 ** rng.uniform(-16, -2, n))),  # fast branch at 0.175
+            _signed(rng, _ulps(rng, np.full(n, 2.0**-28), 4)),  # tanh x ~ x below 2^-28
             rng.uniform(-25, 25, n),
             _signed(rng, 10.0 ** rng.uniform(-323.3, -5, n)),
         ]
@@ -210,9 +214,10 @@ UNARY = ["exp", "log", "sin", "cos", "tanh", "sigmoid", "sqrt", "sqr"]
 BINARY = ["+", "-", "*", "/"]
 
 
-def _check_unary(fn: str, n: int, rng: np.random.Generator) -> list[str]:
+def _check_unary(fn: str, n: int, rng: np.random.Generator, impl: str | None = None) -> list[str]:
+    """`impl`: the bound function's name when it is not `fn` itself (the reference enclosures)."""
     lo, hi = _intervals(rng, n, fn)
-    out_lo, out_hi = iv.apply(fn, lo, hi)
+    out_lo, out_hi = iv.apply(fn, lo, hi) if impl is None else iv.interval_apply(impl, lo, hi)
     failures = []
     for a, b, ylo, yhi in zip(lo.tolist(), hi.tolist(), out_lo.tolist(), out_hi.tolist()):
         if not ylo <= yhi:
@@ -299,6 +304,37 @@ def test_property_soundness_104k_cases():
     assert total >= 100_000
 
 
+FAST = ("exp", "tanh", "sigmoid")  # fast enclosures (elementary_fast.cpp); reference_* the series
+
+
+def test_fast_elementary_soundness_108k_cases():
+    """The fast exp, tanh, sigmoid (the engine's hot path) against mpmath, 36,000 cases each, half
+    thin and half wide intervals (monotone range through the endpoints plus interior samples)."""
+    rng = np.random.default_rng(SEED + 1)
+    failures = [f for fn in FAST for f in _check_unary(fn, 36_000, rng)]
+    assert not failures, f"{len(failures)} unsound enclosures, e.g.:\n" + "\n".join(failures[:10])
+
+
+def test_reference_elementary_soundness():
+    rng = np.random.default_rng(SEED + 2)
+    failures = [f for fn in FAST for f in _check_unary(fn, 4_000, rng, impl=f"reference_{fn}")]
+    assert not failures, "\n".join(failures[:10])
+
+
+def test_fast_against_reference_width():
+    """Both contain the truth; the fast enclosure is at most a few ulps wider than the reference."""
+    rng = np.random.default_rng(SEED + 3)
+    for fn in FAST:
+        x = _points(rng, 20_000, fn)
+        flo, fhi = iv.apply(fn, x, x)
+        rlo, rhi = iv.interval_apply(f"reference_{fn}", x, x)
+        assert np.all((flo <= rhi) & (rlo <= fhi)), fn  # both hold the true value
+        finite = np.isfinite(fhi) & (np.abs(fhi) > 2.3e-308)
+        ulp = np.maximum(np.spacing(np.abs(fhi)), np.spacing(np.abs(flo)))[finite]
+        excess = ((fhi - flo)[finite] - (rhi - rlo)[finite]) / ulp
+        assert excess.max() <= 48, (fn, excess.max())
+
+
 # --------------------------------------------------------------------------------------------
 # argument reduction constants (read from the C++ source, checked at 300 bits)
 
@@ -350,17 +386,39 @@ def test_cody_waite_constants():
         assert mpmath.mpf(lo2) < pio2 < mpmath.mpf(hi2)
 
 
+FAST_SOURCE = ELEMENTARY.with_name("elementary_fast.cpp")
+
+
+@pytest.mark.skipif(not FAST_SOURCE.exists(), reason="C++ source tree not present")
+def test_fast_kernel_constants():
+    """The premises of the proof in elementary_fast.cpp: c_n = 1/n! rounded to nearest, n = 2..13;
+    kLn2Hi short (k kLn2Hi exact), kLn2Lo the double nearest ln 2 - kLn2Hi."""
+    src = FAST_SOURCE.read_text()
+    table = re.search(r"kInvFact\[12\]\s*=\s*\{([^}]*)\}", src)
+    assert table
+    coefs = _hex_values(table.group(1))
+    assert [Fraction(c) for c in coefs] == [Fraction(float(Fraction(1, math.factorial(n)))) for n in range(2, 14)]
+    (hi,) = _hex_values(re.search(r"kLn2Hi\s*=\s*([^;]*);", src).group(1))
+    (lo,) = _hex_values(re.search(r"kLn2Lo\s*=\s*([^;]*);", src).group(1))
+    assert _significant_bits(hi) + 11 <= 53
+    with mpmath.workprec(300):
+        tail = mpmath.log(2) - mpmath.mpf(hi)
+        assert float(tail) == lo  # mpf -> float rounds to nearest
+        assert abs(mpmath.mpf(lo) - tail) < mpmath.mpf(2) ** -86
+
+
 def test_reduction_at_hard_points():
     """Where reduction cancels most: exp at k ln 2, sin/cos at k pi/2 for large k; the enclosure
     must contain the truth and stay within a few ulps (a wrong constant tail would show here)."""
     ks = np.array([1, 3, 7, 100, 1000, 1023, -1000, -1074])
     xs = ks * math.log(2)
-    lo, hi = iv.apply("exp", xs, xs)
-    for x, a, b in zip(xs, lo, hi):
-        t = mpmath.exp(mpmath.mpf(x))
-        assert mpmath.mpf(a) <= t <= mpmath.mpf(b)
-        if t > 2.3e-308:
-            assert (b - a) <= 4 * math.ulp(float(t))
+    for impl, ulps in (("reference_exp", 4), ("exp", 16)):  # the fast exp widens by 8 u each side
+        lo, hi = iv.interval_apply(impl, xs, xs)
+        for x, a, b in zip(xs, lo, hi):
+            t = mpmath.exp(mpmath.mpf(x))
+            assert mpmath.mpf(a) <= t <= mpmath.mpf(b)
+            if t > 2.3e-308:
+                assert (b - a) <= ulps * math.ulp(float(t)), (impl, x)
     ks = np.array([1, 2, 3, 4, 7, 100, 12345, 2**18, 2**19 - 1, -(2**19) + 3], dtype=float)
     xs = ks * (math.pi / 2)
     for fn in ("sin", "cos"):
@@ -489,8 +547,8 @@ def test_apply_keeps_shape():
 # tightness (widths in ulps; timings live in benchmarks/bench_interval.py)
 
 
-def _ulps_of_truth(fn: str, xs: np.ndarray) -> np.ndarray:
-    lo, hi = iv.apply(fn, xs, xs)
+def _ulps_of_truth(fn: str, xs: np.ndarray, impl: str | None = None) -> np.ndarray:
+    lo, hi = iv.interval_apply(impl or fn, xs, xs)
     out = []
     for x, a, b in zip(xs.tolist(), lo.tolist(), hi.tolist()):
         t = float(MP_FUNCS[fn](mpmath.mpf(x)))
@@ -500,8 +558,12 @@ def _ulps_of_truth(fn: str, xs: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("fn", list(MP_FUNCS))
 def test_thin_enclosures_are_a_few_ulps(fn):
+    """The series enclosures (log, sin, cos and reference_*) are 1-2 ulps wide; the fast exp, tanh,
+    sigmoid widen by a fixed 8-16 u relative (elementary_fast.cpp), about 10 ulps."""
     rng = np.random.default_rng(SEED + 1)
     xs = rng.uniform(0.01, 100, 400) if fn == "log" else rng.uniform(-20, 20, 400)
-    w = _ulps_of_truth(fn, xs)
-    assert np.median(w) <= 4, f"{fn}: median width {np.median(w)} ulps"
-    assert np.max(w) <= 32, f"{fn}: max width {np.max(w)} ulps"
+    impls = [(fn, 4, 32)] if fn not in FAST else [(f"reference_{fn}", 4, 32), (fn, 16, 64)]
+    for impl, median, most in impls:
+        w = _ulps_of_truth(fn, xs, impl)
+        assert np.median(w) <= median, f"{impl}: median width {np.median(w)} ulps"
+        assert np.max(w) <= most, f"{impl}: max width {np.max(w)} ulps"

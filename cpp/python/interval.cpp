@@ -20,6 +20,9 @@ UnaryFn function_by_name(const std::string& name) {
   if (name == "cos") return sdcp::cos;
   if (name == "tanh") return sdcp::tanh;
   if (name == "sigmoid") return sdcp::sigmoid;
+  if (name == "reference_exp") return sdcp::reference::exp;
+  if (name == "reference_tanh") return sdcp::reference::tanh;
+  if (name == "reference_sigmoid") return sdcp::reference::sigmoid;
   if (name == "sqrt") return sdcp::sqrt;
   if (name == "sqr") return sdcp::sqr;
   throw py::value_error("unknown interval function '" + name + "'");

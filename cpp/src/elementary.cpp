@@ -1,4 +1,5 @@
-// Proven enclosures of exp, log, sin, cos, tanh, sigmoid.
+// Proven enclosures of log, sin, cos and the reference enclosures of exp, tanh, sigmoid (the fast
+// ones in elementary_fast.cpp are tested against these).
 //
 // No libm transcendental is trusted (glibc does not promise correct rounding). Each function is
 // evaluated at an endpoint in interval arithmetic: exact-by-construction argument reduction
@@ -10,6 +11,7 @@
 #include <array>
 #include <cstdint>
 
+#include "elementary_forms.hpp"
 #include "sdcp/interval.hpp"
 
 namespace sdcp {
@@ -221,69 +223,21 @@ Interval sincos(const Interval& x, int phase) {
   return clamp_unit(y);
 }
 
-// e / (e + d) for the interval e, d = 1 or 2: increasing in e (for e > -d), so each bound comes from
-// one endpoint with the numerator and denominator rounded the right way (no dependency widening).
-Interval ratio_increasing(const Interval& e, double d) {
-  using namespace rounding;
-  const double e1 = e.lo(), e2 = e.hi();
-  const double lo = div_down(e1, e1 >= 0 ? add_up(e1, d) : add_down(e1, d));
-  const double hi = div_up(e2, e2 >= 0 ? add_down(e2, d) : add_up(e2, d));
-  return Interval(lo, hi);
-}
-
-// tanh at a point x >= 0 (odd symmetry for x < 0): x <= 0.5: expm1(2x) / (expm1(2x) + 2);
-// 0.5 < x <= 20: 1 - 2 / (e^{2x} + 1); beyond: 1 - 2 e^{-2x} < tanh x < 1.
-Interval tanh_point(double x) {
-  if (x < 0) return -tanh_point(-x);
-  if (x == 0) return Interval(0.0);
-  // x - x^3/3 < tanh x < x, and for x <= 2^-28, x^3/3 is below the gap under x (>= x 2^-53 for
-  // normal x, one subnormal step otherwise): tanh x lies in [prev(x), x].
-  if (x <= 0x1p-28) return Interval(rounding::next_down(x), x);
-  if (x > 20) {
-    const Interval e = exp_point(-2 * x);  // 2 e^{-2x} < 1e-17
-    return Interval(rounding::sub_down(1.0, rounding::mul_up(2.0, e.hi())), 1.0);
-  }
-  if (x <= 0.5) return ratio_increasing(expm1_point(2 * x), 2.0);
-  return Interval(1.0) - Interval(2.0) / (exp_point(2 * x) + Interval(1.0));
-}
-
-// sigmoid at a point: x < 0: e^x / (e^x + 1) (keeps its relative accuracy for very negative x,
-// where sigmoid x ~ e^x); x >= 0: 1 - e^{-x} / (e^{-x} + 1) (the rounding errors of the fraction
-// <= 1/2 shrink with it, so the result is mostly within 1-2 ulps).
-Interval sigmoid_point(double x) {
-  if (x < 0) return ratio_increasing(exp_point(x), 1.0);
-  return Interval(1.0) - ratio_increasing(exp_point(-x), 1.0);
-}
-
-template <class F>
-Interval monotone(const Interval& x, F f) {
-  if (x.lo() == x.hi()) return f(x.lo());
-  return Interval(f(x.lo()).lo(), f(x.hi()).hi());
-}
-
 }  // namespace
-
-Interval exp(const Interval& x) { return monotone(x, exp_point); }
 
 Interval log(const Interval& x) {
   if (x.hi() <= 0) throw std::domain_error("log of a non-positive interval " + to_string(x));
   if (x.lo() <= 0) return Interval(-rounding::kInf, log_point(x.hi()).hi());
-  return monotone(x, log_point);
+  return forms::monotone(x, log_point);
 }
 
 Interval sin(const Interval& x) { return sincos(x, 0); }
 Interval cos(const Interval& x) { return sincos(x, 1); }
 
-Interval tanh(const Interval& x) {
-  const auto f = [](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : -1.0) : tanh_point(v); };
-  const Interval y = monotone(x, f);
-  return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0));
-}
-
-Interval sigmoid(const Interval& x) {
-  const auto f = [](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : 0.0) : sigmoid_point(v); };
-  const Interval y = monotone(x, f);
-  return Interval(rounding::max(y.lo(), 0.0), rounding::min(y.hi(), 1.0));
-}
+namespace reference {
+Interval exp(const Interval& x) { return forms::monotone(x, exp_point); }
+Interval tanh(const Interval& x) { return forms::tanh_of(x, exp_point, expm1_point, 1.0); }
+Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, exp_point); }
+}  // namespace reference
 
 }  // namespace sdcp

@@ -1,7 +1,7 @@
 // Rigorous interval arithmetic on doubles.
 //
 // What:   closed intervals [lo, hi] with outward-rounded + - * / sqrt and integer powers, and proven
-//         enclosures of exp, log, sin, cos, tanh, sigmoid (see elementary.cpp).
+//         enclosures of exp, log, sin, cos, tanh, sigmoid (see elementary.cpp, elementary_fast.cpp).
 // How:    the FPU stays in round-to-nearest. Each operation computes the nearest result and its
 //         exact rounding error with an error-free transformation (TwoSum, or an FMA residual); the
 //         sign of the error says which way to step one ulp, so every bound is the correctly
@@ -261,6 +261,15 @@ Interval sin(const Interval& x);
 Interval cos(const Interval& x);
 Interval tanh(const Interval& x);
 Interval sigmoid(const Interval& x);
+
+// exp, tanh and sigmoid above are the fast enclosures (elementary_fast.cpp: a polynomial kernel in
+// plain double with an a-priori error bound, a few ulps wide, tens of ns). These are the reference
+// enclosures they are tested against (elementary.cpp: interval Taylor series, 1-2 ulps, ~1 us).
+namespace reference {
+Interval exp(const Interval& x);
+Interval tanh(const Interval& x);
+Interval sigmoid(const Interval& x);
+}  // namespace reference
 
 std::string to_string(const Interval& x);
 

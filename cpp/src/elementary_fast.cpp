@@ -1,0 +1,128 @@
+// Fast proven enclosures of exp, tanh and sigmoid: the engine's hot path (two per neuron a step).
+//
+// The reference enclosures (elementary.cpp) run every series operation in interval arithmetic,
+// ~1 us a call. Here the series runs in plain round-to-nearest double, its rounding error is bounded
+// once, below, and the result is widened by a fixed relative amount that covers the bound: ~20 ns,
+// enclosures a few ulps wide. tanh and sigmoid are the same formulas as the reference's
+// (elementary_forms.hpp) on top of this exp.
+//
+// Proof (u = 2^-53; every op below is one IEEE binary64 op in round-to-nearest, -ffp-contract=off;
+// a result within the normal range has relative error <= u).
+//
+// Kernel. For |r| <= 0.35, K(r) = r + fl(r^2) q(r), q by the scheme in `kernel` over the
+// coefficients c_n = 1/n! rounded to nearest (|c_n - 1/n!| <= u/n!, checked at 300 bits in
+// tests/test_interval_fast.py), n = 2..13. With Q(r) = sum_{n=2}^{13} r^{n-2}/n!:
+//  (a) truncation: e^r - 1 - r - r^2 Q(r) = e^xi r^14 / 14!, |.| <= r^2 e^0.35 0.35^12 / 14! < 0.5 u r^2;
+//  (b) q: every term c_n r^{n-2} passes through at most 17 roundings (2 in its pair c + c' r, then
+//      per level of the Horner scheme in r^2 one for fl(r^2), one product, one sum: 5 levels at
+//      most), so |q - sum c_n r^{n-2}| <= g17 sum |c_n| |r|^{n-2}, g17 = 17u / (1 - 17u); with the
+//      coefficient errors, |q - Q(r)| <= (g17 (1 + u) + u) Q(0.35) <= 18.01 u * 0.5639 <= 10.2 u,
+//      and |q| <= 0.5641 (Q(|r|) <= Q(0.35) = 0.56382);
+//  (c) t = fl(fl(r^2) q) = r^2 q (1 + e1)(1 + e2): |t - r^2 Q| <= r^2 (10.2 u + 2.01 u 0.5641) <= 11.34 u r^2;
+//  (d) s = fl(r + t): |s - (r + t)| <= u (|r| + 0.565 r^2).
+//  Sum: |s - (e^r - 1)| <= u (|r| + 12.41 r^2) <= 5.35 u |r|               (|r| <= 0.35)    (K)
+//
+// expm1(z), 0 < z <= 0.35 (tanh's small arguments): e^z - 1 >= z, so by (K) s is within 5.35 u of
+// e^z - 1 relative, and within 5.36 u |s| of it. The enclosure [s - w, s + w], w = 2^-49 |s| = 16 u |s|
+// (exact: |s| >= 2^-28 here), holds after its own rounding: fl(s - w) <= s - 16 u s + u s (1 + 16 u) < s - 5.36 u s.
+//
+// exp(x), -745.2 <= x <= 709.79: k = the integer nearest fl(x / ln 2) (|x / ln 2 - k| <= 0.5 + 3e-13),
+// r = fl(fl(x - k L1) - fl(k L2)) with L1 = kLn2Hi (32 bits: k L1 is exact for |k| < 2^21) and L2 the
+// double nearest ln 2 - L1 (|L2 - (ln 2 - L1)| < 2^-86). The true reduced r* = x - k ln 2 has
+// |r*| <= 0.3466, and |r - r*| <= u 0.35 (first difference, when not exact) + u 0.35 (second) +
+// 1076 (u |L2| + 2^-86) (k L2 rounded, L2's own error) < 0.71 u, so |r| <= 0.35 and e^{r*} = e^r (1 + eta), |eta| <= 0.72 u. By (K),
+// |s - (e^r - 1)| <= 5.35 u 0.35 <= 1.88 u; y = fl(1 + s) adds <= 1.42 u (1 + s <= 1.42), so
+// |y - e^r| <= 3.3 u <= 4.7 u e^r (e^r >= e^-0.35 = 0.7047), and |y - e^{r*}| <= 5.43 u e^{r*} <= 5.44 u y.
+// [y - w, y + w], w = 2^-50 y = 8 u y (exact), covers it after its own rounding (<= u y (1 + 8 u)):
+// 8 u - 1.01 u > 5.44 u. Scaling by 2^k is exact while the results are normal (|k| <= 1000); beyond,
+// see scale2. e^x = e^{r*} 2^k exactly. Outside the range: e^709.79 > max double, e^-745.2 < 2^-1074.
+// Underflow: for tiny r (|r| < 2^-400) some products in the kernel are subnormal; each such op errs
+// by at most 2^-1075 absolute (not u relative), a dozen of them far below the slack of the widening
+// (8 - 1.01 - 5.44) u y > 2^-54. In expm1 (z > 2^-28) nothing underflows.
+#include <cstdint>
+#include <cstring>
+
+#include "elementary_forms.hpp"
+#include "sdcp/interval.hpp"
+
+namespace sdcp {
+namespace {
+
+using rounding::kInf;
+using rounding::kMax;
+using rounding::kMinSub;
+
+constexpr double kInvLn2 = 0x1.71547652b82fep+0;  // any double near 1 / ln 2 will do (only picks k)
+constexpr double kLn2Hi = 0x1.62e42feep-1;        // 32 significant bits
+constexpr double kLn2Lo = 0x1.a39ef35793c76p-33;  // nearest double to ln 2 - kLn2Hi
+constexpr double kShift = 0x1.8p52;               // (v + kShift) - kShift rounds v to an integer, |v| < 2^51
+
+// 1/n! rounded to nearest, n = 2..13.
+constexpr double kInvFact[12] = {
+    0x1.0000000000000p-1,  0x1.5555555555555p-3,  0x1.5555555555555p-5,  0x1.1111111111111p-7,
+    0x1.6c16c16c16c17p-10, 0x1.a01a01a01a01ap-13, 0x1.a01a01a01a01ap-16, 0x1.71de3a556c734p-19,
+    0x1.27e4fb7789f5cp-22, 0x1.ae64567f544e4p-26, 0x1.1eed8eff8d898p-29, 0x1.6124613a86d09p-33,
+};
+
+// K(r) = r + r^2 q(r) for |r| <= 0.35: q in pairs (c_{2j+2} + c_{2j+3} r), combined by Horner in
+// r^2 (the pairs are independent, so the dependent chain is half as long as plain Horner's).
+inline double kernel(double r) {
+  const double r2 = r * r;
+  double q = kInvFact[10] + kInvFact[11] * r;
+  for (int j = 4; j >= 0; --j) q = q * r2 + (kInvFact[2 * j] + kInvFact[2 * j + 1] * r);
+  return r + r2 * q;
+}
+
+// 2^j for -1022 <= j <= 1023, from the bits.
+inline double pow2(int j) {
+  const std::uint64_t b = static_cast<std::uint64_t>(j + 1023) << 52;
+  double d;
+  std::memcpy(&d, &b, sizeof d);
+  return d;
+}
+
+// [lo, hi] 2^k for 0.7 < lo <= hi < 1.5 and -1076 <= k <= 1025. |k| <= 1000: both products are
+// normal, hence exact. k < -1000: the product by 2^(k+1000) may land in the subnormal range and
+// round, so one subnormal step outward (staying >= 0) covers it. k > 1000: exact unless it
+// overflows, and a lower bound that overflows means e^x > max double.
+inline Interval scale2(double lo, double hi, int k) {
+  if (k >= -1000 && k <= 1000) {
+    const double p = pow2(k);
+    return Interval(lo * p, hi * p);
+  }
+  const int k1 = k > 0 ? 1000 : -1000;
+  const double p1 = pow2(k1), p2 = pow2(k - k1);
+  const double l = (lo * p1) * p2, h = (hi * p1) * p2;
+  if (k < 0) return Interval(rounding::max(0.0, rounding::next_down(l)), rounding::next_up(h));
+  return Interval(l < kInf ? l : kMax, h);
+}
+
+Interval exp_point(double x) {
+  if (x > 709.79) return Interval(kMax, kInf);
+  if (x < -745.2) return Interval(0.0, kMinSub);
+  if (x == 0) return Interval(1.0);
+  const double kd = (x * kInvLn2 + kShift) - kShift;
+  const double r = (x - kd * kLn2Hi) - kd * kLn2Lo;
+  const double y = 1.0 + kernel(r);
+  const double w = y * 0x1p-50;
+  return scale2(y - w, y + w, static_cast<int>(kd));
+}
+
+// e^z - 1 for 2^-28 < z <= kExpm1Limit (tanh's only use).
+constexpr double kExpm1Limit = 0.35;
+Interval expm1_point(double z) {
+  const double s = kernel(z);
+  const double w = s * 0x1p-49;
+  return Interval(s - w, s + w);
+}
+
+const auto kExp = [](double x) { return exp_point(x); };
+const auto kExpm1 = [](double z) { return expm1_point(z); };
+
+}  // namespace
+
+Interval exp(const Interval& x) { return forms::monotone(x, kExp); }
+Interval tanh(const Interval& x) { return forms::tanh_of(x, kExp, kExpm1, kExpm1Limit); }
+Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, kExp); }
+
+}  // namespace sdcp
