@@ -29,6 +29,18 @@ if(NOT NLOHMANN_JSON_INCLUDE)
   message(FATAL_ERROR "nlohmann/json.hpp not found: please install nlohmann-json (pip) or nlohmann-json3-dev (apt)")
 endif()
 
+# Eigen (header-only): from the PyPI package cmeel-eigen in build-system.requires (it registers no
+# CMake entry point: `python -m cmeel cmake` prints its prefix), else a system install.
+if(Python_Interpreter_FOUND)
+  execute_process(COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
+                  OUTPUT_VARIABLE CMEEL_PREFIX OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+  list(APPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}")
+endif()
+find_package(Eigen3 3.3 NO_MODULE)
+if(NOT TARGET Eigen3::Eigen)
+  message(FATAL_ERROR "Eigen 3 not found: please install cmeel-eigen (pip) or libeigen3-dev (apt)")
+endif()
+
 # The C++ core: a static library with no Python in it.
 file(GLOB SDCP_CORE_SOURCES CONFIGURE_DEPENDS cpp/src/*.cpp)
 add_library(sdcp_core STATIC ${SDCP_CORE_SOURCES})
@@ -36,7 +48,7 @@ target_include_directories(sdcp_core PUBLIC cpp/include)
 target_include_directories(sdcp_core SYSTEM PUBLIC "${NLOHMANN_JSON_INCLUDE}")
 target_compile_options(sdcp_core PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
 find_package(Threads REQUIRED)
-target_link_libraries(sdcp_core PUBLIC Threads::Threads)
+target_link_libraries(sdcp_core PUBLIC Threads::Threads Eigen3::Eigen)
 
 # The standalone verifier: JSON problem in, JSON result out.
 add_executable(sdcp-verify cpp/apps/sdcp_verify.cpp)

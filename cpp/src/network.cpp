@@ -49,6 +49,12 @@ Network::Network(std::vector<Layer> layers) : layers_(std::move(layers)) {
       throw std::invalid_argument(at + "expects " + std::to_string(in) + " inputs, previous layer gives " + std::to_string(width));
     width = L.weights.size();
   }
+  for (const Layer& L : layers_) {
+    Eigen::MatrixXd w(L.weights.size(), L.weights.front().size());
+    for (Eigen::Index i = 0; i < w.rows(); ++i)
+      for (Eigen::Index j = 0; j < w.cols(); ++j) w(i, j) = L.weights[static_cast<std::size_t>(i)][static_cast<std::size_t>(j)];
+    weights_.push_back(std::move(w));
+  }
 }
 
 namespace {
@@ -171,23 +177,23 @@ Elementary elementary_of(Activation a) {
 
 std::vector<TaylorModel> Network::propagate(const std::vector<TaylorModel>& in, const TMContext& ctx) const {
   if (in.size() != inputs()) throw std::invalid_argument("network called with " + std::to_string(in.size()) + " inputs");
-  std::vector<TaylorModel> a = in;
-  for (const Layer& L : layers_) {
-    std::vector<TaylorModel> next(L.biases.size());
-    for (std::size_t i = 0; i < next.size(); ++i) {
-      TaylorModel z{Interval(L.biases[i])};
-      for (std::size_t j = 0; j < a.size(); ++j) {
-        if (L.weights[i][j] != 0.0) z.axpy(L.weights[i][j], a[j]);
-      }
-      if (L.activation != Activation::linear) {
-        z = compose(elementary_of(L.activation), z, ctx.order);
+  // The layers' models live in per-thread buffers that keep their capacity between calls (a call
+  // is a closed-loop step, so warm steps allocate only the returned outputs).
+  thread_local std::vector<TaylorModel> a, next;
+  const std::vector<TaylorModel>* x = &in;
+  for (std::size_t l = 0; l < layers_.size(); ++l) {
+    const Layer& L = layers_[l];
+    affine_map(weights_[l], L.biases, *x, next);
+    if (L.activation != Activation::linear) {
+      for (TaylorModel& z : next) {
+        z = compose(elementary_of(L.activation), std::move(z), ctx.order);
         ctx.symbolize(z);
       }
-      next[i] = std::move(z);
     }
-    a = std::move(next);
+    std::swap(a, next);
+    x = &a;
   }
-  return a;
+  return std::vector<TaylorModel>(a.begin(), a.end());
 }
 
 std::vector<Interval> Network::propagate(const std::vector<Interval>& in) const {

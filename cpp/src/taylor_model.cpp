@@ -6,6 +6,13 @@
 
 namespace sdcp {
 
+namespace {
+using Vector = Eigen::Map<Eigen::VectorXd>;
+using ConstVector = Eigen::Map<const Eigen::VectorXd>;
+ConstVector view(const std::vector<double>& v) { return ConstVector(v.data(), static_cast<Eigen::Index>(v.size())); }
+Vector view(std::vector<double>& v) { return Vector(v.data(), static_cast<Eigen::Index>(v.size())); }
+}  // namespace
+
 using rounding::add_up;
 using rounding::mul_up;
 using rounding::sub_down;
@@ -101,8 +108,8 @@ int TaylorModel::degree() const {
 }
 
 namespace {
-// An upper bound of a sum of n nonnegative doubles summed in round-to-nearest (s the computed
-// sum, S the true one): S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and
+// An upper bound of a sum of n nonnegative doubles summed in round-to-nearest in any order (Eigen's
+// reductions reassociate; s the computed sum, S the true one; each term passes <= n - 1 additions): S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and
 // for n < 2^26, 2g <= (n + 1) 2^-52, so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own
 // rounding costs at most 2^-53 relative). Tiny s: the absolute 2^-1000 covers subnormal rounding.
 double inflate_sum(double s, std::size_t n) {
@@ -115,8 +122,7 @@ double inflate_sum(double s, std::size_t n) {
 }  // namespace
 
 Interval TaylorModel::poly_range() const {
-  double odd = 0.0, even_pos = 0.0, even_neg = 0.0;
-  for (double c : lin_) odd += std::fabs(c);
+  double odd = view(lin_).cwiseAbs().sum(), even_pos = 0.0, even_neg = 0.0;
   for (const auto& [m, c] : high_) {
     if (!m.even()) odd += std::fabs(c);
     else if (c > 0) even_pos += c;
@@ -171,17 +177,15 @@ TaylorModel& TaylorModel::axpy(double w, const TaylorModel& o) {
   };
   fma_into(c0_, o.c0_);
   if (o.lin_.size() > lin_.size()) lin_.resize(o.lin_.size(), 0.0);
-  // The linear part in one vectorisable pass: two recorded ops per coefficient.
-  double mags = 0.0;
+  // The linear part: two recorded ops per coefficient, p = w src (the same rounded value each time
+  // the expression is evaluated) and d = dst + p; the magnitudes are summed by Eigen's reduction.
   const std::size_t n = o.lin_.size();
-  double* dst = lin_.data();
-  const double* src = o.lin_.data();
-  for (std::size_t j = 0; j < n; ++j) {
-    const double p = w * src[j];
-    const double d = dst[j] + p;
-    dst[j] = d;
-    mags += std::fabs(p) + std::fabs(d);
-  }
+  const ConstVector src = view(o.lin_);
+  Vector dst(lin_.data(), static_cast<Eigen::Index>(n));
+  const auto p = w * src.array();
+  auto d = dst.array();
+  d += p;
+  const double mags = p.abs().sum() + d.abs().sum();
   ledger.add_sum(inflate_sum(mags, 2 * n), 2 * n);
   for (const auto& [m, c] : o.high_) fma_into(high_[m], c);
   rem_ += Interval(w) * o.rem_ + Interval::symmetric(ledger.bound());
@@ -204,7 +208,8 @@ TaylorModel& TaylorModel::scale(double w) {
   RoundoffLedger ledger;
   c0_ *= w;
   ledger.add(c0_);
-  for (double& c : lin_) if (c != 0.0) { c *= w; ledger.add(c); }
+  view(lin_) *= w;
+  ledger.add_sum(inflate_sum(view(lin_).cwiseAbs().sum(), lin_.size()), lin_.size());
   for (auto& [m, c] : high_) { c *= w; ledger.add(c); }
   rem_ = rem_ * Interval(w) + Interval::symmetric(ledger.bound());
   return *this;
@@ -296,6 +301,107 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   const Interval pa = a.poly_range(), pb = b.poly_range();
   r.rem_ = truncated + pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
   return r;
+}
+
+// ---------------------------------------------------------------- affine maps (network layers)
+
+namespace {
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+// Scratch matrices of affine_map, per thread, grown but never shrunk: warm calls allocate nothing.
+struct AffineScratch {
+  std::vector<double> x, y, norm, radius;
+};
+thread_local AffineScratch scratch;
+}  // namespace
+
+// z_i = b_i + sum_j w_ij x_j with x_j = c_j + l_j . s + h_j(s) + [m_j - rho_j, m_j + rho_j]
+// (rho_j an upper bound of the radius: the remainder lies inside). Row j of X is [c_j, m_j, l_j];
+// Y = fl(w X) by Eigen, in whatever order its kernel sums (FMA or not):
+//  (1) each entry is a sum of n = w.cols() products, every term through <= n roundings, so
+//      |Y_ik - (w X)_ik| <= g_n sum_j |w_ij| |X_jk| (g_n = n u / (1 - n u), u = 2^-53), plus
+//      2n 2^-1075 for ops that underflow; summed over the columns k (|s_k| <= 1):
+//      sum_k |err_ik| <= g_n sum_j |w_ij| R_j + (2 + s) n 2^-1074, R_j = sum_k |X_jk|.
+//  (2) R_j <= inflate_sum(fl-sum): an upper bound in any summation order. G_i = fl(sum_j |w_ij| R_j)
+//      has nonnegative terms through <= n + 1 roundings, so the true sum is <= G_i (1 + (n + 2) u), and
+//      g_n (1 + (n + 2) u) <= (n + 1) u; fl(G_i (n + 2) u) >= that (its own rounding: (n+2)(1-u) >= n+1).
+//  (3) the remainders: sum_j w_ij [m_j -+ rho_j] lies in (w m)_i +- P_i, P_i = sum_j |w_ij| rho_j <=
+//      fl(P) (1 + (n + 2) u) as in (2); (w m)_i is column 1 of Y, its error already in (1).
+//  (4) c_i = fl(b_i + Y_i0) errs by <= u |c_i|; the higher terms go through a RoundoffLedger.
+//  The 2^-1000 absolute term covers every underflow above ((2 + s) n < 2^70).
+//  So rem_i = Y_i1 +- (E_i + P_i (1 + (n + 2) 2^-52) + 2^-52 |c_i| + ledger + 2^-1000), rounded outward.
+// A remainder that is not finite (verisig model, a blown-up set) takes the axpy path instead.
+void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const std::vector<TaylorModel>& x,
+                std::vector<TaylorModel>& z) {
+  const Eigen::Index m = w.rows(), n = w.cols();
+  if (static_cast<std::size_t>(n) != x.size() || static_cast<std::size_t>(m) != b.size())
+    throw std::invalid_argument("affine_map: shapes of w, b and x differ");
+  std::size_t span = 0;
+  bool high = false, finite = true;
+  for (const TaylorModel& t : x) {
+    span = std::max(span, t.lin_.size());
+    high = high || !t.high_.empty();
+    finite = finite && t.rem_.is_finite() && std::isfinite(t.c0_);
+  }
+  z.resize(static_cast<std::size_t>(m));
+  if (!finite) {
+    for (Eigen::Index i = 0; i < m; ++i) {
+      TaylorModel& t = z[static_cast<std::size_t>(i)];
+      t = TaylorModel(Interval(b[static_cast<std::size_t>(i)]));
+      for (Eigen::Index j = 0; j < n; ++j) if (w(i, j) != 0.0) t.axpy(w(i, j), x[static_cast<std::size_t>(j)]);
+    }
+    return;
+  }
+  const Eigen::Index cols = 2 + static_cast<Eigen::Index>(span);
+  auto grow = [](std::vector<double>& v, Eigen::Index size) {
+    if (v.size() < static_cast<std::size_t>(size)) v.resize(static_cast<std::size_t>(size));
+    return v.data();
+  };
+  Eigen::Map<RowMatrix> X(grow(scratch.x, n * cols), n, cols);
+  Eigen::Map<RowMatrix> Y(grow(scratch.y, m * cols), m, cols);
+  double* norm = grow(scratch.norm, n);
+  double* radius = grow(scratch.radius, n);
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const TaylorModel& t = x[static_cast<std::size_t>(j)];
+    const double mid = t.rem_.mid();
+    const auto lin = static_cast<Eigen::Index>(t.lin_.size());
+    X(j, 0) = t.c0_;
+    X(j, 1) = mid;
+    X.row(j).segment(2, lin) = view(t.lin_).transpose();
+    X.row(j).tail(cols - 2 - lin).setZero();
+    norm[j] = inflate_sum(X.row(j).cwiseAbs().sum(), static_cast<std::size_t>(cols));
+    radius[j] = rounding::max(sub_up(t.rem_.hi(), mid), sub_up(mid, t.rem_.lo()));
+  }
+  Y.noalias() = w * X;
+  const double grow_n = static_cast<double>(n + 2) * 0x1p-53;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    double g = 0.0, p = 0.0;
+    for (Eigen::Index j = 0; j < n; ++j) {
+      g += std::fabs(w(i, j)) * norm[j];
+      p += std::fabs(w(i, j)) * radius[j];
+    }
+    TaylorModel& t = z[static_cast<std::size_t>(i)];
+    RoundoffLedger ledger;
+    t.c0_ = b[static_cast<std::size_t>(i)] + Y(i, 0);
+    ledger.add(t.c0_);
+    t.lin_.assign(Y.row(i).data() + 2, Y.row(i).data() + cols);
+    t.high_.clear();
+    if (high) {
+      for (Eigen::Index j = 0; j < n; ++j) {
+        if (w(i, j) == 0.0) continue;
+        for (const auto& [mono, c] : x[static_cast<std::size_t>(j)].high_) {
+          const double q = w(i, j) * c;
+          ledger.add(q);
+          double& dst = t.high_[mono];
+          dst += q;
+          ledger.add(dst);
+        }
+      }
+    }
+    const double e = g * grow_n;
+    const double r = add_up(add_up(add_up(e, p * (1.0 + 2.0 * grow_n)), ledger.bound()), 0x1p-1000);
+    const bool bounded = std::isfinite(r) && std::isfinite(Y(i, 1));  // else an overflow on the way
+    t.rem_ = bounded ? Interval(sub_down(Y(i, 1), r), add_up(Y(i, 1), r)) : Interval::entire();
+  }
 }
 
 TaylorModel& TaylorModel::truncate(int order) {
@@ -494,7 +600,7 @@ Interval derivative(Elementary f, int k, const Interval& x) {
 
 Interval apply(Elementary f, const Interval& x) { return derivative(f, 0, x); }
 
-TaylorModel compose(Elementary f, const TaylorModel& t, int order) {
+TaylorModel compose(Elementary f, TaylorModel t, int order) {
   const Interval range = t.range();
   if (!range.is_finite()) throw std::domain_error(std::string(name_of(f)) + " of an unbounded range");
   const double l = range.lo(), u = range.hi();
@@ -503,11 +609,10 @@ TaylorModel compose(Elementary f, const TaylorModel& t, int order) {
     if (u <= 0) return TaylorModel(Interval(0.0));
     // relu(x) - lam x over [l, u] lies in [0, max(-lam l, (1 - lam) u)] for any lam in [0, 1].
     const double lam = u / (u - l);
-    TaylorModel r = t;
-    r.scale(lam);
+    t.scale(lam);
     const Interval top = hull(Interval(-lam) * Interval(l), (Interval(1.0) - Interval(lam)) * Interval(u));
-    r.add_constant(Interval(0.0, top.hi()));
-    return r;
+    t.add_constant(Interval(0.0, top.hi()));
+    return t;
   }
   if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {
     // Min-range linearisation: f' is unimodal with its maximum at 0, so min f' on [l, u] is at an
@@ -518,14 +623,13 @@ TaylorModel compose(Elementary f, const TaylorModel& t, int order) {
     const double lam = std::fmin(slope(fl).lo(), slope(fu).lo());
     const Interval gl = fl - Interval(lam) * Interval(l);
     const Interval gu = fu - Interval(lam) * Interval(u);
-    TaylorModel r = t;
-    r.scale(lam);
-    r.add_constant(Interval(gl.lo(), std::fmax(gl.hi(), gu.hi())));
-    return r;
+    t.scale(lam);
+    t.add_constant(Interval(gl.lo(), std::fmax(gl.hi(), gu.hi())));
+    return t;
   }
   // Taylor expansion about x0 with Lagrange remainder f^(n+1)(range)/(n+1)! (t - x0)^(n+1).
   const double x0 = range.mid();
-  TaylorModel d = t;
+  TaylorModel& d = t;  // t - x0
   d.add_constant(Interval(-x0));
   const Interval dr = d.range();
   double fact = 1.0;

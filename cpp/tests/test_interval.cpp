@@ -68,10 +68,12 @@ TEST_CASE("elementary functions at known points") {
   CHECK(sdcp::tanh(Interval(0.0)) == Interval(0.0));
   CHECK(sdcp::sigmoid(Interval(0.0)).contains(0.5));
   // e = 2.718281828459045 09...: the double 2.718281828459045 is below e.
-  const Interval e = sdcp::exp(Interval(1.0));
-  CHECK(e.lo() <= 2.718281828459045);
-  CHECK(e.hi() >= 2.7182818284590455);
-  CHECK(e.width() <= 4 * 4.5e-16);
+  // The reference (interval series) is within 4 ulps, the fast exp within 16 (a fixed 8 u widening).
+  for (const auto& [e, ulps] : {std::pair{sdcp::reference::exp(Interval(1.0)), 4.0}, std::pair{sdcp::exp(Interval(1.0)), 16.0}}) {
+    CHECK(e.lo() <= 2.718281828459045);
+    CHECK(e.hi() >= 2.7182818284590455);
+    CHECK(e.width() <= ulps * 4.5e-16);
+  }
 }
 
 TEST_CASE("sin and cos include interior extrema") {
@@ -90,17 +92,22 @@ TEST_CASE("enclosures are consistent with libm to a few ulps on random points") 
   std::uniform_real_distribution<double> u(-20.0, 20.0);
   for (int i = 0; i < 2000; ++i) {
     const double x = u(rng);
+    // ulps: 8 for the series enclosures, 32 for the fast exp, tanh, sigmoid (a few ulps wider).
     const struct {
       Interval y;
       double ref;
-    } cases[] = {{sdcp::exp(Interval(x)), std::exp(x)},
-                 {sdcp::sin(Interval(x)), std::sin(x)},
-                 {sdcp::cos(Interval(x)), std::cos(x)},
-                 {sdcp::tanh(Interval(x)), std::tanh(x)},
-                 {sdcp::sigmoid(Interval(x)), 1.0 / (1.0 + std::exp(-x))},
-                 {sdcp::log(Interval(std::fabs(x) + 1e-3)), std::log(std::fabs(x) + 1e-3)}};
+      double ulps;
+    } cases[] = {{sdcp::reference::exp(Interval(x)), std::exp(x), 8},
+                 {sdcp::exp(Interval(x)), std::exp(x), 32},
+                 {sdcp::sin(Interval(x)), std::sin(x), 8},
+                 {sdcp::cos(Interval(x)), std::cos(x), 8},
+                 {sdcp::reference::tanh(Interval(x)), std::tanh(x), 8},
+                 {sdcp::tanh(Interval(x)), std::tanh(x), 32},
+                 {sdcp::reference::sigmoid(Interval(x)), 1.0 / (1.0 + std::exp(-x)), 8},
+                 {sdcp::sigmoid(Interval(x)), 1.0 / (1.0 + std::exp(-x)), 32},
+                 {sdcp::log(Interval(std::fabs(x) + 1e-3)), std::log(std::fabs(x) + 1e-3), 8}};
     for (const auto& c : cases) {
-      const double tol = 8 * std::numeric_limits<double>::epsilon() * std::fmax(std::fabs(c.ref), 1e-300);
+      const double tol = c.ulps * std::numeric_limits<double>::epsilon() * std::fmax(std::fabs(c.ref), 1e-300);
       CHECK(c.y.lo() <= c.ref + tol);
       CHECK(c.y.hi() >= c.ref - tol);
       CHECK(c.y.width() <= tol + 1e-300);
@@ -170,9 +177,10 @@ TEST_CASE("integer powers: large and extreme exponents") {
 
 TEST_CASE("sigmoid keeps relative accuracy far in the negative tail") {
   // sigmoid(-700) = e^-700 / (1 + e^-700) ~ 9.86e-305: a few ulps, not [0, 1/max].
-  const Interval s = sdcp::sigmoid(Interval(-700.0));
-  CHECK(s.lo() > 0.0);
-  CHECK(s.width() <= 8 * std::nextafter(s.lo(), 1.0) - 8 * s.lo());
+  for (const auto& [s, ulps] : {std::pair{sdcp::reference::sigmoid(Interval(-700.0)), 8.0}, std::pair{sdcp::sigmoid(Interval(-700.0)), 32.0}}) {
+    CHECK(s.lo() > 0.0);
+    CHECK(s.width() <= ulps * (std::nextafter(s.lo(), 1.0) - s.lo()));
+  }
 }
 
 TEST_CASE("midpoint stays inside and finite") {

@@ -2,8 +2,8 @@
 //
 // What:   a network loaded from Verisig DNN YAML or from inline JSON layers, evaluated on
 //         Taylor models (for reachability) and on intervals (rigorous point/box evaluation).
-// Sound:  affine layers go through TaylorModel::axpy (rounding into the remainder); activations
-//         through sdcp::compose. With `symbolize` (the tight model), each neuron's linearisation
+// Sound:  an affine layer is one sdcp::affine_map (a dense Eigen product, its rounding bounded into
+//         the remainders); activations go through sdcp::compose. With `symbolize` (the tight model), each neuron's linearisation
 //         error becomes a fresh symbol, so downstream layers keep it as a linear dependence.
 #pragma once
 
@@ -55,6 +55,7 @@ class Network {
 
  private:
   std::vector<Layer> layers_;
+  std::vector<Eigen::MatrixXd> weights_;  // layers_[l].weights as a dense matrix, for affine_map
 };
 
 }  // namespace sdcp

@@ -10,14 +10,17 @@
 //         remainder through a RoundoffLedger, so the enclosure holds for the exact reals. Interval
 //         quantities use sdcp::Interval (outward rounding). Compositions use Taylor expansions with
 //         Lagrange remainders whose derivative enclosures come from the proven interval functions.
-// Layout: the linear part is a dense vector (the tight model has many symbols, all linear); terms of
-//         degree >= 2 are a sorted sparse map (few symbols in practice).
+// Layout: the linear part is a dense vector (the tight model has many symbols, all linear), worked on
+//         with Eigen; terms of degree >= 2 are a sorted sparse map (few symbols in practice). An
+//         affine map of many models (a network layer) is one dense matrix product (affine_map).
 #pragma once
 
 #include <array>
 #include <cstdint>
 #include <map>
 #include <vector>
+
+#include <Eigen/Core>
 
 #include "sdcp/interval.hpp"
 
@@ -106,6 +109,16 @@ class TaylorModel {
 
   friend TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order);
 
+// z[i] = b[i] + sum_j w(i, j) x[j] for every row i of w (x.size() == w.cols(), b.size() == w.rows()),
+// into z (resized to w.rows(); the buffers of its models are reused, so a warm caller allocates
+// nothing). The constants, remainder midpoints and linear parts of all x[j] form one dense matrix,
+// multiplied by w in one Eigen product whose rounding error is bounded a priori into each z[i]'s
+// remainder (taylor_model.cpp); the same enclosure as the axpy sum, up to rounding.
+void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const std::vector<TaylorModel>& x,
+                std::vector<TaylorModel>& z);
+  friend void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const std::vector<TaylorModel>& x,
+                         std::vector<TaylorModel>& z);
+
  private:
   void set_lin(std::uint32_t j, double v);
   double c0_ = 0.0;
@@ -128,6 +141,6 @@ Interval derivative(Elementary f, int k, const Interval& x);
 // sigmoid/tanh/relu (slope = the smaller endpoint derivative; exact band of f(x) - slope x);
 // otherwise a Taylor expansion about the midpoint of T's range with a Lagrange remainder.
 // Throws std::domain_error when T's range leaves f's domain (reciprocal of a range containing 0).
-TaylorModel compose(Elementary f, const TaylorModel& t, int order);
+TaylorModel compose(Elementary f, TaylorModel t, int order);
 
 }  // namespace sdcp
