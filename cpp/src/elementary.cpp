@@ -236,8 +236,12 @@ Interval cos(const Interval& x) { return sincos(x, 1); }
 
 namespace reference {
 Interval exp(const Interval& x) { return forms::monotone(x, exp_point); }
-Interval tanh(const Interval& x) { return forms::tanh_of(x, exp_point, expm1_point, 1.0); }
-Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, exp_point); }
+Interval tanh(const Interval& x) {
+  return forms::tanh_of(x, [](double v) { return forms::tanh_point(v, exp_point, expm1_point, 1.0); });
+}
+Interval sigmoid(const Interval& x) {
+  return forms::sigmoid_of(x, [](double v) { return forms::sigmoid_point(v, exp_point); });
+}
 }  // namespace reference
 
 }  // namespace sdcp

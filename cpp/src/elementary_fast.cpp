@@ -3,8 +3,8 @@
 // The reference enclosures (elementary.cpp) run every series operation in interval arithmetic,
 // ~1 us a call. Here the series runs in plain round-to-nearest double, its rounding error is bounded
 // once, below, and the result is widened by a fixed relative amount that covers the bound: ~20 ns,
-// enclosures a few ulps wide. tanh and sigmoid are the same formulas as the reference's
-// (elementary_forms.hpp) on top of this exp.
+// enclosures a few ulps wide. tanh is the reference's formula (elementary_forms.hpp) on top of
+// this exp; sigmoid is one plain quotient with its own widening (sigmoid_point).
 //
 // Proof (u = 2^-53; every op below is one IEEE binary64 op in round-to-nearest, -ffp-contract=off;
 // a result within the normal range has relative error <= u).
@@ -119,10 +119,35 @@ Interval expm1_point(double z) {
 const auto kExp = [](double x) { return exp_point(x); };
 const auto kExpm1 = [](double z) { return expm1_point(z); };
 
+// sigmoid at a point, x >= -600: x > 0: 1 / (1 + E), E = e^-x, decreasing in E; x < 0: E / (1 + E),
+// E = e^x, increasing in E; so each bound v is one quotient at one end of E's enclosure, computed
+// as q = fl(. / fl(1 + .)). Everything is normal (q >= e^-600 / 2), so q = v (1 + d2) / (1 + d1),
+// |q / v - 1| <= 2.01 u. The bound widened by w = 4 u q (exact) still holds after its own rounding:
+// fl(q - w) <= q (1 - 4u)(1 + u) < q (1 - 2.99 u) <= v (1 + 2.01 u)(1 - 2.99 u) < v, and likewise
+// fl(q + w) > v. The far tail (sigmoid ~ e^x, subnormal quotients) takes the directed form of
+// elementary_forms.hpp.
+Interval sigmoid_point(double x) {
+  if (x == 0) return Interval(0.5);
+  if (x < -600) return forms::sigmoid_point(x, kExp);
+  if (x > 38) return Interval(rounding::next_down(1.0), 1.0);  // 1 > sigmoid x > 1 - e^-x > 1 - 2^-54
+  const Interval e = exp_point(x < 0 ? x : -x);
+  double lo, hi;
+  if (x > 0) {
+    lo = 1.0 / (1.0 + e.hi());
+    hi = 1.0 / (1.0 + e.lo());
+  } else {
+    lo = e.lo() / (1.0 + e.lo());
+    hi = e.hi() / (1.0 + e.hi());
+  }
+  return Interval(lo - lo * 0x1p-51, hi + hi * 0x1p-51);
+}
+
 }  // namespace
 
 Interval exp(const Interval& x) { return forms::monotone(x, kExp); }
-Interval tanh(const Interval& x) { return forms::tanh_of(x, kExp, kExpm1, kExpm1Limit); }
-Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, kExp); }
+Interval tanh(const Interval& x) {
+  return forms::tanh_of(x, [](double v) { return forms::tanh_point(v, kExp, kExpm1, kExpm1Limit); });
+}
+Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, sigmoid_point); }
 
 }  // namespace sdcp

@@ -1,8 +1,9 @@
 // How sigmoid and tanh are built from enclosures of exp and expm1 (private to cpp/src).
 //
 // Shared by the reference enclosures (elementary.cpp, interval series) and the fast ones
-// (elementary_fast.cpp, a-priori bounded polynomial): one set of formulas, two exp kernels. `Exp`
-// and `Expm1` map a double to an enclosure of e^x (any x) and of e^x - 1 (0 < x <= expm1_limit).
+// (elementary_fast.cpp, a-priori bounded polynomial): one set of formulas, two exp kernels (the
+// fast sigmoid has its own plain-double form for the common arguments). `Exp` and `Expm1` map a
+// double to an enclosure of e^x (any x) and of e^x - 1 (0 < x <= expm1_limit).
 #pragma once
 
 #include "sdcp/interval.hpp"
@@ -52,18 +53,17 @@ Interval monotone(const Interval& x, F f) {
   return Interval(f(x.lo()).lo(), f(x.hi()).hi());
 }
 
-// tanh and sigmoid over an interval (infinite endpoints are the limits), clamped to their ranges.
-template <class Exp, class Expm1>
-Interval tanh_of(const Interval& x, Exp exp, Expm1 expm1, double expm1_limit) {
-  const auto f = [&](double v) {
-    return std::isinf(v) ? Interval(v > 0 ? 1.0 : -1.0) : tanh_point(v, exp, expm1, expm1_limit);
-  };
+// tanh and sigmoid over an interval from a point enclosure (infinite endpoints are the limits),
+// clamped to their ranges.
+template <class Point>
+Interval tanh_of(const Interval& x, Point point) {
+  const auto f = [&](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : -1.0) : point(v); };
   const Interval y = monotone(x, f);
   return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0));
 }
-template <class Exp>
-Interval sigmoid_of(const Interval& x, Exp exp) {
-  const auto f = [&](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : 0.0) : sigmoid_point(v, exp); };
+template <class Point>
+Interval sigmoid_of(const Interval& x, Point point) {
+  const auto f = [&](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : 0.0) : point(v); };
   const Interval y = monotone(x, f);
   return Interval(rounding::max(y.lo(), 0.0), rounding::min(y.hi(), 1.0));
 }

@@ -575,8 +575,8 @@ Interval horner(const std::vector<double>& c, const Interval& y) {
 Interval derivative(Elementary f, int k, const Interval& x) {
   if (k < 0 || k > kMaxOrder + 1) throw std::logic_error("derivative order out of range");
   switch (f) {
-    case Elementary::sigmoid: return horner(sigmoid_polys()[static_cast<std::size_t>(k)], sigmoid(x));
-    case Elementary::tanh: return horner(tanh_polys()[static_cast<std::size_t>(k)], tanh(x));
+    case Elementary::sigmoid: return k == 0 ? sigmoid(x) : horner(sigmoid_polys()[static_cast<std::size_t>(k)], sigmoid(x));
+    case Elementary::tanh: return k == 0 ? tanh(x) : horner(tanh_polys()[static_cast<std::size_t>(k)], tanh(x));
     case Elementary::exp: return exp(x);
     case Elementary::sin: {
       switch (k % 4) { case 0: return sin(x); case 1: return cos(x); case 2: return -sin(x); default: return -cos(x); }

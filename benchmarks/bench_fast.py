@@ -1,0 +1,141 @@
+"""Engine speed (issue 13): fast elementary enclosures and the engine before/after, in one run.
+
+1. Elementary functions: ns per enclosure of the fast exp, tanh, sigmoid (elementary_fast.cpp) and
+   of the reference interval-series versions (sdcp::reference), through sdcp._core.interval_apply
+   over the same 200,000 thin intervals (the kind the engine asks for: one endpoint of a neuron's
+   range), best of 5; `sqr` is timed too as the loop's own overhead.
+2. The engine (sdcp-verify, --threads 1): the median of the per-subset times (result `time_s` of
+   each subset) over [-0.51, -0.49] in 200 subsets, Mountain Car (examples/mountain_car.json,
+   simulator order, tight model) with calibrated 7-region bounds, 90 steps, merge max and opp;
+   and POLAR's Mountain Car (examples/mc_polar.json, one subset, repeated). The old engine is a
+   build of commit --old-commit (default: the commit before issue 13) in build/bench-old-<commit>,
+   made on first use; old and new runs alternate so both see the same machine load. The reach
+   sets of old and new are compared (max difference of the per-step hulls).
+
+usage: python benchmarks/bench_fast.py [--new-bin build/dev/sdcp-verify] [--old-commit 7519fdf]
+       [--reps 3] [--bounds BOUNDS.json]
+Skips the engine part when ../shared/reference/verisig/sig16x16.yml is absent.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sdcp import _core
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTROLLER = ROOT.parent / "shared" / "reference" / "verisig" / "sig16x16.yml"
+# Calibrated bounds: sdcp collect --n 4000 --controller ../shared/reference/verisig/sig16x16.yml
+# --seed 0, then sdcp calibrate --seed 0 --method state --regions 7 (dp + etdl; BENCHMARKS.md,
+# "Real bounds"; coverage on the test split 0.9505).
+CALIBRATED_7 = {
+    "kind": "region", "variable": "position", "alpha": 0.05,
+    "edges": [-1.2, -0.97, -0.8200000000000001, -0.68, -0.5800000000000001, -0.52, -0.45000000000000007, 0.6],
+    "eta": [0.023523712373629158, 0.011305368987173159, 0.013237847329001462, 0.008674972242698975,
+            0.00660820567292042, 0.007556075114248828, 0.022653862140817604],
+}
+
+
+def bench_elementary(n: int = 200_000) -> None:
+    rng = np.random.default_rng(0)
+    args = {"exp": rng.uniform(-20, 20, n), "tanh": rng.uniform(-4, 4, n), "sigmoid": rng.uniform(-8, 8, n)}
+
+    def ns(name: str, x: np.ndarray) -> float:
+        best = float("inf")
+        for _ in range(5):
+            t0 = time.perf_counter()
+            _core.interval_apply(name, x, x)
+            best = min(best, time.perf_counter() - t0)
+        return 1e9 * best / len(x)
+
+    overhead = ns("sqr", args["sigmoid"])
+    print(f"elementary, ns per enclosure (best of 5, {n} thin intervals; loop overhead = sqr {overhead:.1f} ns)")
+    print("function | fast | reference | ratio | ratio without the loop overhead")
+    for fn, x in args.items():
+        fast, ref = ns(fn, x), ns(f"reference_{fn}", x)
+        print(f"{fn} | {fast:.1f} | {ref:.1f} | {ref / fast:.1f}x | {(ref - overhead) / max(fast - overhead, 1e-9):.1f}x")
+
+
+def build_old(commit: str) -> Path:
+    out = ROOT / "build" / f"bench-old-{commit}"
+    binary = out / "build" / "sdcp-verify"
+    if binary.exists():
+        return binary
+    src = out / "src"
+    src.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+    subprocess.run(["cmake", "-S", str(src), "-B", str(out / "build"), "-DCMAKE_BUILD_TYPE=Release",
+                    "-DSDCP_BUILD_PYTHON=OFF", f"-DPython_EXECUTABLE={sys.executable}"], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(out / "build"), "--target", "sdcp-verify", "-j2"], check=True, capture_output=True)
+    return binary
+
+
+def run(binary: Path, problem: dict) -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        pf, rf = Path(d) / "p.json", Path(d) / "r.json"
+        pf.write_text(json.dumps(problem))
+        subprocess.run([str(binary), str(pf), "-o", str(rf), "--threads", "1"], check=True)
+        return json.loads(rf.read_text())
+
+
+def hulls(result: dict) -> np.ndarray:
+    return np.array([s["hull"] for s in result["steps"]], dtype=float)
+
+
+def compare(name: str, old_bin: Path, new_bin: Path, problem: dict, reps: int) -> None:
+    times = {"old": [], "new": []}
+    results = {}
+    for _ in range(reps):  # alternate, so both see the same load
+        for which, binary in (("old", old_bin), ("new", new_bin)):
+            res = run(binary, problem)
+            times[which] += [s["time_s"] for s in res["subsets"]]
+            results[which] = res
+    med = {k: 1e3 * statistics.median(v) for k, v in times.items()}
+    width = {k: float(np.max(h[:, 0, 1] - h[:, 0, 0])) for k, h in ((k, hulls(r)) for k, r in results.items())}
+    diff = float(np.max(np.abs(hulls(results["old"]) - hulls(results["new"]))))
+    print(f"{name} | {med['old']:.2f} | {med['new']:.2f} | {med['old'] / med['new']:.2f}x | "
+          f"{len(times['new'])} | {width['old']:.6f} {width['new']:.6f} | {diff:.1e} | {results['new']['verdict']}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--new-bin", default=str(ROOT / "build" / "dev" / "sdcp-verify"))
+    ap.add_argument("--old-commit", default="7519fdf")
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--bounds", help="a BOUNDS.json (kind region) instead of the calibrated 7 regions above")
+    args = ap.parse_args()
+    bench_elementary()
+    if not CONTROLLER.exists():
+        print(f"engine part skipped: {CONTROLLER} not found")
+        return 0
+    old_bin, new_bin = build_old(args.old_commit), Path(args.new_bin)
+    bound = CALIBRATED_7
+    if args.bounds:
+        b = json.loads(Path(args.bounds).read_text())
+        bound = {k: b[k] for k in ("kind", "variable", "edges", "eta", "alpha")}
+    print(f"\nengine, median ms per subset, 1 thread, {args.reps} alternating runs each (old = {args.old_commit})")
+    print("problem | old | new | speed-up | subsets timed | max set size old new | max hull diff | verdict")
+    mc = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
+    mc["networks"]["controller"]["yaml"] = str(CONTROLLER)
+    mc["modes"]["run"]["update"][0]["bound"] = bound
+    mc["options"].update(model="tight", order=1, record_branches=False, threads=1)
+    for merge in ("max", "opp"):
+        mc["options"]["merge"] = merge
+        compare(f"Mountain Car, calibrated 7 regions, tight, {merge}, 200 subsets", old_bin, new_bin, mc, args.reps)
+    polar = json.loads((ROOT / "examples" / "mc_polar.json").read_text())
+    polar["networks"]["controller"]["yaml"] = str(CONTROLLER)
+    compare("POLAR Mountain Car (examples/mc_polar.json), 1 subset", old_bin, new_bin, polar, 10 * args.reps)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
