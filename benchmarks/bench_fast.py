@@ -3,7 +3,7 @@
 1. Elementary functions: ns per enclosure of the fast exp, tanh, sigmoid (elementary_fast.cpp) and
    of the reference interval-series versions (sdcp::reference), through sdcp._core.interval_apply
    over the same 200,000 thin intervals (the kind the engine asks for: one endpoint of a neuron's
-   range), best of 5; `sqr` is timed too as the loop's own overhead.
+   range), best of 5 (the binding's loop, a few ns, is in both).
 2. The engine (sdcp-verify, --threads 1): the median of the per-subset times (result `time_s` of
    each subset) over [-0.51, -0.49] in 200 subsets, Mountain Car (examples/mountain_car.json,
    simulator order, tight model) with calibrated 7-region bounds, 90 steps, merge max and opp;
@@ -13,7 +13,7 @@
    sets of old and new are compared (max difference of the per-step hulls).
 
 usage: python benchmarks/bench_fast.py [--new-bin build/dev/sdcp-verify] [--old-commit 7519fdf]
-       [--reps 3] [--bounds BOUNDS.json]
+       [--reps 3] [--bounds BOUNDS.json] [--controller ../shared/reference/verisig/sig16x16.yml]
 Skips the engine part when ../shared/reference/verisig/sig16x16.yml is absent.
 """
 from __future__ import annotations
@@ -56,12 +56,11 @@ def bench_elementary(n: int = 200_000) -> None:
             best = min(best, time.perf_counter() - t0)
         return 1e9 * best / len(x)
 
-    overhead = ns("sqr", args["sigmoid"])
-    print(f"elementary, ns per enclosure (best of 5, {n} thin intervals; loop overhead = sqr {overhead:.1f} ns)")
-    print("function | fast | reference | ratio | ratio without the loop overhead")
+    print(f"elementary, ns per enclosure incl. the binding's loop (best of 5, {n} thin intervals)")
+    print("function | arguments | fast | reference | ratio")
     for fn, x in args.items():
         fast, ref = ns(fn, x), ns(f"reference_{fn}", x)
-        print(f"{fn} | {fast:.1f} | {ref:.1f} | {ref / fast:.1f}x | {(ref - overhead) / max(fast - overhead, 1e-9):.1f}x")
+        print(f"{fn} | [{x.min():.0f}, {x.max():.0f}] | {fast:.1f} | {ref:.1f} | {ref / fast:.1f}x")
 
 
 def build_old(commit: str) -> Path:
@@ -112,10 +111,12 @@ def main() -> int:
     ap.add_argument("--old-commit", default="7519fdf")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--bounds", help="a BOUNDS.json (kind region) instead of the calibrated 7 regions above")
+    ap.add_argument("--controller", default=str(CONTROLLER), help="the Verisig sig16x16 YAML")
     args = ap.parse_args()
     bench_elementary()
-    if not CONTROLLER.exists():
-        print(f"engine part skipped: {CONTROLLER} not found")
+    controller = Path(args.controller).resolve()
+    if not controller.exists():
+        print(f"engine part skipped: {controller} not found")
         return 0
     old_bin, new_bin = build_old(args.old_commit), Path(args.new_bin)
     bound = CALIBRATED_7
@@ -125,14 +126,14 @@ def main() -> int:
     print(f"\nengine, median ms per subset, 1 thread, {args.reps} alternating runs each (old = {args.old_commit})")
     print("problem | old | new | speed-up | subsets timed | max set size old new | max hull diff | verdict")
     mc = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
-    mc["networks"]["controller"]["yaml"] = str(CONTROLLER)
+    mc["networks"]["controller"]["yaml"] = str(controller)
     mc["modes"]["run"]["update"][0]["bound"] = bound
     mc["options"].update(model="tight", order=1, record_branches=False, threads=1)
     for merge in ("max", "opp"):
         mc["options"]["merge"] = merge
         compare(f"Mountain Car, calibrated 7 regions, tight, {merge}, 200 subsets", old_bin, new_bin, mc, args.reps)
     polar = json.loads((ROOT / "examples" / "mc_polar.json").read_text())
-    polar["networks"]["controller"]["yaml"] = str(CONTROLLER)
+    polar["networks"]["controller"]["yaml"] = str(controller)
     compare("POLAR Mountain Car (examples/mc_polar.json), 1 subset", old_bin, new_bin, polar, 10 * args.reps)
     return 0
 

@@ -2,10 +2,13 @@
 
 `Interval(lo, hi)` (or `Interval(x)` for a point) supports + - * / (also with floats) and `**` for
 integer powers, each rounded outward to the tightest double bounds. `exp, log, sin, cos, tanh,
-sigmoid` are proven enclosures (no libm value is trusted: argument reduction with exact constants
-and Taylor series with rigorous remainders, all in interval arithmetic); `sqrt, sqr, pow` are
-outward rounded. `apply(name, lo, hi)` evaluates one of the unary functions over NumPy arrays of
-interval endpoints.
+sigmoid` are proven enclosures (no libm value is trusted): log, sin, cos by argument reduction with
+exact constants and Taylor series with rigorous remainders, all in interval arithmetic (1-2 ulps);
+exp, tanh, sigmoid by a plain-double polynomial whose rounding error is bounded a priori, then
+widened by a fixed amount (a few ulps, ~50x faster; the engine's hot path). The interval-series
+versions of those three stay as the reference: `interval_apply("reference_exp" | "reference_tanh" |
+"reference_sigmoid", lo, hi)`. `sqrt, sqr, pow` are outward rounded. `apply(name, lo, hi)` evaluates
+one of the unary functions over NumPy arrays of interval endpoints.
 
 Rules (the C++ header sdcp/interval.hpp states the same):
 
