@@ -14,6 +14,7 @@ Vector view(std::vector<double>& v) { return Vector(v.data(), static_cast<Eigen:
 }  // namespace
 
 using rounding::add_up;
+using rounding::mul_down;
 using rounding::mul_up;
 using rounding::sub_down;
 using rounding::sub_up;
@@ -496,14 +497,14 @@ TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
 }
 
 TaylorModel& TaylorModel::renumber(const std::vector<std::uint32_t>& map) {
-  std::vector<double> lin;
-  for (std::size_t j = 0; j < lin_.size(); ++j) {
-    if (lin_[j] == 0.0) continue;
-    const std::uint32_t k = map.at(j);
-    if (k >= lin.size()) lin.resize(k + 1, 0.0);
-    lin[k] = lin_[j];
-  }
-  lin_ = std::move(lin);
+  // The new linear part is built in a per-thread buffer and swapped in (the old one becomes the
+  // buffer): no allocation once warm (the engine renumbers every model at every step).
+  thread_local std::vector<double> lin;
+  std::size_t size = 0;
+  for (std::size_t j = 0; j < lin_.size(); ++j) if (lin_[j] != 0.0) size = std::max<std::size_t>(size, map.at(j) + 1);
+  lin.assign(size, 0.0);
+  for (std::size_t j = 0; j < lin_.size(); ++j) if (lin_[j] != 0.0) lin[map[j]] = lin_[j];
+  lin_.swap(lin);
   std::map<Monomial, double> high;
   for (const auto& [m0, c] : high_) {
     Monomial m = m0;
@@ -617,14 +618,18 @@ TaylorModel compose(Elementary f, TaylorModel t, int order) {
   if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {
     // Min-range linearisation: f' is unimodal with its maximum at 0, so min f' on [l, u] is at an
     // endpoint; lam below it makes g = f - lam x nondecreasing, so g([l, u]) = [g(l), g(u)].
-    // f' from the value enclosures: sigmoid' = y (1 - y), tanh' = 1 - y^2.
+    // f' from the value enclosures y = [y1, y2]: sigmoid' = y (1 - y) >= y1 (1 - y2) (0 <= y <= 1),
+    // tanh' = 1 - y^2 >= 1 - mag(y)^2; only the bounds used are computed, each rounded its way.
     const Interval fl = apply(f, Interval(l)), fu = apply(f, Interval(u));
-    auto slope = [f](const Interval& y) { return f == Elementary::sigmoid ? y * (Interval(1.0) - y) : Interval(1.0) - sqr(y); };
-    const double lam = std::fmin(slope(fl).lo(), slope(fu).lo());
-    const Interval gl = fl - Interval(lam) * Interval(l);
-    const Interval gu = fu - Interval(lam) * Interval(u);
+    auto slope_lo = [f](const Interval& y) {
+      return f == Elementary::sigmoid ? mul_down(y.lo(), sub_down(1.0, y.hi())) : sub_down(1.0, mul_up(y.mag(), y.mag()));
+    };
+    const double lam = std::fmin(slope_lo(fl), slope_lo(fu));
+    // g(l) and g(u) with g = f - lam x, lam >= 0: lam x lies in [mul_down(lam, x), mul_up(lam, x)].
+    const double g_lo = sub_down(fl.lo(), mul_up(lam, l));
+    const double g_hi = std::fmax(sub_up(fl.hi(), mul_down(lam, l)), sub_up(fu.hi(), mul_down(lam, u)));
     t.scale(lam);
-    t.add_constant(Interval(gl.lo(), std::fmax(gl.hi(), gu.hi())));
+    t.add_constant(Interval(g_lo, g_hi));
     return t;
   }
   // Taylor expansion about x0 with Lagrange remainder f^(n+1)(range)/(n+1)! (t - x0)^(n+1).
@@ -638,13 +643,20 @@ TaylorModel compose(Elementary f, TaylorModel t, int order) {
     if (k > 0) fact *= k;
     coef.push_back(derivative(f, k, Interval(x0)) / Interval(fact));
   }
+  fact *= order + 1;
+  const Interval lagrange = derivative(f, order + 1, range) / Interval(fact) * pow(dr, order + 1);
+  if (order == 1) {  // c0 + c1 (t - x0): an interval scaling in place, no product of models
+    d.scale(coef[1]);
+    d.add_constant(coef[0]);
+    d.add_to_remainder(lagrange);
+    return d;
+  }
   TaylorModel acc(coef.back());
   for (int k = order - 1; k >= 0; --k) {
     acc = multiply(acc, d, order);
     acc.add_constant(coef[static_cast<std::size_t>(k)]);
   }
-  fact *= order + 1;
-  acc.add_to_remainder(derivative(f, order + 1, range) / Interval(fact) * pow(dr, order + 1));
+  acc.add_to_remainder(lagrange);
   return acc;
 }
 
