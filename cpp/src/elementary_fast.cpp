@@ -11,26 +11,29 @@
 //
 // Kernel. For |r| <= 0.35, K(r) = r + fl(r^2) q(r), q by the scheme in `kernel` over the
 // coefficients c_n = 1/n! rounded to nearest (|c_n - 1/n!| <= u/n!, checked at 300 bits in
-// tests/test_interval_fast.py), n = 2..13. With Q(r) = sum_{n=2}^{13} r^{n-2}/n!:
+// tests/test_interval.py), n = 2..13. With Q(r) = sum_{n=2}^{13} r^{n-2}/n!:
 //  (a) truncation: e^r - 1 - r - r^2 Q(r) = e^xi r^14 / 14!, |.| <= r^2 e^0.35 0.35^12 / 14! < 0.5 u r^2;
 //  (b) q: every term c_n r^{n-2} passes through at most 17 roundings (2 in its pair c + c' r, then
 //      per level of the Horner scheme in r^2 one for fl(r^2), one product, one sum: 5 levels at
 //      most), so |q - sum c_n r^{n-2}| <= g17 sum |c_n| |r|^{n-2}, g17 = 17u / (1 - 17u); with the
 //      coefficient errors, |q - Q(r)| <= (g17 (1 + u) + u) Q(0.35) <= 18.01 u * 0.5639 <= 10.2 u,
 //      and |q| <= 0.5641 (Q(|r|) <= Q(0.35) = 0.56382);
-//  (c) t = fl(fl(r^2) q) = r^2 q (1 + e1)(1 + e2): |t - r^2 Q| <= r^2 (10.2 u + 2.01 u 0.5641) <= 11.34 u r^2;
+//  (c) t = fl(fl(r^2) q) = r^2 q (1 + e1)(1 + e2):
+//      |t - r^2 Q| <= r^2 (10.2 u + 2.01 u 0.5641) <= 11.34 u r^2;
 //  (d) s = fl(r + t): |s - (r + t)| <= u (|r| + 0.565 r^2).
 //  Sum: |s - (e^r - 1)| <= u (|r| + 12.41 r^2) <= 5.35 u |r|               (|r| <= 0.35)    (K)
 //
 // expm1(z), 0 < z <= 0.35 (tanh's small arguments): e^z - 1 >= z, so by (K) s is within 5.35 u of
-// e^z - 1 relative, and within 5.36 u |s| of it. The enclosure [s - w, s + w], w = 2^-49 |s| = 16 u |s|
-// (exact: |s| >= 2^-28 here), holds after its own rounding: fl(s - w) <= s - 16 u s + u s (1 + 16 u) < s - 5.36 u s.
+// e^z - 1 relative, and within 5.36 u s of it. The enclosure [s - w, s + w], w = 2^-49 s = 16 u s
+// (exact: s >= 2^-28 here), holds after its own rounding: fl(s - w) <= s - 16 u s + u s (1 + 16 u)
+// < s - 5.36 u s, and likewise above.
 //
 // exp(x), -745.2 <= x <= 709.79: k = the integer nearest fl(x / ln 2) (|x / ln 2 - k| <= 0.5 + 3e-13),
 // r = fl(fl(x - k L1) - fl(k L2)) with L1 = kLn2Hi (32 bits: k L1 is exact for |k| < 2^21) and L2 the
 // double nearest ln 2 - L1 (|L2 - (ln 2 - L1)| < 2^-86). The true reduced r* = x - k ln 2 has
 // |r*| <= 0.3466, and |r - r*| <= u 0.35 (first difference, when not exact) + u 0.35 (second) +
-// 1076 (u |L2| + 2^-86) (k L2 rounded, L2's own error) < 0.71 u, so |r| <= 0.35 and e^{r*} = e^r (1 + eta), |eta| <= 0.72 u. By (K),
+// 1076 (u |L2| + 2^-86) (k L2 rounded, L2's own error) < 0.71 u, so |r| <= 0.35 and
+// e^{r*} = e^r (1 + eta), |eta| <= 0.72 u. By (K),
 // |s - (e^r - 1)| <= 5.35 u 0.35 <= 1.88 u; y = fl(1 + s) adds <= 1.42 u (1 + s <= 1.42), so
 // |y - e^r| <= 3.3 u <= 4.7 u e^r (e^r >= e^-0.35 = 0.7047), and |y - e^{r*}| <= 5.43 u e^{r*} <= 5.44 u y.
 // [y - w, y + w], w = 2^-50 y = 8 u y (exact), covers it after its own rounding (<= u y (1 + 8 u)):

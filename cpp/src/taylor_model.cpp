@@ -110,8 +110,8 @@ int TaylorModel::degree() const {
 
 namespace {
 // An upper bound of a sum of n nonnegative doubles summed in round-to-nearest in any order (Eigen's
-// reductions reassociate; s the computed sum, S the true one; each term passes <= n - 1 additions): S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and
-// for n < 2^26, 2g <= (n + 1) 2^-52, so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own
+// reductions reassociate; each term passes <= n - 1 additions; s the computed sum, S the true one):
+// S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and for n < 2^26, 2g <= (n + 1) 2^-52, so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own
 // rounding costs at most 2^-53 relative). Tiny s: the absolute 2^-1000 covers subnormal rounding.
 double inflate_sum(double s, std::size_t n) {
   if (n >= (1u << 26)) return rounding::kInf;
