@@ -3,6 +3,7 @@
 
 #include <cctype>
 #include <cstdlib>
+#include <utility>
 
 namespace sdcp {
 
@@ -205,22 +206,21 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
     case K::add: return arg(0) + arg(1);
     case K::sub: return arg(0) - arg(1);
     case K::mul: {
-      const TaylorModel a = arg(0), b = arg(1);
+      TaylorModel a = arg(0), b = arg(1);
       if (is_constant(a) || is_constant(b)) {
         const bool ca = is_constant(a);
-        TaylorModel r = ca ? b : a;
-        return r.scale((ca ? a : b).range());
+        const Interval c = (ca ? a : b).range();
+        TaylorModel r = ca ? std::move(b) : std::move(a);  // scaled in place, no copy
+        return r.scale(c);
       }
       TaylorModel r = multiply(a, b, order);
       env.ctx.symbolize(r);
       return r;
     }
     case K::div: {
-      const TaylorModel a = arg(0), b = arg(1);
-      if (is_constant(b)) {
-        TaylorModel r = a;
-        return r.scale(Interval(1.0) / b.range());
-      }
+      TaylorModel a = arg(0);
+      const TaylorModel b = arg(1);
+      if (is_constant(b)) return a.scale(Interval(1.0) / b.range());
       TaylorModel inv = compose(Elementary::reciprocal, b, order);
       env.ctx.symbolize(inv);
       TaylorModel r = is_constant(a) ? inv.scale(a.range()) : multiply(a, inv, order);
