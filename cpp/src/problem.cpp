@@ -1,8 +1,15 @@
 // Problem-file parsing and checking (docs/problem-format.md).
 #include "sdcp/problem.hpp"
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cstdio>
+
+#include "sdcp/json_reader.hpp"
 #include <regex>
 #include <set>
 #include <sstream>
@@ -24,7 +31,20 @@ const char* name_of(Merge m) {
 namespace {
 using json = nlohmann::json;
 
-[[noreturn]] void fail(const std::string& path, const std::string& what) { throw ProblemError(path + ": " + what); }
+// Messages are one line: control characters from the file (a key with a newline) are escaped.
+[[noreturn]] void fail(const std::string& path, const std::string& what) {
+  std::string msg;
+  for (const char c : path + ": " + what) {
+    if (static_cast<unsigned char>(c) >= 0x20 && c != 0x7f) {
+      msg += c;
+    } else {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "\\x%02x", static_cast<unsigned>(static_cast<unsigned char>(c)));
+      msg += hex;
+    }
+  }
+  throw ProblemError(msg);
+}
 
 void check_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
   if (!j.is_object()) fail(path, "must be an object");
@@ -71,11 +91,24 @@ std::vector<double> numbers(const json& j, const std::string& path) {
   for (std::size_t i = 0; i < j.size(); ++i) out.push_back(number(j[i], path + "[" + std::to_string(i) + "]"));
   return out;
 }
-Interval pair(const json& j, const std::string& path) {
+// The real number written, enclosed (json_reader.hpp): a bound is rounded up, a set outward.
+Interval enclosed(const JsonDocument& doc, const json& j, const std::string& path) {
+  number(j, path);
+  try {
+    return doc.enclosure(j);
+  } catch (const std::invalid_argument& e) {
+    fail(path, e.what());
+  }
+}
+// [lo, hi] as written: `outward` encloses the real interval (a set that must be covered), else
+// the doubles inside it (a set a proof must stay in).
+Interval pair(const JsonDocument& doc, const json& j, const std::string& path, bool outward) {
   if (!j.is_array() || j.size() != 2) fail(path, "must be [lo, hi]");
-  const double lo = number(j[0], path + "[0]"), hi = number(j[1], path + "[1]");
-  if (lo > hi) fail(path, "lo > hi");
-  return Interval(lo, hi);
+  const Interval lo = enclosed(doc, j[0], path + "[0]"), hi = enclosed(doc, j[1], path + "[1]");
+  if (lo.lo() > hi.hi()) fail(path, "lo > hi");
+  if (outward) return Interval(lo.lo(), hi.hi());
+  if (lo.hi() > hi.lo()) fail(path, "lo > hi (after rounding inward)");
+  return Interval(lo.hi(), hi.lo());
 }
 void check_name(const std::string& name, const std::string& path) {
   static const std::regex re("[A-Za-z_][A-Za-z0-9_]*");
@@ -84,6 +117,8 @@ void check_name(const std::string& name, const std::string& path) {
   if (reserved.count(name)) fail(path, "'" + name + "' is a built-in function name");
 }
 std::string read_file(const std::string& file, const std::string& path) {
+  struct stat st {};
+  if (::stat(file.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) fail(path, "'" + file + "' is not a regular file");
   std::ifstream in(file, std::ios::binary);
   if (!in) fail(path, "cannot read '" + file + "'");
   std::stringstream ss;
@@ -91,13 +126,14 @@ std::string read_file(const std::string& file, const std::string& path) {
   return ss.str();
 }
 
-Network parse_network(const json& j, const std::string& path, const std::string& base_dir) {
+Network parse_network(const json& j, const std::string& path, const std::string& base_dir, std::vector<std::string>& files) {
   check_keys(j, path, {"yaml", "layers"});
   if (j.contains("yaml") == j.contains("layers")) fail(path, "give exactly one of 'yaml' or 'layers'");
   try {
     if (j.contains("yaml")) {
       std::string file = text(j.at("yaml"), path + ".yaml");
       if (!file.empty() && file[0] != '/') file = base_dir + "/" + file;
+      files.push_back(file);
       return Network::from_verisig_yaml(read_file(file, path + ".yaml"));
     }
     const json& ls = j.at("layers");
@@ -129,6 +165,7 @@ Network parse_network(const json& j, const std::string& path, const std::string&
 
 struct Scope {
   const Problem& p;
+  const JsonDocument& doc;
   NameTable names() const {
     NameTable t;
     t.variable = [this](const std::string& n) {
@@ -182,36 +219,150 @@ Guard parse_guard(const json& j, const std::string& path, const Scope& scope) {
   return out;
 }
 
+// A noise bound as written, rounded up; null (no bound: no data were seen there) is +inf where
+// `allow_null`, so the engine stops a subset that meets it instead of assuming anything.
+double eta_value(const JsonDocument& doc, const json& j, const std::string& path, bool allow_null) {
+  if (j.is_null()) {
+    if (allow_null) return rounding::kInf;
+    fail(path, "must be a number (null, no bound, is allowed only per region or per step)");
+  }
+  const double e = enclosed(doc, j, path).hi();
+  if (e < 0) fail(path, "must be >= 0");
+  return e;
+}
+std::vector<double> etas(const JsonDocument& doc, const json& j, const std::string& path, bool allow_null) {
+  if (!j.is_array()) fail(path, "must be a list of numbers");
+  std::vector<double> out;
+  for (std::size_t i = 0; i < j.size(); ++i) out.push_back(eta_value(doc, j[i], path + "[" + std::to_string(i) + "]", allow_null));
+  return out;
+}
+
+int state_variable(const json& j, const std::string& path, const Scope& scope) {
+  const std::string var = text(j, path);
+  const int v = scope.variable(var);
+  if (v < 0 || v >= static_cast<int>(scope.p.state_size())) fail(path, "unknown state variable '" + var + "'");
+  return v;
+}
+
+// Boxes tile their hull exactly (checked on the doubles given): every cell of the grid of all their
+// edges lies in exactly one box. A gap would be a state with no bound, an overlap two bounds.
+using Corners = std::vector<std::vector<double>>;  // [box][axis], the doubles given
+void check_tiling(const Corners& lower, const Corners& upper, const std::string& path) {
+  const std::size_t k = lower.front().size(), M = lower.size();
+  std::vector<std::vector<double>> cuts(k);
+  for (std::size_t a = 0; a < k; ++a) {
+    for (std::size_t i = 0; i < M; ++i) {
+      cuts[a].push_back(lower[i][a]);
+      cuts[a].push_back(upper[i][a]);
+    }
+    std::sort(cuts[a].begin(), cuts[a].end());
+    cuts[a].erase(std::unique(cuts[a].begin(), cuts[a].end()), cuts[a].end());
+  }
+  double cells = 1;
+  for (const auto& c : cuts) cells *= static_cast<double>(c.size() - 1);
+  if (cells > 1e6) fail(path + ".boxes", "more than 10^6 grid cells to check the tiling; use fewer boxes");
+  std::vector<std::size_t> idx(k, 0);
+  for (;;) {
+    int covered = 0;
+    for (std::size_t i = 0; i < M; ++i) {
+      bool in = true;
+      for (std::size_t a = 0; a < k && in; ++a)
+        in = lower[i][a] <= cuts[a][idx[a]] && cuts[a][idx[a] + 1] <= upper[i][a];
+      covered += in;
+    }
+    if (covered != 1) {
+      std::string cell;
+      for (std::size_t a = 0; a < k; ++a) cell += (a ? " x " : "") + to_string(Interval(cuts[a][idx[a]], cuts[a][idx[a] + 1]));
+      fail(path + ".boxes", covered == 0 ? "the boxes leave a gap at " + cell : "boxes overlap at " + cell);
+    }
+    std::size_t a = 0;
+    while (a < k && ++idx[a] + 1 >= cuts[a].size()) idx[a++] = 0;
+    if (a == k) break;
+  }
+}
+
+void finish_partition(Bound& b, const std::string& path) {
+  const std::size_t k = b.variables.size();
+  b.domain.assign(k, Interval(0.0));
+  for (std::size_t a = 0; a < k; ++a) {
+    double lo = rounding::kInf, hi = -rounding::kInf;
+    for (std::size_t i = 0; i < b.lower.size(); ++i) {
+      lo = std::fmin(lo, b.lower[i][a].lo());
+      hi = std::fmax(hi, b.upper[i][a].hi());
+    }
+    b.domain[a] = Interval(lo, hi);
+  }
+  if (b.eta.size() != b.lower.size())
+    fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected one per " + (k == 1 ? "region" : "box") + " (" + std::to_string(b.lower.size()) + ")");
+  bool any = false;
+  for (double e : b.eta) any = any || std::isfinite(e);
+  if (!any) fail(path + ".eta", std::string("no ") + (k == 1 ? "region" : "box") + " has a bound");
+}
+
 Bound parse_bound(const json& j, const std::string& path, const Scope& scope, int steps) {
   if (!j.is_object()) fail(path, "must be an object");
   Bound b;
   const std::string kind = text(need(j, "kind", path), path + ".kind");
   if (kind == "region") {
-    b.kind = Bound::Kind::region;
-    const std::string var = text(need(j, "variable", path), path + ".variable");
-    b.variable = scope.variable(var);
-    if (b.variable < 0 || b.variable >= static_cast<int>(scope.p.state_size()))
-      fail(path + ".variable", "unknown state variable '" + var + "'");
-    b.edges = numbers(need(j, "edges", path), path + ".edges");
-    b.eta = numbers(need(j, "eta", path), path + ".eta");
-    if (b.edges.size() < 2) fail(path + ".edges", "needs at least two edges");
-    for (std::size_t i = 1; i < b.edges.size(); ++i)
-      if (!(b.edges[i] > b.edges[i - 1])) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
-    if (b.eta.size() != b.edges.size() - 1)
-      fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected len(edges) - 1 = " + std::to_string(b.edges.size() - 1));
+    b.kind = Bound::Kind::partition;
+    b.variables = {state_variable(need(j, "variable", path), path + ".variable", scope)};
+    const json& edges = need(j, "edges", path);
+    if (!edges.is_array()) fail(path + ".edges", "must be a list of numbers");
+    std::vector<Interval> e;
+    for (std::size_t i = 0; i < edges.size(); ++i) e.push_back(enclosed(scope.doc, edges[i], path + ".edges[" + std::to_string(i) + "]"));
+    if (e.size() < 2) fail(path + ".edges", "needs at least two edges");
+    for (std::size_t i = 1; i < e.size(); ++i) {
+      if (!(edges[i].get<double>() > edges[i - 1].get<double>())) fail(path + ".edges[" + std::to_string(i) + "]", "edges must be strictly increasing (a region would be empty or the regions would overlap)");
+      b.lower.push_back({e[i - 1]});
+      b.upper.push_back({e[i]});
+    }
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
+    finish_partition(b, path);
+  } else if (kind == "partition") {
+    b.kind = Bound::Kind::partition;
+    const json& vars = need(j, "variables", path);
+    if (!vars.is_array() || vars.empty()) fail(path + ".variables", "must be a non-empty list of state variables");
+    for (std::size_t a = 0; a < vars.size(); ++a) {
+      const int v = state_variable(vars[a], path + ".variables[" + std::to_string(a) + "]", scope);
+      for (int w : b.variables) if (w == v) fail(path + ".variables[" + std::to_string(a) + "]", "variable named twice");
+      b.variables.push_back(v);
+    }
+    const std::size_t k = b.variables.size();
+    const json& boxes = need(j, "boxes", path);
+    if (!boxes.is_array() || boxes.empty()) fail(path + ".boxes", "must be a non-empty list of boxes");
+    Corners given_lo, given_hi;
+    for (std::size_t i = 0; i < boxes.size(); ++i) {
+      const std::string bp = path + ".boxes[" + std::to_string(i) + "]";
+      if (!boxes[i].is_array() || boxes[i].size() != k) fail(bp, "must be a list of " + std::to_string(k) + " intervals [lo, hi], one per variable");
+      std::vector<Interval> lo, hi;
+      given_lo.emplace_back();
+      given_hi.emplace_back();
+      for (std::size_t a = 0; a < k; ++a) {
+        const std::string ap = bp + "[" + std::to_string(a) + "]";
+        if (!boxes[i][a].is_array() || boxes[i][a].size() != 2) fail(ap, "must be [lo, hi]");
+        lo.push_back(enclosed(scope.doc, boxes[i][a][0], ap + "[0]"));
+        hi.push_back(enclosed(scope.doc, boxes[i][a][1], ap + "[1]"));
+        given_lo.back().push_back(boxes[i][a][0].get<double>());
+        given_hi.back().push_back(boxes[i][a][1].get<double>());
+        if (!(given_hi.back().back() > given_lo.back().back())) fail(ap, "a box needs lo < hi");
+      }
+      b.lower.push_back(std::move(lo));
+      b.upper.push_back(std::move(hi));
+    }
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
+    finish_partition(b, path);
+    check_tiling(given_lo, given_hi, path);
   } else if (kind == "time") {
     b.kind = Bound::Kind::time;
-    b.eta = numbers(need(j, "eta", path), path + ".eta");
+    b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
     if (static_cast<int>(b.eta.size()) < steps)
       fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, the problem has " + std::to_string(steps) + " steps");
   } else if (kind == "constant") {
     b.kind = Bound::Kind::constant;
-    b.eta = {number(need(j, "eta", path), path + ".eta")};
+    b.eta = {eta_value(scope.doc, need(j, "eta", path), path + ".eta", false)};
   } else {
-    fail(path + ".kind", "must be 'region', 'time' or 'constant'");
+    fail(path + ".kind", "must be 'region', 'partition', 'time' or 'constant'");
   }
-  for (std::size_t i = 0; i < b.eta.size(); ++i)
-    if (b.eta[i] < 0) fail(path + ".eta[" + std::to_string(i) + "]", "must be >= 0");
   return b;
 }
 
@@ -254,12 +405,13 @@ std::vector<std::vector<Interval>> Problem::subsets() const {
 }
 
 Problem parse_problem(const std::string& json_text, const std::string& base_dir) {
-  json j;
+  std::unique_ptr<JsonDocument> doc;
   try {
-    j = json::parse(json_text);
-  } catch (const json::exception& e) {
+    doc = std::make_unique<JsonDocument>(json_text);
+  } catch (const std::invalid_argument& e) {
     fail("problem", std::string("invalid JSON: ") + e.what());
   }
+  const json& j = doc->root();
   const std::string P = "problem";
   check_keys(j, P, {"format", "description", "variables", "locals", "initial", "steps", "modes", "networks", "property", "options"});
   if (text(need(j, "format", P), P + ".format") != "sdcp-problem/1") fail(P + ".format", "must be \"sdcp-problem/1\"");
@@ -292,7 +444,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       const std::string path = P + ".networks." + name;
       check_name(name, path);
       if (!seen.insert(name).second) fail(path, "name '" + name + "' is already used");
-      Network net = parse_network(nj, path, base_dir);
+      Network net = parse_network(nj, path, base_dir, p.input_files);
       if (net.outputs() != 1) fail(path, "must have one output, has " + std::to_string(net.outputs()));
       p.network_names.push_back(name);
       p.networks.push_back(std::move(net));
@@ -320,13 +472,13 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   if (p.initial_mode < 0) fail(IP + ".mode", "unknown mode '" + m0 + "'");
   const json& box = need(init, "box", IP);
   if (!box.is_object()) fail(IP + ".box", "must be an object variable -> [lo, hi]");
-  Scope scope{p};
+  Scope scope{p, *doc};
   p.initial_box.assign(p.state_size(), Interval(0.0));
   std::vector<bool> given(p.state_size(), false);
   for (const auto& [name, v] : box.items()) {
     const int i = scope.variable(name);
     if (i < 0 || i >= static_cast<int>(p.state_size())) fail(IP + ".box." + name, "unknown state variable '" + name + "'");
-    p.initial_box[static_cast<std::size_t>(i)] = pair(v, IP + ".box." + name);
+    p.initial_box[static_cast<std::size_t>(i)] = pair(*doc, v, IP + ".box." + name, true);
     given[static_cast<std::size_t>(i)] = true;
   }
   for (std::size_t i = 0; i < given.size(); ++i) if (!given[i]) fail(IP + ".box", "missing state variable '" + p.variables[i] + "'");
@@ -344,6 +496,18 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
     for (int c : p.split) {
       total *= c;
       if (total > 10000000) fail(IP + ".split", "more than 10,000,000 subsets");
+    }
+  }
+  {  // the result holds a box per subset, step and variable (more with branches): say so up front
+    double subsets = 1;
+    for (int c : p.split) subsets *= c;
+    const double need = subsets * (p.steps + 1.0) * static_cast<double>(p.state_size()) * 120.0;  // bytes, JSON text included
+    const double have = static_cast<double>(sysconf(_SC_PHYS_PAGES)) * static_cast<double>(sysconf(_SC_PAGE_SIZE));
+    if (have > 0 && need > 0.5 * have) {
+      char msg[256];
+      std::snprintf(msg, sizeof msg, "%.0f subsets x %d steps need about %.1f GiB for the result, more than half of this machine's %.1f GiB: use fewer subsets or steps",
+                    subsets, p.steps + 1, need / 1073741824.0, have / 1073741824.0);
+      fail(IP + ".split", msg);
     }
   }
 
@@ -436,7 +600,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       for (const auto& [name, v] : b.items()) {
         const int i = scope.variable(name);
         if (i < 0 || i >= static_cast<int>(p.state_size())) fail(PP + ".box." + name, "unknown state variable '" + name + "'");
-        p.property.box[static_cast<std::size_t>(i)] = pair(v, PP + ".box." + name);
+        p.property.box[static_cast<std::size_t>(i)] = pair(*doc, v, PP + ".box." + name, false);
       }
     } else {
       fail(PP + ".kind", "must be 'reach' or 'stay'");

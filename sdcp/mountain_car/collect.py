@@ -5,7 +5,7 @@ What: `collect(n, ...) -> TrajectorySet`. Each step, for every car still running
   velocity; (p, v) <- step(p, v, u). A car stops at the goal (p >= 0.45): its trajectory ends
   there (lengths = steps taken) and the estimate of that final state is recorded too.
 Inputs: n cars with p0 ~ U(initial) (seeded), v0 = 0; blur d, optional contrast alpha; controller
-  and CNN files (defaults: models/); step semantics ("simulator" or "paper").
+  and CNN files (defaults: the shipped models, see shipped.py); step semantics ("simulator" or "paper").
 Output: sdcp.data.TrajectorySet with meta: seed, blur, contrast, resolution, initial, steps,
   semantics, controller/perception paths and sha256 hashes, sdcp version, seconds.
 Soundness of the data: the stored controls are exactly the controller applied to the stored
@@ -24,8 +24,9 @@ from .. import __version__
 from ..data import TrajectorySet
 from ..errors import InputError
 from .controller import Controller, default_controller_path, load_controller
-from .dynamics import check_semantics, reached_goal, step
-from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, default_perception_path, load_perception
+from .dynamics import MAX_POS, MIN_POS, check_semantics, reached_goal, step
+from .perception import PerceptionCNN, blur_input, default_perception_path, load_perception
+from .shipped import DEFAULT_RESOLUTION
 
 
 def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
@@ -40,6 +41,23 @@ def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
     if resolution is not None and (cnn.arch.height, cnn.arch.width) != tuple(resolution):
         raise InputError(f"resolution {tuple(resolution)} does not match the perception CNN's {(cnn.arch.height, cnn.arch.width)} ({path})")
     return cnn, str(path)
+
+
+def check_initial(initial: tuple[float, float]) -> tuple[float, float]:
+    """The initial position interval as floats; it must lie in the position domain with LO <= HI."""
+    lo, hi = (float(v) for v in initial)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise InputError(f"initial position interval must be finite, got [{lo}, {hi}]")
+    if lo > hi:
+        raise InputError(f"initial position interval [{lo}, {hi}] is empty (need LO <= HI)")
+    if not MIN_POS <= lo <= hi <= MAX_POS:
+        raise InputError(f"initial position interval [{lo}, {hi}] must lie in the position domain [{MIN_POS}, {MAX_POS}]")
+    return lo, hi
+
+
+def collect_bytes(n: int, steps: int) -> int:
+    """Memory the arrays of `n` trajectories of `steps` steps take, about twice over (save, validate)."""
+    return 2 * 8 * 4 * int(n) * (int(steps) + 1)
 
 
 def collect(
@@ -79,11 +97,7 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
         raise InputError(f"n must be a positive integer, got {n}")
     if int(steps) != steps or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps}")
-    lo, hi = (float(v) for v in initial)
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        raise InputError(f"initial interval must be finite, got [{lo}, {hi}]")
-    if not lo < hi:
-        raise InputError(f"initial interval [{lo}, {hi}] is empty (need low < high)")
+    lo, hi = check_initial(initial)
     if not np.isfinite(blur) or blur < 0:
         raise InputError(f"blur must be finite and >= 0, got {blur}")
     if contrast is not None and not np.isfinite(contrast):
