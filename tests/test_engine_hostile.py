@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from sdcp import _core
+from sdcp.mountain_car.shipped import controller_path
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 VERIFY = shutil.which("sdcp-verify")
@@ -116,7 +117,7 @@ def test_initial_box_touching_the_regions_is_inside(tmp_path: Path) -> None:
 def test_output_never_replaces_an_input(tmp_path: Path) -> None:
     problem = json.loads((EXAMPLES / "mountain_car.json").read_text())
     controller = tmp_path / "ctrl.yml"
-    shutil.copy(EXAMPLES / problem["networks"]["controller"]["yaml"], controller)
+    shutil.copy(controller_path(), controller)  # the shipped controller (the example names ../shared's)
     problem["networks"]["controller"]["yaml"] = "ctrl.yml"
     problem["initial"]["split"] = {"position": 2}
     src = tmp_path / "p.json"
@@ -155,7 +156,7 @@ def test_output_mode_honours_the_umask(tmp_path: Path) -> None:
 
 def slow_problem(tmp_path: Path) -> Path:
     problem = json.loads((EXAMPLES / "mountain_car.json").read_text())
-    problem["networks"]["controller"]["yaml"] = str((EXAMPLES / problem["networks"]["controller"]["yaml"]).resolve())
+    problem["networks"]["controller"]["yaml"] = str(controller_path())
     problem["initial"]["split"] = {"position": 100000}  # minutes of work
     problem["options"].update(threads=1, record_branches=False)
     path = tmp_path / "slow.json"

@@ -3,6 +3,7 @@
 
 #include <cctype>
 #include <cstdlib>
+#include <utility>
 
 namespace sdcp {
 
@@ -251,22 +252,21 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
       return r;
     }
     case K::mul: {
-      const TaylorModel a = arg(0), b = arg(1);
+      TaylorModel a = arg(0), b = arg(1);
       if (is_constant(a) || is_constant(b)) {
         const bool ca = is_constant(a);
-        TaylorModel r = ca ? b : a;
-        return r.scale((ca ? a : b).range());
+        const Interval c = (ca ? a : b).range();
+        TaylorModel r = ca ? std::move(b) : std::move(a);  // scaled in place, no copy
+        return r.scale(c);
       }
       TaylorModel r = multiply(a, b, order);
       env.ctx.symbolize(r);
       return r;
     }
     case K::div: {
-      const TaylorModel a = arg(0), b = arg(1);
-      if (is_constant(b)) {
-        TaylorModel r = a;
-        return r.scale(Interval(1.0) / nonzero(b.range()));
-      }
+      TaylorModel a = arg(0);
+      const TaylorModel b = arg(1);
+      if (is_constant(b)) return a.scale(Interval(1.0) / nonzero(b.range()));
       nonzero(b.range());  // the expansion inside compose() would name its centre, not the divisor
       TaylorModel inv = compose(Elementary::reciprocal, b, order);
       env.ctx.symbolize(inv);

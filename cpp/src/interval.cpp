@@ -1,4 +1,5 @@
-// Interval utilities and powers. The elementary functions live in elementary.cpp.
+// Interval utilities and powers. The elementary functions live in elementary.cpp and
+// elementary_fast.cpp.
 #include "sdcp/interval.hpp"
 
 #include <algorithm>
