@@ -48,6 +48,18 @@ non_negative_float = _number(float, lambda v: v >= 0, "a non-negative number")
 level = _number(float, lambda v: 0 < v < 1, "a number in (0, 1)")
 
 
+def named_interval(text: str) -> tuple[str, tuple[float, float]]:
+    """An argparse type for NAME=LO,HI (a variable's domain or initial interval), LO <= HI finite."""
+    try:
+        name, rest = text.split("=", 1)
+        lo, hi = (finite_float(v) for v in rest.split(","))
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. velocity=-0.07,0.07), got {text!r}") from None
+    if not (name.strip() and lo <= hi):
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI with LO <= HI, got {text!r}")
+    return name.strip(), (lo, hi)
+
+
 class _Parser(argparse.ArgumentParser):
     """A usage error is bad input like any other: one line `sdcp: error: ...`, exit 2 (see `main`)."""
 

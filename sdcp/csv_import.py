@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .cli import named_interval
 from .data import TrajectorySet
 from .errors import InputError
 from .measured import check_name, parse
@@ -125,15 +126,6 @@ def _estimate(text: str) -> tuple[str, str]:
     return name.strip(), expr.strip()
 
 
-def _domain(text: str) -> tuple[str, tuple[float, float]]:
-    try:
-        name, rest = text.split("=", 1)
-        lo, hi = (float(v) for v in rest.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. position=-1.2,0.6), got {text!r}") from None
-    return name.strip(), (lo, hi)
-
-
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "import-trajectories",
@@ -150,7 +142,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--controls", nargs="*", default=[], metavar="COLUMN", help="control columns (optional)")
     p.add_argument("--id-column", default="trajectory", help="trajectory id column (default trajectory)")
     p.add_argument("--step-column", default="step", help="step number column (default step)")
-    p.add_argument("--domain", action="append", type=_domain, default=[], metavar="NAME=LO,HI",
+    p.add_argument("--domain", action="append", type=named_interval, default=[], metavar="NAME=LO,HI",
                    help="domain of a state variable, recorded for calibration (repeatable)")
     p.add_argument("--out", required=True, help="TRAJ.npz to write (atomically)")
     p.set_defaults(func=run_import)

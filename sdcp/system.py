@@ -490,7 +490,9 @@ def _eta(bound: Bounds, x: np.ndarray, k: int, variables: Sequence[str], column:
 
 
 def _num(x: float) -> str:
-    return repr(float(x))
+    """A double as exact problem-format text (shortest repr; integers without '.0')."""
+    x = float(x)
+    return str(int(x)) if x.is_integer() and abs(x) < 2**53 else repr(x)
 
 
 # ---------------------------------------------------------------------- expressions in numpy

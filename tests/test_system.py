@@ -1,7 +1,8 @@
 """sdcp.System: SYSTEM.json -> PROBLEM.json and a float64 simulator, for any closed loop.
 
-Mountain Car is one shipped SYSTEM.json; the builder through it gives the same reach sets as the
-hand-written builder it replaced (reference hulls stored in tests/data, made at commit 66f422b).
+Mountain Car is one shipped SYSTEM.json; the builder through it gives the same automaton and the
+same reach sets as the hand-written builder it replaced (reference problems and hulls stored in
+tests/data, made at commit 66f422b).
 """
 
 from __future__ import annotations
@@ -30,9 +31,13 @@ def test_mountain_car_through_the_system_gives_the_reference_hulls(case: int) ->
     c = ref["cases"][case]
     prob = mountain_car_problem(controller_path(), ref[c["bound"]], (-0.51, -0.49), 4, c["steps"], semantics=c["semantics"],
                                 model=c["model"], merge=c["merge"], options={"record_branches": False})
+    assert prob["networks"]["controller"]["layers"] == [
+        {"weights": L.weights.tolist(), "biases": L.biases.tolist(), "activation": L.activation} for L in load_controller(controller_path()).layers]
+    assert {k: v for k, v in prob.items() if k not in ("description", "networks")} == c["problem"]  # the same automaton
     r = reach(prob, threads=2)
     assert r.raw["status"] == c["status"]
-    assert [s["hull"] for s in r.raw["steps"]] == c["hulls"]
+    # the same sets (up to the engine's rounding: the fast elementary enclosures came later)
+    np.testing.assert_allclose(np.array([s["hull"] for s in r.raw["steps"]]), np.array(c["hulls"]), rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("semantics", ["simulator", "paper"])

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import level, non_negative_float, non_negative_int, positive_float, positive_int
+from ..cli import level, named_interval, non_negative_float, non_negative_int, positive_float, positive_int
 from ..data import load
 from ..errors import InputError
 from ..io import check_paths, write_json
@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--over", nargs="+", metavar="VARIABLE",
                    help="state variables the regions partition (default position); two or more give boxes "
                    "(BOUNDS.json kind partition, guillotine search), as do several measured quantities")
-    p.add_argument("--domain", action="append", type=_domain, default=[], metavar="NAME=LO,HI",
+    p.add_argument("--domain", action="append", type=named_interval, default=[], metavar="NAME=LO,HI",
                    help="domain of a partition variable (default: the file's meta domains; Mountain Car's ranges for its files)")
     p.add_argument("--alpha", type=level, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the splits and the search (default 0)")
@@ -110,15 +110,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.add_argument("--index", type=non_negative_int, default=0, help="trajectory index in the file (default 0)")
     f.add_argument("--out", required=True, help="PNG to write")
     f.set_defaults(func=run_plot)
-
-
-def _domain(text: str) -> tuple[str, tuple[float, float]]:
-    try:
-        name, rest = text.split("=", 1)
-        lo, hi = (float(v) for v in rest.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. velocity=-0.07,0.07), got {text!r}") from None
-    return name.strip(), (lo, hi)
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
@@ -174,12 +165,16 @@ def run_calibrate(args: argparse.Namespace) -> int:
         msg += f": eta(t) in [{bounds.eta.min():.5g}, {bounds.eta.max():.5g}] over {bounds.eta.size} steps"
         if "milp" in info:
             msg += f", weights objective greedy {info['greedy']['quantile']:.6g} vs MILP {info['milp']['quantile']:.6g} ({'optimal' if info['milp'].get('optimal') else info['milp'].get('status')})"
-    if "coverage" in info:
-        cov = info["coverage"]
-        msg += f"; test coverage {cov['fraction']:.4f} [{cov['interval'][0]:.4f}, {cov['interval'][1]:.4f}] (n={cov['n_test']})"
-    print(msg)
+    print(msg + _coverage_text(info))
     print(f"wrote {args.out}")
     return 0
+
+
+def _coverage_text(info: dict) -> str:
+    if "coverage" not in info:
+        return ""
+    cov = info["coverage"]
+    return f"; test coverage {cov['fraction']:.4f} [{cov['interval'][0]:.4f}, {cov['interval'][1]:.4f}] (n={cov['n_test']})"
 
 
 def _calibrate_partition(args: argparse.Namespace, traj: Any, over: list[str], domains: dict, sizes: dict) -> int:
@@ -197,10 +192,7 @@ def _calibrate_partition(args: argparse.Namespace, traj: Any, over: list[str], d
     msg = (f"state M={bounds.regions} boxes over {', '.join(over)} {info['search']}+{info['loss_name']}: loss {info['loss']:.6g}, "
            f"eta in [{np.nanmin(np.where(np.isinf(bounds.eta), np.nan, bounds.eta)):.5g}, "
            f"{np.nanmax(np.where(np.isinf(bounds.eta), np.nan, bounds.eta)):.5g}], {info['unbounded_boxes']} boxes without a bound")
-    if "coverage" in info:
-        cov = info["coverage"]
-        msg += f"; test coverage {cov['fraction']:.4f} [{cov['interval'][0]:.4f}, {cov['interval'][1]:.4f}] (n={cov['n_test']})"
-    print(msg)
+    print(msg + _coverage_text(info))
     print(f"wrote {args.out}")
     return 0
 

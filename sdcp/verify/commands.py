@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from ..cli import finite_float, non_negative_int, positive_int
+from ..cli import finite_float, named_interval, non_negative_int, positive_int
 from ..io import check_paths, write_json
 from ..resources import check_memory
 from .problem import MERGES, MODELS, mountain_car_problem
@@ -46,20 +46,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g = p.add_argument_group("any closed loop (docs/system-format.md)")
     g.add_argument("--system", help="SYSTEM.json of the closed loop (default: the shipped Mountain Car); its controller "
                    "unless --controller is given; the initial set comes from --box and --split")
-    g.add_argument("--box", action="append", type=_named_interval, default=[], metavar="NAME=LO,HI",
+    g.add_argument("--box", action="append", type=named_interval, default=[], metavar="NAME=LO,HI",
                    help="with --system: the initial interval of a state variable (one per variable)")
     g.add_argument("--split", action="append", type=_named_count, default=[], metavar="NAME=K",
                    help="with --system: K equal subsets along a state variable (repeatable; default none)")
     p.set_defaults(func=run)
-
-
-def _named_interval(text: str) -> tuple[str, tuple[float, float]]:
-    try:
-        name, rest = text.split("=", 1)
-        lo, hi = (finite_float(v) for v in rest.split(","))
-    except (ValueError, argparse.ArgumentTypeError):
-        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. theta=-0.1,0.1), got {text!r}") from None
-    return name.strip(), (lo, hi)
 
 
 def _named_count(text: str) -> tuple[str, int]:
