@@ -1,6 +1,8 @@
 """The shipped models: the controller and perception CNN files that the default run uses.
 
-What: `models_dir()`, `controller_path()`, `perception_path(resolution)`, `shipped_models()`.
+What: `models_dir()`, `controller_path(system)`, `perception_path(resolution, system)`, `shipped_models()`.
+Files: Mountain Car's are `controller.yml` and `perception_HxW.npz`; every other system's carry its
+name as a prefix (`pendulum_controller.yml`, `pendulum_perception_64x64.npz`), each with a JSON card.
 Where: the checkout's top-level `models/` is the source of truth; pyproject.toml maps it to the
 package data folder `sdcp/models/` (wheel.packages), so a wheel carries it and an editable install
 serves the checkout's folder under the same name. This module is the only one that looks for it.
@@ -14,9 +16,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
+
 # height, width: small for speed (BENCHMARKS.md), 2:3 like the scene, and one whose strided layers
 # see the frame up to the goal (perception.Architecture.seen): 62 x 93 sees 91 of 93 columns, 60 x 90 only 75.
 DEFAULT_RESOLUTION = (62, 93)
+SYSTEMS = ("mountain_car", "pendulum")
 
 
 def models_dir() -> Path:
@@ -24,15 +29,22 @@ def models_dir() -> Path:
     return Path(str(resources.files("sdcp") / "models"))
 
 
-def controller_path() -> Path:
-    """The project's own controller (Verisig YAML; 2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh)."""
-    return models_dir() / "controller.yml"
+def _prefix(system: str) -> str:
+    if system not in SYSTEMS:
+        raise InputError(f"unknown system {system!r} (known: {', '.join(SYSTEMS)})")
+    return "" if system == "mountain_car" else f"{system}_"
 
 
-def perception_path(resolution: tuple[int, int] | None = None) -> Path:
-    """The shipped CNN for a resolution (default: DEFAULT_RESOLUTION); it may not exist for others."""
+def controller_path(system: str = "mountain_car") -> Path:
+    """The project's own controller of a system (Verisig YAML)."""
+    return models_dir() / f"{_prefix(system)}controller.yml"
+
+
+def perception_path(resolution: tuple[int, int] | None = None, system: str = "mountain_car") -> Path:
+    """The shipped CNN of a system for a resolution (Mountain Car's default: DEFAULT_RESOLUTION); it may
+    not exist for others."""
     h, w = resolution or DEFAULT_RESOLUTION
-    return models_dir() / f"perception_{h}x{w}.npz"
+    return models_dir() / f"{_prefix(system)}perception_{h}x{w}.npz"
 
 
 def shipped_models() -> list[dict[str, Any]]:
