@@ -1,4 +1,8 @@
-"""`sdcp` subcommands of the Mountain Car world: models, train-controller, train-perception, collect, perception-figure."""
+"""`sdcp` subcommands of the worlds: models, train-controller, train-perception, collect, perception-figure.
+
+collect, train-controller and train-perception take `--system` (default mountain_car, whose behaviour
+is unchanged); the pendulum's handlers are sdcp.pendulum.commands. Options whose default differs by
+system default to None here and are filled from the tables below (`system_options`)."""
 
 from __future__ import annotations
 
@@ -10,10 +14,28 @@ from pathlib import Path
 from ..cli import finite_float, non_negative_float, positive_float, positive_int
 from ..errors import InputError
 from ..io import check_paths, write_json
+from ..pendulum import commands as pendulum
 from ..resources import check_memory, torch_device
+from .shipped import DEFAULT_RESOLUTION, SYSTEMS
+
+COLLECT_DEFAULTS = {
+    "mountain_car": {"n": 4000, "blur": 0.005, "initial": [-0.55, -0.45], "steps": 90, "semantics": "simulator", "contrast": None, "figure": None, "resolution": None},
+    "pendulum": {"n": 2000, "blur": 0.05, "initial": [-0.2, 0.2, -0.3, 0.3], "steps": 100, "blur_samples": 5, "resolution": None},
+}
+TRAIN_PERCEPTION_DEFAULTS = {
+    "mountain_car": {"resolution": list(DEFAULT_RESOLUTION), "epochs": 120, "positions": 500, "contrasts": 9, "batch": 32, "lr": 1e-3},
+    "pendulum": {"resolution": [64, 64], "epochs": 60, "angles": 3600, "batch": 64, "lr": 2e-3},
+}
+TRAIN_CONTROLLER_DEFAULTS = {
+    "mountain_car": {"epochs": 3000, "out": "controller.yml"},
+    "pendulum": {"epochs": 1500, "out": "pendulum_controller.yml", "perception": None, "blur": 0.05},
+}
 
 
 def _train_controller(args: argparse.Namespace) -> int:
+    pendulum.system_options(args, TRAIN_CONTROLLER_DEFAULTS)
+    if args.system == "pendulum":
+        return pendulum.train_controller(args)
     from .controller import save_controller
     from .train_controller import train_controller
 
@@ -53,6 +75,9 @@ def _train_controller(args: argparse.Namespace) -> int:
 
 
 def _train_perception(args: argparse.Namespace) -> int:
+    pendulum.system_options(args, TRAIN_PERCEPTION_DEFAULTS)
+    if args.system == "pendulum":
+        return pendulum.train_perception(args)
     import torch
 
     from .train_perception import train_perception
@@ -77,6 +102,11 @@ def _collect(args: argparse.Namespace) -> int:
     from .perception import default_perception_path, load_perception
 
     # Everything that can be refused is, before the first frame is rendered.
+    pendulum.system_options(args, COLLECT_DEFAULTS)
+    if args.system == "pendulum":
+        return pendulum.collect(args)
+    if len(args.initial) != 2:
+        raise InputError(f"--initial for Mountain Car takes 2 numbers LO HI, got {len(args.initial)}")
     check_initial(args.initial)
     device = torch_device(args.device) if args.device != "cpu" else None
     inputs = [("--controller", args.controller or default_controller_path()),
@@ -131,48 +161,59 @@ def _models(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from .shipped import DEFAULT_RESOLUTION
+def _system(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--system", choices=SYSTEMS, default="mountain_car", help="the world (default mountain_car)")
 
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("models", help="list the shipped models (the defaults of collect and reproduce) with their sha256 and location",
                        description="List the shipped model files with the sha256 that trajectory metadata records. Every "
                        "command that uses one by default takes --controller / --perception to use another.")
     p.set_defaults(func=_models)
 
-    p = sub.add_parser("train-controller", help="train the project's Mountain Car controller (imitation of an energy-pumping expert)")
+    p = sub.add_parser("train-controller", help="train the project's controller (Mountain Car: imitation of an energy-pumping expert; pendulum: of a saturated PD law)")
+    _system(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--epochs", type=positive_int, default=3000, help="full-batch Adam steps (default 3000)")
+    p.add_argument("--epochs", type=positive_int, default=None, help="full-batch Adam steps (default 3000; pendulum 1500)")
     # Training writes to the current folder, never into the installed package: the shipped model
     # changes only when someone copies the result into the checkout's models/.
-    p.add_argument("--out", default="controller.yml", help="output Verisig YAML (default controller.yml; a JSON card is written beside it)")
+    p.add_argument("--out", default=None, help="output Verisig YAML (default controller.yml; pendulum pendulum_controller.yml; a JSON card is written beside it)")
+    p.add_argument("--perception", default=None, help="pendulum: the CNN the property is checked with (default: the shipped one)")
+    p.add_argument("--blur", type=non_negative_float, default=None, help="pendulum: motion-blur exposure in seconds of the blurred property check (default 0.05)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     p.set_defaults(func=_train_controller)
 
-    p = sub.add_parser("train-perception", help="train the perception CNN on canonical + contrasted frames")
-    p.add_argument("--resolution", type=positive_int, nargs=2, metavar=("H", "W"), default=list(DEFAULT_RESOLUTION), help=f"frame size (default {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
+    p = sub.add_parser("train-perception", help="train the perception CNN (Mountain Car: canonical + contrasted frames; pendulum: clean frames of the whole turn)")
+    _system(p)
+    p.add_argument("--resolution", type=positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]}; pendulum 64 64)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--epochs", type=positive_int, default=120, help="training epochs (default 120; the paper used 1000 on 1,000 samples)")
-    p.add_argument("--positions", type=positive_int, default=500, help="equally spaced training positions in [-1.2, 0.6] (default 500; the paper's 100 generalise badly below 400 x 600, see BENCHMARKS.md)")
-    p.add_argument("--contrasts", type=positive_int, default=9, help="contrast levels equally spaced in [0.1, 2.0] (default 9)")
-    p.add_argument("--batch", type=positive_int, default=32, help="minibatch size (default 32)")
-    p.add_argument("--lr", type=positive_float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    p.add_argument("--epochs", type=positive_int, default=None, help="training epochs (default 120, the paper used 1000 on 1,000 samples; pendulum 60)")
+    p.add_argument("--positions", type=positive_int, default=None, help="Mountain Car: equally spaced training positions in [-1.2, 0.6] (default 500; the paper's 100 generalise badly below 400 x 600, see BENCHMARKS.md)")
+    p.add_argument("--contrasts", type=positive_int, default=None, help="Mountain Car: contrast levels equally spaced in [0.1, 2.0] (default 9)")
+    p.add_argument("--angles", type=positive_int, default=None, help="pendulum: equally spaced training angles over the turn (default 3600)")
+    p.add_argument("--batch", type=positive_int, default=None, help="minibatch size (default 32; pendulum 64)")
+    p.add_argument("--lr", type=positive_float, default=None, help="Adam learning rate (default 1e-3; pendulum 2e-3)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
-    p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; a .json card beside it)")
+    p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; pendulum pendulum_perception_HxW.npz; a .json card beside it)")
     p.set_defaults(func=_train_perception)
 
     p = sub.add_parser("collect", help="simulate closed-loop trajectories with image perception (render -> perturb -> CNN -> controller -> dynamics)")
-    p.add_argument("--n", type=positive_int, default=4000, help="number of trajectories (default 4000)")
-    p.add_argument("--blur", type=non_negative_float, default=0.005, help="blur delta d of the perception map (default 0.005; 0 = canonical)")
-    p.add_argument("--contrast", type=non_negative_float, default=None, help="also contrast every frame with this PIL factor (default: none)")
-    p.add_argument("--initial", type=finite_float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform, inside [-1.2, 0.6] with LO <= HI (default -0.55 -0.45; v0 = 0)")
-    p.add_argument("--steps", type=positive_int, default=90, help="horizon T (default 90)")
+    _system(p)
+    p.add_argument("--n", type=positive_int, default=None, help="number of trajectories (default 4000; pendulum 2000)")
+    p.add_argument("--blur", type=non_negative_float, default=None, help="blur of the perception map: Mountain Car delta d (default 0.005; 0 = canonical); "
+                   "pendulum motion-blur exposure in seconds (default 0.05, one control period; 0 = clean)")
+    p.add_argument("--blur-samples", type=positive_int, default=None, help="pendulum: sub-frames averaged over the exposure (default 5)")
+    p.add_argument("--contrast", type=non_negative_float, default=None, help="Mountain Car: also contrast every frame with this PIL factor (default: none)")
+    p.add_argument("--initial", type=finite_float, nargs="+", metavar="X", default=None, help="initial set, uniform: Mountain Car LO HI positions inside [-1.2, 0.6] "
+                   "(default -0.55 -0.45; v0 = 0); pendulum TH_LO TH_HI THD_LO THD_HI (default -0.2 0.2 -0.3 0.3)")
+    p.add_argument("--steps", type=positive_int, default=None, help="horizon T (default 90; pendulum 100)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial states (default 0)")
     p.add_argument("--out", required=True, help="output trajectory file (.npz)")
     p.add_argument("--controller", default=None, help="Verisig DNN YAML controller (default: the shipped controller.yml, see `sdcp models`)")
     p.add_argument("--perception", default=None, help="perception CNN .npz (ours or the authors'; default: the shipped perception_HxW.npz, see `sdcp models`)")
     p.add_argument("--resolution", type=positive_int, nargs=2, metavar=("H", "W"), default=None, help=f"frame size (default: the CNN's; shipped {DEFAULT_RESOLUTION[0]} {DEFAULT_RESOLUTION[1]})")
-    p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator = gymnasium)")
-    p.add_argument("--figure", default=None, help="also write the perception-error figure (PNG) here")
+    p.add_argument("--semantics", choices=("simulator", "paper"), default=None, help="Mountain Car: plant step order (default simulator = gymnasium)")
+    p.add_argument("--figure", default=None, help="Mountain Car: also write the perception-error figure (PNG) here")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads for the CNN (default 1)")
     p.add_argument("--device", default="cpu", help="torch device for the CNN, e.g. cuda for 400 x 600 (default cpu)")
     p.set_defaults(func=_collect)
