@@ -103,3 +103,11 @@ def test_cli_bad_input(tmp_path, capsys, argv, message):
 def test_cli_mountain_car_refuses_pendulum_options(capsys):
     assert main(["collect", "--blur-samples", "3", "--out", "/tmp/never.npz"]) == 2
     assert "does not apply to --system mountain_car" in capsys.readouterr().err
+
+
+def test_cnn_files_are_not_confused(capsys):
+    with pytest.raises(InputError, match="not a pendulum angle CNN"):
+        load_perception(shipped.perception_path())  # Mountain Car's
+    assert main(["collect", "--system", "pendulum", "--n", "2", "--perception", str(shipped.perception_path()), "--out", "/tmp/never.npz"]) == 2
+    assert main(["collect", "--n", "2", "--perception", str(shipped.perception_path((64, 64), "pendulum")), "--out", "/tmp/never.npz"]) == 2
+    assert capsys.readouterr().err.count("sdcp: error:") == 2

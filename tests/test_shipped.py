@@ -40,10 +40,18 @@ def test_shipped_models_load_and_match_their_cards() -> None:
     cnn = load_perception()
     assert (cnn.arch.height, cnn.arch.width) == shipped.DEFAULT_RESOLUTION
     listed = {m["name"]: m for m in shipped.shipped_models()}
-    assert set(listed) == {"controller.yml", f"perception_{shipped.DEFAULT_RESOLUTION[0]}x{shipped.DEFAULT_RESOLUTION[1]}.npz"}
+    assert set(listed) == {"controller.yml", f"perception_{shipped.DEFAULT_RESOLUTION[0]}x{shipped.DEFAULT_RESOLUTION[1]}.npz",
+                           "pendulum_controller.yml", "pendulum_perception_64x64.npz"}
     # the hash `sdcp models` prints is the one trajectory metadata records
     assert listed["controller.yml"]["sha256"] == ctrl.sha256
     assert listed[shipped.perception_path().name]["sha256"] == cnn.identity
+    # the pendulum's, found by the same lookup
+    from sdcp.pendulum.perception import load_perception as load_angle_cnn
+
+    pend = load_controller(shipped.controller_path("pendulum"))
+    assert pend.sha256 == json.loads(shipped.controller_path("pendulum").with_suffix(".json").read_text())["sha256"]
+    assert listed["pendulum_controller.yml"]["sha256"] == pend.sha256
+    assert listed["pendulum_perception_64x64.npz"]["sha256"] == load_angle_cnn().identity
 
 
 def test_sdcp_models_lists_names_and_hashes(capsys: pytest.CaptureFixture[str]) -> None:
@@ -82,7 +90,8 @@ def test_wheel_carries_the_models_and_runs_outside_the_tree(tmp_path: Path) -> N
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
         z.extractall(site)
-    for m in ("controller.yml", "controller.json", "perception_62x93.npz", "perception_62x93.json"):
+    for m in ("controller.yml", "controller.json", "perception_62x93.npz", "perception_62x93.json",
+              "pendulum_controller.yml", "pendulum_controller.json", "pendulum_perception_64x64.npz", "pendulum_perception_64x64.json"):
         assert f"sdcp/models/{m}" in names
         assert (site / "sdcp" / "models" / m).read_bytes() == (CHECKOUT_MODELS / m).read_bytes()
     assert not [n for n in names if n.startswith(("build/", ".venv/")) or "__pycache__" in n]
