@@ -48,6 +48,21 @@ non_negative_float = _number(float, lambda v: v >= 0, "a non-negative number")
 level = _number(float, lambda v: 0 < v < 1, "a number in (0, 1)")
 
 
+def system_options(args: argparse.Namespace, defaults: dict[str, dict]) -> None:
+    """Options whose default depends on `--system` default to None: fill them from `defaults[args.system]`;
+    one given but absent there does not apply to that system and is refused (InputError)."""
+    from .errors import InputError
+
+    mine = defaults[args.system]
+    for name in sorted(set().union(*defaults.values())):
+        value = getattr(args, name, None)
+        if name not in mine:
+            if value is not None:
+                raise InputError(f"--{name.replace('_', '-')} does not apply to --system {args.system}")
+        elif value is None:
+            setattr(args, name, mine[name])
+
+
 class _Parser(argparse.ArgumentParser):
     """A usage error is bad input like any other: one line `sdcp: error: ...`, exit 2 (see `main`)."""
 

@@ -2,7 +2,7 @@
 
 collect, train-controller and train-perception take `--system` (default mountain_car, whose behaviour
 is unchanged); the pendulum's handlers are sdcp.pendulum.commands. Options whose default differs by
-system default to None here and are filled from the tables below (`system_options`)."""
+system default to None here and are filled from the tables below (`sdcp.cli.system_options`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from ..cli import finite_float, non_negative_float, positive_float, positive_int
+from ..cli import finite_float, non_negative_float, positive_float, positive_int, system_options
 from ..errors import InputError
 from ..io import check_paths, write_json
 from ..pendulum import commands as pendulum
@@ -33,7 +33,7 @@ TRAIN_CONTROLLER_DEFAULTS = {
 
 
 def _train_controller(args: argparse.Namespace) -> int:
-    pendulum.system_options(args, TRAIN_CONTROLLER_DEFAULTS)
+    system_options(args, TRAIN_CONTROLLER_DEFAULTS)
     if args.system == "pendulum":
         return pendulum.train_controller(args)
     from .controller import save_controller
@@ -75,7 +75,7 @@ def _train_controller(args: argparse.Namespace) -> int:
 
 
 def _train_perception(args: argparse.Namespace) -> int:
-    pendulum.system_options(args, TRAIN_PERCEPTION_DEFAULTS)
+    system_options(args, TRAIN_PERCEPTION_DEFAULTS)
     if args.system == "pendulum":
         return pendulum.train_perception(args)
     import torch
@@ -102,7 +102,7 @@ def _collect(args: argparse.Namespace) -> int:
     from .perception import default_perception_path, load_perception
 
     # Everything that can be refused is, before the first frame is rendered.
-    pendulum.system_options(args, COLLECT_DEFAULTS)
+    system_options(args, COLLECT_DEFAULTS)
     if args.system == "pendulum":
         return pendulum.collect(args)
     if len(args.initial) != 2:

@@ -81,7 +81,7 @@ def resolve_models(controller, perception, resolution: int | None) -> tuple[Cont
         path = perception if perception is not None else default_perception_path(resolution)
         if perception is None and not Path(path).exists():
             s = resolution or DEFAULT_SIZE
-            raise InputError(f"no shipped pendulum CNN for {s} x {s} ({path}); train one with `sdcp train-perception --system pendulum --resolution {s}` and pass --perception PATH")
+            raise InputError(f"no shipped pendulum CNN for {s} x {s} ({path}); train one with `sdcp train-perception --system pendulum --resolution {s} {s}` and pass --perception PATH")
         cnn = load_perception(path)
     if resolution is not None and (cnn.arch.height, cnn.arch.width) != (resolution, resolution):
         raise InputError(f"resolution {resolution} does not match the pendulum CNN's {cnn.arch.height} x {cnn.arch.width} ({cnn.source})")

@@ -1,8 +1,7 @@
 """`sdcp collect / train-perception / train-controller --system pendulum`: the pendulum's handlers.
 
 The subcommands are registered once (sdcp.mountain_car.commands) with a `--system` option; options
-that differ between systems default to None there, and `system_options` fills each system's defaults
-and refuses an option the chosen system does not have (one line, exit 2).
+that differ between systems default to None there and are filled by `sdcp.cli.system_options`.
 """
 
 from __future__ import annotations
@@ -13,19 +12,8 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io import check_paths, write_json
+from ..mountain_car.collect import collect_bytes
 from ..resources import check_memory, torch_device
-
-
-def system_options(args: argparse.Namespace, defaults: dict[str, dict]) -> None:
-    """Fill None options from `defaults[args.system]`; an option given but absent there is refused."""
-    mine = defaults[args.system]
-    for name in sorted(set().union(*defaults.values())):
-        value = getattr(args, name, None)
-        if name not in mine:
-            if value is not None:
-                raise InputError(f"--{name.replace('_', '-')} does not apply to --system {args.system}")
-        elif value is None:
-            setattr(args, name, mine[name])
 
 
 def _square(resolution, what: str = "--resolution") -> int | None:
@@ -48,7 +36,7 @@ def collect(args: argparse.Namespace) -> int:
     device = torch_device(args.device) if args.device != "cpu" else None
     inputs = [("--controller", args.controller or default_controller_path()), ("--perception", args.perception or default_perception_path(size))]
     check_paths(inputs, [("--out", args.out)])
-    check_memory(2 * 8 * 4 * args.n * (args.steps + 1), f"--n {args.n} trajectories of {args.steps} steps")
+    check_memory(collect_bytes(args.n, args.steps), f"--n {args.n} trajectories of {args.steps} steps")
     perception = args.perception
     if device is not None:
         if perception is None:
