@@ -58,6 +58,19 @@ def named_interval(text: str) -> tuple[str, tuple[float, float]]:
     if not (name.strip() and lo <= hi):
         raise argparse.ArgumentTypeError(f"expected NAME=LO,HI with LO <= HI, got {text!r}")
     return name.strip(), (lo, hi)
+def system_options(args: argparse.Namespace, defaults: dict[str, dict]) -> None:
+    """Options whose default depends on `--system` default to None: fill them from `defaults[args.system]`;
+    one given but absent there does not apply to that system and is refused (InputError)."""
+    from .errors import InputError
+
+    mine = defaults[args.system]
+    for name in sorted(set().union(*defaults.values())):
+        value = getattr(args, name, None)
+        if name not in mine:
+            if value is not None:
+                raise InputError(f"--{name.replace('_', '-')} does not apply to --system {args.system}")
+        elif value is None:
+            setattr(args, name, mine[name])
 
 
 class _Parser(argparse.ArgumentParser):

@@ -104,3 +104,21 @@ def test_verify_a_system_rejects_a_bad_initial_box(tmp_path: Path, capsys) -> No
     assert main(base + ["--box", "x=0.9,1.1", "--box", "v=0,0", "--split", "x=3"]) == 0
     result = json.loads((tmp_path / "r.json").read_text())
     assert result["subset_count"] == 3 and result["variables"] == ["x", "v"]
+
+
+def test_pendulum_system_is_the_world_code() -> None:
+    """The shipped pendulum SYSTEM.json simulates gymnasium's step (sdcp.pendulum.dynamics) bit for bit."""
+    from sdcp.pendulum import dynamics as pend
+
+    system = System.load(system_path("pendulum"))
+    ctrl = load_controller(controller_path("pendulum"))
+    rng = np.random.default_rng(5)
+    n, steps = 400, 60
+    x0 = np.stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.3, 0.3, n)], axis=1)
+    noise = rng.uniform(-0.03, 0.03, (n, steps + 1, 1))
+    sim = system.simulate(x0, steps, noise)
+    th, thd = x0[:, 0].copy(), x0[:, 1].copy()
+    for k in range(steps):
+        th, thd = pend.step(th, thd, ctrl(th + noise[:, k, 0], thd))
+        np.testing.assert_array_equal(sim.states[:, k + 1, 0], th)
+        np.testing.assert_array_equal(sim.states[:, k + 1, 1], thd)
