@@ -64,7 +64,7 @@ def main() -> int:
             v = np.zeros_like(p)
             size = p.max() - p.min()
             for k in range(args.steps):
-                p, v = dynamics.step(p, v, ctrl(p + scale[:, k] * eta_numpy(bound, p, k), v), args.semantics)
+                p, v = dynamics.step(p, v, ctrl(p + scale[:, k] * eta_numpy(bound, p, v, k), v), args.semantics)
                 size = max(size, p.max() - p.min())
             print(f"| {name} noise, {args.random} trajectories, same problem | max set size {size:.5f} | {machine} | "
                   f"`{cmd}` | {date} |")

@@ -31,6 +31,17 @@ SEVEN_REGIONS = {
     "eta": [0.03, 0.02, 0.01, 0.025, 0.015, 0.02, 0.01],
     "alpha": 0.05,
 }
+# Boxes over (position, velocity): a guillotine partition, cuts at p = -0.5 and v = 0, then p = -0.3 above v = 0.
+PARTITION = {
+    "kind": "partition",
+    "variables": ["position", "velocity"],
+    "domain": [[-1.2, 0.6], [-0.07, 0.07]],
+    "boxes": [[[-1.2, -0.5], [-0.07, 0.0]], [[-1.2, -0.5], [0.0, 0.07]], [[-0.5, 0.6], [-0.07, 0.0]],
+              [[-0.5, -0.3], [0.0, 0.07]], [[-0.3, 0.6], [0.0, 0.07]]],
+    "measured": ["y"],
+    "eta": [0.01, 0.03, 0.005, 0.02, 0.012],
+    "alpha": 0.05,
+}
 
 
 def constant_time_bound(eta: float, steps: int = 90) -> dict:
@@ -53,10 +64,21 @@ def random_controller() -> Controller:
     return Controller(tuple(Layer(rng.normal(0, 1.5, s), rng.normal(0, 0.3, s[0]), a) for s, a in zip(shapes, acts)))
 
 
-def eta_at(bounds: dict, p: np.ndarray, k: int) -> np.ndarray:
-    """The bound at true positions p, step k, written out from the BOUNDS.json rule (independent of the module)."""
+def eta_at(bounds: dict, p: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
+    """The bound at true states (p, v), step k, written out from the BOUNDS.json rule (independent of the module)."""
     if bounds["kind"] == "time":
         return np.full(p.shape, bounds["eta"][k])
+    if bounds["kind"] == "partition":  # lo < x <= hi on each axis, x = lo too at the domain's floor
+        out = np.full(p.shape, np.nan)
+        x = {"position": p, "velocity": v}
+        for box, eta in zip(bounds["boxes"], bounds["eta"]):
+            inside = np.ones(p.shape, dtype=bool)
+            for name, (lo, hi), (floor, _) in zip(bounds["variables"], box, bounds["domain"]):
+                inside &= ((lo < x[name]) | ((x[name] == lo) & (lo == floor))) & (x[name] <= hi)
+            assert np.isnan(out[inside]).all(), "boxes overlap"
+            out[inside] = eta
+        assert not np.isnan(out).any(), f"states outside the partition's domain: {p[np.isnan(out)]}"
+        return out
     edges, out = bounds["edges"], np.full(p.shape, np.nan)
     for i, eta in enumerate(bounds["eta"]):
         out[(edges[i] < p) & (p <= edges[i + 1]) | ((i == 0) & (p == edges[0]))] = eta
@@ -75,7 +97,7 @@ def assert_real(lb, ctrl: Controller, bounds: dict, semantics: str = "simulator"
     assert np.all(v == 0.0) and np.all((lo0 <= p) & (p <= hi0))
     for k in range(steps):
         n = lb.noise[:, k]
-        assert np.all(np.abs(n) <= eta_at(bounds, p, k)), k
+        assert np.all(np.abs(n) <= eta_at(bounds, p, v, k)), k
         p, v = dynamics.step(p, v, ctrl(p + n, v), semantics)
         np.testing.assert_allclose(lb.states[:, k + 1, 0], p, rtol=0, atol=1e-12)
         np.testing.assert_allclose(lb.states[:, k + 1, 1], v, rtol=0, atol=1e-12)
@@ -88,7 +110,7 @@ def assert_real(lb, ctrl: Controller, bounds: dict, semantics: str = "simulator"
         assert check_witness(ctrl, lb.bound, w, semantics) is None
 
 
-@pytest.mark.parametrize("bounds", [constant_time_bound(0.02, 40), SEVEN_REGIONS], ids=["time", "region"])
+@pytest.mark.parametrize("bounds", [constant_time_bound(0.02, 40), SEVEN_REGIONS, PARTITION], ids=["time", "region", "partition"])
 @pytest.mark.parametrize("semantics", ["simulator", "paper"])
 def test_witnesses_are_real(random_controller, bounds, semantics):
     lb = lower_bound(random_controller, bounds, initial=(-0.55, -0.45), subsets=4, steps=40, seed=1,
@@ -125,8 +147,8 @@ def test_region_rule_at_the_edges():
     bound = load_bound({"kind": "region", "edges": [-1.2, -0.5, 0.6], "eta": [0.01, 0.03], "alpha": 0.05})
     p = np.array([-1.2, -0.8, -0.5, np.nextafter(-0.5, 1.0), 0.6, -1.3, 0.7])
     expected = np.array([0.01, 0.01, 0.01, 0.03, 0.03, 0.0, 0.0])  # outside the edges: noise 0
-    np.testing.assert_array_equal(eta_numpy(bound, p, 0), expected)
-    np.testing.assert_array_equal(eta_torch(bound, torch.from_numpy(p), 0).numpy(), expected)
+    np.testing.assert_array_equal(eta_numpy(bound, p, 0.0, 0), expected)
+    np.testing.assert_array_equal(eta_torch(bound, torch.from_numpy(p), torch.zeros(p.shape, dtype=torch.float64), 0).numpy(), expected)
 
 
 def test_same_seed_same_result(random_controller):
@@ -170,6 +192,10 @@ def test_to_json(random_controller, tmp_path):
         ({"kind": "region", "edges": [-1.2, float("nan"), 0.6], "eta": [0.02, 0.02], "alpha": 0.05}, "edges"),
         ({"kind": "region", "variable": "velocity", "edges": [-1.2, 0.6], "eta": [0.02], "alpha": 0.05}, "variable"),
         ({"kind": "state", "eta": [0.02], "alpha": 0.05}, "kind"),
+        ({**PARTITION, "variables": ["position", "speed"]}, "partitions over position and velocity"),
+        ({**PARTITION, "domain": [[-1.2, 0.6], [-0.05, 0.07]], "boxes": [[[-1.2, 0.6], [-0.05, 0.07]]], "eta": [0.02]}, "cover"),
+        ({**PARTITION, "measured": ["y", "z"], "eta": [[0.01, 0.01]] * 5}, "one quantity"),
+        ({**PARTITION, "eta": [0.01, None, 0.005, 0.02, 0.012]}, "every region"),
         ({"kind": "time", "eta": [0.02, 0.02, 0.02], "alpha": 2}, "alpha"),
         ({"kind": "time", "eta": [0.02, 0.02, 0.02]}, "alpha"),
         ([0.02, 0.02], "JSON object"),
@@ -272,3 +298,45 @@ def test_inside_the_engine_reach_set(verisig):
     lb = lower_bound(verisig, SEVEN_REGIONS, initial=(-0.51, -0.49), subsets=2, steps=30, budget=10, random_patterns=8)
     hull = result.hull[:, result.index("position")]
     assert np.all(hull[:, 0] <= lb.lo) and np.all(lb.hi <= hull[:, 1])
+
+
+def test_partition_rule_at_the_edges():
+    """eta_numpy and eta_torch follow box_index's rule: lo < x <= hi, closed at the domain's floor; 0 outside."""
+    import torch
+
+    bound = load_bound(PARTITION)
+    p = np.array([-1.2, -0.5, -0.5, np.nextafter(-0.5, 1.0), -0.3, -0.3, 0.6, -0.9, -1.3])
+    v = np.array([-0.07, 0.0, np.nextafter(0.0, 1.0), 0.0, 0.01, -0.01, 0.07, 0.08, 0.0])
+    expected = np.array([0.01, 0.01, 0.03, 0.005, 0.02, 0.005, 0.012, 0.0, 0.0])
+    np.testing.assert_array_equal(eta_numpy(bound, p, v, 0), expected)
+    np.testing.assert_array_equal(eta_torch(bound, torch.from_numpy(p), torch.from_numpy(v), 0).numpy(), expected)
+    inside = expected > 0
+    np.testing.assert_array_equal(eta_at(PARTITION, p[inside], v[inside], 0), expected[inside])
+
+
+def test_one_box_partition_equals_the_constant_time_bound(random_controller):
+    box = {"kind": "partition", "variables": ["velocity", "position"], "domain": [[-0.07, 0.07], [-1.2, 0.6]],
+           "boxes": [[[-0.07, 0.07], [-1.2, 0.6]]], "measured": ["y"], "eta": [0.02], "alpha": 0.05}
+    args = dict(initial=(-0.55, -0.45), subsets=3, steps=30, seed=3, budget=5, random_patterns=4)
+    a = lower_bound(random_controller, box, **args)
+    b = lower_bound(random_controller, constant_time_bound(0.02, 30), **args)
+    np.testing.assert_array_equal(a.lo, b.lo)
+    np.testing.assert_array_equal(a.hi, b.hi)
+
+
+def test_partition_witnesses_inside_the_engine_reach_set():
+    """Soundness against the engine with the shipped controller: every replayed witness state (position
+    and velocity) of the lower bound under a (p, v) partition lies in the engine's per-step hull."""
+    from sdcp.verify.problem import mountain_car_problem
+    from sdcp.verify.reach import reach
+
+    ctrl = load_controller()
+    result = reach(mountain_car_problem(ctrl, PARTITION, (-0.51, -0.49), 4, 60), threads=1)
+    assert result.status == "ok"
+    lb = lower_bound(ctrl, PARTITION, initial=(-0.51, -0.49), subsets=4, steps=60, budget=10, random_patterns=8)
+    assert_real(lb, ctrl, PARTITION)
+    hull = result.hull  # (T+1, variables, 2)
+    for name, axis in (("position", 0), ("velocity", 1)):
+        h = hull[:, result.index(name)]
+        assert np.all(h[None, :, 0] <= lb.states[:, :, axis]) and np.all(lb.states[:, :, axis] <= h[None, :, 1]), name
+    assert lb.max_set_size <= result.max_set_size() and lb.max_set_size > 0.5 * result.max_set_size()

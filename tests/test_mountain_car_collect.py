@@ -87,3 +87,51 @@ def test_cli_bad_input(capsys):
 
     assert main(["collect", "--n", "2", "--initial", "-0.4", "-0.5", "--out", "/tmp/never.npz"]) == 2
     assert "empty" in capsys.readouterr().err
+
+
+def test_motion_blur_zero_is_todays_collect_bit_for_bit(tiny_cnn):
+    from sdcp.mountain_car.collect import collect
+
+    args = dict(blur=0.005, steps=25, seed=3, perception=tiny_cnn, progress=False)
+    today, zero, blurred = collect(12, **args), collect(12, motion_blur=0.0, **args), collect(12, motion_blur=1.0, **args)
+    for name in ("states", "estimates", "controls", "lengths"):
+        assert np.array_equal(getattr(today, name), getattr(zero, name), equal_nan=True), name
+        assert getattr(blurred, name).shape == getattr(today, name).shape, name
+    assert not np.array_equal(today.estimates, blurred.estimates, equal_nan=True)  # the shift changed the frames
+    _check_consistent(blurred, load_controller())
+    assert blurred.meta["motion_blur"] == 1.0 and zero.meta["motion_blur"] == 0.0 and "|v|" in blurred.meta["perception_map"]
+
+
+def test_per_frame_shift_is_the_scalar_map_frame_by_frame():
+    from sdcp.mountain_car.perception import blur_input
+
+    p = np.array([-0.9, -0.5, -0.2, 0.3])
+    d = np.array([0.0, 0.005, 0.04, 0.075])
+    batched = blur_input(p, d, 40, 60)
+    for i in range(p.size):
+        np.testing.assert_array_equal(batched[i], blur_input(p[i : i + 1], float(d[i]), 40, 60)[0])
+    with pytest.raises(InputError, match="one per position"):
+        blur_input(p, d[:3], 40, 60)
+    with pytest.raises(InputError, match=">= 0"):
+        blur_input(p, -d, 40, 60)
+
+
+@pytest.mark.skipif(not default_perception_path().exists(), reason="no shipped perception CNN in models/")
+def test_motion_blur_error_grows_with_speed():
+    """At the shipped resolution and the chosen K (BENCHMARKS.md, Motion blur), the shipped CNN's
+    error over the track grows with the speed of the frame: the frames moved further."""
+    from sdcp.mountain_car.perception import blur_input, load_perception
+
+    cnn = load_perception()
+    h, w = cnn.arch.height, cnn.arch.width
+    p = np.linspace(-1.15, 0.45, 160)
+    mean_error = [np.abs(cnn.predict(blur_input(p, 0.005 + 1.0 * speed, h, w)) - p).mean() for speed in (0.0, 0.035, 0.07)]
+    assert mean_error[0] < mean_error[1] < mean_error[2], mean_error
+    assert mean_error[2] > 2 * mean_error[0], mean_error
+
+
+def test_cli_refuses_negative_motion_blur(capsys):
+    from sdcp.cli import main
+
+    assert main(["collect", "--n", "2", "--motion-blur", "-1", "--out", "/tmp/never.npz"]) == 2
+    assert "sdcp: error" in capsys.readouterr().err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from ..cli import non_negative_int, positive_int
+from ..cli import non_negative_float, non_negative_int, positive_int
 from ..errors import InputError
 from ..io import check_outside
 from ..resources import check_memory
@@ -30,6 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000)")
     p.add_argument("--subsets", type=positive_int, help="initial subsets of the verification set (default 200; quick 20)")
+    p.add_argument("--motion-blur", type=non_negative_float, default=0.0, metavar="K",
+                   help="collect with speed-dependent blur d = 0.005 + K |v| and add a section: best 1-D partitions on position "
+                   "against 2-D (position, velocity) partitions with the same M, and the figure partition_pv.png (default 0: none)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -59,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
         if args.subsets < 1:
             raise InputError("--subsets must be positive")
         overrides["subsets"] = args.subsets
+    if args.motion_blur:
+        overrides["motion_blur"] = args.motion_blur
     config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
     check_memory(collect_bytes(config.n_trajectories, config.steps), f"--trajectories {config.n_trajectories} of {config.steps} steps")
     subsets = max(config.subsets, config.tube_subsets)

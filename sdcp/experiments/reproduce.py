@@ -8,6 +8,10 @@ Stages (each result is a file in the output folder, written atomically; a rerun 
   4. merge/POLICY.json    the merge comparison for the best state-based method
   5. lower/NAME.json      adversarial lower bounds and the Verisig-faithful model for baseline and best
   6. table.md, table.csv, summary.json, figures (PNG)
+With motion blur K > 0 (`--motion-blur K`: the trajectories are collected with d_t = blur + K |v_t|)
+a section follows: for each M, the best 1-D partition on position (stage 2) against the best 2-D
+partition over (position, velocity) (exact guillotine DP, each loss): partition/NAME.json, its reach
+tube, tube coverage and lower bound, and the figure partition_pv.png; K = 0 leaves the run as it was.
 A folder holding a run of another configuration is refused (config.json records it).
 """
 
@@ -58,6 +62,7 @@ class Method:
 class Config:
     n_trajectories: int = 4000
     blur: float = 0.005
+    motion_blur: float = 0.0  # K: blur d_t = blur + K |v_t|; > 0 adds the (position, velocity) partition section
     data_initial: tuple[float, float] = (-0.55, -0.45)
     steps: int = 90
     seed: int = 0
@@ -98,7 +103,10 @@ class Config:
         return "; ".join(parts)
 
     def to_json(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        obj = json.loads(json.dumps(dataclasses.asdict(self)))
+        if not self.motion_blur:  # config.json of a run without motion blur stays as it was
+            del obj["motion_blur"]
+        return obj
 
 
 
@@ -163,7 +171,7 @@ class Run:
             kwargs: dict[str, Any] = {}
             if c.resolution is not None:
                 kwargs["resolution"] = tuple(c.resolution)
-            trajs = collect(n=c.n_trajectories, blur=c.blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
+            trajs = collect(n=c.n_trajectories, blur=c.blur, motion_blur=c.motion_blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
                             controller=self.controller_path(), perception=c.perception or None, progress=self.progress, **kwargs)
             trajs.save(path)
             write_json(timing, {"compute_s": time.perf_counter() - t0})
@@ -192,6 +200,28 @@ class Run:
                 obj["coverage_ci"] = [float(x) for x in rep.interval]
                 return obj
             out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute, self.timings, "bounds_s")
+        return out
+
+    def partition_bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
+        """2-D bounds over (position, velocity): the exact guillotine DP for every loss and M, on the
+        splits of stage 2 (same seed), with test coverage; name -> BOUNDS.json-like dict."""
+        from ..conformal import PartitionCalibration
+
+        c = self.config
+        cal = PartitionCalibration(trajs, ["position", "velocity"], regions=c.search_regions, alpha=c.alpha, seed=c.seed)
+        out: dict[str, dict[str, Any]] = {}
+        for loss, m in self._bar([(l, m) for l in c.losses for m in c.search_regions], "partition bounds"):
+            def compute(loss: str = loss, m: int = m) -> dict[str, Any]:
+                try:
+                    b = cal.state("dp", loss, m)
+                except InputError as e:  # too few trajectories for this M
+                    return {"kind": "partition", "infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+                rep = cal.coverage(b)
+                obj = b.to_json() if b.finite else {"kind": "partition", "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta[:, 0]]}
+                obj["coverage"] = float(rep.fraction)
+                obj["coverage_ci"] = [float(x) for x in rep.interval]
+                return obj
+            out[f"2d-dp-{loss}-M{m}"] = _cached(self.out / "partition" / f"2d-dp-{loss}-M{m}.json", compute, self.timings, "partition_s")
         return out
 
     @staticmethod
@@ -355,6 +385,11 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     gap_rows = _gap_rows(run, rows, bounds)
 
     figures = _figures(run, trajs, test, bounds, best, baseline)
+    blur_rows: list[dict[str, Any]] = []
+    if c.motion_blur:
+        log(f"[motion blur] K = {c.motion_blur}: the best 1-D partitions on position against 2-D (position, velocity) partitions, same M")
+        blur_rows = _motion_blur_rows(run, trajs, test, rows, gap_rows)
+        figures.update(_partition_figure(run, test, blur_rows))
     summary = {
         "sdcp_version": __version__,
         "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},  # paths and sha256 (`sdcp models`)
@@ -366,12 +401,13 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         "merge": merge_rows,
         "gap": gap_rows,
         "figures": figures,
+        **({"motion_blur": {"K": c.motion_blur, "rows": blur_rows}} if c.motion_blur else {}),
         "config": c.to_json(),
         "left_out": c.left_out(),
         "timings": {**run.timings, "this_invocation_s": time.perf_counter() - t_start,
                     "total_compute_s": sum(run.timings.values())},
     }
-    text = table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows)
+    text = table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows) + _motion_blur_markdown(blur_rows, c)
     write_text(run.out / "table.md", text)
     write_text(run.out / "table.csv", table_csv(rows))
     write_json(run.out / "summary.json", summary)
@@ -389,9 +425,6 @@ def _merge_markdown(rows: list[dict[str, Any]]) -> str:
 def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """Both engine models and the adversarial lower bound for the baseline, the union bound and
     the best state-based bounds of each M: gap = computed max set size / lower bound's."""
-    from ..verify.lower_bound import lower_bound
-
-    c = run.config
     picks = [r for r in rows if r["method"] in ("time", "union") and r["max_set_size"] is not None]
     for m in sorted({r["M"] for r in rows if r["method"] == "state"}):
         cands = [r for r in rows if r["method"] == "state" and r["M"] == m and r["max_set_size"] is not None]
@@ -403,19 +436,25 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
         # greedy merging keeps the Verisig-faithful model affordable here (opp costs ~10x more
         # branches on region bounds; the merge comparison above shows the policies' effect).
         verisig = run.reach(name, bounds[name], folder="verisig", model="verisig", merge="greedy")
-
-        def compute(name: str = name) -> dict[str, Any]:
-            lb = lower_bound(run.controller_path(), bounds[name], initial=c.verify_initial, subsets=c.subsets,
-                             steps=c.steps, seed=c.seed)
-            return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
-        lower = _cached(run.out / "lower" / f"{name}.json", compute, run.timings, "lower_s")
-        lb_size = lower["max_set_size"]
+        lb_size = _lower(run, name, bounds[name])["max_set_size"]
         out.append({"name": name, "label": r["label"], "M": r["M"], "tight": r["max_set_size"],
                     "verisig": verisig["max_set_size"] if verisig else None,
                     "verisig_avg_time_s": verisig["avg_time_s"] if verisig else None, "lower_bound": lb_size,
                     "gap_tight": r["max_set_size"] / lb_size if lb_size > 0 else None,
                     "gap_verisig": verisig["max_set_size"] / lb_size if verisig and lb_size > 0 else None})
     return out
+
+
+def _lower(run: Run, name: str, bounds: dict[str, Any]) -> dict[str, Any]:
+    """The cached adversarial lower bound (lower/NAME.json) of one bound from the verification initial set."""
+    from ..verify.lower_bound import lower_bound
+
+    c = run.config
+
+    def compute() -> dict[str, Any]:
+        lb = lower_bound(run.controller_path(), bounds, initial=c.verify_initial, subsets=c.subsets, steps=c.steps, seed=c.seed)
+        return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
+    return _cached(run.out / "lower" / f"{name}.json", compute, run.timings, "lower_s")
 
 
 def _gap_markdown(rows: list[dict[str, Any]]) -> str:
@@ -429,6 +468,70 @@ def _gap_markdown(rows: list[dict[str, Any]]) -> str:
             f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} | {_fmt(None if r['verisig_avg_time_s'] is None else 1e3 * r['verisig_avg_time_s'], '.1f')} |"
             for r in rows]
     return "\n".join(out) + "\n"
+
+
+def _motion_blur_rows(run: Run, trajs: TrajectorySet, test: TrajectorySet, rows: list[dict[str, Any]],
+                      gap_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per M: the best 1-D state-based row (smallest max set size, with its gap from `gap_rows`)
+    and the best 2-D partition (over the losses) with its reach set, tube coverage and gap."""
+    c = run.config
+    bounds = run.partition_bounds(trajs)
+    gaps = {g["name"]: g["gap_tight"] for g in gap_rows}
+    out = []
+    for m in c.search_regions:
+        one = min((r for r in rows if r["method"] == "state" and r["M"] == m and r["max_set_size"] is not None),
+                  key=lambda r: r["max_set_size"], default=None)
+        two = []
+        for loss in c.losses:
+            name = f"2d-dp-{loss}-M{m}"
+            r = run.reach(name, bounds[name])
+            if r is not None:
+                tube = tube_coverage(r["hull"], test, c.verify_initial)
+                two.append({"name": name, "loss": loss, "boxes": len(bounds[name]["boxes"]), "max_set_size": r["max_set_size"],
+                            "status": r["status"], "coverage": bounds[name]["coverage"], "coverage_ci": bounds[name]["coverage_ci"],
+                            "tube_coverage": tube[0], "tube_trajectories": tube[1], "bounds": bounds[name]})
+        best2 = min(two, key=lambda r: r["max_set_size"], default=None)
+        if best2 is not None:
+            lb = _lower(run, best2["name"], best2["bounds"])["max_set_size"]
+            best2 = {**best2, "lower_bound": lb, "gap": best2["max_set_size"] / lb if lb > 0 else None}
+        out.append({"M": m,
+                    "one_d": None if one is None else {**{k: one[k] for k in ("name", "label", "max_set_size", "coverage", "coverage_ci",
+                                                                               "tube_coverage", "tube_trajectories")}, "gap": gaps.get(one["name"])},
+                    "two_d": best2})
+    return out
+
+
+def _motion_blur_markdown(rows: list[dict[str, Any]], c: Config) -> str:
+    if not rows:
+        return ""
+    out = ["", f"Motion blur K = {c.motion_blur} (blur d_t = {c.blur} + K |v_t|): for each M the best 1-D partition on position "
+           f"(smallest max set size over the searches and losses above) against the best 2-D partition over (position, velocity) "
+           f"(exact guillotine DP on a 24 x 24 grid, best of {', '.join(l.upper() for l in c.losses)}); same data and splits, "
+           f"tight model; gap = max set size / adversarial lower bound.", "",
+           "| M | 1-D bounds | 1-D max set size | 1-D coverage | 1-D tube coverage (n) | 1-D gap "
+           "| 2-D bounds (boxes) | 2-D max set size | 2-D coverage | 2-D tube coverage (n) | 2-D gap |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        a, b = r["one_d"], r["two_d"]
+        left = (f"{a['label']} | {_fmt(a['max_set_size'])} | {_fmt(a['coverage'])} | {_fmt(a['tube_coverage'])} ({a['tube_trajectories']}) | "
+                f"{_fmt(a['gap'], '.3f')}") if a else "- | - | - | - | -"
+        right = (f"DP + {b['loss'].upper()} ({b['boxes']}) | {_fmt(b['max_set_size'])}{'' if b['status'] == 'ok' else ' (' + b['status'] + ')'} | "
+                 f"{_fmt(b['coverage'])} | {_fmt(b['tube_coverage'])} ({b['tube_trajectories']}) | {_fmt(b['gap'], '.3f')}") if b else "infinite bound | - | - | - | -"
+        out.append(f"| {r['M']} | {left} | {right} |")
+    return "\n".join(out) + "\n"
+
+
+def _partition_figure(run: Run, test: TrajectorySet, rows: list[dict[str, Any]]) -> dict[str, str]:
+    """partition_pv.png: the best 2-D partition of the section over (p, v), coloured by eta, test trajectories on top."""
+    from ..conformal import Bounds
+    from .figures import plot_partition
+
+    best = min((r["two_d"] for r in rows if r["two_d"]), key=lambda r: r["max_set_size"], default=None)
+    if best is None:
+        return {}
+    plot_partition(Bounds.from_json(best["bounds"]), test, run.out / "partition_pv.png", seed=run.config.seed,
+                   title=f"{best['name']}: eta per box (motion blur K = {run.config.motion_blur}; max set size {best['max_set_size']:.4f})")
+    return {"partition_pv": "partition_pv.png"}
 
 
 def _figures(run: Run, trajs: TrajectorySet, test: TrajectorySet, bounds: dict[str, dict[str, Any]],

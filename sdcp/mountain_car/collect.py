@@ -4,9 +4,11 @@ What: `collect(n, ...) -> TrajectorySet`. Each step, for every car still running
   render s(p) (and s(p -+ d) for blur) -> perturb -> CNN -> p_hat; u = h(p_hat, v) with the TRUE
   velocity; (p, v) <- step(p, v, u). A car stops at the goal (p >= 0.45): its trajectory ends
   there (lengths = steps taken) and the estimate of that final state is recorded too.
-Inputs: n cars with p0 ~ U(initial) (seeded), v0 = 0; blur d, optional contrast alpha; controller
+Inputs: n cars with p0 ~ U(initial) (seeded), v0 = 0; blur d, optional motion blur K (each car's
+  shift grows with its speed, d_t = d + K |v_t|: the car moves during the exposure), optional
+  contrast alpha; controller
   and CNN files (defaults: the shipped models, see shipped.py); step semantics ("simulator" or "paper").
-Output: sdcp.data.TrajectorySet with meta: seed, blur, contrast, resolution, initial, steps,
+Output: sdcp.data.TrajectorySet with meta: seed, blur, motion_blur, contrast, resolution, initial, steps,
   semantics, controller/perception paths and sha256 hashes, sdcp version, seconds.
 Soundness of the data: the stored controls are exactly the controller applied to the stored
   (estimate, velocity) and the states follow `step` exactly (tests check both on collected files).
@@ -63,6 +65,7 @@ def collect_bytes(n: int, steps: int) -> int:
 def collect(
     n: int,
     blur: float = 0.005,
+    motion_blur: float = 0.0,
     initial: tuple[float, float] = (-0.55, -0.45),
     steps: int = 90,
     seed: int = 0,
@@ -80,18 +83,18 @@ def collect(
     `threads`: torch threads for the CNN while collecting (restored afterwards; None leaves torch's
     setting). 1 is the default because extra threads only spin on a shared 2-core machine."""
     if threads is None:
-        return _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
+        return _collect(n, blur, motion_blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
     import torch
 
     old = torch.get_num_threads()
     torch.set_num_threads(int(threads))
     try:
-        return _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
+        return _collect(n, blur, motion_blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
     finally:
         torch.set_num_threads(old)
 
 
-def _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress) -> TrajectorySet:
+def _collect(n, blur, motion_blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress) -> TrajectorySet:
     check_semantics(semantics)
     if int(n) != n or n < 1:
         raise InputError(f"n must be a positive integer, got {n}")
@@ -100,6 +103,8 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
     lo, hi = check_initial(initial)
     if not np.isfinite(blur) or blur < 0:
         raise InputError(f"blur must be finite and >= 0, got {blur}")
+    if not np.isfinite(motion_blur) or motion_blur < 0:
+        raise InputError(f"motion blur K must be finite and >= 0, got {motion_blur}")
     if contrast is not None and not np.isfinite(contrast):
         raise InputError(f"contrast must be finite, got {contrast}")
     t0 = time.perf_counter()
@@ -127,7 +132,8 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
         p_hat = np.empty(idx.size)
         for s in range(0, idx.size, batch):
             part = idx[s : s + batch]
-            p_hat[s : s + batch] = cnn.predict(blur_input(p[part], blur, h, w, contrast), batch=batch)
+            delta = blur + motion_blur * np.abs(v[part])  # = blur exactly when K = 0
+            p_hat[s : s + batch] = cnn.predict(blur_input(p[part], delta, h, w, contrast), batch=batch)
         estimates[idx, t] = p_hat
         done = reached_goal(p[idx])
         lengths[idx[done]] = t
@@ -150,8 +156,10 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
         "initial": [lo, hi],
         "initial_velocity": 0.0,
         "blur": float(blur),
+        "motion_blur": float(motion_blur),
         "contrast": None if contrast is None else float(contrast),
-        "perception_map": "x = (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, x = 1 - L/255 of render(p)" + ("" if contrast is None else ", each frame contrasted first"),
+        "perception_map": "x = (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2, x = 1 - L/255 of render(p)"
+        + ("" if motion_blur == 0 else ", d = blur + motion_blur |v| (the velocity of that step)") + ("" if contrast is None else ", each frame contrasted first"),
         "resolution": [h, w],
         "semantics": semantics,
         "controller": {"path": ctrl_path, "sha256": ctrl.sha256, "shape": list(ctrl.shape)},

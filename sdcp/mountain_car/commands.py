@@ -91,6 +91,7 @@ def _collect(args: argparse.Namespace) -> int:
     trajs = collect(
         args.n,
         blur=args.blur,
+        motion_blur=args.motion_blur,
         initial=tuple(args.initial),
         steps=args.steps,
         seed=args.seed,
@@ -163,6 +164,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("collect", help="simulate closed-loop trajectories with image perception (render -> perturb -> CNN -> controller -> dynamics)")
     p.add_argument("--n", type=positive_int, default=4000, help="number of trajectories (default 4000)")
     p.add_argument("--blur", type=non_negative_float, default=0.005, help="blur delta d of the perception map (default 0.005; 0 = canonical)")
+    p.add_argument("--motion-blur", type=non_negative_float, default=0.0, metavar="K", help="speed-dependent blur: each frame's shift is d + K |v| (the car moved during the exposure; default 0)")
     p.add_argument("--contrast", type=non_negative_float, default=None, help="also contrast every frame with this PIL factor (default: none)")
     p.add_argument("--initial", type=finite_float, nargs=2, metavar=("LO", "HI"), default=[-0.55, -0.45], help="initial positions, uniform, inside [-1.2, 0.6] with LO <= HI (default -0.55 -0.45; v0 = 0)")
     p.add_argument("--steps", type=positive_int, default=90, help="horizon T (default 90)")

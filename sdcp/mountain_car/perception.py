@@ -5,7 +5,8 @@ Maps (paper appendix B; authors' code):
   contrast(frames, alpha)  PIL.ImageEnhance.Contrast(img).enhance(alpha), vectorised and equal to
                            PIL: degenerate = int(mean + 0.5); out = (uint8)(deg + alpha (img - deg))
                            in float32, clipped to [0, 255] when alpha is outside [0, 1].
-  blur_input(p, delta)     z = 0.5 s(p - d) + s(p) + 0.5 s(p + d), normalised to [0, 1]. The authors
+  blur_input(p, delta)     z = 0.5 s(p - d) + s(p) + 0.5 s(p + d), normalised to [0, 1] (d one number,
+                           or one per frame for motion blur). The authors
                            sum the L/255 frames, divide by the max (2: white background) and invert;
                            in CNN-input terms that is (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2 (the
                            same whenever some pixel is white in all three frames, as the background
@@ -78,14 +79,18 @@ def contrast(frames: np.ndarray, alpha: float) -> np.ndarray:
     return np.where(val <= 0, 0, np.where(val >= 255, 255, val)).astype(np.uint8)
 
 
-def blur_input(positions, delta: float, height: int, width: int, alpha: float | None = None) -> np.ndarray:
+def blur_input(positions, delta, height: int, width: int, alpha: float | None = None) -> np.ndarray:
     """The blur perception map as CNN input, float32 (N, H, W).
 
     (0.5 x(p - d) + x(p) + 0.5 x(p + d)) / 2 with x = 1 - L/255 is (1020 - S) / 1020 for the integer
-    S = L(p - d) + 2 L(p) + L(p + d): computed that way (exact sums, one rounding). delta = 0 is the
+    S = L(p - d) + 2 L(p) + L(p + d): computed that way (exact sums, one rounding). `delta` is one
+    shift for all frames or one per frame (motion blur: each car's own shift); d = 0 is the
     canonical map; `alpha` (optional) contrasts each rendered frame first."""
     p = np.atleast_1d(np.asarray(positions, dtype=np.float64))
-    if not np.isfinite(delta) or delta < 0:
+    d = np.asarray(delta, dtype=np.float64)
+    if d.ndim > 1 or (d.ndim == 1 and d.shape != p.shape):
+        raise InputError(f"blur: delta must be one number or one per position ({p.shape[0]}), got shape {d.shape}")
+    if not np.isfinite(d).all() or (d < 0).any():
         raise InputError(f"blur: delta must be finite and >= 0, got {delta}")
 
     def frames(q):
@@ -93,14 +98,16 @@ def blur_input(positions, delta: float, height: int, width: int, alpha: float | 
         return f if alpha is None else contrast(f, alpha)
 
     centre = frames(p)
-    if delta == 0:
+    if not d.any():
         return to_input(centre)
-    s = frames(p - delta).astype(np.uint16)
-    s += frames(p + delta)
+    s = frames(p - d).astype(np.uint16)
+    s += frames(p + d)
     s += centre
     s += centre
     x = (np.uint16(1020) - s).astype(np.float32)
     x *= np.float32(1.0 / 1020.0)
+    if d.ndim == 1 and not d.all():  # frames with d = 0 are canonical, as with a scalar 0
+        x[d == 0] = to_input(centre[d == 0])
     return x
 
 

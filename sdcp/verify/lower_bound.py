@@ -5,26 +5,28 @@ What: `lower_bound(controller, bounds, initial, subsets, steps, ...)` searches i
 at every step, and returns the per-step hull of what it found (`lo`, `hi`), the witness trajectories
 that reach each end, and `max_set_size = max_k (hi_k - lo_k)`.
 Inputs: a controller (Verisig YAML or ONNX path, or `sdcp.mountain_car.Controller`), a bound in BOUNDS.json
-form (region or time kind; dict or path), the initial interval, the number of initial subsets K, the
+form (region or time kind, or a partition over position and/or velocity; dict or path), the initial interval, the number of initial subsets K, the
 horizon T, a seed, the step semantics ("simulator" or "paper"), a budget of gradient iterations.
 Closed loop (the abstract system the engine over-approximates): at step k the perceived position is
 p_hat_k = p_k + n_k with |n_k| <= e(p_k) - for a region bound e(p) = eta_i where region i is
 edges[i-1] < p <= edges[i] (the first region also takes p = edges[0]), the region of the TRUE
-position; for a time bound e = eta[k] - then u_k = h(p_hat_k, v_k) with the true velocity, then
+position; for a partition bound e(p, v) = eta_b of the box b of the TRUE state (lo < x <= hi on
+every axis, closed at the domain's floor; `sdcp.conformal.boxes.box_index`); for a time bound
+e = eta[k] - then u_k = h(p_hat_k, v_k) with the true velocity, then
 the plant step of `sdcp.mountain_car.dynamics.step` (a car at the goal stays there).
 Search: (1) sampled patterns from every subset's edges and centre: the same sign every step, one
 sign switch at any step, the same two families relative to the sign of the velocity (with / against
 it), and random extremes; (2) projected sign-gradient ascent (torch autograd through the batched
 closed loop) on the noise scale s_k in [-1, 1] (n_k = s_k e(p_k), the bound re-evaluated at each
-step's position) and the initial position, one run per target "lowest / highest p_k", started
+step's state) and the initial position, one run per target "lowest / highest p_k", started
 from the best pattern for that target.
 Soundness of the under-approximation: every reported number is a position of a trajectory replayed
 in float64 with the independent world code (`Controller.__call__` numpy forward pass and
-`dynamics.step`), whose noise is checked against the bound with the region of the REPLAYED position
-at every step; `lo`/`hi` are taken from the replayed states only. So lo_k >= true minimum and
+`dynamics.step`), whose noise is checked against the bound with the region (or box) of the
+REPLAYED state at every step; `lo`/`hi` are taken from the replayed states only. So lo_k >= true minimum and
 hi_k <= true maximum of p_k, and the true max set size is >= `max_set_size`.
-Positions outside the bound's edges (possible only with the "paper" semantics, which has no walls)
-get noise 0: the bound says nothing there and 0 is always admissible.
+States outside the bound's edges or domain (possible only with the "paper" semantics, which has no
+walls) get noise 0: the bound says nothing there and 0 is always admissible.
 Source: DESIGN.md section 5 ("Tight"); adversarial patterns as in the issue; PGD as in adversarial
 machine learning (Madry et al. 2018) with the sign step.
 """
@@ -42,7 +44,9 @@ from typing import Any
 import numpy as np
 
 from ..conformal.bounds import Bounds
+from ..conformal.boxes import box_index
 from ..conformal.regions import region_index
+from ..data import MOUNTAIN_CAR_DOMAINS
 from ..errors import InputError
 from ..io import write_npz
 from ..mountain_car import MAX_POS, MIN_POS, Controller
@@ -63,8 +67,10 @@ def load_bound(bounds: Any, steps: int | None = None, unbounded_regions: bool = 
     `bounds`: a BOUNDS.json dict, a path to one, or a `sdcp.conformal.Bounds` (the one bounds type of
     the project, which validates kind, eta, edges and alpha). On top: the bound must be finite (with
     `unbounded_regions`, for the engine, a region bound may lack a bound in some regions, not all), a
-    region bound's edges must cover the position range [MIN_POS, MAX_POS], and a time bound needs a
-    finite value for each of the `steps` steps (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
+    region bound's edges must cover the position range [MIN_POS, MAX_POS], a partition must be over
+    position and/or velocity, bound the one measured position and its domain cover the state range
+    (position [-1.2, 0.6], velocity [-0.07, 0.07]), and a time bound needs a finite value for each
+    of the `steps` steps (BOUNDS.json holds e_0..e_T; step k uses eta[k], k < T).
     The lower-bound search refuses a bound with a region without bound: it cannot sample noise there.
     """
     if isinstance(bounds, (str, os.PathLike)):
@@ -73,42 +79,67 @@ def load_bound(bounds: Any, steps: int | None = None, unbounded_regions: bool = 
         bound = bounds
     else:
         bound = Bounds.from_json(bounds)
-    if bound.kind == "partition" or (bound.kind == "region" and bound.variable != "position"):
-        raise InputError(f"bounds: the Mountain Car closed loop takes time bounds or region bounds over the variable "
-                         f"'position', got a {bound.kind} bound over {', '.join(bound.variables) or bound.variable}")
+    over = bound.variables if bound.kind == "partition" else (bound.variable,) if bound.kind == "region" else ()
+    if not set(over) <= set(MOUNTAIN_CAR_DOMAINS) or (bound.kind == "region" and bound.variable != "position"):
+        raise InputError(f"bounds: the Mountain Car closed loop takes time bounds, region bounds over the variable 'position' "
+                         f"or partitions over position and velocity, got a {bound.kind} bound over {', '.join(over)}")
     if bound.kind == "time":
         if steps is not None and bound.eta.size < steps:
             raise InputError(f"bounds: a time bound needs a value for each of the {steps} steps, 'eta' has {bound.eta.size}")
         if not np.isfinite(bound.eta[:steps]).all():
             raise InputError(f"bounds: {bound.unbounded()}; a time bound needs a finite value at every step")
-    elif not np.isfinite(bound.eta).any() or not (bound.finite or unbounded_regions):
+        return bound
+    if bound.kind == "partition" and bound.eta.shape[1] != 1:
+        raise InputError(f"bounds: the Mountain Car closed loop measures one quantity (the position), the partition bounds {bound.eta.shape[1]}")
+    if not np.isfinite(bound.eta).any() or not (bound.finite or unbounded_regions):
         raise InputError(f"bounds: {bound.unbounded()}; the adversarial search needs a bound in every region"
                          if np.isfinite(bound.eta).any() else f"bounds: {bound.unbounded()}; no region has a bound")
-    elif bound.edges[0] > MIN_POS or bound.edges[-1] < MAX_POS:
+    if bound.kind == "region" and (bound.edges[0] > MIN_POS or bound.edges[-1] < MAX_POS):
         raise InputError(
             f"bounds: 'edges' [{bound.edges[0]}, {bound.edges[-1]}] must cover the position range [{MIN_POS}, {MAX_POS}]"
         )
+    if bound.kind == "partition":
+        for (lo, hi), v in zip(bound.domain, bound.variables):
+            if lo > MOUNTAIN_CAR_DOMAINS[v][0] or hi < MOUNTAIN_CAR_DOMAINS[v][1]:
+                raise InputError(f"bounds: the partition domain of {v} [{lo}, {hi}] must cover its range {list(MOUNTAIN_CAR_DOMAINS[v])}")
     return bound
 
 
-def eta_numpy(bound: Bounds, p: np.ndarray, k: int) -> np.ndarray:
-    """e(p) at step k for positions p (numpy float64); 0 outside the edges (the bound says nothing there)."""
+def _coords(bound: Bounds, p: Any, v: Any, stack: Any) -> Any:
+    """The partition variables of the states (p, v), in the bound's order, stacked on the last axis."""
+    return stack([{"position": p, "velocity": v}[name] for name in bound.variables], -1)
+
+
+def eta_numpy(bound: Bounds, p: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
+    """e(p, v) at step k for states (p, v) (numpy float64); 0 outside the edges or domain (the bound says nothing there)."""
     p = np.asarray(p, dtype=np.float64)
     if bound.kind == "time":
         return np.full(p.shape, float(bound.eta[k]))
+    if bound.kind == "partition":
+        idx = box_index(_coords(bound, p, np.broadcast_to(np.asarray(v, dtype=np.float64), p.shape), np.stack), bound.boxes, bound.domain)
+        return np.where(idx >= 0, bound.eta[np.clip(idx, 0, None), 0], 0.0)
     idx = region_index(p, bound.edges)
     return np.where(idx >= 0, bound.eta[np.clip(idx, 0, None)], 0.0)
 
 
-def eta_torch(bound: Bounds, p: Any, k: int) -> Any:
-    """Same as `eta_numpy` on a torch tensor (no gradient flows through the piecewise constant e)."""
+def eta_torch(bound: Bounds, p: Any, v: Any, k: int) -> Any:
+    """Same as `eta_numpy` on torch tensors (no gradient flows through the piecewise constant e)."""
     import torch
 
     if bound.kind == "time":
         return torch.full_like(p, float(bound.eta[k]))
+    pd = p.detach()
+    if bound.kind == "partition":  # box_index's rule, box by box
+        x = _coords(bound, pd, v.detach(), torch.stack)
+        lo, hi = (torch.as_tensor(bound.boxes[:, :, i], dtype=p.dtype) for i in (0, 1))
+        floor = torch.as_tensor(bound.domain[:, 0], dtype=p.dtype)
+        e = torch.zeros_like(pd)
+        for b in range(lo.shape[0]):
+            inside = ((x > lo[b]) | ((x == lo[b]) & (lo[b] == floor))) & (x <= hi[b])
+            e = torch.where(inside.all(dim=-1), float(bound.eta[b, 0]), e)
+        return e
     edges = torch.as_tensor(bound.edges, dtype=p.dtype)
     eta = torch.as_tensor(bound.eta, dtype=p.dtype)
-    pd = p.detach()
     idx = torch.clamp(torch.searchsorted(edges, pd, right=False), 1, len(bound.eta)) - 1  # edges[i-1] < p <= edges[i]
     inside = (pd >= edges[0]) & (pd <= edges[-1])
     return torch.where(inside, eta[idx], torch.zeros_like(pd))
@@ -178,7 +209,7 @@ class LowerBound:
         out: dict[str, Any] = {
             "method": "adversarial lower bound (sampled patterns + projected sign-gradient search), replayed",
             "semantics": self.semantics,
-            "bounds": {k: v for k, v in self.bound.to_json().items() if k in ("kind", "variable", "edges", "eta", "alpha")},
+            "bounds": {k: v for k, v in self.bound.to_json().items() if k in ("kind", "variable", "edges", "variables", "domain", "boxes", "eta", "alpha")},
             **self.settings,
             "max_set_size": float(self.max_set_size),
             "argmax_step": int(self.argmax_step),
@@ -218,7 +249,7 @@ def _torch_closed_loop(ctrl: Controller, bound: Bounds, p0: Any, scale: Any, vel
         s = scale[:, k]
         if velocity_relative is not None:
             s = torch.where(velocity_relative, s * torch.where(v < 0, -1.0, 1.0).to(p.dtype), s)
-        n = eta_torch(bound, p, k) * s
+        n = eta_torch(bound, p, v, k) * s
         u = ctrl.torch_forward(torch.stack([p + n, v], dim=-1))
         p, v = dynamics.step(p, v, u, semantics)
         positions.append(p)
@@ -227,7 +258,7 @@ def _torch_closed_loop(ctrl: Controller, bound: Bounds, p0: Any, scale: Any, vel
 
 
 def replay(ctrl: Controller, bound: Bounds, p0: np.ndarray, scale: np.ndarray, semantics: str) -> tuple[np.ndarray, np.ndarray]:
-    """Independent numpy float64 replay with the world code: n_k = s_k e(p_k) on the REPLAYED p_k.
+    """Independent numpy float64 replay with the world code: n_k = s_k e(p_k, v_k) on the REPLAYED state.
 
     p0 (W,), scale (W, T) in [-1, 1] -> states (W, T+1, 2), noise (W, T).
     """
@@ -237,7 +268,7 @@ def replay(ctrl: Controller, bound: Bounds, p0: np.ndarray, scale: np.ndarray, s
     p, v = np.asarray(p0, dtype=np.float64).copy(), np.zeros(w)
     states[:, 0, 0] = p
     for k in range(steps):
-        noise[:, k] = scale[:, k] * eta_numpy(bound, p, k)
+        noise[:, k] = scale[:, k] * eta_numpy(bound, p, v, k)
         u = ctrl(p + noise[:, k], v)
         p, v = dynamics.step(p, v, u, semantics)
         states[:, k + 1, 0], states[:, k + 1, 1] = p, v
@@ -247,8 +278,9 @@ def replay(ctrl: Controller, bound: Bounds, p0: np.ndarray, scale: np.ndarray, s
 def check_witness(ctrl: Controller, bound: Bounds, witness: Witness, semantics: str, atol: float = 1e-12) -> str | None:
     """Replay a witness's initial state and noise with the world code; None when it is real, else why not.
 
-    Real means: initial velocity 0, |n_k| <= e(p_k) for the region of the replayed p_k at every step
-    (region i is edges[i-1] < p <= edges[i], the first also p = edges[0]), and the replayed states equal
+    Real means: initial velocity 0, |n_k| <= e for the region (or box) of the replayed state at every
+    step (region i is edges[i-1] < p <= edges[i], the first also p = edges[0]; a box holds lo < x <= hi
+    on every axis, also x = lo at the domain's floor), and the replayed states equal
     the stored ones to `atol` (a one-row replay may differ from a batched one in the last bit: BLAS
     sums in a different order).
     """
@@ -258,13 +290,20 @@ def check_witness(ctrl: Controller, bound: Bounds, witness: Witness, semantics: 
     for k, n in enumerate(witness.noise):
         if bound.kind == "time":
             e = float(bound.eta[k])
+        elif bound.kind == "partition":
+            e = 0.0
+            x = {"position": p, "velocity": v}
+            for b, box in enumerate(bound.boxes):
+                if all(lo < x[name] <= hi or x[name] == lo == floor
+                       for name, (lo, hi), floor in zip(bound.variables, box, bound.domain[:, 0])):
+                    e = float(bound.eta[b, 0])
         else:
             e = 0.0
             for i in range(len(bound.eta)):
                 if bound.edges[i] < p <= bound.edges[i + 1] or (i == 0 and p == bound.edges[0]):
                     e = float(bound.eta[i])
         if not abs(n) <= e:
-            return f"step {k}: |noise| {abs(n)} exceeds the bound {e} at p = {p}"
+            return f"step {k}: |noise| {abs(n)} exceeds the bound {e} at (p, v) = ({p}, {v})"
         u = ctrl(np.array([p + n]), np.array([v]))
         pn, vn = dynamics.step(np.array([p]), np.array([v]), u, semantics)
         p, v = float(pn[0]), float(vn[0])
