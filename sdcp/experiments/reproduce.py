@@ -353,7 +353,7 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     c = config
     if c.quick:
         log(f"quick run; left out of the full configuration: {c.left_out()}")
-    log(f"[1/5] trajectories: {c.n_trajectories} (blur {c.blur}, initial {list(c.data_initial)}, {c.steps} steps)")
+    log(f"[1/5] trajectories: {c.n_trajectories} (blur {c.blur}{f' + {c.motion_blur} |v|' if c.motion_blur else ''}, initial {list(c.data_initial)}, {c.steps} steps)")
     trajs = run.trajectories()
     from ..conformal import make_splits
 
