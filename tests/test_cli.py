@@ -106,6 +106,22 @@ def test_sdcp_verify_end_to_end(tmp_path: Path) -> None:
         assert [s["hull"] for s in json.loads(r2.read_text())["steps"]] == [s["hull"] for s in reach["steps"]]
 
 
+def test_sdcp_verify_partition_bound_with_lower_bound(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A (position, velocity) partition BOUNDS.json goes through `sdcp verify`, the gap included."""
+    bounds = tmp_path / "b.json"
+    bounds.write_text(json.dumps({"kind": "partition", "variables": ["position", "velocity"], "domain": [[-1.2, 0.6], [-0.07, 0.07]],
+                                  "boxes": [[[-1.2, -0.5], [-0.07, 0.07]], [[-0.5, 0.6], [-0.07, 0.0]], [[-0.5, 0.6], [0.0, 0.07]]],
+                                  "measured": ["y"], "eta": [0.01, 0.004, 0.02], "alpha": 0.05}))
+    out = tmp_path / "reach.json"
+    p = sdcp(["verify", "--controller", str(CONTROLLER), "--bounds", str(bounds), "--subsets", "2", "--steps", "30",
+              "--out", str(out), "--threads", "1", "--lower-bound"], capsys)
+    assert p.returncode == 0, p.stderr
+    reach = json.loads(out.read_text())
+    assert reach["gap"] >= 1.0 and reach["lower_max_set_size"] > 0
+    for step in reach["steps"]:
+        assert step["hull"][0][0] <= step["lower"][0] <= step["lower"][1] <= step["hull"][0][1]
+
+
 @pytest.mark.skipif(VERIFY_BIN is None, reason="sdcp-verify is not on PATH (pip install .)")
 @pytest.mark.parametrize("content", ["", "{", "[1, 2]", '{"format": "sdcp-problem/1"}', "NaN"])
 def test_sdcp_verify_bad_problem_is_one_line(tmp_path: Path, content: str) -> None:

@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "verify",
         help="compute reachable sets under perception bounds (C++ Taylor-model engine)",
         description="Reach tubes of the Mountain Car closed loop: the initial set [LO, HI] x {0} split into K "
-        "equal position subsets, perception noise within BOUNDS.json (by region or by time), the controller "
+        "equal position subsets, perception noise within BOUNDS.json (by region, by (position, velocity) box or by time), the controller "
         "from a Verisig YAML file. Writes REACH.json (per-step hulls, per-subset results, branch counts, timings). "
         "Exit status: 0 every subset finished (status ok); 2 bad input (nothing written); 3 the engine finished "
         "but some subset did not (left_regions, domain_error, no_bound: the set left the bounded regions or an "
@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "first failing subset and why.",
     )
     p.add_argument("--controller", help="controller network: Verisig DNN YAML, or ONNX (.onnx) (default: the shipped controller.yml, see `sdcp models`)")
-    p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind)")
+    p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind, or a partition over position and velocity)")
     p.add_argument("--initial", nargs=2, type=finite_float, metavar=("LO", "HI"), default=(-0.51, -0.49), help="initial position interval, inside [-1.2, 0.6] with LO <= HI (default -0.51 -0.49)")
     p.add_argument("--subsets", type=positive_int, default=200, help="number of equal initial subsets K (default 200)")
     p.add_argument("--steps", type=non_negative_int, default=90, help="horizon T, at most the calibration data's (default 90)")
