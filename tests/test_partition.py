@@ -246,8 +246,10 @@ def test_partition_bounds_round_trip_and_unvisited_boxes_have_no_bound(blurred, 
     np.testing.assert_array_equal(back.eta, eta)
     np.testing.assert_array_equal(back.boxes, boxes)
     assert coverage(back, blurred).n == blurred.n
-    with pytest.raises(InputError, match="Mountain Car closed loop"):
+    # The closed loop takes (position, velocity) partitions; the adversarial search needs a bound in every box.
+    with pytest.raises(InputError, match="needs a bound in every region"):
         load_bound(raw)
+    assert load_bound(raw, unbounded_regions=True).kind == "partition"
 
 
 def test_two_quantities_get_one_bound_each_per_box(tmp_path):
