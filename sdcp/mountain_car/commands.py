@@ -19,7 +19,8 @@ from ..resources import check_memory, torch_device
 from .shipped import DEFAULT_RESOLUTION, SYSTEMS
 
 COLLECT_DEFAULTS = {
-    "mountain_car": {"n": 4000, "blur": 0.005, "initial": [-0.55, -0.45], "steps": 90, "semantics": "simulator", "contrast": None, "figure": None, "resolution": None},
+    "mountain_car": {"n": 4000, "blur": 0.005, "motion_blur": 0.0, "initial": [-0.55, -0.45], "steps": 90, "semantics": "simulator",
+                     "contrast": None, "figure": None, "resolution": None},
     "pendulum": {"n": 2000, "blur": 0.05, "initial": [-0.2, 0.2, -0.3, 0.3], "steps": 100, "blur_samples": 5, "resolution": None},
 }
 TRAIN_PERCEPTION_DEFAULTS = {
@@ -121,6 +122,7 @@ def _collect(args: argparse.Namespace) -> int:
     trajs = collect(
         args.n,
         blur=args.blur,
+        motion_blur=args.motion_blur,
         initial=tuple(args.initial),
         steps=args.steps,
         seed=args.seed,
@@ -203,6 +205,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--blur", type=non_negative_float, default=None, help="blur of the perception map: Mountain Car delta d (default 0.005; 0 = canonical); "
                    "pendulum motion-blur exposure in seconds (default 0.05, one control period; 0 = clean)")
     p.add_argument("--blur-samples", type=positive_int, default=None, help="pendulum: sub-frames averaged over the exposure (default 5)")
+    p.add_argument("--motion-blur", type=non_negative_float, default=None, metavar="K", help="Mountain Car: speed-dependent blur, each frame's shift is d + K |v| (the car moved during the exposure; default 0)")
     p.add_argument("--contrast", type=non_negative_float, default=None, help="Mountain Car: also contrast every frame with this PIL factor (default: none)")
     p.add_argument("--initial", type=finite_float, nargs="+", metavar="X", default=None, help="initial set, uniform: Mountain Car LO HI positions inside [-1.2, 0.6] "
                    "(default -0.55 -0.45; v0 = 0); pendulum TH_LO TH_HI THD_LO THD_HI (default -0.2 0.2 -0.3 0.3)")
