@@ -70,7 +70,9 @@ def verify(problem_json: str, base_dir: str = ".", threads: int = 0) -> str:
     relative network paths; `threads` 0 = the problem's option or all cores. Releases the GIL.
     Raises ProblemError for a bad problem."""
 
-def verify_arrays(problem_json: str, base_dir: str = ".", threads: int = 0) -> dict[str, object]:
+def verify_arrays(problem_json: str, base_dir: str = ".", threads: int = 0,
+                  subsets: tuple[int, int] | None = None) -> dict[str, object]:
     """Like verify, plus NumPy arrays: 'hull' (T+1, n, 2) over all subsets, 'subset_hull'
     (K, T+1, n, 2) and 'branches' (K, T+1) int; NaN / 0 where a subset failed; 'result' is the
-    JSON text."""
+    JSON text. `subsets=(first, count)` runs only subsets first .. first + count - 1 (indexed as in
+    the whole problem; K = the block's size): a block, for sharing a problem out."""

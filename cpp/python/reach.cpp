@@ -2,10 +2,13 @@
 // the hulls as NumPy arrays.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include <atomic>
 #include <chrono>
 #include <future>
+#include <optional>
+#include <utility>
 #include <string>
 
 #include "sdcp/problem.hpp"
@@ -45,10 +48,12 @@ std::string verify(const std::string& problem_json, const std::string& base_dir,
 }
 
 // Result JSON plus arrays: hull (T+1, n, 2) over all subsets, subset_hull (K, T+1, n, 2) and
-// branches (K, T+1); NaN where a subset failed.
-py::dict verify_arrays(const std::string& problem_json, const std::string& base_dir, int threads) {
+// branches (K, T+1); NaN where a subset failed. subsets = (first, count): only that block.
+py::dict verify_arrays(const std::string& problem_json, const std::string& base_dir, int threads,
+                       std::optional<std::pair<std::size_t, std::size_t>> subsets) {
   const sdcp::Problem p = sdcp::parse_problem(problem_json, base_dir);
-  const sdcp::ReachResult r = cancellable([&](const std::atomic<bool>* cancel) { return sdcp::reach(p, threads, cancel); });
+  const auto [first, count] = subsets.value_or(std::pair<std::size_t, std::size_t>{0, static_cast<std::size_t>(-1)});
+  const sdcp::ReachResult r = cancellable([&](const std::atomic<bool>* cancel) { return sdcp::reach(p, threads, cancel, first, count); });
   const std::string text = sdcp::result_json(p, r);
   const auto K = static_cast<py::ssize_t>(r.subsets.size());
   const auto T = static_cast<py::ssize_t>(p.steps) + 1;
@@ -98,5 +103,7 @@ void bind_reach(py::module_& m) {
   m.def("verify", &verify, py::arg("problem_json"), py::arg("base_dir") = ".", py::arg("threads") = 0,
         "Reachability of a problem (docs/problem-format.md); returns the result JSON text.");
   m.def("verify_arrays", &verify_arrays, py::arg("problem_json"), py::arg("base_dir") = ".", py::arg("threads") = 0,
-        "Like verify, plus NumPy arrays: hull (T+1, n, 2), subset_hull (K, T+1, n, 2), branches (K, T+1).");
+        py::arg("subsets") = py::none(),
+        "Like verify, plus NumPy arrays: hull (T+1, n, 2), subset_hull (K, T+1, n, 2), branches (K, T+1); "
+        "subsets=(first, count) runs only that block of the initial subsets.");
 }

@@ -655,9 +655,12 @@ SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& i
   return out;
 }
 
-ReachResult reach(const Problem& problem, int threads, const std::atomic<bool>* cancel) {
+ReachResult reach(const Problem& problem, int threads, const std::atomic<bool>* cancel, std::size_t first, std::size_t count) {
   const auto t0 = std::chrono::steady_clock::now();
-  const auto subsets = problem.subsets();
+  auto subsets = problem.subsets();
+  if (first >= subsets.size()) throw ProblemError("subsets: first subset " + std::to_string(first) + " is past the last (" + std::to_string(subsets.size()) + " subsets)");
+  subsets.erase(subsets.begin(), subsets.begin() + static_cast<std::ptrdiff_t>(first));
+  subsets.resize(std::min(count, subsets.size()));
   if (threads <= 0) threads = problem.options.threads;
   if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   threads = std::max(1, std::min(threads, static_cast<int>(subsets.size())));
@@ -670,7 +673,7 @@ ReachResult reach(const Problem& problem, int threads, const std::atomic<bool>* 
     try {
       for (std::size_t i = next++; i < subsets.size() && !cancelled; i = next++) {
         if (cancel && cancel->load()) throw Cancelled();
-        r.subsets[i] = reach_subset(problem, subsets[i], static_cast<int>(i), cancel);
+        r.subsets[i] = reach_subset(problem, subsets[i], static_cast<int>(first + i), cancel);
       }
     } catch (const Cancelled&) {
       cancelled = true;

@@ -350,3 +350,25 @@ TEST_CASE("Mountain Car example with the Verisig controller: sound, and within 1
   CHECK(width <= 1.5 * spread);
 #endif
 }
+
+TEST_CASE("a block of subsets is those subsets of the whole run, indexed as in it") {
+  std::mt19937_64 rng(5);
+  json prob = small_problem(random_network(rng), {{"kind", "constant"}, {"eta", 0.01}});
+  prob["initial"]["split"] = {{"p", 5}};
+  const Problem p = parse_problem(prob.dump(), ".");
+  const ReachResult whole = reach(p, 2);
+  const ReachResult block = reach(p, 1, nullptr, 3, 10);  // the count stops at the last subset
+  REQUIRE(block.subsets.size() == 2);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const SubsetResult &a = block.subsets[i], &b = whole.subsets[3 + i];
+    CHECK(a.index == b.index);
+    REQUIRE(a.steps.size() == b.steps.size());
+    for (std::size_t k = 0; k < a.steps.size(); ++k)
+      for (std::size_t j = 0; j < a.steps[k].size(); ++j)
+        for (std::size_t v = 0; v < 2; ++v) {
+          CHECK(a.steps[k][j].box[v].lo() == b.steps[k][j].box[v].lo());
+          CHECK(a.steps[k][j].box[v].hi() == b.steps[k][j].box[v].hi());
+        }
+  }
+  CHECK_THROWS_AS(reach(p, 1, nullptr, 5, 1), ProblemError);
+}

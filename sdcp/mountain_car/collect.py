@@ -21,6 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .. import __version__
+from ..cluster import Local, RayCluster
 from ..data import TrajectorySet
 from ..errors import InputError
 from .controller import Controller, default_controller_path, load_controller
@@ -60,6 +61,11 @@ def collect_bytes(n: int, steps: int) -> int:
     return 2 * 8 * 4 * int(n) * (int(steps) + 1)
 
 
+# Trajectories per unit of work: fixed (not per worker) so the cars that share a CNN batch, and
+# so every bit of the output, are the same for any number of workers, here or on a cluster.
+BLOCK = 1024
+
+
 def collect(
     n: int,
     blur: float = 0.005,
@@ -74,30 +80,50 @@ def collect(
     batch: int = 1024,
     progress: bool = True,
     threads: int | None = 1,
+    executor: Local | RayCluster | None = None,
 ) -> TrajectorySet:
     """Simulate `n` closed-loop trajectories of at most `steps` steps; see the module docstring.
 
+    The initial positions are drawn once from `seed`; the cars then run in blocks of BLOCK, one
+    unit of work each (on `executor`'s workers when given, a GPU there when one exists).
     `threads`: torch threads for the CNN while collecting (restored afterwards; None leaves torch's
     setting). 1 is the default because extra threads only spin on a shared 2-core machine."""
+    if int(n) != n or n < 1:
+        raise InputError(f"n must be a positive integer, got {n}")
+    lo, hi = check_initial(initial)
+    t0 = time.perf_counter()
+    p0 = np.random.default_rng(seed).uniform(lo, hi, int(n))
+    ex = executor or Local(progress)
+    device = "cuda" if ex.gpus else None  # a cluster's GPU: each task's CNN runs there
+    items = [(p0[first:first + BLOCK], blur, steps, seed, controller, perception, resolution, contrast, semantics,
+              batch, progress and isinstance(ex, Local), threads, device) for first in range(0, int(n), BLOCK)]
+    parts = ex.map(collect_block, items, desc="" if isinstance(ex, Local) else f"collect {n} trajectories", gpu=True)
+    meta = {**parts[0].meta, "n": int(n), "initial": [lo, hi], "block": BLOCK, "seconds": round(time.perf_counter() - t0, 2)}
+    return TrajectorySet(*(np.concatenate([getattr(t, a) for t in parts]) for a in ("states", "estimates", "controls", "lengths")), meta)
+
+
+def collect_block(p0, blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress, threads,
+                  device=None) -> TrajectorySet:
+    """One unit of work: the cars starting at positions `p0` (v0 = 0) in lockstep (the CNN on
+    `device` when given)."""
+    if device is not None:
+        perception = _resolve_perception(perception, resolution)[0].to(device)
     if threads is None:
-        return _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
+        return _collect(p0, blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
     import torch
 
     old = torch.get_num_threads()
     torch.set_num_threads(int(threads))
     try:
-        return _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
+        return _collect(p0, blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
     finally:
         torch.set_num_threads(old)
 
 
-def _collect(n, blur, initial, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress) -> TrajectorySet:
+def _collect(p0, blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress) -> TrajectorySet:
     check_semantics(semantics)
-    if int(n) != n or n < 1:
-        raise InputError(f"n must be a positive integer, got {n}")
     if int(steps) != steps or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps}")
-    lo, hi = check_initial(initial)
     if not np.isfinite(blur) or blur < 0:
         raise InputError(f"blur must be finite and >= 0, got {blur}")
     if contrast is not None and not np.isfinite(contrast):
@@ -107,14 +133,12 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
     ctrl = controller if isinstance(controller, Controller) else load_controller(ctrl_path)
     cnn, cnn_path = _resolve_perception(perception, resolution)
     h, w = cnn.arch.height, cnn.arch.width
-    n, steps = int(n), int(steps)
-
-    rng = np.random.default_rng(seed)
+    n, steps = len(p0), int(steps)
     states = np.full((n, steps + 1, 2), np.nan)
     estimates = np.full((n, steps + 1), np.nan)
     controls = np.full((n, steps), np.nan)
     lengths = np.full(n, steps, dtype=np.int64)
-    p, v = rng.uniform(lo, hi, n), np.zeros(n)
+    p, v = np.array(p0, dtype=float), np.zeros(n)
     states[:, 0, 0], states[:, 0, 1] = p, v
     alive = np.ones(n, dtype=bool)  # state t exists (t <= L)
     bar = tqdm(total=steps + 1, desc=f"collect {n} x {steps} steps at {h}x{w}", unit="step", disable=not progress)
@@ -145,7 +169,6 @@ def _collect(n, blur, initial, steps, seed, controller, perception, resolution, 
         "n": n,
         "steps": steps,
         "seed": seed,
-        "initial": [lo, hi],
         "initial_velocity": 0.0,
         "blur": float(blur),
         "contrast": None if contrast is None else float(contrast),

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from ..cli import finite_float, non_negative_float, positive_float, positive_int
+from ..cluster import add_argument as add_cluster_argument, executor
 from ..errors import InputError
 from ..io import check_paths, write_json
 from ..resources import check_memory, torch_device
@@ -100,6 +101,7 @@ def _collect(args: argparse.Namespace) -> int:
         contrast=args.contrast,
         semantics=args.semantics,
         threads=args.threads,
+        executor=executor(args.cluster) if args.cluster else None,
     )
     trajs.save(args.out)
     reached = int((trajs.lengths < trajs.horizon).sum())
@@ -175,6 +177,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--figure", default=None, help="also write the perception-error figure (PNG) here")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads for the CNN (default 1)")
     p.add_argument("--device", default="cpu", help="torch device for the CNN, e.g. cuda for 400 x 600 (default cpu)")
+    add_cluster_argument(p)
     p.set_defaults(func=_collect)
 
     p = sub.add_parser("perception-figure", help="plot perception error against position and time (paper fig. 2a) and print per-region quantiles")

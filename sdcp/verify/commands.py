@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..cli import finite_float, non_negative_int, positive_int
+from ..cluster import add_argument as add_cluster_argument, executor
 from ..io import check_paths, write_json
 from ..resources import check_memory
 from .problem import MERGES, MODELS, mountain_car_problem
@@ -42,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--lower-bound", action="store_true", help="also search adversarial trajectories (an under-approximation) and report the gap")
     p.add_argument("--seed", type=int, default=0, help="seed of the lower-bound search (default 0)")
     p.add_argument("--problem-out", help="also write the generated problem JSON (input of sdcp-verify)")
+    add_cluster_argument(p)
     p.set_defaults(func=run)
 
 
@@ -59,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
         semantics=args.semantics, model=args.model, merge=args.merge,
     )
-    result = reach(problem, threads=args.threads)
+    result = reach(problem, threads=args.threads, executor=executor(args.cluster) if args.cluster else None)
     if args.problem_out:  # after the engine accepted it: a refused problem leaves no file behind
         write_json(args.problem_out, problem)
     if args.lower_bound:

@@ -1,6 +1,6 @@
 """Run the C++ engine on a problem and read its result into NumPy arrays.
 
-What: `reach(problem, threads)` -> `ReachResult` (hulls per step, per subset, branch counts,
+What: `reach(problem, threads, executor=)` -> `ReachResult` (hulls per step, per subset, branch counts,
 timings, verdict); `ReachResult.to_json()` is REACH.json: the engine's `sdcp-result/1` object
 (`steps[k].hull`, `max_branches`, `time_s`, ...) with `subsets` = K and the per-subset results under
 `subset_results`, plus what the caller adds (`max_set_size`, `lower`, `gap`).
@@ -11,13 +11,22 @@ hull of the position intervals of all branches of all subsets, maximised over th
 from __future__ import annotations
 
 import json
+import math
 import os
+import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from ..cluster import Local, RayCluster
+
+# Smallest block of subsets a task takes: at ~15 ms a subset (tight model) a task of 10 is long
+# against Ray's per-task cost (benchmarks/BENCHMARKS.md, "cluster overhead").
+MIN_BLOCK = 10
 
 
 @dataclass
@@ -77,14 +86,70 @@ class ReachResult:
         return out
 
 
-def reach(problem: dict[str, Any], threads: int = 0, base_dir: str | os.PathLike[str] = ".") -> ReachResult:
-    """Run the engine; an inconsistent problem raises InputError with the engine's message."""
+def reach_block(problem_json: str, base_dir: str, threads: int, block: tuple[int, int] | None) -> dict[str, Any]:
+    """One unit of work: the engine on subsets first .. first + count - 1 of the problem (None: all),
+    where the caller runs (a Ray worker included); the result JSON text and the hull arrays."""
     from .. import _core
 
     try:
-        out = _core.verify_arrays(json.dumps(problem, allow_nan=False), str(base_dir), int(threads))
+        return dict(_core.verify_arrays(problem_json, str(base_dir), int(threads), block))
     except ValueError as e:  # the engine reports bad problems as ValueError naming the field
         raise InputError(str(e)) from None
+
+
+def subset_count(problem: dict[str, Any]) -> int | None:
+    """K, the number of initial subsets the engine makes from `initial.split` (None when the split is
+    malformed: the engine then names the problem)."""
+    try:
+        return math.prod(int(n) for n in (problem["initial"].get("split") or {}).values())
+    except (TypeError, ValueError, AttributeError, KeyError):
+        return None
+
+
+def merge_blocks(parts: list[dict[str, Any]], time_s: float, threads: int) -> dict[str, Any]:
+    """The engine's result for all subsets from its results for consecutive blocks of them: the
+    same aggregates as result_json (cpp/src/reach.cpp) makes over one block. Hulls are min / max,
+    exact in any order, so the merge is bit-identical to one run; only timings differ."""
+    raws = [json.loads(p["result"]) for p in parts]
+    raw = dict(raws[0])
+    raw["subsets"] = [s for r in raws for s in r["subsets"]]
+    raw["subset_count"] = len(raw["subsets"])
+    raw["status"] = next((r["status"] for r in raws if r["status"] != "ok"), "ok")
+    verdicts = {r["verdict"] for r in raws}
+    raw["verdict"] = "unknown" if "unknown" in verdicts else "proved" if verdicts == {"proved"} else "none"
+    raw["max_branches"] = max(r["max_branches"] for r in raws)
+    for key in ("branch_cap_hits", "shrink_wraps"):
+        raw[key] = sum(r[key] for r in raws)
+    steps = []
+    for k, step in enumerate(raws[0]["steps"]):
+        hulls = [r["steps"][k]["hull"] for r in raws]
+        hull = None if any(h is None for h in hulls) else [
+            [min(h[v][0] for h in hulls), max(h[v][1] for h in hulls)] for v in range(len(hulls[0]))]
+        steps.append({"k": step["k"], "hull": hull, "branches": sum(r["steps"][k]["branches"] for r in raws)})
+    raw["steps"] = steps
+    raw["time_s"], raw["threads"] = time_s, threads
+    lo = np.minimum.reduce([np.asarray(p["hull"])[..., 0] for p in parts])  # NaN (a failed subset) wins, as in C++
+    hi = np.maximum.reduce([np.asarray(p["hull"])[..., 1] for p in parts])
+    return {"result": json.dumps(raw), "hull": np.stack([lo, hi], axis=-1),
+            "subset_hull": np.concatenate([p["subset_hull"] for p in parts]),
+            "branches": np.concatenate([p["branches"] for p in parts])}
+
+
+def reach(problem: dict[str, Any], threads: int = 0, base_dir: str | os.PathLike[str] = ".",
+          executor: Local | RayCluster | None = None) -> ReachResult:
+    """Run the engine; an inconsistent problem raises InputError with the engine's message.
+    On a cluster the subsets go out in blocks (each a task on the serialised problem) and the
+    blocks' results are merged: the same result as one local run."""
+    text = json.dumps(problem, allow_nan=False)
+    k = subset_count(problem)
+    blocks = [None] if executor is None or k is None else executor.blocks(k, min_size=MIN_BLOCK)
+    if len(blocks) == 1:
+        out = reach_block(text, str(base_dir), threads, None)
+    else:
+        t0 = time.perf_counter()
+        shared = executor.put(text)  # type: ignore[union-attr]
+        parts = executor.map(reach_block, [(shared, str(base_dir), 1, b) for b in blocks], desc="reach blocks")  # type: ignore[union-attr]
+        out = merge_blocks(parts, time.perf_counter() - t0, executor.workers)  # type: ignore[union-attr]
     raw = json.loads(out["result"])
     return ReachResult(raw, list(raw["variables"]), np.asarray(out["hull"]), np.asarray(out["subset_hull"]),
                        np.asarray(out["branches"]).sum(axis=0))

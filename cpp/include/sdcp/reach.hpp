@@ -52,8 +52,11 @@ struct Cancelled : std::runtime_error {
   Cancelled() : std::runtime_error("cancelled") {}
 };
 
-// threads: 0 = the problem's option (0 there = hardware concurrency).
-ReachResult reach(const Problem& problem, int threads = 0, const std::atomic<bool>* cancel = nullptr);
+// threads: 0 = the problem's option (0 there = hardware concurrency). first, count: only the
+// initial subsets first .. first + count - 1, indexed as in the whole problem (a block of it, so a
+// problem can be shared out; the count stops at the last subset; first past the end is refused).
+ReachResult reach(const Problem& problem, int threads = 0, const std::atomic<bool>* cancel = nullptr,
+                  std::size_t first = 0, std::size_t count = static_cast<std::size_t>(-1));
 SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& initial, int index,
                           const std::atomic<bool>* cancel = nullptr);
 std::string result_json(const Problem& problem, const ReachResult& result);
