@@ -43,7 +43,7 @@ class Local:
         self.progress = progress
 
     def describe(self) -> dict[str, Any]:
-        return {"where": "local"}
+        return {"where": "this machine"}
 
     def put(self, obj: Any) -> Any:
         return obj
@@ -92,7 +92,7 @@ class RayCluster:
         return int(self.ray.cluster_resources().get("GPU", 0))
 
     def describe(self) -> dict[str, Any]:
-        return {"where": self.address, "workers": self.workers, "gpus": self.gpus}
+        return {"where": "ray", "address": self.address, "workers": self.workers, "gpus": self.gpus}
 
     def put(self, obj: Any) -> Any:
         return self.ray.put(obj)

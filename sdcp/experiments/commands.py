@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 
 from ..cli import non_negative_int, positive_int
+from ..cluster import add_argument as add_cluster_argument, executor
 from ..errors import InputError
 from ..io import check_outside
 from ..resources import check_memory
@@ -31,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000)")
     p.add_argument("--subsets", type=positive_int, help="initial subsets of the verification set (default 200; quick 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_cluster_argument(p)
     p.set_defaults(func=run)
 
 
@@ -63,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
     check_memory(collect_bytes(config.n_trajectories, config.steps), f"--trajectories {config.n_trajectories} of {config.steps} steps")
     subsets = max(config.subsets, config.tube_subsets)
     check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (config.steps + 1), f"{subsets} subsets x {config.steps + 1} steps")
-    summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    ex = executor(args.cluster, progress=not args.no_progress) if args.cluster else None
+    summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex)
     with open(f"{args.out}/table.md", encoding="utf-8") as f:
         print(f.read())
     t = summary["timings"]

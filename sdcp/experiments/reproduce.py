@@ -25,6 +25,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import __version__
+from ..cluster import Local, RayCluster
 from ..data import TrajectorySet, load
 from ..errors import InputError
 from ..io import read_json, write_json, write_text
@@ -126,9 +127,13 @@ class Run:
     out: Path
     jobs: int = 0
     progress: bool = True
+    executor: Local | RayCluster | None = None  # None: this machine
     timings: dict[str, float] = field(default_factory=dict)
+    ran_on: dict[str, Any] = field(default_factory=dict)  # stage -> where it ran in this invocation
 
     def __post_init__(self) -> None:
+        if self.executor is None:
+            self.executor = Local(self.progress)
         # The model files first: a mistyped --controller / --perception must fail before the run
         # folder (and its config.json, which a corrected rerun would not match) exists.
         from ..mountain_car import load_controller, load_perception
@@ -164,7 +169,9 @@ class Run:
             if c.resolution is not None:
                 kwargs["resolution"] = tuple(c.resolution)
             trajs = collect(n=c.n_trajectories, blur=c.blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
-                            controller=self.controller_path(), perception=c.perception or None, progress=self.progress, **kwargs)
+                            controller=self.controller_path(), perception=c.perception or None, progress=self.progress,
+                            executor=self.executor, **kwargs)
+            self.ran_on["trajectories"] = self.executor.describe()  # type: ignore[union-attr]
             trajs.save(path)
             write_json(timing, {"compute_s": time.perf_counter() - t0})
         self.timings["collect_s"] = float(read_json(timing)["compute_s"]) if timing.exists() else 0.0
@@ -175,32 +182,25 @@ class Run:
         from ..conformal import Calibration
 
         cal = Calibration(trajs, alpha=self.config.alpha, seed=self.config.seed)
-        out: dict[str, dict[str, Any]] = {}
-        for m in self._bar(self.config.methods(), "bounds"):
-            def compute(m: Method = m) -> dict[str, Any]:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    try:
-                        b = self._calibrate(cal, m)
-                    except InputError as e:  # too few trajectories for this M: the bound is infinite
-                        return {"kind": "time" if m.method in ("time", "union") else "region", "infinite": True,
-                                "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-                rep = cal.coverage(b)
-                finite = bool(b.finite)
-                obj = b.to_json() if finite else {"kind": b.kind, "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
-                obj["coverage"] = float(rep.fraction)
-                obj["coverage_ci"] = [float(x) for x in rep.interval]
-                return obj
-            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute, self.timings, "bounds_s")
-        return out
+        methods = self.config.methods()
+        objs = self._fan_out("bounds", [self.out / "bounds" / f"{m.name}.json" for m in methods],
+                             bound_configuration, [(m,) for m in methods], shared=cal)
+        return {m.name: obj for m, obj in zip(methods, objs)}
 
-    @staticmethod
-    def _calibrate(cal: Any, m: Method) -> Any:
-        if m.method == "state":
-            return cal.state(m.search, m.loss, m.regions, allow_infinite=True)
-        if m.method == "uniform":
-            return cal.uniform(m.regions, allow_infinite=True)
-        return cal.run(m.method, allow_infinite=True)
+    def _fan_out(self, stage: str, paths: list[Path], fn: Callable[..., dict[str, Any]], items: list[tuple[Any, ...]],
+                 shared: Any = None) -> list[dict[str, Any]]:
+        """The stage files at `paths`: the missing ones computed by fn(shared, *item) on the executor,
+        each written (atomically) as its task finishes, so an interrupted run keeps what it finished."""
+        todo = [i for i, path in enumerate(paths) if not path.exists()]
+        if todo:
+            ex = self.executor
+            assert ex is not None
+            ref = ex.put(shared)
+            ex.map(timed, [(fn, ref, *items[i]) for i in todo], desc=stage, done=lambda j, obj: write_json(paths[todo[j]], obj))
+            self.ran_on[stage] = ex.describe()
+        objs = [read_json(path) for path in paths]
+        self.timings[f"{stage}_s"] = self.timings.get(f"{stage}_s", 0.0) + sum(float(o.get("compute_s", 0.0)) for o in objs)
+        return objs
 
     # -- stage 3 ----------------------------------------------------------------------------------
     def reach(self, name: str, bounds: dict[str, Any], *, folder: str = "reach", initial: tuple[float, float] | None = None,
@@ -216,7 +216,8 @@ class Run:
         def compute() -> dict[str, Any]:
             problem = mountain_car_problem(self.controller_path(), bounds, initial or c.verify_initial, subsets or c.subsets,
                                            c.steps, model=model, merge=merge or c.merge, options={"record_branches": False})
-            r = reach(problem, threads=self.jobs)
+            r = reach(problem, threads=self.jobs, executor=self.executor)
+            self.ran_on[folder] = self.executor.describe()  # type: ignore[union-attr]
             return {"name": name, "model": r.raw.get("model", model), "merge": merge or c.merge, "status": r.status,
                     "max_set_size": r.max_set_size(), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
                     "max_branches": r.max_branches, "subsets": subsets or c.subsets,
@@ -229,6 +230,45 @@ class Run:
         from tqdm import tqdm
 
         return tqdm(items, desc=desc, unit="cfg", leave=False)
+
+
+def timed(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
+    """fn(*args) with its compute time (`compute_s`): a stage's unit of work, wherever it runs."""
+    t0 = time.perf_counter()
+    obj = fn(*args)
+    obj["compute_s"] = time.perf_counter() - t0
+    return obj
+
+
+def bound_configuration(cal: Any, m: Method) -> dict[str, Any]:
+    """One bound configuration (stage 2): its BOUNDS.json object with the test coverage."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            if m.method == "state":
+                b = cal.state(m.search, m.loss, m.regions, allow_infinite=True)
+            elif m.method == "uniform":
+                b = cal.uniform(m.regions, allow_infinite=True)
+            else:
+                b = cal.run(m.method, allow_infinite=True)
+        except InputError as e:  # too few trajectories for this M: the bound is infinite
+            return {"kind": "time" if m.method in ("time", "union") else "region", "infinite": True,
+                    "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+    rep = cal.coverage(b)
+    finite = bool(b.finite)
+    obj = b.to_json() if finite else {"kind": b.kind, "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
+    obj["coverage"] = float(rep.fraction)
+    obj["coverage_ci"] = [float(x) for x in rep.interval]
+    return obj
+
+
+def lower_bound_search(config: Config, controller: str, bounds: dict[str, Any]) -> dict[str, Any]:
+    """One adversarial lower-bound search (stage 5) from the verification initial set."""
+    from ..verify.lower_bound import lower_bound
+
+    c = config
+    lb = lower_bound(controller, bounds, initial=c.verify_initial, subsets=c.subsets, steps=c.steps, seed=c.seed)
+    return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
 
 
 def tube_coverage(hull: list[Any], trajs: TrajectorySet, initial: tuple[float, float]) -> tuple[float, int]:
@@ -316,10 +356,11 @@ def table_csv(rows: list[dict[str, Any]]) -> str:
 # -- the whole run --------------------------------------------------------------------------------
 
 
-def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run (or resume) every stage; returns summary.json's content."""
+def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print,
+              executor: Local | RayCluster | None = None) -> dict[str, Any]:
+    """Run (or resume) every stage, on `executor` (None: this machine); returns summary.json's content."""
     t_start = time.perf_counter()
-    run = Run(config, Path(out), jobs, progress)
+    run = Run(config, Path(out), jobs, progress, executor)
     c = config
     if c.quick:
         log(f"quick run; left out of the full configuration: {c.left_out()}")
@@ -368,6 +409,8 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         "figures": figures,
         "config": c.to_json(),
         "left_out": c.left_out(),
+        "ran_on": {stage: run.ran_on.get(stage, "an earlier invocation (resumed)")
+                   for stage in ("trajectories", "bounds", "reach", "merge", "lower", "verisig", "tubes")},
         "timings": {**run.timings, "this_invocation_s": time.perf_counter() - t_start,
                     "total_compute_s": sum(run.timings.values())},
     }
@@ -389,26 +432,20 @@ def _merge_markdown(rows: list[dict[str, Any]]) -> str:
 def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """Both engine models and the adversarial lower bound for the baseline, the union bound and
     the best state-based bounds of each M: gap = computed max set size / lower bound's."""
-    from ..verify.lower_bound import lower_bound
-
     c = run.config
     picks = [r for r in rows if r["method"] in ("time", "union") and r["max_set_size"] is not None]
     for m in sorted({r["M"] for r in rows if r["method"] == "state"}):
         cands = [r for r in rows if r["method"] == "state" and r["M"] == m and r["max_set_size"] is not None]
         if cands:
             picks.append(min(cands, key=lambda r: r["max_set_size"]))
+    lowers = run._fan_out("lower", [run.out / "lower" / f"{r['name']}.json" for r in picks], lower_bound_search,
+                          [(run.controller_path(), bounds[r["name"]]) for r in picks], shared=c)
     out = []
-    for r in run._bar(picks, "gap"):
+    for r, lower in zip(run._bar(picks, "gap"), lowers):
         name = r["name"]
         # greedy merging keeps the Verisig-faithful model affordable here (opp costs ~10x more
         # branches on region bounds; the merge comparison above shows the policies' effect).
         verisig = run.reach(name, bounds[name], folder="verisig", model="verisig", merge="greedy")
-
-        def compute(name: str = name) -> dict[str, Any]:
-            lb = lower_bound(run.controller_path(), bounds[name], initial=c.verify_initial, subsets=c.subsets,
-                             steps=c.steps, seed=c.seed)
-            return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
-        lower = _cached(run.out / "lower" / f"{name}.json", compute, run.timings, "lower_s")
         lb_size = lower["max_set_size"]
         out.append({"name": name, "label": r["label"], "M": r["M"], "tight": r["max_set_size"],
                     "verisig": verisig["max_set_size"] if verisig else None,
