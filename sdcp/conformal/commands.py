@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..cli import level, non_negative_float, non_negative_int, positive_float, positive_int
+from ..cluster import Local, add_argument as add_cluster_argument, executor
 from ..data import load
 from ..errors import InputError
 from ..io import check_paths, write_json
@@ -90,6 +91,24 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.add_argument("--milp-time-limit", type=non_negative_float, default=30.0,
                    help="also solve the exact MILP (HiGHS) within this many seconds and report both (0: skip; default 30)")
     p.set_defaults(func=run_calibrate)
+
+    v = sub.add_parser("validity", help="coverage validity: mean test coverage over re-drawn splits, per method",
+                       description="Re-draw the splits of TRAJ.npz REDRAWS times (seeds FIRST, FIRST + 1, ...), compute every "
+                       "METHOD's bound on each draw and its coverage on that draw's test split. Split conformal promises "
+                       "mean coverage >= 1 - alpha over the draws; prints and writes per method the mean, its standard "
+                       "error and Monte Carlo 95 % interval, and whether the interval reaches 1 - alpha. Exit 1 when a "
+                       "method's interval lies below it.")
+    v.add_argument("--trajectories", required=True, help="trajectory file (.npz, sdcp.data format)")
+    v.add_argument("--method", nargs="+", default=["dp-etdl-M3", "uniform-M3", "time", "union"], metavar="NAME",
+                   help="bounds by `sdcp reproduce`'s names: SEARCH-LOSS-MM (e.g. dp-etdl-M3), uniform-MM, time, union "
+                   "(default dp-etdl-M3 uniform-M3 time union)")
+    v.add_argument("--redraws", type=positive_int, default=500, help="re-drawn splits (default 500)")
+    v.add_argument("--alpha", type=level, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
+    v.add_argument("--first-seed", type=non_negative_int, default=1, help="seed of the first re-draw (default 1)")
+    v.add_argument("--out", required=True, help="VALIDITY.json to write (atomically)")
+    v.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_cluster_argument(v)
+    v.set_defaults(func=run_validity)
 
     c = sub.add_parser("coverage", help="coverage of BOUNDS.json on a trajectory file",
                        description="Fraction of the trajectories within the bound at every step, with its "
@@ -203,6 +222,34 @@ def _calibrate_partition(args: argparse.Namespace, traj: Any, over: list[str], d
     print(msg)
     print(f"wrote {args.out}")
     return 0
+
+
+def run_validity(args: argparse.Namespace) -> int:
+    from .validity import method_bound, redraw_validity
+
+    check_paths([("--trajectories", args.trajectories)], [("--out", args.out)])
+    trajs = load(args.trajectories)
+    methods = list(dict.fromkeys(args.method))
+    with warnings.catch_warnings():  # every name parses and calibrates before any task starts
+        warnings.simplefilter("ignore")
+        from .calibrate import Calibration
+
+        cal = Calibration(trajs, alpha=args.alpha, seed=args.first_seed)
+        for name in methods:
+            method_bound(cal, name)
+    ex = executor(args.cluster, progress=not args.no_progress) if args.cluster else Local(progress=not args.no_progress)
+    result = redraw_validity(trajs, methods, args.redraws, alpha=args.alpha, first_seed=args.first_seed, executor=ex)
+    summary = result.summary()
+    write_json(args.out, {"what": "test coverage over re-drawn splits", "trajectories": str(args.trajectories),
+                          "alpha": args.alpha, "target": 1 - args.alpha, "redraws": args.redraws, "first_seed": args.first_seed,
+                          "methods": summary, "coverage": {k: c.tolist() for k, c in result.coverage.items()},
+                          "ran_on": ex.describe()})
+    for name, m in summary.items():
+        lo, hi = m["interval"]
+        interval = "-" if lo is None else f"[{lo:.4f}, {hi:.4f}]"
+        print(f"{name}: mean coverage {m['mean']:.4f} (95% Monte Carlo interval {interval}, min {m['min']:.4f}) "
+              f"{'>=' if m['holds'] else 'BELOW'} {1 - args.alpha:g}")
+    return 0 if all(m["holds"] for m in summary.values()) else 1
 
 
 def run_coverage(args: argparse.Namespace) -> int:

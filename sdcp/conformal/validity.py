@@ -6,17 +6,22 @@ guarantees E[coverage] >= 1 - alpha over the draws, so the mean over R draws mus
 to Monte Carlo error (its standard error is reported). An infinite bound (too few scores for a
 region) is kept: it is valid and covers everything. `simulate_partition_validity` does the same for
 boxes over position and velocity, on data whose error depends on both (`motion_blur`).
+`redraw_validity` (`sdcp validity`) re-draws only the splits of one trajectory file, in blocks of
+re-draws that run as tasks (sdcp.cluster).
 """
 
 from __future__ import annotations
 
 import itertools
+import re
+import warnings
 from dataclasses import dataclass
 from typing import Any, Iterable
 
 import numpy as np
 from tqdm import tqdm
 
+from ..errors import InputError
 from .calibrate import Calibration
 from .partition import PartitionCalibration
 from .synthetic import make_trajectories
@@ -37,11 +42,16 @@ class ValidityResult:
     redraws: int
     coverage: dict[str, np.ndarray]  # method label -> (redraws,) test coverage
 
-    def summary(self) -> dict[str, dict[str, float]]:
+    def summary(self) -> dict[str, dict[str, Any]]:
+        """Per method: mean coverage, its standard error, the Monte Carlo 95 % interval (mean +- 1.96 se)
+        and whether that interval reaches 1 - alpha (`holds`)."""
         out = {}
         for label, c in self.coverage.items():
-            out[label] = {"mean": float(c.mean()), "se": float(c.std(ddof=1) / np.sqrt(c.size)) if c.size > 1 else float("nan"),
-                          "min": float(c.min())}
+            mean = float(c.mean())
+            se = float(c.std(ddof=1) / np.sqrt(c.size)) if c.size > 1 else float("nan")
+            interval = [mean - 1.96 * se, mean + 1.96 * se] if c.size > 1 else [None, None]
+            out[label] = {"mean": mean, "se": se, "interval": interval, "min": float(c.min()),
+                          "holds": bool(c.size > 1 and interval[1] >= 1 - self.alpha)}
         return out
 
 
@@ -115,3 +125,51 @@ def simulate_partition_validity(
 
 def settings_text(**kw: Any) -> str:
     return ", ".join(f"{k}={v}" for k, v in kw.items())
+
+
+# -- `sdcp validity`: the same study on a trajectory file, by re-drawing its splits -------------------
+
+# Re-draws per unit of work: fixed, so the tasks (and the progress bar) do not depend on the workers.
+REDRAW_BLOCK = 10
+_METHOD_NAME = re.compile(r"^(?:(?P<uniform>uniform)|(?P<search>[a-z]+)-(?P<loss>[a-z-]+))-M(?P<m>[1-9][0-9]*)$")
+
+
+def method_bound(cal: Calibration, name: str) -> Any:
+    """The bound `name` names, as `sdcp reproduce` names its configurations: SEARCH-LOSS-MM (state,
+    e.g. dp-etdl-M3), uniform-MM, time, union. An infinite bound (too few scores) is kept."""
+    if name in ("time", "union"):
+        return cal.run(name, test_coverage=False, allow_infinite=True)
+    m = _METHOD_NAME.match(name)
+    if m is None:
+        raise InputError(f"--method {name!r}: expected SEARCH-LOSS-MM (e.g. dp-etdl-M3), uniform-MM, time or union")
+    if m["uniform"]:
+        return cal.uniform(int(m["m"]), test_coverage=False, allow_infinite=True)
+    return cal.state(m["search"], m["loss"], int(m["m"]), test_coverage=False, allow_infinite=True)
+
+
+def redraw_coverages(trajectories: Any, methods: list[str], alpha: float, seeds: list[int]) -> list[list[float]]:
+    """One unit of work: per seed, fresh splits of the trajectories, every method's bound, and its
+    test coverage; [seed][method]."""
+    out = []
+    for seed in seeds:
+        cal = Calibration(trajectories, alpha=alpha, seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a re-draw with too few scores somewhere: the bound is infinite there
+            out.append([float(cal.coverage(method_bound(cal, name)).fraction) for name in methods])
+    return out
+
+
+def redraw_validity(trajectories: Any, methods: list[str], redraws: int, *, alpha: float = 0.05, first_seed: int = 1,
+                    executor: Any = None) -> ValidityResult:
+    """Test coverage of each method over `redraws` re-drawn splits (seeds first_seed, first_seed + 1, ...):
+    split conformal promises mean coverage >= 1 - alpha over the draws."""
+    from ..cluster import Local
+
+    ex = executor or Local()
+    Calibration(trajectories, alpha=alpha, seed=first_seed)  # bad data or sizes fail here, once, before any task
+    shared = ex.put(trajectories)
+    seeds = list(range(first_seed, first_seed + redraws))
+    blocks = [seeds[i:i + REDRAW_BLOCK] for i in range(0, redraws, REDRAW_BLOCK)]
+    parts = ex.map(redraw_coverages, [(shared, methods, alpha, b) for b in blocks], desc="validity re-draws")
+    cov = np.array([row for part in parts for row in part])  # (redraws, methods)
+    return ValidityResult(alpha, redraws, {name: cov[:, j] for j, name in enumerate(methods)})
