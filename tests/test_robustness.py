@@ -206,8 +206,8 @@ def test_verify_failing_subset_exits_3_with_reason(work: Path, capsys: pytest.Ca
     import sdcp.verify.commands as commands
     from sdcp.verify.reach import reach
 
-    def failing(problem, threads=0):
-        r = reach(problem, threads)
+    def failing(problem, threads=0, **kw):
+        r = reach(problem, threads, **kw)
         r.raw["status"] = "left_regions"
         r.raw["subsets"][1].update(status="left_regions", error="step 3: position range [0.59, 0.62] leaves the regions [-1.2, 0.6]")
         return r
@@ -462,7 +462,7 @@ def test_no_partial_output(work: Path, capsys: pytest.CaptureFixture[str], monke
     (work / "dir").mkdir()
     assert_refused(*sdcp(["collect", "--n", 2, "--steps", 2, "--out", work / "t.npz", "--figure", work / "dir"], capsys), "is a directory")
 
-    def refuse(problem, threads=0):
+    def refuse(problem, threads=0, **kw):
         raise InputError("problem.steps: the engine says no")
 
     monkeypatch.setattr(commands, "reach", refuse)

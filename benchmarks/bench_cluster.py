@@ -1,0 +1,68 @@
+"""Cluster overhead: `sdcp verify` (200 subsets) and `sdcp reproduce --quick` here and on a private
+Ray of 1 and 2 workers on this machine (sdcp.cluster). Prints a markdown table for BENCHMARKS.md.
+
+    python benchmarks/bench_cluster.py [--steps 90] [--no-reproduce]
+
+Each figure is one wall-clock run of the command in this process (Ray's start-up is timed apart);
+a fresh output folder each time, so nothing is resumed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import ray
+
+from sdcp.cli import main
+
+BOUND = {"kind": "region", "variable": "position", "edges": [-1.2, -0.52, -0.48, 0.6], "eta": [0.02, 0.01, 0.02], "alpha": 0.05}
+
+
+def timed(args: list[str]) -> float:
+    t0 = time.perf_counter()
+    assert main(args) == 0, args
+    return time.perf_counter() - t0
+
+
+def main_() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=90)
+    ap.add_argument("--no-reproduce", action="store_true")
+    a = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="sdcp-bench-"))
+    bounds = work / "b.json"
+    bounds.write_text(json.dumps(BOUND))
+    n = iter(range(100))
+
+    def verify(*extra: str) -> float:
+        return timed(["verify", "--bounds", str(bounds), "--subsets", "200", "--steps", str(a.steps),
+                      "--out", str(work / f"r{next(n)}.json"), *extra])
+
+    def reproduce(*extra: str) -> float:
+        return timed(["reproduce", "--quick", "--no-progress", "--out", str(work / f"q{next(n)}"), *extra])
+
+    rows = [("verify, 200 subsets", "local, 1 thread", verify("--threads", "1")),
+            ("verify, 200 subsets", "local, 2 threads", verify("--threads", "2"))]
+    if not a.no_reproduce:
+        rows += [("reproduce --quick", "local, --jobs 1", reproduce("--jobs", "1")),
+                 ("reproduce --quick", "local, --jobs 2", reproduce("--jobs", "2"))]
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="ERROR", log_to_driver=False)
+        rows.append(("Ray start-up", f"{workers} worker(s)", time.perf_counter() - t0))
+        rows.append(("verify, 200 subsets", f"Ray, {workers} worker(s)", verify("--cluster", "local", "--threads", "1")))
+        if not a.no_reproduce:
+            rows.append(("reproduce --quick", f"Ray, {workers} worker(s)", reproduce("--cluster", "local", "--jobs", "1")))
+        ray.shutdown()
+    print("| command | where | wall s |\n|---|---|---|")
+    for what, where, s in rows:
+        print(f"| {what} | {where} | {s:.2f} |")
+    shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main_()
