@@ -1,16 +1,20 @@
 """Cluster overhead: `sdcp verify` (200 subsets) and `sdcp reproduce --quick` here and on a private
 Ray of 1 and 2 workers on this machine (sdcp.cluster). Prints a markdown table for BENCHMARKS.md.
 
-    python benchmarks/bench_cluster.py [--steps 90] [--no-reproduce]
+    OMP_NUM_THREADS=1 python benchmarks/bench_cluster.py [--steps 90] [--repeat 3] [--no-reproduce]
 
-Each figure is one wall-clock run of the command in this process (Ray's start-up is timed apart);
-a fresh output folder each time, so nothing is resumed."""
+verify: the median of --repeat wall-clock runs; reproduce: one run, with its stages' compute
+seconds (summary.json timings). All in this process, Ray's start-up timed apart, a fresh output
+folder each time (nothing resumed). OMP_NUM_THREADS=1 gives the local torch work the one thread
+a Ray worker's task has, so the comparison is of the execution layers alone."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -31,36 +35,41 @@ def timed(args: list[str]) -> float:
 def main_() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=90)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-reproduce", action="store_true")
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="sdcp-bench-"))
     bounds = work / "b.json"
     bounds.write_text(json.dumps(BOUND))
-    n = iter(range(100))
+    n = iter(range(1000))
+    load = os.getloadavg()
 
-    def verify(*extra: str) -> float:
-        return timed(["verify", "--bounds", str(bounds), "--subsets", "200", "--steps", str(a.steps),
-                      "--out", str(work / f"r{next(n)}.json"), *extra])
+    def verify(*extra: str) -> tuple[float, str]:
+        return statistics.median(timed(["verify", "--bounds", str(bounds), "--subsets", "200", "--steps", str(a.steps),
+                                        "--out", str(work / f"r{next(n)}.json"), *extra]) for _ in range(a.repeat)), ""
 
-    def reproduce(*extra: str) -> float:
-        return timed(["reproduce", "--quick", "--no-progress", "--out", str(work / f"q{next(n)}"), *extra])
+    def reproduce(*extra: str) -> tuple[float, str]:
+        out = work / f"q{next(n)}"
+        s = timed(["reproduce", "--quick", "--no-progress", "--out", str(out), *extra])
+        t = json.loads((out / "summary.json").read_text())["timings"]
+        return s, ", ".join(f"{k.removesuffix('_s')} {v:.1f}" for k, v in t.items() if k.endswith("_s") and k not in ("this_invocation_s", "total_compute_s"))
 
     rows = [("verify, 200 subsets", "local, 1 thread", verify("--threads", "1")),
             ("verify, 200 subsets", "local, 2 threads", verify("--threads", "2"))]
     if not a.no_reproduce:
-        rows += [("reproduce --quick", "local, --jobs 1", reproduce("--jobs", "1")),
-                 ("reproduce --quick", "local, --jobs 2", reproduce("--jobs", "2"))]
+        rows.append(("reproduce --quick", "local, --jobs 1", reproduce("--jobs", "1")))
     for workers in (1, 2):
         t0 = time.perf_counter()
         ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="ERROR", log_to_driver=False)
-        rows.append(("Ray start-up", f"{workers} worker(s)", time.perf_counter() - t0))
+        rows.append(("Ray start-up", f"{workers} worker(s)", (time.perf_counter() - t0, "")))
         rows.append(("verify, 200 subsets", f"Ray, {workers} worker(s)", verify("--cluster", "local", "--threads", "1")))
         if not a.no_reproduce:
             rows.append(("reproduce --quick", f"Ray, {workers} worker(s)", reproduce("--cluster", "local", "--jobs", "1")))
         ray.shutdown()
-    print("| command | where | wall s |\n|---|---|---|")
-    for what, where, s in rows:
-        print(f"| {what} | {where} | {s:.2f} |")
+    print(f"load average before: {load[0]:.2f}, after: {os.getloadavg()[0]:.2f}")
+    print("| command | where | wall s | stage compute s |\n|---|---|---|---|")
+    for what, where, (s, stages) in rows:
+        print(f"| {what} | {where} | {s:.2f} | {stages} |")
     shutil.rmtree(work, ignore_errors=True)
 
 

@@ -101,9 +101,10 @@ def subset_count(problem: dict[str, Any]) -> int | None:
     """K, the number of initial subsets the engine makes from `initial.split` (None when the split is
     malformed: the engine then names the problem)."""
     try:
-        return math.prod(int(n) for n in (problem["initial"].get("split") or {}).values())
+        k = math.prod(int(n) for n in (problem["initial"].get("split") or {}).values())
     except (TypeError, ValueError, AttributeError, KeyError):
         return None
+    return k if k >= 1 else None
 
 
 def merge_blocks(parts: list[dict[str, Any]], time_s: float, threads: int) -> dict[str, Any]:
@@ -140,16 +141,17 @@ def reach(problem: dict[str, Any], threads: int = 0, base_dir: str | os.PathLike
     """Run the engine; an inconsistent problem raises InputError with the engine's message.
     On a cluster the subsets go out in blocks (each a task on the serialised problem) and the
     blocks' results are merged: the same result as one local run."""
+    from ..cluster import Local
+
     text = json.dumps(problem, allow_nan=False)
     k = subset_count(problem)
-    blocks = [None] if executor is None or k is None else executor.blocks(k, min_size=MIN_BLOCK)
-    if len(blocks) == 1:
-        out = reach_block(text, str(base_dir), threads, None)
-    else:
-        t0 = time.perf_counter()
-        shared = executor.put(text)  # type: ignore[union-attr]
-        parts = executor.map(reach_block, [(shared, str(base_dir), 1, b) for b in blocks], desc="reach blocks")  # type: ignore[union-attr]
-        out = merge_blocks(parts, time.perf_counter() - t0, executor.workers)  # type: ignore[union-attr]
+    ex = executor or Local(progress=False)
+    here = isinstance(ex, Local)  # here one block, the engine's own threads; on a cluster one thread a task
+    blocks = [None] if k is None else ex.blocks(k, min_size=MIN_BLOCK)
+    t0 = time.perf_counter()
+    shared = ex.put(text)
+    parts = ex.map(reach_block, [(shared, str(base_dir), threads if here else 1, b) for b in blocks], desc="" if here else "reach blocks")
+    out = parts[0] if len(parts) == 1 else merge_blocks(parts, time.perf_counter() - t0, ex.workers)
     raw = json.loads(out["result"])
     return ReachResult(raw, list(raw["variables"]), np.asarray(out["hull"]), np.asarray(out["subset_hull"]),
                        np.asarray(out["branches"]).sum(axis=0))
