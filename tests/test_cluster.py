@@ -127,6 +127,18 @@ def test_reproduce_quick_on_ray_matches_local(ray_cluster: Any, local_reproduce:
     assert ran_on["bounds"] == {"where": "ray", "address": "local", "workers": 2, "gpus": 0}
 
 
+def test_validity_on_ray_matches_local(ray_cluster: Any, local_reproduce: Path, tmp_path: Path) -> None:
+    args = ["validity", "--trajectories", local_reproduce / "trajectories.npz", "--method", "dp-etdl-M2", "uniform-M2",
+            "time", "--redraws", "25", "--no-progress"]  # 3 blocks of re-draws, the last one short
+    (tmp_path / "local").mkdir(), (tmp_path / "ray").mkdir()
+    assert sdcp(args + ["--out", tmp_path / "local" / "v.json"]) == 0
+    assert sdcp(args + ["--out", tmp_path / "ray" / "v.json", "--cluster", "local"]) == 0
+    assert differences(tmp_path / "local", tmp_path / "ray") == []
+    v = json.loads((tmp_path / "ray" / "v.json").read_text())
+    assert len(v["coverage"]["time"]) == 25
+    assert v["methods"]["time"]["mean"] == pytest.approx(np.mean(v["coverage"]["time"]))
+
+
 def _task_pids(name: str) -> list[int]:
     """Ray worker processes running a task of function `name` (Ray titles them `ray::NAME`)."""
     pids = []

@@ -8,7 +8,9 @@ Stages (each result is a file in the output folder, written atomically; a rerun 
   4. merge/POLICY.json    the merge comparison for the best state-based method
   5. lower/NAME.json      adversarial lower bounds and the Verisig-faithful model for baseline and best
   6. table.md, table.csv, summary.json, figures (PNG)
-A folder holding a run of another configuration is refused (config.json records it).
+A folder holding a run of another configuration is refused (config.json records it). The stages'
+units of work (collection blocks, bound configurations, blocks of subsets, lower-bound searches)
+run through sdcp.cluster: here, or as Ray tasks with the same outputs (`--cluster`, docs/cluster.md).
 """
 
 from __future__ import annotations
