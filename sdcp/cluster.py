@@ -15,6 +15,7 @@ Ray is optional: only `RayCluster` imports it.
 from __future__ import annotations
 
 import math
+import socket
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -22,6 +23,8 @@ from .errors import InputError
 
 # A task whose worker process died is run again up to this many times (Ray's system failures only).
 WORKER_RETRIES = 3
+# Seconds to wait for a head's port before refusing the address.
+CONNECT_TIMEOUT_S = 5.0
 # Blocks per worker: enough to even out unequal blocks, few enough that each task is long
 # against Ray's few milliseconds of scheduling (benchmarks/BENCHMARKS.md, "cluster overhead").
 BLOCKS_PER_WORKER = 4
@@ -74,6 +77,7 @@ class RayCluster:
             raise InputError(f"--cluster {address}: Ray is not installed (pip install 'sdcp[ray]')") from None
         self.ray, self.address, self.progress = ray, address, progress
         if not ray.is_initialized():
+            _check_reachable(address)
             try:
                 if address == "local":
                     ray.init(include_dashboard=False, logging_level="ERROR", log_to_driver=False, **init)
@@ -130,6 +134,18 @@ class RayCluster:
                 ray.cancel(ref, force=True)
             raise
         return out
+
+
+def _check_reachable(address: str) -> None:
+    """A HOST:PORT (or ray://HOST:PORT) that does not answer is refused in seconds, with one line:
+    Ray itself retries an unreachable head for minutes."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # auto, local: Ray finds (or starts) the cluster and says when there is none
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as e:
+        raise InputError(f"--cluster {address}: no Ray head answers there ({e})") from None
 
 
 def executor(address: str | None, progress: bool = True) -> Local | RayCluster:

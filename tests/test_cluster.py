@@ -84,6 +84,19 @@ def test_cluster_without_ray_names_the_extra(bounds_file: Path, tmp_path: Path, 
     assert not (tmp_path / "r.json").exists()
 
 
+def test_an_address_with_no_head_is_one_line_in_seconds(bounds_file: Path, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    ray = pytest.importorskip("ray", reason="ray is not installed (pip install '.[ray]')")
+    if ray.is_initialized():  # this file starts its private Ray after this test; run alone, none is up
+        pytest.skip("a Ray is already initialised in this process")
+    t0 = time.monotonic()
+    assert sdcp(verify_args(bounds_file, tmp_path / "r.json") + ["--cluster", "127.0.0.1:1"]) == 2
+    assert time.monotonic() - t0 < 30
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sdcp: error: --cluster 127.0.0.1:1: no Ray head answers there")
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_sdcp_imports_and_runs_without_ray() -> None:
     code = ("import sys; sys.modules['ray'] = None\n"
             "import sdcp, sdcp.cli, sdcp.cluster, sdcp.verify.reach, sdcp.experiments.reproduce\n"
