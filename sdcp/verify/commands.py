@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..cli import finite_float, named_interval, non_negative_int, positive_int
+from ..cluster import add_argument as add_cluster_argument, executor
 from ..io import check_paths, write_json
 from ..resources import check_memory
 from .problem import MERGES, MODELS, mountain_car_problem
@@ -43,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--lower-bound", action="store_true", help="also search adversarial trajectories (an under-approximation) and report the gap")
     p.add_argument("--seed", type=int, default=0, help="seed of the lower-bound search (default 0)")
     p.add_argument("--problem-out", help="also write the generated problem JSON (input of sdcp-verify)")
+    add_cluster_argument(p)
     g = p.add_argument_group("any closed loop (docs/system-format.md)")
     g.add_argument("--system", help="SYSTEM.json of the closed loop (default: the shipped Mountain Car); its controller "
                    "unless --controller is given; the initial set comes from --box and --split")
@@ -109,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_problem(args: argparse.Namespace, problem: dict, controller: str | None) -> int:
-    result = reach(problem, threads=args.threads)
+    result = reach(problem, threads=args.threads, executor=executor(args.cluster) if args.cluster else None)
     first = problem["variables"][0]  # the set size is reported on the first state variable
     if args.problem_out:  # after the engine accepted it: a refused problem leaves no file behind
         write_json(args.problem_out, problem)
