@@ -21,6 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "comparison, the engine-model gap against adversarial lower bounds, and write table.md, table.csv, summary.json "
         "and PNG figures to --out. An interrupted run resumes from what it finished.",
     )
+    p.add_argument("--system", choices=("mountain_car", "pendulum"), default="mountain_car",
+                   help="case study (default mountain_car; pendulum: the study of issue 14, see sdcp/experiments/pendulum_study.py)")
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
     p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
     p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped controller.yml, see `sdcp models`)")
@@ -28,13 +30,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--resolution", nargs=2, type=positive_int, metavar=("H", "W"), help="perception resolution (default: the CNN's)")
     p.add_argument("--jobs", type=non_negative_int, default=0, help="worker threads for the engine (0 = all cores)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000)")
+    p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000; pendulum 2000; quick 600)")
     p.add_argument("--subsets", type=positive_int, help="initial subsets of the verification set (default 200; quick 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.system == "pendulum":
+        return run_pendulum(args)
     from ..mountain_car import default_controller_path
     from ..mountain_car.collect import collect_bytes
     from ..mountain_car.perception import default_perception_path
@@ -69,4 +73,27 @@ def run(args: argparse.Namespace) -> int:
     t = summary["timings"]
     print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ (table.md, table.csv, summary.json, "
           f"{', '.join(summary['figures'].values())})")
+    return 0
+
+
+def run_pendulum(args: argparse.Namespace) -> int:
+    from ..mountain_car import shipped
+    from .pendulum_study import Config, run_study
+
+    given = [f"--{k}" for k in ("controller", "perception", "resolution", "subsets") if getattr(args, k) is not None]
+    if given:
+        raise InputError(f"{', '.join(given)}: not available with --system pendulum (the study uses the shipped pendulum models)")
+    check_outside(args.out, [("the pendulum system", shipped.system_path("pendulum"))])
+    overrides: dict = {"seed": args.seed}
+    if args.trajectories is not None:
+        if args.trajectories < 100:
+            raise InputError("--trajectories must be at least 100 for --system pendulum")
+        overrides["n_trajectories"] = args.trajectories
+    config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
+    summary = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    with open(f"{args.out}/table.md", encoding="utf-8") as f:
+        print(f.read())
+    t = summary["timings"]
+    print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ "
+          f"(table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
     return 0

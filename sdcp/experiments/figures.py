@@ -12,8 +12,8 @@ from ..io import atomic_write
 
 
 def plot_tubes(tubes: dict[str, np.ndarray], trajs: TrajectorySet, path: str | os.PathLike[str], *,
-               title: str = "", max_trajectories: int = 200, seed: int = 0) -> None:
-    """tubes: label -> (T+1, 2) [lo, hi] position per step. Draws each tube as a band and up to
+               title: str = "", max_trajectories: int = 200, seed: int = 0, ylabel: str = "position") -> None:
+    """tubes: label -> (T+1, 2) [lo, hi] of the first state variable per step. Draws each tube as a band and up to
     `max_trajectories` of `trajs` (chosen with `seed`) as thin lines; writes a PNG atomically."""
     import matplotlib
 
@@ -34,7 +34,7 @@ def plot_tubes(tubes: dict[str, np.ndarray], trajs: TrajectorySet, path: str | o
         ax.plot(np.arange(steps), trajs.states[j, :steps, 0], color="black", lw=0.3, alpha=0.5)
     ax.plot([], [], color="black", lw=0.5, label=f"{len(idx)} test trajectories")
     ax.set_xlabel("step k")
-    ax.set_ylabel("position")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()

@@ -1,0 +1,355 @@
+"""`sdcp reproduce --system pendulum`: the study of issue 14 on the image-based inverted pendulum.
+
+Stages (each result a file in the output folder, written atomically; a rerun skips what exists):
+  1. trajectories.npz       calibration data: N closed-loop runs (motion blur) from the data box
+     test_trajectories.npz  runs from the verification box, for the tubes' coverage
+  2. bounds/NAME.json       the time-series baseline, the union bound, 1-D partitions on theta and
+                            2-D boxes over (theta, theta_dot) (DP + ETDL, M each), with test coverage
+  3. reach/NAME.json        theta reach sets from the verification box (tight model, Taylor order 2)
+                            and the verdict on the System's safe box
+  4. merge/NAME-POLICY.json the merge policies for the best 2-D bound
+  5. lower/NAME.json        sampled lower bounds (and verisig/NAME.json, the Verisig-faithful model)
+  6. table.md, table.csv, summary.json, figures (PNG)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .. import __version__
+from ..data import TrajectorySet, load
+from ..errors import InputError
+from ..io import read_json, write_json, write_text
+from .reproduce import _cached, _fmt
+
+VARIABLES = ("theta", "theta_dot")
+
+
+@dataclass(frozen=True)
+class Config:
+    n_trajectories: int = 2000
+    test_trajectories: int = 200  # from the verification box
+    blur: float = 0.15  # exposure [s]: the error grows with |theta_dot| (BENCHMARKS.md, pendulum)
+    data_initial: tuple[tuple[float, float], tuple[float, float]] = ((-0.2, 0.2), (-0.3, 0.3))
+    steps: int = 100
+    seed: int = 0
+    alpha: float = 0.05
+    domains: tuple[tuple[float, float], tuple[float, float]] = ((-0.5, 0.5), (-1.0, 1.0))  # the partitions' (theta, theta_dot)
+    theta_regions: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
+    box_regions: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
+    verify_initial: tuple[tuple[float, float], tuple[float, float]] = ((-0.05, 0.05), (-0.05, 0.05))
+    subsets: tuple[int, int] = (2, 2)  # theta x theta_dot parts of the verification box
+    order: int = 2  # Taylor order of the tight model: order 1 is ~8x loose on this loop
+    merge: str = "max"
+    merge_policies: tuple[str, ...] = ("max", "none", "opp")
+    lower_samples: int = 4000
+    quick: bool = False
+
+    @staticmethod
+    def quick_config(**overrides: Any) -> "Config":
+        base: dict[str, Any] = dict(n_trajectories=800, test_trajectories=50, steps=40, theta_regions=(2, 4),
+                                    box_regions=(2, 4), subsets=(1, 1), lower_samples=1000, quick=True)
+        base.update(overrides)
+        return Config(**base)
+
+    def left_out(self) -> str:
+        full = Config()
+        return "; ".join(f"{f} = {getattr(self, f)} (full run: {getattr(full, f)})"
+                         for f in ("n_trajectories", "test_trajectories", "steps", "theta_regions", "box_regions", "subsets", "lower_samples")
+                         if getattr(self, f) != getattr(full, f))
+
+    def to_json(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def box(self, box: tuple[tuple[float, float], ...]) -> dict[str, list[float]]:
+        return {v: list(iv) for v, iv in zip(VARIABLES, box)}
+
+
+@dataclass(frozen=True)
+class Method:
+    """One bound of the table: kind in time | union | theta (1-D regions) | boxes (2-D)."""
+
+    kind: str
+    regions: int = 0
+
+    @property
+    def name(self) -> str:
+        return f"{self.kind}-M{self.regions}" if self.regions else self.kind
+
+    @property
+    def label(self) -> str:
+        return {"time": "Time-based baseline", "union": "Union bound", "theta": "1-D regions on theta (DP + ETDL)",
+                "boxes": "2-D boxes on (theta, theta_dot) (DP + ETDL)"}[self.kind]
+
+
+def methods(c: Config) -> list[Method]:
+    return ([Method("time"), Method("union")] + [Method("theta", m) for m in c.theta_regions]
+            + [Method("boxes", m) for m in c.box_regions])
+
+
+@dataclass
+class Study:
+    config: Config
+    out: Path
+    jobs: int = 0
+    progress: bool = True
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from ..mountain_car import shipped
+        from ..system import System
+
+        self.system = System.load(shipped.system_path("pendulum"))
+        self.out.mkdir(parents=True, exist_ok=True)
+        cfg_path, cfg = self.out / "config.json", {"system": "pendulum", **self.config.to_json()}
+        if cfg_path.exists() and read_json(cfg_path) != cfg:
+            raise InputError(f"{self.out} holds a run with another configuration (see {cfg_path}); use a new --out folder")
+        write_json(cfg_path, cfg)
+
+    # -- stage 1 ----------------------------------------------------------------------------------
+    def trajectories(self, name: str, n: int, initial: tuple[tuple[float, float], ...], seed: int) -> TrajectorySet:
+        path, timing = self.out / f"{name}.npz", self.out / f"{name}.time.json"
+        if not path.exists():
+            from ..pendulum.collect import collect
+
+            t0 = time.perf_counter()
+            collect(n, steps=self.config.steps, initial=initial, seed=seed, exposure=self.config.blur, progress=self.progress).save(path)
+            write_json(timing, {"compute_s": time.perf_counter() - t0})
+        self.timings["collect_s"] = self.timings.get("collect_s", 0.0) + float(read_json(timing)["compute_s"])
+        return load(path)
+
+    # -- stage 2 ----------------------------------------------------------------------------------
+    def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
+        from ..conformal import Calibration
+        from ..conformal.partition import PartitionCalibration
+        from ..conformal.samples import as_samples
+
+        c = self.config
+        # One seed, one set of splits for all: the two calibrations split the same way.
+        # The 1-D calibration reads the errors along theta (ErrorSamples: its info expects Mountain
+        # Car's one-interval initial set in the trajectory meta).
+        line = Calibration(as_samples(trajs, "theta"), alpha=c.alpha, seed=c.seed, variable="theta", domain=c.domains[0])
+        plane = PartitionCalibration(trajs, VARIABLES, regions=c.box_regions, alpha=c.alpha, seed=c.seed,
+                                     domains=dict(zip(VARIABLES, c.domains)))
+        out = {}
+        for m in methods(c):
+            def compute(m: Method = m) -> dict[str, Any]:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    try:
+                        if m.kind == "boxes":
+                            b, cal = plane.state("dp", "etdl", m.regions), plane
+                        else:
+                            b = line.state("dp", "etdl", m.regions, allow_infinite=True) if m.kind == "theta" else \
+                                line.run(m.kind, allow_infinite=True)
+                            b.variable, cal = "theta", line
+                    except InputError as e:  # too few trajectories for this M: no bound
+                        return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+                rep = cal.coverage(b)
+                obj = b.to_json() if b.finite else {"infinite": True, "reason": b.unbounded()}
+                return {**obj, "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
+            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute, self.timings, "bounds_s")
+        return out
+
+    # -- stages 3-5 -------------------------------------------------------------------------------
+    def reach(self, name: str, bound: dict[str, Any], *, folder: str = "reach", model: str = "tight",
+              merge: str | None = None) -> dict[str, Any] | None:
+        if bound.get("infinite"):
+            return None
+        from ..verify.reach import reach
+
+        c = self.config
+
+        def compute() -> dict[str, Any]:
+            options: dict[str, Any] = {"record_branches": False}
+            if model == "tight":
+                options["order"] = c.order
+            problem = self.system.problem(bound, c.box(c.verify_initial), dict(zip(VARIABLES, c.subsets)), c.steps,
+                                          model=model, merge=merge or c.merge, options=options)
+            r = reach(problem, threads=self.jobs)
+            return {"name": name, "model": model, "merge": merge or c.merge, "status": r.status, "verdict": r.verdict,
+                    "max_set_size": r.max_set_size("theta"), "steps_reached": steps_reached(r.hull), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
+                    "max_branches": r.max_branches, "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+        return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
+
+    def lower(self, name: str, bound: dict[str, Any]) -> dict[str, Any]:
+        from ..verify.sampled import sampled_lower_bound
+
+        c = self.config
+
+        def compute() -> dict[str, Any]:
+            lb = sampled_lower_bound(self.system, bound, c.box(c.verify_initial), c.steps, samples=c.lower_samples, seed=c.seed)
+            return {"max_set_size": lb.max_set_size("theta"), "runs": lb.runs}
+        return _cached(self.out / "lower" / f"{name}.json", compute, self.timings, "lower_s")
+
+
+def steps_reached(hull: np.ndarray) -> int:
+    """The last step k such that the engine has a set at every step up to k."""
+    lost = ~np.isfinite(hull).all(axis=(1, 2))
+    return int(np.argmax(lost)) - 1 if lost.any() else len(hull) - 1
+
+
+def lost_as_inf(size: float | None) -> float:
+    """A stored max set size: null (JSON) where the engine lost the set, which is an infinite size."""
+    return float("inf") if size is None else float(size)
+
+
+def hull_array(stored: list[Any], n: int = len(VARIABLES)) -> np.ndarray:
+    """A stored hull (per step [[lo, hi], ...] or None) -> (T+1, n, 2), NaN where the engine stopped."""
+    return np.array([np.full((n, 2), np.nan) if h is None else h for h in stored], dtype=np.float64)
+
+
+# -- the whole run --------------------------------------------------------------------------------
+
+
+def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = True,
+              log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run (or resume) every stage; returns summary.json's content."""
+    from ..verify.sampled import tube_coverage
+
+    t_start = time.perf_counter()
+    c = config
+    study = Study(c, Path(out), jobs, progress)
+    if c.quick:
+        log(f"quick run; left out of the full configuration: {c.left_out()}")
+    log(f"[1/5] trajectories: {c.n_trajectories} from {c.box(c.data_initial)} and {c.test_trajectories} test runs from "
+        f"{c.box(c.verify_initial)} (blur {c.blur} s, {c.steps} steps)")
+    trajs = study.trajectories("trajectories", c.n_trajectories, c.data_initial, c.seed)
+    tests = study.trajectories("test_trajectories", c.test_trajectories, c.verify_initial, c.seed + 1)
+    log(f"[2/5] bounds: {len(methods(c))} configurations")
+    bounds = study.bounds(trajs)
+    log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order})")
+    rows = []
+    for m in methods(c):
+        b, r = bounds[m.name], study.reach(m.name, bounds[m.name])
+        rows.append({
+            "name": m.name, "label": m.label, "kind": m.kind, "M": m.regions, "coverage": b["coverage"], "coverage_ci": b["coverage_ci"],
+            "infinite_bound": bool(b.get("infinite")), "max_set_size": None if r is None else lost_as_inf(r["max_set_size"]),
+            "steps_reached": None if r is None else r["steps_reached"],
+            "avg_time_s": None if r is None else r["avg_time_s"], "max_branches": None if r is None else r["max_branches"],
+            "status": "no bound" if r is None else r["status"], "verdict": "unknown" if r is None else r["verdict"],
+            "tube_coverage": None if r is None else tube_coverage(hull_array(r["hull"]), tests.states, tests.lengths),
+            "tube_trajectories": tests.n})
+    reached = [r for r in rows if r["max_set_size"] is not None]
+    # best: the smallest tube; where the engine lost every set, the one it followed furthest
+    best = {k: min((r for r in reached if r["kind"] == k), key=lambda r: (r["max_set_size"], -r["steps_reached"]), default=None)
+            for k in ("theta", "boxes")}
+
+    log(f"[4/5] merge policies {list(c.merge_policies)} for the best 2-D bound ({best['boxes']['name'] if best['boxes'] else 'none'})")
+    merge_rows = []
+    if best["boxes"] is not None:
+        name = best["boxes"]["name"]
+        for policy in c.merge_policies:
+            r = study.reach(f"{name}-{policy}", bounds[name], folder="merge", merge=policy)
+            merge_rows.append({"policy": policy, "bounds": name, "max_set_size": lost_as_inf(r["max_set_size"]),
+                               **{k: r[k] for k in ("steps_reached", "avg_time_s", "max_branches", "status", "verdict")}})
+
+    log("[5/5] gap: sampled lower bounds and the Verisig-faithful model for the baseline, the union bound, the best 1-D bound and every 2-D bound")
+    gap_rows = []
+    picks = [r for r in reached if r["kind"] in ("time", "union", "boxes")] + ([best["theta"]] if best["theta"] else [])
+    for r in picks:
+        lower = study.lower(r["name"], bounds[r["name"]])["max_set_size"]
+        # greedy merging keeps the Verisig-faithful model affordable (as for Mountain Car)
+        v = study.reach(r["name"], bounds[r["name"]], folder="verisig", model="verisig", merge="greedy")
+        gap_rows.append({"name": r["name"], "label": r["label"], "M": r["M"], "tight": r["max_set_size"], "lower_bound": lower,
+                         "gap_tight": r["max_set_size"] / lower if lower > 0 else None,
+                         "tight_status": r["status"], "verisig": lost_as_inf(v["max_set_size"]), "verisig_status": v["status"],
+                         "gap_verisig": lost_as_inf(v["max_set_size"]) / lower if lower > 0 else None})
+
+    t0 = time.perf_counter()
+    figures = _figures(study, trajs, tests, bounds, best, rows)
+    study.timings["figures_s"] = time.perf_counter() - t0
+    summary = {
+        "system": "pendulum", "sdcp_version": __version__,
+        "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},
+        "safe": {k: list(v) for k, v in study.system.safe.items()},
+        "rows": rows, "best": {k: v["name"] if v else None for k, v in best.items()}, "merge": merge_rows, "gap": gap_rows,
+        "figures": figures, "config": c.to_json(), "left_out": c.left_out(),
+        "timings": {**study.timings, "this_invocation_s": time.perf_counter() - t_start, "total_compute_s": sum(study.timings.values())},
+    }
+    write_text(study.out / "table.md", table_markdown(rows, merge_rows, gap_rows, c, study.system.safe))
+    write_text(study.out / "table.csv", table_csv(rows))
+    write_json(study.out / "summary.json", summary)
+    return summary
+
+
+# -- the table ------------------------------------------------------------------------------------
+
+
+def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]], gap_rows: list[dict[str, Any]],
+                   c: Config, safe: dict[str, Any]) -> str:
+    init = ", ".join(f"{v} in [{lo}, {hi}]" for v, (lo, hi) in c.box(c.verify_initial).items())
+    lines = [f"Pendulum: reach sets of theta over {c.steps} steps from {init} ({c.subsets[0]} x {c.subsets[1]} subsets, tight "
+             f"model order {c.order}, {c.merge} merging); verdict on the safe box {dict((k, list(v)) for k, v in safe.items())}; "
+             f"bound coverage on the test split (95 % Clopper-Pearson); tube coverage: the fraction of {c.test_trajectories} "
+             "test trajectories from the verification box inside the tube at every step.", "",
+             "| bounds | M | coverage | coverage 95% CI | max theta set size | steps reached | avg ms / subset | max branches | status | verdict | tube coverage |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ms = None if r["avg_time_s"] is None else 1e3 * r["avg_time_s"]
+        lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['coverage'])} | [{_fmt(r['coverage_ci'][0])}, {_fmt(r['coverage_ci'][1])}] | "
+                     f"{_fmt(r['max_set_size'])} | {_fmt(r['steps_reached'], 'd')} | {_fmt(ms, '.1f')} | {_fmt(r['max_branches'], 'd')} | {r['status']} | "
+                     f"**{r['verdict']}** | {_fmt(r['tube_coverage'])} |")
+    if merge_rows:
+        lines += ["", f"Merge policies for {merge_rows[0]['bounds']}:", "",
+                  "| policy | max theta set size | steps reached | avg ms / subset | max branches | status | verdict |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {r['policy']} | {_fmt(r['max_set_size'])} | {r['steps_reached']} | {_fmt(1e3 * r['avg_time_s'], '.1f')} | {r['max_branches']} | "
+                  f"{r['status']} | {r['verdict']} |"
+                  for r in merge_rows]
+    if gap_rows:
+        lines += ["", "How far from the truth: max theta set size of both engine models against the sampled lower bound "
+                  "(real closed-loop runs under the bound; the true size lies between the lower bound and each model's figure).", "",
+                  "| bounds | M | tight (order 2) | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) |",
+                  "|---|---|---|---|---|---|---|"]
+        lines += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])}{'' if r['tight_status'] == 'ok' else ' (' + r['tight_status'] + ')'} | {_fmt(r['verisig'])}"
+                  f"{'' if r['verisig_status'] == 'ok' else ' (' + r['verisig_status'] + ')'} | {_fmt(r['lower_bound'])} | "
+                  f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} |" for r in gap_rows]
+    return "\n".join(lines) + "\n"
+
+
+def table_csv(rows: list[dict[str, Any]]) -> str:
+    import csv
+    import io
+
+    keys = ["name", "label", "kind", "M", "coverage", "coverage_ci_lo", "coverage_ci_hi", "max_set_size", "avg_time_s",
+            "max_branches", "steps_reached", "status", "verdict", "tube_coverage", "tube_trajectories", "infinite_bound"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({**{k: r.get(k) for k in keys}, "coverage_ci_lo": r["coverage_ci"][0], "coverage_ci_hi": r["coverage_ci"][1]})
+    return buf.getvalue()
+
+
+def _figures(study: Study, trajs: TrajectorySet, tests: TrajectorySet, bounds: dict[str, dict[str, Any]],
+             best: dict[str, dict[str, Any] | None], rows: list[dict[str, Any]]) -> dict[str, str]:
+    from ..conformal import Bounds
+    from ..pendulum.figures import plot_error_plane, plot_partition
+    from .figures import plot_tubes, tube_array
+
+    out, c = study.out, study.config
+    figs = {"error_plane": "error_plane.png"}
+    plot_error_plane(trajs, out / figs["error_plane"], title=f"mean perception error over (theta, theta_dot), blur {c.blur} s")
+    if best["boxes"] is not None:
+        b = best["boxes"]
+        figs["partition"] = "partition.png"
+        plot_partition(Bounds.from_json(bounds[b["name"]]), out / figs["partition"], trajs=trajs,
+                       title=f"best 2-D partition (M = {b['M']}, max theta set size {b['max_set_size']:.4f}), eta per box")
+    tubes = {}
+    for r in (best["boxes"], best["theta"], next(r for r in rows if r["kind"] == "time")):
+        if r is not None and r["max_set_size"] is not None:
+            tubes[f"{r['label']}{' M=' + str(r['M']) if r['M'] else ''}"] = tube_array(study.reach(r["name"], bounds[r["name"]])["hull"])
+    if tubes:
+        figs["reach_tubes"] = "reach_tubes.png"
+        plot_tubes(tubes, tests, out / figs["reach_tubes"], seed=c.seed, ylabel="theta [rad]",
+                   title=f"theta reach tubes from the verification box, {tests.n} test trajectories on top")
+    return figs

@@ -1,0 +1,99 @@
+"""`sdcp reproduce --system pendulum --quick` end to end, and soundness of the engine on the
+pendulum loop under the study's best 2-D bound: 10^4 sampled closed-loop runs stay inside the
+engine's subset hulls (tight model at order 2, and the Verisig-faithful model)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdcp.cli import main
+from sdcp.conformal import Bounds
+from sdcp.experiments.pendulum_study import Config
+from sdcp.mountain_car import shipped
+from sdcp.system import System, noise_patterns
+from sdcp.verify.reach import reach
+
+N_SAMPLES = 10_000
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("pendulum_study") / "run"
+    assert main(["reproduce", "--system", "pendulum", "--quick", "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+    return out
+
+
+def test_quick_study_writes_every_output(run_dir: Path) -> None:
+    for name in ("table.md", "table.csv", "summary.json", "error_plane.png", "partition.png", "reach_tubes.png"):
+        assert (run_dir / name).stat().st_size > 0, name
+    summary = json.loads((run_dir / "summary.json").read_text())
+    kinds = {r["kind"] for r in summary["rows"]}
+    assert kinds == {"time", "union", "theta", "boxes"}
+    assert summary["safe"] == {"theta": [-0.3, 0.3]}
+    for r in summary["rows"]:
+        assert r["verdict"] in ("proved", "unknown")
+        if r["max_set_size"] is not None and r["status"] == "ok":
+            assert 0 < r["max_set_size"] < 0.6
+        if r["verdict"] == "proved":  # proved means the whole tube lies in the safe box
+            hull = np.array(json.loads((run_dir / "reach" / f"{r['name']}.json").read_text())["hull"])
+            assert hull[:, 0, 0].min() >= -0.3 and hull[:, 0, 1].max() <= 0.3
+    assert summary["best"]["boxes"] is not None
+    assert {m["policy"] for m in summary["merge"]} == {"max", "none", "opp"}
+    assert summary["timings"]["total_compute_s"] > 0
+    table = (run_dir / "table.md").read_text()
+    assert "2-D boxes on (theta, theta_dot)" in table and "Time-based baseline" in table
+
+
+def test_gap_is_never_below_one(run_dir: Path) -> None:
+    # The sampled lower bound is a hull of real runs under the bound: a sound engine contains it.
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["gap"]
+    for g in summary["gap"]:
+        assert g["gap_tight"] >= 1 - 1e-9, g
+        if g["verisig_status"] == "ok":
+            assert g["gap_verisig"] >= 1 - 1e-9, g
+
+
+def test_rerun_resumes_and_another_config_is_refused(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = (run_dir / "table.md").read_text()
+    assert main(["reproduce", "--system", "pendulum", "--quick", "--out", str(run_dir), "--no-progress"]) == 0
+    assert (run_dir / "table.md").read_text() == before
+    capsys.readouterr()
+    assert main(["reproduce", "--system", "pendulum", "--quick", "--seed", "3", "--out", str(run_dir), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("sdcp: error:") and "another configuration" in err and err.count("\n") == 1
+
+
+def test_mountain_car_only_options_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "--system", "pendulum", "--subsets", "3", "--out", str(tmp_path / "x")]) == 2
+    assert capsys.readouterr().err.startswith("sdcp: error: --subsets")
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("model", ["tight", "verisig"])
+def test_sampled_runs_stay_inside_the_subset_hulls(run_dir: Path, model: str) -> None:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    bound = Bounds.load(run_dir / "bounds" / f"{summary['best']['boxes']}.json")
+    system = System.load(shipped.system_path("pendulum"))
+    c, steps, subsets = Config.quick_config(), 30, {"theta": 2, "theta_dot": 2}
+    options = {"record_branches": False, **({"order": 2} if model == "tight" else {})}
+    result = reach(system.problem(bound, c.box(c.verify_initial), subsets, steps, model=model,
+                                  merge="max" if model == "tight" else "greedy", options=options), threads=2)
+    if model == "tight":
+        assert result.status == "ok" and result.verdict == "proved", result.raw.get("status")
+    rng = np.random.default_rng(11)
+    k = result.subset_hulls.shape[0]
+    assert k == 4
+    which = rng.integers(0, k, size=N_SAMPLES)
+    init = result.subset_hulls[which, 0]  # (N, n, 2): each run starts in its subset's box
+    x0 = rng.uniform(init[..., 0], init[..., 1])
+    sim = system.simulate(x0, steps, bounds=bound, scale=noise_patterns(N_SAMPLES, steps + 1, 1, rng))
+    boxes = result.subset_hulls[which]  # (N, T+1, n, 2); NaN after a subset stopped
+    assert np.isfinite(boxes[:, :10]).all(), "the engine must produce real sets for the first 10 steps at least"
+    escapes = (sim.states < boxes[..., 0] - 1e-12) | (sim.states > boxes[..., 1] + 1e-12)
+    assert not escapes.any(), f"{int(escapes.any(axis=(1, 2)).sum())} of {N_SAMPLES} runs escape; first at {np.argwhere(escapes)[0].tolist()}"
+    assert sim.alive[np.isfinite(boxes[:, -1]).all(axis=(1, 2))].all()  # where the engine went on, every run had a bound
