@@ -188,7 +188,7 @@ class Study:
 
         def compute() -> dict[str, Any]:
             lb = sampled_lower_bound(self.system, bound, c.box(c.verify_initial), c.steps, samples=c.lower_samples, seed=c.seed)
-            return {"max_set_size": lb.max_set_size("theta"), "runs": lb.runs}
+            return {"max_set_size": lb.max_set_size("theta"), "runs": lb.runs, "theta": np.stack([lb.lo[:, 0], lb.hi[:, 0]], axis=1).tolist()}
         return _cached(self.out / "lower" / f"{name}.json", compute, self.timings, "lower_s")
 
 
@@ -228,9 +228,11 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     log(f"[2/5] bounds: {len(methods(c))} configurations")
     bounds = study.bounds(trajs)
     log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order})")
-    rows = []
+    rows, tubes = [], {}
     for m in methods(c):
         b, r = bounds[m.name], study.reach(m.name, bounds[m.name])
+        if r is not None:
+            tubes[m.name] = r["hull"]
         rows.append({
             "name": m.name, "label": m.label, "kind": m.kind, "M": m.regions, "coverage": b["coverage"], "coverage_ci": b["coverage_ci"],
             "infinite_bound": bool(b.get("infinite")), "max_set_size": None if r is None else lost_as_inf(r["max_set_size"]),
@@ -266,7 +268,7 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
                          "gap_verisig": lost_as_inf(v["max_set_size"]) / lower if lower > 0 else None})
 
     t0 = time.perf_counter()
-    figures = _figures(study, trajs, tests, bounds, best, rows)
+    figures = _figures(study, trajs, tests, bounds, best, rows, tubes)
     study.timings["figures_s"] = time.perf_counter() - t0
     summary = {
         "system": "pendulum", "sdcp_version": __version__,
@@ -331,7 +333,7 @@ def table_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def _figures(study: Study, trajs: TrajectorySet, tests: TrajectorySet, bounds: dict[str, dict[str, Any]],
-             best: dict[str, dict[str, Any] | None], rows: list[dict[str, Any]]) -> dict[str, str]:
+             best: dict[str, dict[str, Any] | None], rows: list[dict[str, Any]], hulls: dict[str, list[Any]]) -> dict[str, str]:
     from ..conformal import Bounds
     from ..pendulum.figures import plot_error_plane, plot_partition
     from .figures import plot_tubes, tube_array
@@ -344,10 +346,8 @@ def _figures(study: Study, trajs: TrajectorySet, tests: TrajectorySet, bounds: d
         figs["partition"] = "partition.png"
         plot_partition(Bounds.from_json(bounds[b["name"]]), out / figs["partition"], trajs=trajs,
                        title=f"best 2-D partition (M = {b['M']}, max theta set size {b['max_set_size']:.4f}), eta per box")
-    tubes = {}
-    for r in (best["boxes"], best["theta"], next(r for r in rows if r["kind"] == "time")):
-        if r is not None and r["max_set_size"] is not None:
-            tubes[f"{r['label']}{' M=' + str(r['M']) if r['M'] else ''}"] = tube_array(study.reach(r["name"], bounds[r["name"]])["hull"])
+    picks = (best["boxes"], best["theta"], next(r for r in rows if r["kind"] == "time"))
+    tubes = {r["name"]: tube_array(hulls[r["name"]]) for r in picks if r is not None and r["name"] in hulls}
     if tubes:
         figs["reach_tubes"] = "reach_tubes.png"
         plot_tubes(tubes, tests, out / figs["reach_tubes"], seed=c.seed, ylabel="theta [rad]",
