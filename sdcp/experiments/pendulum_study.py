@@ -293,7 +293,8 @@ def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]],
     lines = [f"Pendulum: reach sets of theta over {c.steps} steps from {init} ({c.subsets[0]} x {c.subsets[1]} subsets, tight "
              f"model order {c.order}, {c.merge} merging); verdict on the safe box {dict((k, list(v)) for k, v in safe.items())}; "
              f"bound coverage on the test split (95 % Clopper-Pearson); tube coverage: the fraction of {c.test_trajectories} "
-             "test trajectories from the verification box inside the tube at every step.", "",
+             "test trajectories from the verification box inside the tube at every step (a step where the engine lost the set counts as "
+             "outside); steps reached: the last step with a set.", "",
              "| bounds | M | coverage | coverage 95% CI | max theta set size | steps reached | avg ms / subset | max branches | status | verdict | tube coverage |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
