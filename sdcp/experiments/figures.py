@@ -12,7 +12,8 @@ from ..io import atomic_write
 
 
 def plot_tubes(tubes: dict[str, np.ndarray], trajs: TrajectorySet, path: str | os.PathLike[str], *,
-               title: str = "", max_trajectories: int = 200, seed: int = 0, ylabel: str = "position") -> None:
+               title: str = "", max_trajectories: int = 200, seed: int = 0, ylabel: str = "position",
+               ylim: tuple[float, float] | None = None) -> None:
     """tubes: label -> (T+1, 2) [lo, hi] of the first state variable per step. Draws each tube as a band and up to
     `max_trajectories` of `trajs` (chosen with `seed`) as thin lines; writes a PNG atomically."""
     import matplotlib
@@ -35,6 +36,8 @@ def plot_tubes(tubes: dict[str, np.ndarray], trajs: TrajectorySet, path: str | o
     ax.plot([], [], color="black", lw=0.5, label=f"{len(idx)} test trajectories")
     ax.set_xlabel("step k")
     ax.set_ylabel(ylabel)
+    if ylim is not None:  # a tube the engine lost can reach any size before it stops
+        ax.set_ylim(*ylim)
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()

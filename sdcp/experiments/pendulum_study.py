@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -351,6 +350,6 @@ def _figures(study: Study, trajs: TrajectorySet, tests: TrajectorySet, bounds: d
     tubes = {r["name"]: tube_array(hulls[r["name"]]) for r in picks if r is not None and r["name"] in hulls}
     if tubes:
         figs["reach_tubes"] = "reach_tubes.png"
-        plot_tubes(tubes, tests, out / figs["reach_tubes"], seed=c.seed, ylabel="theta [rad]",
+        plot_tubes(tubes, tests, out / figs["reach_tubes"], seed=c.seed, ylabel="theta [rad]", ylim=c.domains[0],
                    title=f"theta reach tubes from the verification box, {tests.n} test trajectories on top")
     return figs
