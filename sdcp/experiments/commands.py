@@ -20,8 +20,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description="Collect trajectories with the shipped models, compute every conformal bound (uniform M = 1..7; "
         "GA/SA/DE/DP x EL/ETDL, M = 2..7; the time-series baseline; the union bound), reach tubes for each, the merge "
         "comparison, the engine-model gap against adversarial lower bounds, and write table.md, table.csv, summary.json "
-        "and PNG figures to --out. An interrupted run resumes from what it finished.",
+        "and PNG figures to --out. An interrupted run resumes from what it finished. --system pendulum runs the study of issue 14 "
+        "on the image-based inverted pendulum (time / union / 1-D theta / 2-D (theta, theta_dot) bounds, order-2 reach sets, "
+        "verdicts on its safe box, merge comparison, gap to sampled lower bounds; --controller, --perception, --resolution "
+        "and --subsets are Mountain Car's).",
     )
+    p.add_argument("--system", choices=("mountain_car", "pendulum"), default="mountain_car",
+                   help="case study (default mountain_car; pendulum: the study of issue 14, see sdcp/experiments/pendulum_study.py)")
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
     p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
     p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped controller.yml, see `sdcp models`)")
@@ -29,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--resolution", nargs=2, type=positive_int, metavar=("H", "W"), help="perception resolution (default: the CNN's)")
     p.add_argument("--jobs", type=non_negative_int, default=0, help="worker threads for the engine (0 = all cores)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000)")
+    p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000; pendulum 2000; quick 600)")
     p.add_argument("--subsets", type=positive_int, help="initial subsets of the verification set (default 200; quick 20)")
     p.add_argument("--motion-blur", type=non_negative_float, default=0.0, metavar="K",
                    help="collect with speed-dependent blur d = 0.005 + K |v| and add a section: best 1-D partitions on position "
@@ -40,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.system == "pendulum":
+        return run_pendulum(args)
     from ..mountain_car import default_controller_path
     from ..mountain_car.collect import collect_bytes
     from ..mountain_car.perception import default_perception_path
@@ -77,4 +84,27 @@ def run(args: argparse.Namespace) -> int:
     t = summary["timings"]
     print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ (table.md, table.csv, summary.json, "
           f"{', '.join(summary['figures'].values())})")
+    return 0
+
+
+def run_pendulum(args: argparse.Namespace) -> int:
+    from ..mountain_car import shipped
+    from .pendulum_study import Config, run_study
+
+    given = [f"--{k}" for k in ("controller", "perception", "resolution", "subsets") if getattr(args, k) is not None]
+    if given:
+        raise InputError(f"{', '.join(given)}: not available with --system pendulum (the study uses the shipped pendulum models)")
+    check_outside(args.out, [("the pendulum system", shipped.system_path("pendulum"))])
+    overrides: dict = {"seed": args.seed}
+    if args.trajectories is not None:
+        if args.trajectories < 100:
+            raise InputError("--trajectories must be at least 100 for --system pendulum")
+        overrides["n_trajectories"] = args.trajectories
+    config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
+    summary = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    with open(f"{args.out}/table.md", encoding="utf-8") as f:
+        print(f.read())
+    t = summary["timings"]
+    print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ "
+          f"(table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
     return 0
