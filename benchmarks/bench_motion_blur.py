@@ -11,25 +11,16 @@ and |v| over all steps. Prints Markdown for benchmarks/BENCHMARKS.md (## Motion 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import numpy as np
 
 from sdcp.mountain_car.collect import collect
+from _machine import machine
 
 EDGES = np.array([0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.07])  # |v| bins (|v| <= 0.07)
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, Python {platform.python_version()}"
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:

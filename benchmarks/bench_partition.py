@@ -13,8 +13,6 @@ largest table the calibration could build from them.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 from fractions import Fraction
 
@@ -23,16 +21,9 @@ import numpy as np
 from sdcp.conformal.boxes import StateSamples, quantity_scales
 from sdcp.conformal.guillotine import PartitionProblem, make_partition_objective, run_partition_search
 from sdcp.conformal.synthetic import make_trajectories
+from _machine import machine
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, Python {platform.python_version()}"
 
 
 def main() -> None:

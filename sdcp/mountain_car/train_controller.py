@@ -113,6 +113,23 @@ def _training_states(expert: Expert, rng: np.random.Generator, n_uniform: int, n
     return np.concatenate([uniform, visited, jitter])
 
 
+def fit_imitation(net, x, y, epochs: int, desc: str, progress: bool = True) -> None:
+    """Imitation of an expert: full-batch Adam (lr 1e-2, cosine schedule) on the MSE of net(x)[:, 0]
+    against y, over the parameters that require gradients (torch tensors in, net trained in place)."""
+    import torch
+
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=1e-2)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
+    bar = tqdm(range(epochs), desc=desc, disable=not progress)
+    for _ in bar:
+        opt.zero_grad()
+        loss = torch.mean((net(x)[:, 0] - y) ** 2)
+        loss.backward()
+        opt.step()
+        sched.step()
+        bar.set_postfix(mse=f"{loss.item():.2e}", refresh=False)
+
+
 def train_controller(seed: int = 0, epochs: int = 3000, expert: Expert | None = None, progress: bool = True) -> tuple[Controller, Expert, PropertyCheck]:
     """Fit the network to the expert (full-batch Adam, seeded); return it, the expert and its property check."""
     import torch
@@ -130,16 +147,7 @@ def train_controller(seed: int = 0, epochs: int = 3000, expert: Expert | None = 
     net = torch.nn.Sequential(
         torch.nn.Linear(2, 16), torch.nn.Sigmoid(), torch.nn.Linear(16, 16), torch.nn.Sigmoid(), torch.nn.Linear(16, 1), torch.nn.Tanh()
     ).double()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
-    bar = tqdm(range(epochs), desc="train controller", disable=not progress)
-    for _ in bar:
-        opt.zero_grad()
-        loss = torch.mean((net(xt)[:, 0] - yt) ** 2)
-        loss.backward()
-        opt.step()
-        sched.step()
-        bar.set_postfix(mse=f"{loss.item():.2e}", refresh=False)
+    fit_imitation(net, xt, yt, epochs, "train controller", progress)
     with torch.no_grad():
         first = net[0]
         b = first.bias - (first.weight / torch.tensor(scale)) @ torch.tensor(centre)

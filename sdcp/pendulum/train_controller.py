@@ -18,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from ..mountain_car.controller import Controller
+from ..mountain_car.train_controller import fit_imitation
 from .collect import INITIAL, closed_loop
 from .dynamics import MAX_SPEED, MAX_TORQUE, step
 
@@ -89,16 +89,7 @@ def train_controller(seed: int = 0, epochs: int = 1500, progress: bool = True) -
         out.weight.fill_(MAX_TORQUE)
         out.bias.zero_()
     out.requires_grad_(False)
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=1e-2)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
-    bar = tqdm(range(epochs), desc="train pendulum controller", disable=not progress)
-    for _ in bar:
-        opt.zero_grad()
-        loss = torch.mean((net(xt)[:, 0] - yt) ** 2)
-        loss.backward()
-        opt.step()
-        sched.step()
-        bar.set_postfix(mse=f"{loss.item():.2e}", refresh=False)
+    fit_imitation(net, xt, yt, epochs, "train pendulum controller", progress)
     with torch.no_grad():
         net[0].weight.div_(torch.tensor(scale))
     return Controller.from_torch_module(net)
