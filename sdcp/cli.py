@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
@@ -108,6 +109,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print("sdcp: interrupted", file=sys.stderr)
+        if "ray" in sys.modules:
+            # Every file sdcp wrote is complete (atomic writes), so nothing is lost by skipping the
+            # interpreter's shutdown, where Ray 2.61 can abort on a task cancelled mid-reply and turn
+            # the exit status into 1. Ray's own processes share the driver's fate.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
         return 130
 
 
