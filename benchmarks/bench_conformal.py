@@ -12,8 +12,6 @@ trajectories of 90 steps in <= 60 s on 2 cores; the time baseline on 100 / 1,900
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import subprocess
 import time
 
@@ -23,19 +21,10 @@ from sdcp.conformal.synthetic import make_trajectories
 from sdcp.conformal.validity import simulate_validity
 from sdcp.data import load
 from sdcp.io import write_json
+from _machine import machine
 
 SEARCHES = ("ga", "sa", "de", "dp")
 LOSSES = ("el", "etdl")
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def speed(traj, seed: int, grid_cells: int) -> dict:
