@@ -51,6 +51,30 @@ def evaluate(cnn: PerceptionCNN, seed: int = 0, positions: int = 100, blur: floa
     return out
 
 
+def fit_minibatch(net, x, y, epochs: int, batch: int, lr: float, rng: np.random.Generator, desc: str, progress: bool = True) -> None:
+    """Minibatch Adam (cosine schedule) on the MSE of net(x) against y, samples shuffled by `rng`
+    every epoch (torch tensors in, net trained in place)."""
+    import torch
+
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
+    n = len(y)
+    bar = tqdm(range(epochs), desc=desc, disable=not progress)
+    for _ in bar:
+        net.train()
+        order = torch.from_numpy(rng.permutation(n))
+        total = 0.0
+        for s in range(0, n, batch):
+            idx = order[s : s + batch]
+            opt.zero_grad()
+            loss = torch.mean((net(x[idx]) - y[idx]) ** 2)
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        sched.step()
+        bar.set_postfix(mse=f"{total / n:.2e}", refresh=False)
+
+
 def train_perception(
     height: int,
     width: int,
@@ -72,23 +96,8 @@ def train_perception(
     arch = Architecture.at(height, width)
     cnn = PerceptionCNN(arch)
     net = cnn.module
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
     xt, yt = torch.from_numpy(x), torch.from_numpy(y.astype(np.float32))
-    bar = tqdm(range(epochs), desc=f"train perception {height}x{width}", disable=not progress)
-    for _ in bar:
-        net.train()
-        order = torch.from_numpy(rng.permutation(len(y)))
-        total = 0.0
-        for s in range(0, len(y), batch):
-            idx = order[s : s + batch]
-            opt.zero_grad()
-            loss = torch.mean((net(xt[idx]) - yt[idx]) ** 2)
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(idx)
-        sched.step()
-        bar.set_postfix(mse=f"{total / len(y):.2e}", refresh=False)
+    fit_minibatch(net, xt, yt, epochs, batch, lr, rng, f"train perception {height}x{width}", progress)
     seconds = time.perf_counter() - t0
     card = {
         "what": "Mountain Car perception CNN nn(z) -> p_hat (paper appendix B architecture, scaled by resolution)",

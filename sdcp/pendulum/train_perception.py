@@ -13,9 +13,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from tqdm import tqdm
 
 from ..mountain_car.perception import to_input
+from ..mountain_car.train_perception import fit_minibatch
 from .perception import DEFAULT_SIZE, AngleCNN, Architecture, angle_error, motion_blur_input
 from .render import render
 
@@ -53,22 +53,7 @@ def train_perception(size: int = DEFAULT_SIZE, seed: int = 0, epochs: int = 60, 
     yt = torch.from_numpy(np.stack([np.sin(th), np.cos(th)], axis=1).astype(np.float32))
     cnn = AngleCNN(Architecture(size, size))
     net = cnn.module
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
-    bar = tqdm(range(epochs), desc=f"train pendulum perception {size}x{size}", disable=not progress)
-    for _ in bar:
-        net.train()
-        order = torch.from_numpy(rng.permutation(angles))
-        total = 0.0
-        for s in range(0, angles, batch):
-            idx = order[s : s + batch]
-            opt.zero_grad()
-            loss = torch.mean((net(xt[idx]) - yt[idx]) ** 2)
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(idx)
-        sched.step()
-        bar.set_postfix(mse=f"{total / angles:.2e}", refresh=False)
+    fit_minibatch(net, xt, yt, epochs, batch, lr, rng, f"train pendulum perception {size}x{size}", progress)
     seconds = time.perf_counter() - t0
     mid = th + np.pi / angles  # held out: between the training angles
     whole_turn = angle_error(cnn.predict(to_input(render(mid, size))), mid)
