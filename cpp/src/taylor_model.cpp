@@ -1,6 +1,8 @@
 // Taylor models (see taylor_model.hpp for the soundness argument).
 #include "sdcp/taylor_model.hpp"
 
+#include "linearise.hpp"
+
 #include <algorithm>
 #include <stdexcept>
 
@@ -615,21 +617,10 @@ TaylorModel compose(Elementary f, TaylorModel t, int order) {
     t.add_constant(Interval(0.0, top.hi()));
     return t;
   }
-  if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {
-    // Min-range linearisation: f' is unimodal with its maximum at 0, so min f' on [l, u] is at an
-    // endpoint; lam below it makes g = f - lam x nondecreasing, so g([l, u]) = [g(l), g(u)].
-    // f' from the value enclosures y = [y1, y2]: sigmoid' = y (1 - y) >= y1 (1 - y2) (0 <= y <= 1),
-    // tanh' = 1 - y^2 >= 1 - mag(y)^2; only the bounds used are computed, each rounded its way.
-    const Interval fl = apply(f, Interval(l)), fu = apply(f, Interval(u));
-    auto slope_lo = [f](const Interval& y) {
-      return f == Elementary::sigmoid ? mul_down(y.lo(), sub_down(1.0, y.hi())) : sub_down(1.0, mul_up(y.mag(), y.mag()));
-    };
-    const double lam = std::fmin(slope_lo(fl), slope_lo(fu));
-    // g(l) and g(u) with g = f - lam x, lam >= 0: lam x lies in [mul_down(lam, x), mul_up(lam, x)].
-    const double g_lo = sub_down(fl.lo(), mul_up(lam, l));
-    const double g_hi = std::fmax(sub_up(fl.hi(), mul_down(lam, l)), sub_up(fu.hi(), mul_down(lam, u)));
-    t.scale(lam);
-    t.add_constant(Interval(g_lo, g_hi));
+  if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {  // linearise.cpp
+    const LinearEnclosure e = linearise(f, l, u);
+    t.scale(e.slope);
+    t.add_constant(e.rest);
     return t;
   }
   // Taylor expansion about x0 with Lagrange remainder f^(n+1)(range)/(n+1)! (t - x0)^(n+1).

@@ -181,6 +181,8 @@ class Interval {
   }
   // Largest |x| over the interval.
   double mag() const { return rounding::max(std::fabs(lo_), std::fabs(hi_)); }
+  // Smallest |x| over the interval.
+  double mig() const { return contains_zero() ? 0.0 : rounding::min(std::fabs(lo_), std::fabs(hi_)); }
   bool contains(double x) const { return lo_ <= x && x <= hi_; }
   bool contains(const Interval& o) const { return lo_ <= o.lo_ && o.hi_ <= hi_; }
   bool contains_zero() const { return lo_ <= 0 && 0 <= hi_; }

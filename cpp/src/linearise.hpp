@@ -1,0 +1,17 @@
+// Order-1 enclosures of the sigmoid and tanh neurons (private to cpp/src; used by compose).
+#pragma once
+
+#include "sdcp/interval.hpp"
+#include "sdcp/taylor_model.hpp"
+
+namespace sdcp {
+
+// f(x) lies in slope * x + rest for every x in [l, u] (f = sigmoid or tanh, l <= u finite).
+struct LinearEnclosure {
+  double slope;
+  Interval rest;
+};
+
+LinearEnclosure linearise(Elementary f, double l, double u);
+
+}  // namespace sdcp
