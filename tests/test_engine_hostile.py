@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+import numpy as np
 
 import pytest
 
@@ -189,3 +190,37 @@ def test_sigint_stops_the_binding_quickly(tmp_path: Path) -> None:
     proc.wait(timeout=60)
     assert time.perf_counter() - t0 < 5.0
     assert proc.returncode == 42
+
+
+def test_neuron_slope_option_is_checked_and_both_slopes_hold_a_tanh_loop() -> None:
+    # x' = x + 2 tanh(-4 (x + w)) * 0.1 with w in [-0.05, 0.05]: both slopes must contain sampled runs.
+    base = {"format": "sdcp-problem/1", "variables": ["x"], "locals": ["y"],
+            "initial": {"mode": "m", "box": {"x": [-0.3, 0.3]}}, "steps": 20,
+            "networks": {"c": {"layers": [{"weights": [[-4.0]], "biases": [0.0], "activation": "tanh"},
+                                          {"weights": [[2.0]], "biases": [0.0], "activation": "linear"}]}},
+            "modes": {"m": {"update": [{"assign": "y", "expr": "x + [-0.05, 0.05]"},
+                                       {"assign": "x", "expr": "x + c(y) * 0.1"}]}},
+            "options": {"record_branches": False, "threads": 1}}
+    bad = json.loads(json.dumps(base))
+    bad["options"]["neuron_slope"] = "chebyshev"
+    with pytest.raises(ValueError, match="neuron_slope.*'min-range' or 'secant'"):
+        _core.verify(json.dumps(bad))
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-0.3, 0.3, 20000)
+    x[:2] = [-0.3, 0.3]
+    runs = [x.copy()]
+    for _ in range(20):
+        w = rng.choice([-0.05, 0.05], x.shape) * rng.uniform(0.9, 1.0, x.shape)
+        x = x + 2 * np.tanh(-4 * (x + w)) * 0.1
+        runs.append(x.copy())
+    widths = {}
+    for slope in ("min-range", "secant"):
+        p = json.loads(json.dumps(base))
+        p["options"]["neuron_slope"] = slope
+        r = _core.verify_arrays(json.dumps(p), threads=1)
+        hull = r["hull"][:, 0]
+        assert np.isfinite(hull).all()
+        for k, xs in enumerate(runs):
+            assert hull[k, 0] <= xs.min() and xs.max() <= hull[k, 1], (slope, k)
+        widths[slope] = float(hull[-1, 1] - hull[-1, 0])
+    assert widths["secant"] < widths["min-range"]

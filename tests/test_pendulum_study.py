@@ -1,6 +1,6 @@
 """`sdcp reproduce --system pendulum --quick` end to end, and soundness of the engine on the
 pendulum loop under the study's best 2-D bound: 10^4 sampled closed-loop runs stay inside the
-engine's subset hulls (tight model at order 2, and the Verisig-faithful model)."""
+engine's subset hulls (tight model with both neuron slopes, and the Verisig-faithful model)."""
 
 from __future__ import annotations
 
@@ -80,20 +80,21 @@ def test_mountain_car_only_options_are_refused(tmp_path: Path, capsys: pytest.Ca
     assert not (tmp_path / "x").exists()
 
 
-@pytest.mark.parametrize("scale", [1.0, 0.2], ids=["study-bound", "study-boxes-eta-x0.2"])
-@pytest.mark.parametrize("model", ["tight", "verisig"])
+@pytest.mark.parametrize("scale", [1.0, 2.5], ids=["study-bound", "study-boxes-eta-x2.5"])
+@pytest.mark.parametrize("model", ["tight-secant", "tight-min-range", "verisig"])
 def test_sampled_runs_stay_inside_the_subset_hulls(run_dir: Path, model: str, scale: float) -> None:
-    # The study's own bound (the engine loses its sets after a few steps: checked where they exist)
-    # and the same boxes at a fifth of the eta, which the tight model follows to the end and proves.
+    # The study's own bound, which the tight model with the secant slope follows to the end and
+    # proves, and the same boxes at 2.5 x eta, where the engine loses its sets (checked where they exist).
     summary = json.loads((run_dir / "summary.json").read_text())
     obj = json.loads((run_dir / "bounds" / f"{summary['best']['boxes']}.json").read_text())
     bound = Bounds.from_json({**obj, "eta": (np.asarray(obj["eta"]) * scale).tolist()})
     system = System.load(shipped.system_path("pendulum"))
     c, steps, subsets = Config.quick_config(), 30, {"theta": 2, "theta_dot": 2}
-    options = {"record_branches": False, **({"order": 2} if model == "tight" else {})}
-    result = reach(system.problem(bound, c.box(c.verify_initial), subsets, steps, model=model,
-                                  merge="max" if model == "tight" else "greedy", options=options), threads=2)
-    if model == "tight" and scale < 1:
+    tight = model.startswith("tight")
+    options = {"record_branches": False, **({"neuron_slope": model.removeprefix("tight-")} if tight else {})}
+    result = reach(system.problem(bound, c.box(c.verify_initial), subsets, steps, model="tight" if tight else "verisig",
+                                  merge="max" if tight else "greedy", options=options), threads=2)
+    if model == "tight-secant" and scale == 1:
         assert result.status == "ok" and result.verdict == "proved", result.raw.get("status")
     if result.status != "ok":  # a lost set must be said, never a missed state
         assert result.status in ("left_regions", "no_bound", "domain_error"), result.raw.get("status")

@@ -3,10 +3,13 @@
 // Any lam >= 0 is sound once the range of g over [l, u] is enclosed. f' is even and decreasing in
 // |x| (its maximum f'(0) is 1 for tanh, 1/4 for sigmoid), so g' = f' - lam >= 0 exactly where
 // |x| <= x*, f'(x*) = lam: g rises on [-x*, x*] and falls outside it, and its extremes over [l, u]
-// are at l, u and at -x* or x* where they lie inside. Two slopes are tried and the smaller rest
-// wins: the min-range slope (the smaller endpoint slope: g is monotone, the output range is the
-// tightest) and the secant slope (g(l) = g(u): near the smallest rest, which is what a Taylor model
-// carries forward as a fresh error; on [-0.5, 0.5] tanh's rest is 0.028 wide instead of 0.14).
+// are at l, u and at -x* or x* where they lie inside. The min-range slope (the smaller endpoint
+// slope: g is monotone, the output range is exact) is the default; NeuronSlope::secant also tries
+// the secant slope (g(l) = g(u): near the smallest rest, which a Taylor model carries forward as a
+// fresh error; on [-0.5, 0.5] tanh's rest is 0.028 wide instead of 0.14) and keeps the smaller rest.
+// Neither wins everywhere: a rest is an independent error downstream, while the min-range slope
+// keeps each neuron's exact range, which wins where later layers do not cancel (benchmarks,
+// "neuron slope").
 #include "linearise.hpp"
 
 #include <cmath>
@@ -90,13 +93,13 @@ std::optional<LinearEnclosure> secant(Elementary f, double l, double u, const In
 
 }  // namespace
 
-LinearEnclosure linearise(Elementary f, double l, double u) {
+LinearEnclosure linearise(Elementary f, double l, double u, NeuronSlope slope) {
   const Interval fl = apply(f, Interval(l)), fu = apply(f, Interval(u));
   // Min-range: lam = min f' on [l, u], at an endpoint (f' unimodal): g is nondecreasing.
   const double lam = std::fmin(slope_from_value(f, fl).lo(), slope_from_value(f, fu).lo());
   LinearEnclosure best{lam, Interval(sub_down(fl.lo(), mul_up(lam, l)),
                                      std::fmax(sub_up(fl.hi(), mul_down(lam, l)), sub_up(fu.hi(), mul_down(lam, u))))};
-  if (u > l) {
+  if (slope == NeuronSlope::secant && u > l) {
     if (const auto s = secant(f, l, u, fl, fu); s && s->rest.width() < best.rest.width()) best = *s;
   }
   return best;

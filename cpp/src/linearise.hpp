@@ -12,6 +12,6 @@ struct LinearEnclosure {
   Interval rest;
 };
 
-LinearEnclosure linearise(Elementary f, double l, double u);
+LinearEnclosure linearise(Elementary f, double l, double u, NeuronSlope slope);
 
 }  // namespace sdcp

@@ -204,7 +204,7 @@ std::vector<TaylorModel> Network::propagate(const std::vector<TaylorModel>& in, 
     affine_map(weights_[l], L.biases, *x, next);
     if (L.activation != Activation::linear) {
       for (TaylorModel& z : next) {
-        z = compose(elementary_of(L.activation), std::move(z), ctx.order);
+        z = compose(elementary_of(L.activation), std::move(z), ctx.order, ctx.slope);
         ctx.symbolize(z);
       }
     }

@@ -612,7 +612,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   if (j.contains("options")) {
     const json& oj = j.at("options");
     const std::string OP = P + ".options";
-    check_keys(oj, OP, {"model", "order", "max_symbols", "shrink_wrap", "merge", "max_branches", "record_branches", "threads"});
+    check_keys(oj, OP, {"model", "order", "neuron_slope", "max_symbols", "shrink_wrap", "merge", "max_branches", "record_branches", "threads"});
     if (oj.contains("model")) {
       const std::string m = text(oj.at("model"), OP + ".model");
       if (m == "tight") o.model = Model::tight;
@@ -622,6 +622,12 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
     if (oj.contains("order")) {
       o.order = static_cast<int>(integer(oj.at("order"), OP + ".order", 1, kMaxOrder));
       order_given = true;
+    }
+    if (oj.contains("neuron_slope")) {
+      const std::string s = text(oj.at("neuron_slope"), OP + ".neuron_slope");
+      if (s == "min-range") o.neuron_slope = NeuronSlope::min_range;
+      else if (s == "secant") o.neuron_slope = NeuronSlope::secant;
+      else fail(OP + ".neuron_slope", "must be 'min-range' or 'secant'");
     }
     if (oj.contains("max_symbols")) o.max_symbols = static_cast<int>(integer(oj.at("max_symbols"), OP + ".max_symbols", 4, 100000));
     if (oj.contains("shrink_wrap")) {

@@ -12,6 +12,7 @@ TMEnv SubsetEngine::env(Branch& b, std::size_t item) const {
   e.vars = &b.values;
   e.networks = &p_.networks;
   e.ctx.order = o_.order;
+  e.ctx.slope = o_.neuron_slope;
   if (tight()) {
     e.ctx.new_symbol = [&b, item, this] { return b.add_symbol(symbol_id(step_, item, b.seq++)); };
     e.symbol_count = [&b] { return static_cast<std::uint32_t>(b.ids.size()); };

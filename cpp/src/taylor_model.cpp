@@ -603,7 +603,7 @@ Interval derivative(Elementary f, int k, const Interval& x) {
 
 Interval apply(Elementary f, const Interval& x) { return derivative(f, 0, x); }
 
-TaylorModel compose(Elementary f, TaylorModel t, int order) {
+TaylorModel compose(Elementary f, TaylorModel t, int order, NeuronSlope slope) {
   const Interval range = t.range();
   if (!range.is_finite()) throw std::domain_error(std::string(name_of(f)) + " of an unbounded range");
   const double l = range.lo(), u = range.hi();
@@ -618,7 +618,7 @@ TaylorModel compose(Elementary f, TaylorModel t, int order) {
     return t;
   }
   if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {  // linearise.cpp
-    const LinearEnclosure e = linearise(f, l, u);
+    const LinearEnclosure e = linearise(f, l, u, slope);
     t.scale(e.slope);
     t.add_constant(e.rest);
     return t;

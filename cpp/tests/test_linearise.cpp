@@ -3,6 +3,8 @@
 
 #include <cmath>
 #include <random>
+#include <utility>
+#include <vector>
 
 #include "../src/linearise.hpp"
 
@@ -31,8 +33,9 @@ TEST_CASE("linearise encloses sigmoid and tanh on random intervals, at the ends 
     const double scale = std::pow(10.0, -6.0 + 8.0 * unit(rng));  // widths from 1e-6 to 100
     const double c = (unit(rng) - 0.5) * (trial % 3 == 0 ? 0.0 : 2.0 * scale + 10.0 * unit(rng));
     const double l = c - scale * unit(rng), u = c + scale * unit(rng);
-    for (Elementary f : {Elementary::tanh, Elementary::sigmoid}) {
-      const auto e = linearise(f, l, u);
+    for (const auto& [f, slope] : {std::pair{Elementary::tanh, sdcp::NeuronSlope::secant}, std::pair{Elementary::sigmoid, sdcp::NeuronSlope::secant},
+                                  std::pair{Elementary::tanh, sdcp::NeuronSlope::min_range}, std::pair{Elementary::sigmoid, sdcp::NeuronSlope::min_range}}) {
+      const auto e = linearise(f, l, u, slope);
       REQUIRE(std::isfinite(e.slope));
       REQUIRE(e.slope >= 0.0);
       // The critical points of g = f - slope x: f'(x) = slope.
@@ -60,14 +63,18 @@ TEST_CASE("linearise encloses sigmoid and tanh on random intervals, at the ends 
 
 TEST_CASE("linearise: the secant slope shrinks the rest where the min-range slope is loose") {
   // tanh on [-0.5, 0.5]: min-range rest [-0.069, 0.069]; the secant's about [-0.0142, 0.0142].
-  const auto t = linearise(Elementary::tanh, -0.5, 0.5);
+  const auto t = linearise(Elementary::tanh, -0.5, 0.5, sdcp::NeuronSlope::secant);
   CHECK(t.rest.width() < 0.03);
   CHECK(t.slope == doctest::Approx(std::tanh(0.5) / 0.5).epsilon(1e-9));
   // One-sided (concave part): still enclosed and narrower than the min-range rest.
-  const auto s = linearise(Elementary::sigmoid, 0.5, 4.0);
+  const auto s = linearise(Elementary::sigmoid, 0.5, 4.0, sdcp::NeuronSlope::secant);
   const double lam = (1.0 / (1.0 + std::exp(-4.0)) - 1.0 / (1.0 + std::exp(-0.5))) / 3.5;
   CHECK(s.slope == doctest::Approx(lam).epsilon(1e-9));
   // A point interval: slope f'(x), rest of rounding size only.
-  const auto p = linearise(Elementary::tanh, 0.3, 0.3);
+  const auto p = linearise(Elementary::tanh, 0.3, 0.3, sdcp::NeuronSlope::secant);
   CHECK(p.rest.width() < 1e-12);
+  // The default keeps the min-range slope: the smaller endpoint derivative.
+  const auto m = linearise(Elementary::tanh, -0.5, 0.5, sdcp::NeuronSlope::min_range);
+  CHECK(m.slope == doctest::Approx(1.0 - std::tanh(0.5) * std::tanh(0.5)).epsilon(1e-9));
+  CHECK(m.rest.width() > 0.13);
 }

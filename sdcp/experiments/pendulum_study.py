@@ -5,7 +5,7 @@ Stages (each result a file in the output folder, written atomically; a rerun ski
      test_trajectories.npz  runs from the verification box, for the tubes' coverage
   2. bounds/NAME.json       the time-series baseline, the union bound, 1-D partitions on theta and
                             2-D boxes over (theta, theta_dot) (DP + ETDL, M each), with test coverage
-  3. reach/NAME.json        theta reach sets from the verification box (tight model, Taylor order 2)
+  3. reach/NAME.json        theta reach sets from the verification box (tight model, order 1, secant neuron slope)
                             and the verdict on the System's safe box
   4. merge/NAME-POLICY.json the merge policies for the best 2-D bound
   5. lower/NAME.json        sampled lower bounds (and verisig/NAME.json, the Verisig-faithful model)
@@ -37,7 +37,9 @@ VARIABLES = ("theta", "theta_dot")
 class Config:
     n_trajectories: int = 2000
     test_trajectories: int = 200  # from the verification box
-    blur: float = 0.15  # exposure [s]: the error grows with |theta_dot| (BENCHMARKS.md, pendulum)
+    # Exposure [s], one control period: the error grows with |theta_dot| (BENCHMARKS.md, pendulum);
+    # at 0.15 s the bounds beyond |theta_dot| 0.1 (~0.05 rad) are more than the engine holds on this loop.
+    blur: float = 0.05
     data_initial: tuple[tuple[float, float], tuple[float, float]] = ((-0.2, 0.2), (-0.3, 0.3))
     steps: int = 100
     seed: int = 0
@@ -47,9 +49,15 @@ class Config:
     box_regions: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
     verify_initial: tuple[tuple[float, float], tuple[float, float]] = ((-0.05, 0.05), (-0.05, 0.05))
     subsets: tuple[int, int] = (2, 2)  # theta x theta_dot parts of the verification box
-    order: int = 2  # Taylor order of the tight model: order 1 is ~8x loose on this loop
+    order: int = 1  # Taylor order of the tight model
+    # Order-1 neuron slope (docs/problem-format.md): the perception error swings this high-gain
+    # controller's neurons over wide ranges, where the secant's smaller rest keeps the set bounded.
+    neuron_slope: str = "secant"
     merge: str = "max"
     merge_policies: tuple[str, ...] = ("max", "none", "opp")
+    # none/opp split at every box edge the set straddles; past this many branches a step joins them
+    # (the engine's branch cap: sound, counted in the result) so the comparison stays affordable.
+    merge_max_branches: int = 64
     lower_samples: int = 4000
     quick: bool = False
 
@@ -161,7 +169,7 @@ class Study:
 
     # -- stages 3-5 -------------------------------------------------------------------------------
     def reach(self, name: str, bound: dict[str, Any], *, folder: str = "reach", model: str = "tight",
-              merge: str | None = None) -> dict[str, Any] | None:
+              merge: str | None = None, max_branches: int | None = None) -> dict[str, Any] | None:
         if bound.get("infinite"):
             return None
         from ..verify.reach import reach
@@ -171,13 +179,15 @@ class Study:
         def compute() -> dict[str, Any]:
             options: dict[str, Any] = {"record_branches": False}
             if model == "tight":
-                options["order"] = c.order
+                options.update(order=c.order, neuron_slope=c.neuron_slope)
+            if max_branches is not None:
+                options["max_branches"] = max_branches
             problem = self.system.problem(bound, c.box(c.verify_initial), dict(zip(VARIABLES, c.subsets)), c.steps,
                                           model=model, merge=merge or c.merge, options=options)
             r = reach(problem, threads=self.jobs)
             return {"name": name, "model": model, "merge": merge or c.merge, "status": r.status, "verdict": r.verdict,
                     "max_set_size": r.max_set_size("theta"), "steps_reached": steps_reached(r.hull), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
-                    "max_branches": r.max_branches, "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+                    "max_branches": r.max_branches, "branch_cap_hits": r.raw.get("branch_cap_hits", 0), "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
         return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
 
     def lower(self, name: str, bound: dict[str, Any]) -> dict[str, Any]:
@@ -195,6 +205,15 @@ def steps_reached(hull: np.ndarray) -> int:
     """The last step k such that the engine has a set at every step up to k."""
     lost = ~np.isfinite(hull).all(axis=(1, 2))
     return int(np.argmax(lost)) - 1 if lost.any() else len(hull) - 1
+
+
+def last_step_gap(hull: list[Any], lower_theta: list[list[float]]) -> float | None:
+    """The theta set's width at the last step over the sampled runs' spread there (inf: set lost)."""
+    if not hull or hull[-1] is None:
+        return float("inf")
+    lo, hi = lower_theta[-1]
+    spread = hi - lo
+    return (hull[-1][0][1] - hull[-1][0][0]) / spread if spread > 0 else None
 
 
 def lost_as_inf(size: float | None) -> float:
@@ -226,7 +245,7 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     tests = study.trajectories("test_trajectories", c.test_trajectories, c.verify_initial, c.seed + 1)
     log(f"[2/5] bounds: {len(methods(c))} configurations")
     bounds = study.bounds(trajs)
-    log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order})")
+    log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order}, {c.neuron_slope} neuron slope)")
     rows, tubes = [], {}
     for m in methods(c):
         b, r = bounds[m.name], study.reach(m.name, bounds[m.name])
@@ -250,21 +269,23 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     if best["boxes"] is not None:
         name = best["boxes"]["name"]
         for policy in c.merge_policies:
-            r = study.reach(f"{name}-{policy}", bounds[name], folder="merge", merge=policy)
+            r = study.reach(f"{name}-{policy}", bounds[name], folder="merge", merge=policy, max_branches=c.merge_max_branches)
             merge_rows.append({"policy": policy, "bounds": name, "max_set_size": lost_as_inf(r["max_set_size"]),
-                               **{k: r[k] for k in ("steps_reached", "avg_time_s", "max_branches", "status", "verdict")}})
+                               **{k: r.get(k) for k in ("steps_reached", "avg_time_s", "max_branches", "branch_cap_hits", "status", "verdict")}})
 
     log("[5/5] gap: sampled lower bounds and the Verisig-faithful model for the baseline, the union bound, the best 1-D bound and every 2-D bound")
     gap_rows = []
     picks = [r for r in reached if r["kind"] in ("time", "union", "boxes")] + ([best["theta"]] if best["theta"] else [])
     for r in picks:
-        lower = study.lower(r["name"], bounds[r["name"]])["max_set_size"]
+        lb = study.lower(r["name"], bounds[r["name"]])
+        lower = lb["max_set_size"]
         # greedy merging keeps the Verisig-faithful model affordable (as for Mountain Car)
         v = study.reach(r["name"], bounds[r["name"]], folder="verisig", model="verisig", merge="greedy")
         gap_rows.append({"name": r["name"], "label": r["label"], "M": r["M"], "tight": r["max_set_size"], "lower_bound": lower,
                          "gap_tight": r["max_set_size"] / lower if lower > 0 else None,
                          "tight_status": r["status"], "verisig": lost_as_inf(v["max_set_size"]), "verisig_status": v["status"],
-                         "gap_verisig": lost_as_inf(v["max_set_size"]) / lower if lower > 0 else None})
+                         "gap_verisig": lost_as_inf(v["max_set_size"]) / lower if lower > 0 else None,
+                         "gap_tight_last": last_step_gap(study.reach(r["name"], bounds[r["name"]])["hull"], lb["theta"])})
 
     t0 = time.perf_counter()
     figures = _figures(study, trajs, tests, bounds, best, rows, tubes)
@@ -302,19 +323,21 @@ def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]],
                      f"{_fmt(r['max_set_size'])} | {_fmt(r['steps_reached'], 'd')} | {_fmt(ms, '.1f')} | {_fmt(r['max_branches'], 'd')} | {r['status']} | "
                      f"**{r['verdict']}** | {_fmt(r['tube_coverage'])} |")
     if merge_rows:
-        lines += ["", f"Merge policies for {merge_rows[0]['bounds']}:", "",
-                  "| policy | max theta set size | steps reached | avg ms / subset | max branches | status | verdict |", "|---|---|---|---|---|---|---|"]
+        lines += ["", f"Merge policies for {merge_rows[0]['bounds']} (a step with more than {c.merge_max_branches} branches joins them: "
+                  "branch cap hits):", "",
+                  "| policy | max theta set size | steps reached | avg ms / subset | max branches | branch cap hits | status | verdict |",
+                  "|---|---|---|---|---|---|---|---|"]
         lines += [f"| {r['policy']} | {_fmt(r['max_set_size'])} | {r['steps_reached']} | {_fmt(1e3 * r['avg_time_s'], '.1f')} | {r['max_branches']} | "
-                  f"{r['status']} | {r['verdict']} |"
+                  f"{_fmt(r['branch_cap_hits'], 'd')} | {r['status']} | {r['verdict']} |"
                   for r in merge_rows]
     if gap_rows:
         lines += ["", "How far from the truth: max theta set size of both engine models against the sampled lower bound "
                   "(real closed-loop runs under the bound; the true size lies between the lower bound and each model's figure).", "",
-                  "| bounds | M | tight (order 2) | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) |",
-                  "|---|---|---|---|---|---|---|"]
+                  f"| bounds | M | tight (order {c.order}, {c.neuron_slope}) | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) | gap at the last step (tight) |",
+                  "|---|---|---|---|---|---|---|---|"]
         lines += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])}{'' if r['tight_status'] == 'ok' else ' (' + r['tight_status'] + ')'} | {_fmt(r['verisig'])}"
                   f"{'' if r['verisig_status'] == 'ok' else ' (' + r['verisig_status'] + ')'} | {_fmt(r['lower_bound'])} | "
-                  f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} |" for r in gap_rows]
+                  f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} | {_fmt(r['gap_tight_last'], '.3f')} |" for r in gap_rows]
     return "\n".join(lines) + "\n"
 
 

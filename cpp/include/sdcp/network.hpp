@@ -30,6 +30,7 @@ struct Layer {
 // for turning nonlinear remainders into symbols; new_symbol is empty in the Verisig model.
 struct TMContext {
   int order = 1;
+  NeuronSlope slope = NeuronSlope::min_range;
   std::function<std::uint32_t()> new_symbol;
   // Turn t's remainder into a fresh symbol when the model asks for it.
   void symbolize(TaylorModel& t) const {

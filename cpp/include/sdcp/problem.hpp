@@ -71,6 +71,7 @@ const char* name_of(Merge m);
 struct Options {
   Model model = Model::tight;
   int order = 1;
+  NeuronSlope neuron_slope = NeuronSlope::min_range;
   int max_symbols = 96;
   double shrink_wrap_abs = 1e-6;
   double shrink_wrap_rel = 0.01;

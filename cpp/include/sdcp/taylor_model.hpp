@@ -137,10 +137,15 @@ const char* name_of(Elementary f);
 Interval apply(Elementary f, const Interval& x);
 Interval derivative(Elementary f, int k, const Interval& x);
 
-// f(T) as a Taylor model of the given order. Order 1 uses the min-range linearisation for
-// sigmoid/tanh/relu (slope = the smaller endpoint derivative; exact band of f(x) - slope x);
-// otherwise a Taylor expansion about the midpoint of T's range with a Lagrange remainder.
+// The slope of order-1 sigmoid/tanh enclosures (cpp/src/linearise.cpp): min_range (the smaller
+// endpoint derivative: the exact output range) or secant (the smaller of the two rests: less error
+// where neurons bend over wide ranges, a little more range where they are nearly linear).
+enum class NeuronSlope { min_range, secant };
+
+// f(T) as a Taylor model of the given order. Order 1 uses a linearisation for sigmoid/tanh/relu
+// (slope lam, exact band of f(x) - lam x); otherwise a Taylor expansion about the midpoint of T's
+// range with a Lagrange remainder.
 // Throws std::domain_error when T's range leaves f's domain (reciprocal of a range containing 0).
-TaylorModel compose(Elementary f, TaylorModel t, int order);
+TaylorModel compose(Elementary f, TaylorModel t, int order, NeuronSlope slope = NeuronSlope::min_range);
 
 }  // namespace sdcp
