@@ -16,6 +16,20 @@ TaylorModel SubsetEngine::guard_model(const Branch& b, const Guard& g) const {
   return t;
 }
 
+// An enclosure of the guard's form over the branch: a x_v + c from x_v's range for a guard over one
+// variable (the common case, a limit; no model is built: most guards hold everywhere or nowhere),
+// else the range of guard_model.
+Interval SubsetEngine::guard_range(const Branch& b, const Guard& g) const {
+  std::optional<std::size_t> one;
+  for (std::size_t v = 0; v < g.coeff.size(); ++v) {
+    if (g.coeff[v] == Interval(0.0)) continue;
+    if (one) return guard_model(b, g).range();
+    one = v;
+  }
+  if (!one) return g.constant;
+  return g.coeff[*one] * b.values[*one].range() + g.constant;
+}
+
 // Domain contraction to {g <= 0}. Soundness: write g = a_j s_j + rest(s) (+ remainder). A point
 // with g <= 0 has a_j s_j <= -rest(s) - r <= -L_j, L_j a lower bound of rest + remainder over the
 // whole box; so s_j <= -L_j / a_j (a_j > 0) or s_j >= -L_j / a_j (a_j < 0), rounded outward.

@@ -80,6 +80,7 @@ class SubsetEngine {
 
   // reach_contraction.cpp
   TaylorModel guard_model(const Branch& b, const Guard& g) const;
+  Interval guard_range(const Branch& b, const Guard& g) const;
   bool contract(Branch& b, TaylorModel g) const;
   bool contract_to(Branch& b, std::size_t v, double lo, double hi) const;
   bool restrict(Branch& b, std::size_t v, const Interval& allowed);

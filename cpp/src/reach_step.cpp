@@ -125,8 +125,7 @@ void SubsetEngine::process(Branch b, std::size_t i, std::vector<Branch>& done) {
         return;
       }
       case Item::Kind::jump: {
-        const TaylorModel g = guard_model(b, it.guard);
-        Interval gr = g.range();
+        Interval gr = guard_range(b, it.guard);
         if (const auto h = half_line(it.guard, false)) {  // what is known about the variable bounds g too
           const auto xb = value_box(b, h->first);
           if (!xb) return;
@@ -145,7 +144,7 @@ void SubsetEngine::process(Branch b, std::size_t i, std::vector<Branch>& done) {
           shrink_wrap(b);
           if (b.family < 0) b.family = next_family_++;
         }
-        const TaylorModel gs = o_.merge == Merge::greedy ? guard_model(b, it.guard) : g;
+        const TaylorModel gs = guard_model(b, it.guard);  // after greedy's shrink-wrap
         Branch in = b;
         if (contract(in, gs) && restrict_guard(in, it.guard, false)) {
           if (apply_jump(in, it, i)) done.push_back(std::move(in));

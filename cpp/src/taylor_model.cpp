@@ -99,6 +99,14 @@ TaylorModel TaylorModel::symbol(std::uint32_t j, double center, double radius) {
   return t;
 }
 
+TaylorModel TaylorModel::affine(double c, std::vector<double> lin, const Interval& rem) {
+  TaylorModel t;
+  t.c0_ = c;
+  t.lin_ = std::move(lin);
+  t.rem_ = rem;
+  return t;
+}
+
 void TaylorModel::set_lin(std::uint32_t j, double v) {
   if (j >= lin_.size()) lin_.resize(j + 1, 0.0);
   lin_[j] = v;
@@ -110,7 +118,6 @@ int TaylorModel::degree() const {
   return 0;
 }
 
-namespace {
 // An upper bound of a sum of n nonnegative doubles summed in round-to-nearest in any order (Eigen's
 // reductions reassociate; each term passes <= n - 1 additions; s the computed sum, S the true one):
 // S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and for n < 2^26, 2g <= (n + 1) 2^-52, so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own
@@ -122,7 +129,6 @@ double inflate_sum(double s, std::size_t n) {
   const double f = 1.0 + static_cast<double>(n + 2) * 0x1p-52;
   return s < 0x1p-900 ? s * f + 0x1p-1000 : s * f;
 }
-}  // namespace
 
 Interval TaylorModel::poly_range() const {
   double odd = view(lin_).cwiseAbs().sum(), even_pos = 0.0, even_neg = 0.0;
@@ -605,6 +611,10 @@ Interval apply(Elementary f, const Interval& x) { return derivative(f, 0, x); }
 
 TaylorModel compose(Elementary f, TaylorModel t, int order, NeuronSlope slope) {
   const Interval range = t.range();
+  return compose(f, std::move(t), order, range, slope);
+}
+
+TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& range, NeuronSlope slope) {
   if (!range.is_finite()) throw std::domain_error(std::string(name_of(f)) + " of an unbounded range");
   const double l = range.lo(), u = range.hi();
   if (f == Elementary::relu) {

@@ -136,6 +136,55 @@ TEST_CASE("network propagation on Taylor models encloses point evaluation") {
   }
 }
 
+TEST_CASE("network over its inputs' directions: sound by sampling, the same enclosure as layer by layer") {
+  // Inputs over many symbols (as in the tight model), with remainders: the projected propagation
+  // (TMContext::project_inputs) must enclose every point and match the plain one up to rounding.
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Network net = random_network(rng);
+    const std::uint32_t S = 40;
+    std::vector<TaylorModel> in;
+    for (int k = 0; k < 2; ++k) {
+      TaylorModel t(Interval(0.1 * u(rng)));
+      for (std::uint32_t j = 0; j < S; ++j) if (u(rng) > -0.5) t += TaylorModel::symbol(j, 0.0, 0.02 * u(rng));
+      t.add_to_remainder(Interval::symmetric(1e-3 * (1 + u(rng))));
+      in.push_back(t);
+    }
+    TaylorModel out[2];
+    std::uint32_t made[2];
+    for (int projected = 0; projected < 2; ++projected) {
+      std::uint32_t next = S;
+      TMContext ctx;
+      ctx.new_symbol = [&next] { return next++; };
+      ctx.project_inputs = projected == 1;
+      out[projected] = net.propagate(in, ctx).front();
+      made[projected] = next;
+    }
+    CHECK(made[0] == made[1]);  // the same neuron symbols (a relu that is 0 throughout makes none)
+    const double w0 = out[0].range().width(), w1 = out[1].range().width();
+    CHECK(w1 == doctest::Approx(w0).epsilon(1e-9));
+    for (int k = 0; k < 200; ++k) {  // a point of the symbol box and of the input remainders
+      std::vector<double> s(S);
+      for (double& x : s) x = u(rng);
+      std::vector<Interval> x;
+      for (const TaylorModel& t : in) {
+        Interval v(t.constant());
+        for (std::uint32_t j = 0; j < S; ++j) v += Interval(t.linear(j)) * Interval(s[j]);
+        const double r = t.remainder().lo() + (t.remainder().hi() - t.remainder().lo()) * (0.5 + 0.5 * u(rng));
+        x.push_back(v + Interval(r));
+      }
+      const Interval exact = net.propagate(x).front();
+      for (const TaylorModel& o : out) {  // the neuron symbols s_S.. are free in [-1, 1]
+        Interval v = Interval(o.constant()) + o.remainder();
+        for (std::uint32_t j = 0; j < o.linear().size(); ++j)
+          v += Interval(o.linear(j)) * (j < S ? Interval(s[j]) : Interval(-1.0, 1.0));
+        CHECK(overlaps(exact, v));
+      }
+    }
+  }
+}
+
 TEST_CASE("Verisig YAML parser") {
   const std::string yml =
       "activations:\n  1: Sigmoid\n  2: Tanh\noffsets:\n  1:\n  - 0.5\n  - -0.25\n  2:\n  - -1.0\n"

@@ -5,6 +5,7 @@
 // Sound:  an affine layer is one sdcp::affine_map (a dense Eigen product, its rounding bounded into
 //         the remainders); activations go through sdcp::compose. With `symbolize` (the tight model), each neuron's linearisation
 //         error becomes a fresh symbol, so downstream layers keep it as a linear dependence.
+//         Order 1 over many symbols: the layers run over the inputs' directions (network.cpp).
 #pragma once
 
 #include <functional>
@@ -32,6 +33,9 @@ struct TMContext {
   int order = 1;
   NeuronSlope slope = NeuronSlope::min_range;
   std::function<std::uint32_t()> new_symbol;
+  // Order 1: run a network over its inputs' directions when they have many symbols (network.cpp;
+  // the same enclosure up to rounding, much less work). False: layer by layer over all symbols.
+  bool project_inputs = true;
   // Turn t's remainder into a fresh symbol when the model asks for it.
   void symbolize(TaylorModel& t) const {
     if (new_symbol && t.remainder().width() > 0) t.symbolize_remainder(new_symbol());

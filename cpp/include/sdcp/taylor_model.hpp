@@ -59,6 +59,8 @@ class TaylorModel {
   explicit TaylorModel(const Interval& constant);
   // c + r s_j (the identity model of an interval over symbol j).
   static TaylorModel symbol(std::uint32_t j, double center, double radius);
+  // c + lin . s + rem, exactly these parts (no rounding happens).
+  static TaylorModel affine(double c, std::vector<double> lin, const Interval& rem);
 
   double constant() const { return c0_; }
   const std::vector<double>& linear() const { return lin_; }
@@ -137,6 +139,10 @@ const char* name_of(Elementary f);
 Interval apply(Elementary f, const Interval& x);
 Interval derivative(Elementary f, int k, const Interval& x);
 
+// An upper bound of the true sum of n >= 0 nonnegative doubles whose round-to-nearest sum, in any
+// order, is s.
+double inflate_sum(double s, std::size_t n);
+
 // The slope of order-1 sigmoid/tanh enclosures (cpp/src/linearise.cpp): min_range (the smaller
 // endpoint derivative: the exact output range) or secant (the smaller of the two rests: less error
 // where neurons bend over wide ranges, a little more range where they are nearly linear).
@@ -147,5 +153,8 @@ enum class NeuronSlope { min_range, secant };
 // range with a Lagrange remainder.
 // Throws std::domain_error when T's range leaves f's domain (reciprocal of a range containing 0).
 TaylorModel compose(Elementary f, TaylorModel t, int order, NeuronSlope slope = NeuronSlope::min_range);
+// The same with `range` an enclosure of T's values at the points that matter, used instead of
+// T.range() (tighter when T's symbols are known to be dependent; network.cpp).
+TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& range, NeuronSlope slope);
 
 }  // namespace sdcp
