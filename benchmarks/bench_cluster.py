@@ -1,12 +1,14 @@
-"""Cluster overhead: `sdcp verify` (200 subsets) and `sdcp reproduce --quick` here and on a private
-Ray of 1 and 2 workers on this machine (sdcp.cluster). Prints a markdown table for BENCHMARKS.md.
+"""Cluster overhead: `sdcp verify` (200 subsets) and `sdcp reproduce --quick` here (in this process,
+and `reproduce --jobs 2`: the local process pool) and on a private Ray of 1 and 2 workers on this
+machine (sdcp.cluster). Prints the machine, the date and a markdown table for BENCHMARKS.md.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_cluster.py [--steps 90] [--repeat 3] [--no-reproduce]
 
 verify: the median of --repeat wall-clock runs; reproduce: one run, with its stages' compute
-seconds (summary.json timings). All in this process, Ray's start-up timed apart, a fresh output
-folder each time (nothing resumed). OMP_NUM_THREADS=1 gives the local torch work the one thread
-a Ray worker's task has, so the comparison is of the execution layers alone."""
+seconds (summary.json timings: the sum of the units' times, so with 2 workers they add up to more
+than the wall time). All in this process, Ray's start-up timed apart, a fresh output folder each
+time (nothing resumed). OMP_NUM_THREADS=1 gives the local torch work the one thread a Ray
+worker's task has, so the comparison is of the execution layers alone."""
 
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from pathlib import Path
 
 import ray
 
+from _machine import machine
 from sdcp.cli import main
 
 BOUND = {"kind": "region", "variable": "position", "edges": [-1.2, -0.52, -0.48, 0.6], "eta": [0.02, 0.01, 0.02], "alpha": 0.05}
@@ -58,6 +61,7 @@ def main_() -> None:
             ("verify, 200 subsets", "local, 2 threads", verify("--threads", "2"))]
     if not a.no_reproduce:
         rows.append(("reproduce --quick", "local, --jobs 1", reproduce("--jobs", "1")))
+        rows.append(("reproduce --quick", "local pool, --jobs 2", reproduce("--jobs", "2")))
     for workers in (1, 2):
         t0 = time.perf_counter()
         ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="ERROR", log_to_driver=False)
@@ -66,6 +70,7 @@ def main_() -> None:
         if not a.no_reproduce:
             rows.append(("reproduce --quick", f"Ray, {workers} worker(s)", reproduce("--cluster", "local", "--jobs", "1")))
         ray.shutdown()
+    print(f"{machine()}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; Ray {ray.__version__}")
     print(f"load average before: {load[0]:.2f}, after: {os.getloadavg()[0]:.2f}")
     print("| command | where | wall s | stage compute s |\n|---|---|---|---|")
     for what, where, (s, stages) in rows:

@@ -1,12 +1,14 @@
 """Where fanned-out work runs: on this machine (the default) or as Ray tasks (`--cluster ADDRESS`).
 
-What: `executor(address)` -> `Local()` or `RayCluster(address)`; both have
+What: `executor(address, jobs=)` -> `Local(jobs)` or `RayCluster(address)`; both have
   `map(fn, items, desc=, gpu=, done=)` -> [fn(*item) for item in items], in the items' order
   whatever order the tasks finish in (so outputs do not depend on the number of workers);
   `done(i, result)` runs on the driver as each finishes (stage files are written there);
   `put(obj)`: a large argument shipped once (Ray's object store; locally the object itself);
   `blocks(n, min_size)`: (first, count) blocks of n units (locally one block: the engine's own
   threads do the work); `describe()`: where it ran, for summary.json.
+Locally the units run one after the other in this process (jobs 1), or in a pool of `jobs` worker
+processes (jobs > 1; one pool per `Local`, started at its first map of two or more units).
 Ray schedules, retries a task whose worker died (`max_retries`) and ships the data; a task that
 raises (bad input) is not retried: its exception is raised here, once, as it would be locally.
 Ray is optional: only `RayCluster` imports it.
@@ -15,7 +17,10 @@ Ray is optional: only `RayCluster` imports it.
 from __future__ import annotations
 
 import math
+import os
+import signal
 import socket
+import weakref
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -36,17 +41,46 @@ def _bar(total: int, desc: str, progress: bool) -> Any:
     return tqdm(total=total, desc=desc, unit="task", leave=False, disable=not progress or not desc)
 
 
-class Local:
-    """This machine, in this process: the same units of work, one after the other."""
+def cores() -> int:
+    """The cores this process may run on (`--jobs 0`)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
-    workers = 1
+
+def task_gpus(gpu: bool, cluster_gpus: int) -> int:
+    """GPUs a task asks Ray for: one for a GPU task (collection, CNN training) when the cluster has
+    one, else none (the task then runs on a CPU; asking for a GPU that no node has would hang)."""
+    return 1 if gpu and cluster_gpus >= 1 else 0
+
+
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the driver, which stops them (a terminal sends SIGINT to all)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: Any) -> None:
+    """Stop a process pool now, running units included (Ctrl-C or a failed unit: the rest is not wanted)."""
+    stop = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if stop is not None:
+        stop()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+class Local:
+    """This machine: the units one after the other in this process (jobs 1), or in a pool of
+    `jobs` worker processes (`--jobs`; 0 = all cores), results in the items' order either way."""
+
     gpus = 0  # a local GPU is the caller's choice (`sdcp collect --device`)
 
-    def __init__(self, progress: bool = True) -> None:
+    def __init__(self, progress: bool = True, jobs: int = 1) -> None:
         self.progress = progress
+        self.workers = cores() if jobs == 0 else max(1, int(jobs))
+        self._pool: Any = None
 
     def describe(self) -> dict[str, Any]:
-        return {"where": "this machine"}
+        return {"where": "this machine", "workers": self.workers}
 
     def put(self, obj: Any) -> Any:
         return obj
@@ -56,6 +90,8 @@ class Local:
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]], *, desc: str = "", gpu: bool = False,
             done: Callable[[int, Any], None] | None = None) -> list[Any]:
+        if self.workers > 1 and len(items) > 1:
+            return self._map_pool(fn, items, desc, done)
         out = []
         with _bar(len(items), desc, self.progress) as bar:
             for i, item in enumerate(items):
@@ -63,6 +99,36 @@ class Local:
                 if done is not None:
                     done(i, out[-1])
                 bar.update(1)
+        return out
+
+    def _map_pool(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]], desc: str,
+                  done: Callable[[int, Any], None] | None) -> list[Any]:
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        import multiprocessing
+
+        if self._pool is None:
+            # spawn: a fresh interpreter per worker (fork would copy torch's and the engine's threads' state)
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_ignore_sigint)
+            weakref.finalize(self, self._pool.shutdown)
+        futures = [self._pool.submit(fn, *item) for item in items]
+        index = {f: i for i, f in enumerate(futures)}
+        out: list[Any] = [None] * len(futures)
+        pending = set(futures)
+        try:
+            with _bar(len(futures), desc, self.progress) as bar:
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in sorted(finished, key=index.__getitem__):
+                        i = index[f]
+                        out[i] = f.result()  # a unit's own exception, raised here once, as in this process
+                        if done is not None:
+                            done(i, out[i])
+                        bar.update(1)
+        except BaseException:
+            _stop_pool(self._pool)
+            self._pool = None
+            raise
         return out
 
 
@@ -108,7 +174,7 @@ class RayCluster:
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]], *, desc: str = "", gpu: bool = False,
             done: Callable[[int, Any], None] | None = None) -> list[Any]:
         ray = self.ray
-        gpus = 1 if gpu and self.gpus >= 1 else 0
+        gpus = task_gpus(gpu, self.gpus)
         key = (fn, gpus)
         if key not in self._remote:
             self._remote[key] = ray.remote(fn).options(num_cpus=1, num_gpus=gpus, max_retries=WORKER_RETRIES,
@@ -148,9 +214,9 @@ def _check_reachable(address: str) -> None:
         raise InputError(f"--cluster {address}: no Ray head answers there ({e})") from None
 
 
-def executor(address: str | None, progress: bool = True) -> Local | RayCluster:
-    """`--cluster ADDRESS` -> where the work runs (None: this machine)."""
-    return Local(progress) if address is None else RayCluster(address, progress)
+def executor(address: str | None, progress: bool = True, jobs: int = 1) -> Local | RayCluster:
+    """`--cluster ADDRESS` -> where the work runs (None: this machine, in `jobs` processes)."""
+    return Local(progress, jobs) if address is None else RayCluster(address, progress)
 
 
 def add_argument(parser: Any) -> None:

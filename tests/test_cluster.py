@@ -25,7 +25,7 @@ from outputs import differences
 from sdcp.cli import main
 from sdcp.errors import InputError
 from sdcp.verify.problem import mountain_car_problem
-from sdcp.verify.reach import merge_blocks, reach, reach_block
+from sdcp.verify.reach import merge_blocks, reach_block
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER = ROOT / "models" / "controller.yml"
@@ -97,6 +97,69 @@ def test_an_address_with_no_head_is_one_line_in_seconds(bounds_file: Path, tmp_p
     assert not (tmp_path / "r.json").exists()
 
 
+def test_a_gpu_task_asks_for_a_gpu_only_when_the_cluster_has_one() -> None:
+    from sdcp.cluster import task_gpus
+
+    assert task_gpus(gpu=True, cluster_gpus=2) == 1
+    assert task_gpus(gpu=True, cluster_gpus=1) == 1
+    assert task_gpus(gpu=True, cluster_gpus=0) == 0  # asking a cluster without GPUs for one would never schedule
+    assert task_gpus(gpu=False, cluster_gpus=4) == 0
+
+
+def test_training_stays_on_the_cpu_here_and_where_no_gpu_is_visible(monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from sdcp.mountain_car.train_perception import train_task
+
+    seen: list[str] = []
+
+    class Trained:
+        def state_arrays(self) -> dict[str, Any]:
+            return {}
+
+    def train(device: str, progress: bool) -> tuple[Any, dict]:
+        seen.append(device)
+        return Trained(), {}
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    train_task(train, {}, 1, False)  # this machine's run: the CPU even with a GPU
+    train_task(train, {}, 1, True)  # a task that Ray gave a GPU
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    train_task(train, {}, 1, True)  # a task without one (Ray hides the GPUs from it)
+    assert seen == ["cpu", "cuda", "cpu"]
+
+
+# -- the local process pool (--jobs N) ---------------------------------------------------------------
+
+
+def test_a_pool_unit_that_fails_fails_the_map_once_with_its_reason() -> None:
+    from sdcp.cluster import Local
+
+    problem = json.dumps(mountain_car_problem(str(CONTROLLER), REGION_BOUND, (-0.51, -0.49), 3, 5))
+    pool = Local(progress=False, jobs=2)
+    with pytest.raises(InputError, match="past the last"):
+        pool.map(reach_block, [(problem, ".", 1, (0, 1)), (problem, ".", 1, (3, 1))])
+    done: list[int] = []
+    parts = pool.map(reach_block, [(problem, ".", 1, (i, 1)) for i in range(3)], done=lambda i, _: done.append(i))
+    assert sorted(done) == [0, 1, 2]  # a fresh pool after the failure; results in the items' order:
+    assert [json.loads(p["result"])["subsets"][0]["index"] for p in parts] == [0, 1, 2]
+
+
+def test_verify_lower_bound_is_the_same_in_one_process_and_in_a_pool(bounds_file: Path, tmp_path: Path) -> None:
+    for threads in (1, 2):
+        (tmp_path / str(threads)).mkdir()
+        args = verify_args(bounds_file, tmp_path / str(threads) / "r.json", subsets=10, steps=30)
+        assert sdcp(args[:-1] + [threads, "--lower-bound"]) == 0
+    assert differences(tmp_path / "1", tmp_path / "2") == []
+
+
+def test_collect_is_the_same_in_one_process_and_in_a_pool(tmp_path: Path) -> None:
+    for jobs in (1, 2):
+        (tmp_path / str(jobs)).mkdir()  # 1,100 cars: two blocks of collect.BLOCK
+        assert sdcp(["collect", "--n", 1100, "--steps", 4, "--out", tmp_path / str(jobs) / "t.npz", "--jobs", jobs]) == 0
+    assert differences(tmp_path / "1", tmp_path / "2") == []
+
+
 def test_sdcp_imports_and_runs_without_ray() -> None:
     code = ("import sys; sys.modules['ray'] = None\n"
             "import sdcp, sdcp.cli, sdcp.cluster, sdcp.verify.reach, sdcp.experiments.reproduce\n"
@@ -124,6 +187,62 @@ def local_reproduce(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("local") / "run"
     assert sdcp(REPRODUCE + ["--out", out]) == 0
     return out
+
+
+def test_validity_is_the_same_in_one_process_and_in_a_pool(local_reproduce: Path, tmp_path: Path) -> None:
+    args = ["validity", "--trajectories", local_reproduce / "trajectories.npz", "--method", "dp-etdl-M2", "time",
+            "--redraws", "25", "--no-progress"]
+    (tmp_path / "1").mkdir(), (tmp_path / "2").mkdir()
+    assert sdcp(args + ["--out", tmp_path / "1" / "v.json", "--jobs", "1"]) == 0
+    assert sdcp(args + ["--out", tmp_path / "2" / "v.json", "--jobs", "2"]) == 0
+    assert differences(tmp_path / "1", tmp_path / "2") == []
+
+
+def test_interrupted_reproduce_with_a_pool_keeps_complete_files_and_resumes(local_reproduce: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    jobs2 = [a if a != "1" else "2" for a in REPRODUCE]
+    p = subprocess.Popen([sys.executable, "-m", "sdcp", *map(str, jobs2), "--out", str(out)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    _interrupt_in_the_bounds_stage(p, out)
+    assert sdcp(jobs2 + ["--out", out]) == 0  # resumes from what it kept, the rest in the pool
+    assert differences(local_reproduce, out) == []  # the same as --jobs 1
+    ran_on = json.loads((out / "summary.json").read_text())["ran_on"]
+    assert ran_on["lower"] == {"where": "this machine", "workers": 2}  # a stage the interrupted run never reached
+
+
+def _interrupt_in_the_bounds_stage(p: subprocess.Popen, out: Path) -> None:
+    """Ctrl-C once the first bound configuration's file exists: exit 130, one line, only complete files."""
+    deadline = time.monotonic() + 300
+    while not (out / "bounds").is_dir() or not any((out / "bounds").glob("*.json")):
+        assert p.poll() is None and time.monotonic() < deadline, p.communicate()
+        time.sleep(0.01)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not (out / "summary.json").exists()
+    assert _complete_files(out)
+
+
+def test_train_perception_on_ray_gives_the_same_weights(ray_cluster: Any, tmp_path: Path) -> None:
+    tiny = {"mountain_car": ["--resolution", 40, 60, "--epochs", 2, "--positions", 20, "--contrasts", 1],
+            "pendulum": ["--system", "pendulum", "--resolution", 32, 32, "--epochs", 1, "--angles", 64]}
+    for system, args in tiny.items():
+        (tmp_path / system / "local").mkdir(parents=True), (tmp_path / system / "ray").mkdir()
+        assert sdcp(["train-perception", *args, "--out", tmp_path / system / "local" / "cnn.npz"]) == 0
+        assert sdcp(["train-perception", *args, "--out", tmp_path / system / "ray" / "cnn.npz", "--cluster", "local"]) == 0
+        assert differences(tmp_path / system / "local", tmp_path / system / "ray") == [], system
+        card = json.loads((tmp_path / system / "ray" / "cnn.json").read_text())
+        assert card["device"] == "cpu" and card["ran_on"]["where"] == "ray"
+
+
+def test_verify_lower_bound_on_ray_matches_local(ray_cluster: Any, bounds_file: Path, tmp_path: Path) -> None:
+    (tmp_path / "local").mkdir(), (tmp_path / "ray").mkdir()
+    args = ["--lower-bound", "--seed", "3"]
+    assert sdcp(verify_args(bounds_file, tmp_path / "local" / "r.json", subsets=10, steps=30) + args) == 0
+    assert sdcp(verify_args(bounds_file, tmp_path / "ray" / "r.json", subsets=10, steps=30) + args + ["--cluster", "local"]) == 0
+    assert differences(tmp_path / "local", tmp_path / "ray") == []
+    assert json.loads((tmp_path / "ray" / "r.json").read_text())["lower_max_set_size"] > 0
 
 
 def test_verify_on_ray_matches_local(ray_cluster: Any, bounds_file: Path, tmp_path: Path) -> None:
@@ -208,17 +327,7 @@ def test_interrupted_reproduce_keeps_complete_stage_files_and_resumes(ray_cluste
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "sdcp", *map(str, REPRODUCE), "--out", str(out), "--cluster",
                           ray_cluster.address_info["address"]], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + 300
-    while not (out / "bounds").is_dir() or not any((out / "bounds").glob("*.json")):  # Ctrl-C in the bounds stage
-        assert p.poll() is None and time.monotonic() < deadline, p.communicate()
-        time.sleep(0.01)
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
-    assert not (out / "summary.json").exists()
-    kept = _complete_files(out)
-    assert kept
+    _interrupt_in_the_bounds_stage(p, out)
     assert sdcp(REPRODUCE + ["--out", out, "--cluster", "local"]) == 0  # resumes from what it kept
     assert differences(local_reproduce, out) == []
 

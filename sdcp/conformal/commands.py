@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..cli import level, named_interval, non_negative_float, non_negative_int, positive_float, positive_int
-from ..cluster import Local, add_argument as add_cluster_argument, executor
+from ..cluster import add_argument as add_cluster_argument, executor
 from ..data import load
 from ..errors import InputError
 from ..io import check_paths, write_json
@@ -107,6 +107,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     v.add_argument("--first-seed", type=non_negative_int, default=1, help="seed of the first re-draw (default 1)")
     v.add_argument("--out", required=True, help="VALIDITY.json to write (atomically)")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
+    v.add_argument("--jobs", type=non_negative_int, default=1, help="processes for the blocks of re-draws on this machine "
+                   "(default 1: in this process; 0 = all cores; the output is the same)")
     add_cluster_argument(v)
     v.set_defaults(func=run_validity)
 
@@ -229,7 +231,7 @@ def run_validity(args: argparse.Namespace) -> int:
         cal = Calibration(trajs, alpha=args.alpha, seed=args.first_seed)
         for name in methods:
             method_bound(cal, name)
-    ex = executor(args.cluster, progress=not args.no_progress) if args.cluster else Local(progress=not args.no_progress)
+    ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
     result = redraw_validity(trajs, methods, args.redraws, alpha=args.alpha, first_seed=args.first_seed, executor=ex)
     summary = result.summary()
     write_json(args.out, {"what": "test coverage over re-drawn splits", "trajectories": str(args.trajectories),

@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped controller.yml, see `sdcp models`)")
     p.add_argument("--perception", help="perception CNN .npz (ours or the authors'; default: the shipped one, see `sdcp models`)")
     p.add_argument("--resolution", nargs=2, type=positive_int, metavar=("H", "W"), help="perception resolution (default: the CNN's)")
-    p.add_argument("--jobs", type=non_negative_int, default=0, help="worker threads for the engine (0 = all cores)")
+    p.add_argument("--jobs", type=non_negative_int, default=0, help="workers on this machine: engine threads, and processes for the Python units (trajectory blocks, bound configurations, lower-bound searches) (0 = all cores; 1 = all in this process)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     p.add_argument("--trajectories", type=positive_int, help="number of trajectories to collect (default 4000; quick 1000; pendulum 2000; quick 600)")
     p.add_argument("--subsets", type=positive_int, help="initial subsets of the verification set (default 200; quick 20)")
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     check_memory(collect_bytes(config.n_trajectories, config.steps), f"--trajectories {config.n_trajectories} of {config.steps} steps")
     subsets = max(config.subsets, config.tube_subsets)
     check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (config.steps + 1), f"{subsets} subsets x {config.steps + 1} steps")
-    ex = executor(args.cluster, progress=not args.no_progress) if args.cluster else None
+    ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
     summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex)
     with open(f"{args.out}/table.md", encoding="utf-8") as f:
         print(f.read())

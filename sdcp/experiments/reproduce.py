@@ -144,7 +144,7 @@ class Run:
 
     def __post_init__(self) -> None:
         if self.executor is None:
-            self.executor = Local(self.progress)
+            self.executor = Local(self.progress, self.jobs)
         # The model files first: a mistyped --controller / --perception must fail before the run
         # folder (and its config.json, which a corrected rerun would not match) exists.
         from ..mountain_car import load_controller, load_perception

@@ -98,9 +98,10 @@ def collect(
     p0 = np.random.default_rng(seed).uniform(lo, hi, int(n))
     ex = executor or Local(progress)
     device = "cuda" if ex.gpus else None  # a cluster's GPU: each task's CNN runs there
+    here = isinstance(ex, Local) and ex.workers == 1  # in this process: each block's own progress bar
     items = [(p0[first:first + BLOCK], blur, motion_blur, steps, seed, controller, perception, resolution, contrast, semantics,
-              batch, progress and isinstance(ex, Local), threads, device) for first in range(0, int(n), BLOCK)]
-    parts = ex.map(collect_block, items, desc="" if isinstance(ex, Local) else f"collect {n} trajectories", gpu=True)
+              batch, progress and here, threads, device) for first in range(0, int(n), BLOCK)]
+    parts = ex.map(collect_block, items, desc="" if here else f"collect {n} trajectories", gpu=True)
     meta = {**parts[0].meta, "n": int(n), "initial": [lo, hi], "block": BLOCK, "seconds": round(time.perf_counter() - t0, 2)}
     return TrajectorySet(*(np.concatenate([getattr(t, a) for t in parts]) for a in ("states", "estimates", "controls", "lengths")), meta)
 

@@ -11,7 +11,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from ..cli import finite_float, non_negative_float, positive_float, positive_int, system_options
+from ..cli import finite_float, non_negative_float, non_negative_int, positive_float, positive_int, system_options
 from ..cluster import add_argument as add_cluster_argument, executor
 from ..errors import InputError
 from ..io import check_paths, write_json
@@ -21,7 +21,7 @@ from .shipped import DEFAULT_RESOLUTION, SYSTEMS
 
 COLLECT_DEFAULTS = {
     "mountain_car": {"n": 4000, "blur": 0.005, "motion_blur": 0.0, "initial": [-0.55, -0.45], "steps": 90, "semantics": "simulator",
-                     "contrast": None, "figure": None, "resolution": None},
+                     "contrast": None, "figure": None, "resolution": None, "jobs": 1},
     "pendulum": {"n": 2000, "blur": 0.05, "initial": [-0.2, 0.2, -0.3, 0.3], "steps": 100, "blur_samples": 5, "resolution": None},
 }
 TRAIN_PERCEPTION_DEFAULTS = {
@@ -80,15 +80,14 @@ def _train_perception(args: argparse.Namespace) -> int:
     system_options(args, TRAIN_PERCEPTION_DEFAULTS)
     if args.system == "pendulum":
         return pendulum.train_perception(args)
-    import torch
-
-    from .train_perception import train_perception
+    from .perception import Architecture, PerceptionCNN
+    from .train_perception import train_perception, train_where
 
     h, w = args.resolution
     out = Path(args.out or f"perception_{h}x{w}.npz")
     check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
-    torch.set_num_threads(args.threads)
-    cnn, card = train_perception(h, w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
+    cnn, card = train_where(args.cluster, train_perception, PerceptionCNN(Architecture.at(h, w)), args.threads, height=h, width=w,
+                            seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
     card["command"] = f"sdcp train-perception --resolution {h} {w} --seed {args.seed} --epochs {args.epochs} --positions {args.positions} --contrasts {args.contrasts}"
     card["sha256_weights"] = cnn.sha256()
     cnn.save(out, card)
@@ -133,7 +132,8 @@ def _collect(args: argparse.Namespace) -> int:
         contrast=args.contrast,
         semantics=args.semantics,
         threads=args.threads,
-        executor=executor(args.cluster) if args.cluster else None,
+        # a CNN moved to --device stays in this process (the pool's workers would each need the device)
+        executor=executor(args.cluster, jobs=1 if device is not None else args.jobs),
     )
     trajs.save(args.out)
     reached = int((trajs.lengths < trajs.horizon).sum())
@@ -199,6 +199,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=positive_float, default=None, help="Adam learning rate (default 1e-3; pendulum 2e-3)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
     p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; pendulum pendulum_perception_HxW.npz; a .json card beside it)")
+    add_cluster_argument(p)  # the training as one Ray task, on a GPU when the cluster has one
     p.set_defaults(func=_train_perception)
 
     p = sub.add_parser("collect", help="simulate closed-loop trajectories with image perception (render -> perturb -> CNN -> controller -> dynamics)")
@@ -221,6 +222,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--figure", default=None, help="Mountain Car: also write the perception-error figure (PNG) here")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads for the CNN (default 1)")
     p.add_argument("--device", default="cpu", help="torch device for the CNN, e.g. cuda for 400 x 600 (default cpu)")
+    p.add_argument("--jobs", type=non_negative_int, default=None, help="Mountain Car: processes for the blocks of 1,024 trajectories, "
+                   "each with --threads torch threads (default 1: in this process; 0 = all cores; the output is the same)")
     add_cluster_argument(p)
     p.set_defaults(func=_collect)
 

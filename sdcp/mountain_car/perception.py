@@ -199,6 +199,12 @@ class PerceptionCNN:
     def state_arrays(self) -> dict[str, np.ndarray]:
         return {k: v.detach().cpu().numpy() for k, v in self.module.state_dict().items()}
 
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> "PerceptionCNN":
+        """Set the weights from `state_arrays()` of a CNN of the same architecture (bit for bit)."""
+        torch = _torch()
+        self.module.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()})  # a writable copy
+        return self
+
     def sha256(self) -> str:
         h = hashlib.sha256()
         for k, v in sorted(self.state_arrays().items()):

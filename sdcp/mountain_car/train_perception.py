@@ -6,11 +6,15 @@ Test data: the midpoints between training positions, canonical and at random con
 [0.1, 2.0], plus the same midpoints under blur d = 0.005 (the deployment perturbation; never used
 for training: the CNN meets it out of distribution, which is what makes its errors state-dependent).
 Seeded: weight init, batch order and the test contrasts come from `seed`.
+`train_where` runs either world's training in this process or, with `--cluster`, as one Ray task
+that asks for a GPU when the cluster has one (the weights come back to the driver).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -53,7 +57,7 @@ def evaluate(cnn: PerceptionCNN, seed: int = 0, positions: int = 100, blur: floa
 
 def fit_minibatch(net, x, y, epochs: int, batch: int, lr: float, rng: np.random.Generator, desc: str, progress: bool = True) -> None:
     """Minibatch Adam (cosine schedule) on the MSE of net(x) against y, samples shuffled by `rng`
-    every epoch (torch tensors in, net trained in place)."""
+    every epoch (torch tensors in, on the device of net, net trained in place)."""
     import torch
 
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -62,7 +66,7 @@ def fit_minibatch(net, x, y, epochs: int, batch: int, lr: float, rng: np.random.
     bar = tqdm(range(epochs), desc=desc, disable=not progress)
     for _ in bar:
         net.train()
-        order = torch.from_numpy(rng.permutation(n))
+        order = torch.from_numpy(rng.permutation(n)).to(x.device)
         total = 0.0
         for s in range(0, n, batch):
             idx = order[s : s + batch]
@@ -85,8 +89,10 @@ def train_perception(
     batch: int = 32,
     lr: float = 1e-3,
     progress: bool = True,
+    device: str = "cpu",
 ) -> tuple[PerceptionCNN, dict]:
-    """Train a CNN at (height, width); returns it and its card (data, epochs, seed, test errors, seconds)."""
+    """Train a CNN at (height, width) on torch `device`; returns it (on the CPU) and its card (data,
+    epochs, seed, test errors, seconds)."""
     import torch
 
     torch.manual_seed(seed)
@@ -94,10 +100,11 @@ def train_perception(
     t0 = time.perf_counter()
     x, y = training_set(height, width, positions, contrasts)
     arch = Architecture.at(height, width)
-    cnn = PerceptionCNN(arch)
+    cnn = PerceptionCNN(arch).to(device)  # initialised on the CPU (seeded), then moved
     net = cnn.module
-    xt, yt = torch.from_numpy(x), torch.from_numpy(y.astype(np.float32))
+    xt, yt = torch.from_numpy(x).to(device), torch.from_numpy(y.astype(np.float32)).to(device)
     fit_minibatch(net, xt, yt, epochs, batch, lr, rng, f"train perception {height}x{width}", progress)
+    cnn.to("cpu")
     seconds = time.perf_counter() - t0
     card = {
         "what": "Mountain Car perception CNN nn(z) -> p_hat (paper appendix B architecture, scaled by resolution)",
@@ -108,6 +115,35 @@ def train_perception(
         "training": {"loss": "MSE", "optimizer": "Adam", "lr": lr, "schedule": "cosine", "batch": batch, "epochs": epochs, "seed": seed},
         "train_seconds": round(seconds, 1),
         "torch_threads": torch.get_num_threads(),
+        "device": str(device),
     }
     card["test"] = evaluate(cnn, seed, positions)
     return cnn, card
+
+
+def train_task(train: Callable[..., tuple[PerceptionCNN, dict]], options: dict[str, Any], threads: int,
+               may_use_gpu: bool) -> tuple[dict[str, np.ndarray], dict]:
+    """One unit of work: `train(**options, device=...)` with `threads` torch threads; its weights
+    (CPU arrays) and card. The device is chosen here, where the task runs: a GPU only on a cluster
+    (`may_use_gpu`) and only when Ray gave this task one (Ray hides the GPUs from a task that did not
+    ask for one); this machine's own run stays on the CPU, as it always was."""
+    import torch
+
+    torch.set_num_threads(int(threads))
+    device = "cuda" if may_use_gpu and torch.cuda.is_available() else "cpu"
+    cnn, card = train(**options, device=device, progress=not may_use_gpu)
+    return cnn.state_arrays(), card
+
+
+def train_where(cluster: str | None, train: Callable[..., tuple[PerceptionCNN, dict]], blank: PerceptionCNN,
+                threads: int, **options: Any) -> tuple[PerceptionCNN, dict]:
+    """`train(**options)` in this process (cluster None) or as one Ray task on `--cluster` (asking
+    for a GPU when the cluster has one); the returned weights are loaded into `blank` (an untrained
+    CNN of the same architecture) on the driver, which writes the files."""
+    from ..cluster import Local, executor
+
+    ex = executor(cluster)
+    arrays, card = ex.map(train_task, [(train, options, threads, not isinstance(ex, Local))], gpu=True,
+                          desc="" if cluster is None else "train perception (Ray task)")[0]
+    card["ran_on"] = ex.describe()
+    return blank.load_arrays(arrays), card

@@ -52,15 +52,15 @@ def collect(args: argparse.Namespace) -> int:
 
 
 def train_perception(args: argparse.Namespace) -> int:
-    import torch
-
+    from ..mountain_car.train_perception import train_where
+    from .perception import AngleCNN, Architecture
     from .train_perception import train_perception as train
 
     size = _square(args.resolution)
     out = Path(args.out or f"pendulum_perception_{size}x{size}.npz")
     check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
-    torch.set_num_threads(args.threads)
-    cnn, card = train(size, seed=args.seed, epochs=args.epochs, angles=args.angles, batch=args.batch, lr=args.lr)
+    cnn, card = train_where(args.cluster, train, AngleCNN(Architecture(size, size)), args.threads, size=size, seed=args.seed,
+                            epochs=args.epochs, angles=args.angles, batch=args.batch, lr=args.lr)
     card["command"] = f"sdcp train-perception --system pendulum --resolution {size} {size} --seed {args.seed} --epochs {args.epochs} --angles {args.angles}"
     card["sha256_weights"] = cnn.sha256()
     cnn.save(out, card)

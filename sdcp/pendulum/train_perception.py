@@ -40,8 +40,10 @@ def region_errors(cnn: AngleCNN, exposure: float, samples: int = 5, theta_edges=
 
 
 def train_perception(size: int = DEFAULT_SIZE, seed: int = 0, epochs: int = 60, angles: int = 3600, batch: int = 64,
-                     lr: float = 2e-3, exposure: float = 0.05, samples: int = 5, progress: bool = True) -> tuple[AngleCNN, dict]:
-    """Train at size x size; return the CNN and its card (data, training, per-region errors, seconds).
+                     lr: float = 2e-3, exposure: float = 0.05, samples: int = 5, progress: bool = True,
+                     device: str = "cpu") -> tuple[AngleCNN, dict]:
+    """Train at size x size on torch `device`; return the CNN (on the CPU) and its card (data, training,
+    per-region errors, seconds).
     `exposure`/`samples` only choose the blurred evaluation recorded in the card."""
     import torch
 
@@ -49,11 +51,12 @@ def train_perception(size: int = DEFAULT_SIZE, seed: int = 0, epochs: int = 60, 
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     th = np.linspace(-np.pi, np.pi, angles, endpoint=False)
-    xt = torch.from_numpy(to_input(render(th, size)))
-    yt = torch.from_numpy(np.stack([np.sin(th), np.cos(th)], axis=1).astype(np.float32))
-    cnn = AngleCNN(Architecture(size, size))
+    xt = torch.from_numpy(to_input(render(th, size))).to(device)
+    yt = torch.from_numpy(np.stack([np.sin(th), np.cos(th)], axis=1).astype(np.float32)).to(device)
+    cnn = AngleCNN(Architecture(size, size)).to(device)  # initialised on the CPU (seeded), then moved
     net = cnn.module
     fit_minibatch(net, xt, yt, epochs, batch, lr, rng, f"train pendulum perception {size}x{size}", progress)
+    cnn.to("cpu")
     seconds = time.perf_counter() - t0
     mid = th + np.pi / angles  # held out: between the training angles
     whole_turn = angle_error(cnn.predict(to_input(render(mid, size))), mid)
@@ -67,6 +70,7 @@ def train_perception(size: int = DEFAULT_SIZE, seed: int = 0, epochs: int = 60, 
         "training": {"loss": "MSE on (sin, cos)", "optimizer": "Adam", "lr": lr, "schedule": "cosine", "batch": batch, "epochs": epochs, "seed": seed},
         "train_seconds": round(seconds, 1),
         "torch_threads": torch.get_num_threads(),
+        "device": str(device),
         "test": {
             "whole_turn_clean": {"mean": float(whole_turn.mean()), "max": float(whole_turn.max()), "n": angles},
             "regions_clean": region_errors(cnn, 0.0, seed=seed + 1),

@@ -40,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, greedy for verisig; opp there keeps hundreds of branches a subset)")
     p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator)")
-    p.add_argument("--threads", type=non_negative_int, default=0, help="worker threads (0 = all cores)")
+    p.add_argument("--threads", type=non_negative_int, default=0, help="workers on this machine: engine threads, and with --lower-bound "
+                   "processes for the search's units (0 = all cores; the output is the same)")
     p.add_argument("--lower-bound", action="store_true", help="also search adversarial trajectories (an under-approximation) and report the gap")
     p.add_argument("--seed", type=int, default=0, help="seed of the lower-bound search (default 0)")
     p.add_argument("--problem-out", help="also write the generated problem JSON (input of sdcp-verify)")
@@ -111,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_problem(args: argparse.Namespace, problem: dict, controller: str | None) -> int:
-    result = reach(problem, threads=args.threads, executor=executor(args.cluster) if args.cluster else None)
+    # Here: the engine's threads, and processes for the lower-bound units; progress bars for a cluster's tasks only, as before.
+    ex = executor(args.cluster, progress=args.cluster is not None, jobs=args.threads)
+    result = reach(problem, threads=args.threads, executor=ex)
     first = problem["variables"][0]  # the set size is reported on the first state variable
     if args.problem_out:  # after the engine accepted it: a refused problem leaves no file behind
         write_json(args.problem_out, problem)
@@ -119,7 +122,7 @@ def _run_problem(args: argparse.Namespace, problem: dict, controller: str | None
         from .lower_bound import lower_bound
 
         lb = lower_bound(controller, args.bounds, initial=tuple(args.initial), subsets=args.subsets,
-                         steps=args.steps, seed=args.seed, semantics=args.semantics)
+                         steps=args.steps, seed=args.seed, semantics=args.semantics, executor=ex)
         for step, (lo, hi) in zip(result.raw["steps"], zip(lb.lo, lb.hi)):
             step["lower"] = [float(lo), float(hi)]
         result.extra["lower_max_set_size"] = lb.max_set_size

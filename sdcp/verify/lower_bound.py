@@ -19,7 +19,9 @@ sign switch at any step, the same two families relative to the sign of the veloc
 it), and random extremes; (2) projected sign-gradient ascent (torch autograd through the batched
 closed loop) on the noise scale s_k in [-1, 1] (n_k = s_k e(p_k), the bound re-evaluated at each
 step's state) and the initial position, one run per target "lowest / highest p_k", started
-from the best pattern for that target.
+from the best pattern for that target. Both stages run as units of work (`pattern_unit`: a block
+of starts, its random patterns seeded from (seed, block index); `gradient_unit`: all targets)
+through `sdcp.cluster`, here or on Ray, merged in the units' order: the same result anywhere.
 Soundness of the under-approximation: every reported number is a position of a trajectory replayed
 in float64 with the independent world code (`Controller.__call__` numpy forward pass and
 `dynamics.step`), whose noise is checked against the bound with the region (or box) of the
@@ -33,6 +35,7 @@ machine learning (Madry et al. 2018) with the sign step.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -337,6 +340,14 @@ class _Best:
             getattr(self, name + "_p0")[improved] = p0[rows[improved]]
             getattr(self, name + "_scale")[improved] = applied[rows[improved]]
 
+    def merge(self, other: "_Best") -> None:
+        """Take `other`'s extremes where they are strictly better: merging units' results in their
+        order is the same as one search over all their trajectories in that order."""
+        for name, better in (("hi", np.greater), ("lo", np.less)):
+            improved = np.flatnonzero(better(getattr(other, name), getattr(self, name)))
+            for part in ("", "_p0", "_scale"):
+                getattr(self, name + part)[improved] = getattr(other, name + part)[improved]
+
     @property
     def max_set_size(self) -> float:
         return float(np.max(self.hi - self.lo))
@@ -355,14 +366,18 @@ def _switch_patterns(steps: int) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([switch, switch]), relative
 
 
+def _starts_per_chunk(steps: int, random_patterns: int) -> int:
+    """Starts per batched roll-out of the pattern search (every pattern of a start in one batch)."""
+    return max(1, _CHUNK_ROWS // (4 * (steps + 1) + random_patterns))
+
+
 def _search_patterns(ctrl: Controller, bound: Bounds, starts: np.ndarray, steps: int, semantics: str,
                      random_patterns: int, rng: np.random.Generator, best: _Best, progress: bool | None) -> None:
     import torch
     from tqdm import tqdm
 
     scales, relative = _switch_patterns(steps)
-    per_start = scales.shape[0] + random_patterns
-    starts_per_chunk = max(1, _CHUNK_ROWS // per_start)
+    starts_per_chunk = _starts_per_chunk(steps, random_patterns)
     chunks = range(0, starts.size, starts_per_chunk)
     with torch.no_grad():
         for c in tqdm(chunks, desc="lower bound: patterns", disable=None if progress is None else not progress, leave=False):
@@ -405,6 +420,34 @@ def _search_gradient(ctrl: Controller, bound: Bounds, initial: tuple[float, floa
         with torch.no_grad():
             scale = torch.clamp(scale + lr * torch.sign(g_scale), -1.0, 1.0)
             p0 = torch.clamp(p0 + lr * (hi0 - lo0) * torch.sign(g_p0), lo0, hi0)
+
+
+# The search's units of work (sdcp.cluster), fixed so that the result does not depend on where or on
+# how many workers they run: the pattern search in blocks of starts (one batched roll-out each, its
+# random patterns seeded from the run's seed and the block's index), then the gradient search as
+# one unit: its 2T rows are cheap against torch's per-operation cost, so half of them in a unit
+# costs as much as all (measured: 2.4-3.4 s for 10 iterations either way), and splitting would
+# double the work for no speed-up. Results merge in the units' order (`_Best.merge`).
+
+
+def pattern_unit(model: tuple[Controller, Bounds], starts: np.ndarray, steps: int, semantics: str, random_patterns: int,
+                 seed: int, index: int, threads: int) -> _Best:
+    """One unit: every pattern from `starts` (block `index`); its per-step extremes."""
+    ctrl, bound = model
+    best = _Best(steps)
+    with _torch_threads(threads):
+        _search_patterns(ctrl, bound, starts, steps, semantics, random_patterns, np.random.default_rng([seed, index]), best, False)
+    return best
+
+
+def gradient_unit(model: tuple[Controller, Bounds], initial: tuple[float, float], steps: int, semantics: str, iterations: int,
+                  start: _Best, threads: int) -> _Best:
+    """One unit: the gradient search from the pattern search's extremes `start` (not changed)."""
+    ctrl, bound = model
+    best = copy.deepcopy(start)
+    with _torch_threads(threads):
+        _search_gradient(ctrl, bound, initial, steps, semantics, iterations, best, False)
+    return best
 
 
 @contextmanager
@@ -450,6 +493,7 @@ def lower_bound(
     random_patterns: int = 32,
     progress: bool | None = False,
     threads: int = 1,
+    executor: Any = None,
 ) -> LowerBound:
     """Search real trajectories for the lowest/highest position at every step (see the module docstring).
 
@@ -457,10 +501,13 @@ def lower_bound(
     initial: (LO, HI), the initial set [LO, HI] x {0}; subsets: K, the searched starts are the K+1
     subset edges and the K centres. steps: T. seed: for the random patterns. semantics: step order.
     budget: projected-gradient iterations (0 = sampled patterns only). random_patterns: random
-    extreme sequences per start. progress: tqdm bars (None = when stderr is a terminal).
-    threads: torch intra-op threads during the search (restored afterwards).
+    extreme sequences per start. progress: a progress bar over the units of work.
+    threads: torch intra-op threads during the search (restored afterwards), in each unit.
+    executor: where the units run (`sdcp.cluster`; None: one after the other here); the result is the same anywhere.
     Returns a LowerBound whose numbers all come from replayed trajectories.
     """
+    from ..cluster import Local
+
     t_start = time.perf_counter()
     ctrl = _as_controller(controller)
     steps = _check_int(steps, "steps", 1)
@@ -478,15 +525,18 @@ def lower_bound(
     if not (math.isfinite(lo0) and math.isfinite(hi0) and MIN_POS <= lo0 <= hi0 <= MAX_POS):
         raise InputError(f"lower bound: 'initial' [{lo0}, {hi0}] must be finite with {MIN_POS} <= LO <= HI <= {MAX_POS}")
 
-    rng = np.random.default_rng(seed)
     starts = np.unique(np.linspace(lo0, hi0, 2 * subsets + 1))
+    ex = executor or Local(progress=bool(progress))
+    model = ex.put((ctrl, bound))
+    size = _starts_per_chunk(steps, random_patterns)
     best = _Best(steps)
-    stages: dict[str, float] = {}
-    with _torch_threads(threads):
-        _search_patterns(ctrl, bound, starts, steps, semantics, random_patterns, rng, best, progress)
-        stages["patterns"] = best.max_set_size
-        _search_gradient(ctrl, bound, (lo0, hi0), steps, semantics, budget, best, progress)
-        stages["gradient"] = best.max_set_size
+    for part in ex.map(pattern_unit, [(model, starts[first:first + size], steps, semantics, random_patterns, seed, i, threads)
+                                      for i, first in enumerate(range(0, starts.size, size))], desc="lower bound: patterns"):
+        best.merge(part)
+    stages: dict[str, float] = {"patterns": best.max_set_size}
+    if budget > 0:
+        best.merge(ex.map(gradient_unit, [(model, (lo0, hi0), steps, semantics, budget, best, threads)], desc="lower bound: gradient")[0])
+    stages["gradient"] = best.max_set_size
 
     # Replay the per-step best trajectories (deduplicated) with the independent world code; only
     # replayed positions are reported.
