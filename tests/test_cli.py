@@ -147,3 +147,28 @@ def test_sdcp_verify_help() -> None:
         pytest.skip("sdcp-verify is not on PATH")
     p = run([VERIFY_BIN, "--help"])
     assert p.returncode == 0 and "PROBLEM" in p.stdout.upper()
+
+
+def test_verify_takes_the_engine_order_and_neuron_slope(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # The pendulum loop under one bound of 0.03 rad: the secant slope follows it to the end and
+    # proves it; the min-range slope loses the set (said, exit 3); a wrong value is one line, exit 2.
+    from sdcp.mountain_car.shipped import system_path
+
+    bounds = tmp_path / "b.json"
+    bounds.write_text(json.dumps({"kind": "partition", "variables": ["theta", "theta_dot"], "domain": [[-3.2, 3.2], [-8, 8]],
+                                  "boxes": [[[-3.2, 3.2], [-8, 8]]], "eta": [0.03], "alpha": 0.05, "measured": ["y"]}))
+    common = ["verify", "--system", str(system_path("pendulum")), "--bounds", str(bounds), "--box", "theta=-0.05,0.05",
+              "--box", "theta_dot=-0.05,0.05", "--steps", "40", "--order", "1"]
+    verdicts = {}
+    for slope in ("secant", "min-range"):
+        rc = main([*common, "--neuron-slope", slope, "--out", str(tmp_path / f"{slope}.json")])
+        r = json.loads((tmp_path / f"{slope}.json").read_text())
+        assert r["options"]["neuron_slope"] == slope and r["options"]["order"] == 1
+        verdicts[slope] = (rc, r["status"], r["verdict"])
+    assert verdicts["secant"] == (0, "ok", "proved")
+    assert verdicts["min-range"][1] == "left_regions" and verdicts["min-range"][2] != "proved"
+    capsys.readouterr()
+    assert main([*common, "--neuron-slope", "chebyshev", "--out", str(tmp_path / "x.json")]) == 2
+    assert not (tmp_path / "x.json").exists()
+    err = capsys.readouterr().err
+    assert "--neuron-slope" in err and err.count("\n") == 1

@@ -22,7 +22,8 @@ std::string result_json(const Problem& p, const ReachResult& r) {
   out["format"] = "sdcp-result/1";
   out["sdcp_version"] = version;
   out["model"] = name_of(o.model);
-  out["options"] = {{"model", name_of(o.model)}, {"order", o.order}, {"max_symbols", o.max_symbols},
+  out["options"] = {{"model", name_of(o.model)}, {"order", o.order},
+                    {"neuron_slope", o.neuron_slope == NeuronSlope::secant ? "secant" : "min-range"}, {"max_symbols", o.max_symbols},
                     {"shrink_wrap", {{"remainder_abs", o.shrink_wrap_abs}, {"remainder_rel", o.shrink_wrap_rel}}},
                     {"merge", name_of(o.merge)}, {"max_branches", o.max_branches}, {"record_branches", o.record_branches}};
   out["variables"] = p.variables;

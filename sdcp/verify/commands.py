@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", required=True, help="REACH.json to write")
     p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, greedy for verisig; opp there keeps hundreds of branches a subset)")
     p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
+    p.add_argument("--order", type=positive_int, help="Taylor order (default 1 for tight, 3 for verisig; docs/problem-format.md)")
+    p.add_argument("--neuron-slope", choices=("min-range", "secant"), help="order-1 sigmoid/tanh enclosures (default min-range; secant for "
+                   "neurons the perception error swings over wide ranges, e.g. high-gain controllers: docs/problem-format.md)")
     p.add_argument("--semantics", choices=("simulator", "paper"), default="simulator", help="plant step order (default simulator)")
     p.add_argument("--threads", type=non_negative_int, default=0, help="workers on this machine: engine threads, and with --lower-bound "
                    "processes for the search's units (0 = all cores; the output is the same)")
@@ -83,7 +86,11 @@ def _system_problem(args: argparse.Namespace) -> dict:
         subsets *= k
     check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (args.steps + 1), f"{subsets} subsets x {args.steps + 1} steps")
     return system.problem(Bounds.load(args.bounds), box, split or {system.variables[0]: 1}, args.steps,
-                          model=args.model, merge=args.merge)
+                          model=args.model, merge=args.merge, options=_engine_options(args))
+
+
+def _engine_options(args: argparse.Namespace) -> dict:
+    return {k: v for k, v in (("order", args.order), ("neuron_slope", args.neuron_slope)) if v is not None}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         load_bound(args.bounds, steps=args.steps)
     problem = mountain_car_problem(
         controller, args.bounds, tuple(args.initial), args.subsets, args.steps,
-        semantics=args.semantics, model=args.model, merge=args.merge,
+        semantics=args.semantics, model=args.model, merge=args.merge, options=_engine_options(args),
     )
     return _run_problem(args, problem, controller)
 
