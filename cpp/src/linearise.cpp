@@ -27,8 +27,8 @@ namespace {
 // f' at a point from f's value enclosure y there (sigmoid' = y (1 - y), tanh' = 1 - y^2).
 Interval slope_from_value(Elementary f, const Interval& y) {
   if (f == Elementary::sigmoid)  // y in [y1, y2] within [0, 1]: y1 (1 - y2) <= y (1 - y) <= y2 (1 - y1)
-    return Interval(std::fmax(0.0, mul_down(y.lo(), sub_down(1.0, y.hi()))), std::fmin(0.25, mul_up(y.hi(), sub_up(1.0, y.lo()))));
-  return Interval(std::fmax(0.0, sub_down(1.0, mul_up(y.mag(), y.mag()))), std::fmin(1.0, sub_up(1.0, mul_down(y.mig(), y.mig()))));
+    return Interval(rounding::max(0.0, mul_down(y.lo(), sub_down(1.0, y.hi()))), rounding::min(0.25, mul_up(y.hi(), sub_up(1.0, y.lo()))));
+  return Interval(rounding::max(0.0, sub_down(1.0, mul_up(y.mag(), y.mag()))), rounding::min(1.0, sub_up(1.0, mul_down(y.mig(), y.mig()))));
 }
 
 double peak_slope(Elementary f) { return f == Elementary::sigmoid ? 0.25 : 1.0; }
@@ -94,11 +94,19 @@ std::optional<LinearEnclosure> secant(Elementary f, double l, double u, const In
 }  // namespace
 
 LinearEnclosure linearise(Elementary f, double l, double u, NeuronSlope slope) {
+  if (f == Elementary::relu) {
+    if (l >= 0) return {1.0, Interval(0.0)};
+    if (u <= 0) return {0.0, Interval(0.0)};
+    // relu(x) - lam x over [l, u] lies in [0, max(-lam l, (1 - lam) u)] for any lam in [0, 1].
+    const double lam = u / (u - l);
+    const Interval top = hull(Interval(-lam) * Interval(l), (Interval(1.0) - Interval(lam)) * Interval(u));
+    return {lam, Interval(0.0, top.hi())};
+  }
   const Interval fl = apply(f, Interval(l)), fu = apply(f, Interval(u));
   // Min-range: lam = min f' on [l, u], at an endpoint (f' unimodal): g is nondecreasing.
-  const double lam = std::fmin(slope_from_value(f, fl).lo(), slope_from_value(f, fu).lo());
+  const double lam = rounding::min(slope_from_value(f, fl).lo(), slope_from_value(f, fu).lo());
   LinearEnclosure best{lam, Interval(sub_down(fl.lo(), mul_up(lam, l)),
-                                     std::fmax(sub_up(fl.hi(), mul_down(lam, l)), sub_up(fu.hi(), mul_down(lam, u))))};
+                                     rounding::max(sub_up(fl.hi(), mul_down(lam, l)), sub_up(fu.hi(), mul_down(lam, u))))};
   if (slope == NeuronSlope::secant && u > l) {
     if (const auto s = secant(f, l, u, fl, fu); s && s->rest.width() < best.rest.width()) best = *s;
   }

@@ -6,7 +6,8 @@
 
 namespace sdcp {
 
-// f(x) lies in slope * x + rest for every x in [l, u] (f = sigmoid or tanh, l <= u finite).
+// f(x) lies in slope * x + rest for every x in [l, u] (f = sigmoid, tanh or relu, l <= u finite).
+// Slope 1 with rest 0 is the identity (relu on x >= 0), slope 0 a constant.
 struct LinearEnclosure {
   double slope;
   Interval rest;

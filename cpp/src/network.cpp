@@ -1,6 +1,8 @@
 // Feed-forward networks: shapes, Verisig YAML loading, propagation.
 #include "sdcp/network.hpp"
 
+#include "network_order1.hpp"
+
 #include <algorithm>
 #include <cctype>
 #include <cmath>
@@ -184,7 +186,6 @@ Network Network::from_verisig_yaml(const std::string& text) {
   return Network(std::move(layers));
 }
 
-namespace {
 Elementary elementary_of(Activation a) {
   switch (a) {
     case Activation::relu: return Elementary::relu;
@@ -193,137 +194,27 @@ Elementary elementary_of(Activation a) {
   }
 }
 
-// Order 1 over many symbols (the tight model: ~100 symbols, 2 inputs): the network runs on models
-// over its inputs' directions instead of the branch's symbols. Input k is x_k = c_k + l_k . s + R_k
-// (no higher terms); with N_k >= ||l_k||_1 a power of two, q_k = l_k . s / N_k lies in [-1, 1] and
-// x_k = c_k + N_k q_k + R_k exactly. Every layer is affine in the q_k and the neuron symbols, so
-// the layers are plain Taylor models over n_in + (neurons so far) symbols, sound on the whole box
-// and so at the true points (q = L s / N). Only the range an activation is linearised over needs
-// the dependence of the q_k on s: it is that of sum_k a_k q_k = (sum_k a_k / N_k l_k) . s (range()),
-// the same as the range of the model over s. The outputs go back to s (to_symbols); the neuron
-// symbols get fresh branch symbols in creation order, as the layer-by-layer evaluation makes them.
-class InputBasis {
- public:
-  // False when the inputs do not qualify (then the plain evaluation runs).
-  bool build(const std::vector<TaylorModel>& in) {
-    n_ = in.size();
-    span_ = 0;
-    for (const TaylorModel& t : in) {
-      if (!t.high().empty() || !std::isfinite(t.constant()) || !t.remainder().is_finite()) return false;
-      span_ = std::max(span_, t.linear().size());
-    }
-    if (span_ <= n_) return false;  // no gain
-    l_.assign(n_ * span_, 0.0);
-    inv_.resize(n_);
-    for (std::size_t k = 0; k < n_; ++k) {
-      const std::vector<double>& lin = in[k].linear();
-      double norm = 0.0;
-      for (std::size_t j = 0; j < lin.size(); ++j) {
-        l_[k * span_ + j] = lin[j];
-        norm += std::fabs(lin[j]);
-      }
-      norm = inflate_sum(norm, lin.size());
-      if (!(norm <= 0x1p60)) return false;  // N_k and 1 / N_k stay exact powers of two within [2^-60, 2^60]
-      int e = 0;
-      std::frexp(std::fmax(norm, 0x1p-60), &e);  // norm < 2^e
-      inv_[k] = std::ldexp(1.0, -e);
-      models_.resize(n_);
-      models_[k] = TaylorModel::symbol(static_cast<std::uint32_t>(k), in[k].constant(), std::ldexp(1.0, e));
-      models_[k].add_to_remainder(in[k].remainder());
-    }
-    v_.resize(span_);
-    return true;
-  }
-  const std::vector<TaylorModel>& inputs() const { return models_; }
-
-  // Range of t (a model over q_0..q_{n-1}, then neuron symbols; no higher terms) at the true points:
-  // c + [-rad, rad] + R with rad >= ||v||_1 + sum |neuron coefficients|, v = sum_k (a_k / N_k) l_k.
-  // v_j is computed with error <= g_n sum_k |a_k / N_k| |l_kj| (g_n <= (n + 1) 2^-53 for a dot product
-  // of n terms in any order), so sum_j |err_j| <= g_n sum_k |a_k| (||l_k||_1 <= N_k); a_k / N_k is
-  // exact but for underflow (< 2^-1074 each, times N_k <= 2^60), covered with the products' own
-  // underflows by 2^-1000.
-  Interval range(const TaylorModel& t) {
-    const double a = directions(t);
-    const std::vector<double>& lin = t.linear();
-    double rest = 0.0;
-    for (std::size_t j = n_; j < lin.size(); ++j) rest += std::fabs(lin[j]);
-    double rad = inflate_sum(view().cwiseAbs().sum(), span_);
-    rad = rounding::add_up(rad, rounding::add_up(error_bound(a), inflate_sum(rest, lin.size())));
-    return Interval(rounding::sub_down(t.constant(), rad), rounding::add_up(t.constant(), rad)) + t.remainder();
-  }
-
-  // t over the branch's symbols: v . s + (neuron coefficient m) s_{symbols[m]}, v's rounding (as in
-  // range()) in the remainder.
-  TaylorModel to_symbols(const TaylorModel& t, const std::vector<std::uint32_t>& symbols) {
-    const double a = directions(t);
-    const std::vector<double>& lin = t.linear();
-    std::size_t size = span_;
-    for (std::uint32_t j : symbols) size = std::max<std::size_t>(size, j + 1);
-    std::vector<double> out(v_.begin(), v_.end());
-    out.resize(size, 0.0);
-    for (std::size_t m = 0; m + n_ < lin.size(); ++m) out[symbols.at(m)] = lin[m + n_];
-    const Interval err = Interval::symmetric(error_bound(a));
-    return TaylorModel::affine(t.constant(), std::move(out), t.remainder() + err);
-  }
-
- private:
-  Eigen::Map<Eigen::ArrayXd> view() { return Eigen::Map<Eigen::ArrayXd>(v_.data(), static_cast<Eigen::Index>(span_)); }
-  // v = sum_k (a_k / N_k) l_k into v_; returns an upper bound of sum_k |a_k|.
-  double directions(const TaylorModel& t) {
-    auto v = view();
-    v.setZero();
-    double a = 0.0;
-    for (std::size_t k = 0; k < n_; ++k) {
-      const double ak = t.linear(static_cast<std::uint32_t>(k));
-      if (ak == 0.0) continue;
-      a += std::fabs(ak);
-      v += (ak * inv_[k]) * Eigen::Map<const Eigen::ArrayXd>(l_.data() + k * span_, static_cast<Eigen::Index>(span_));
-    }
-    return inflate_sum(a, n_);
-  }
-  double error_bound(double a) const {
-    return rounding::add_up(rounding::mul_up(a, static_cast<double>(n_ + 1) * 0x1p-52), 0x1p-1000);
-  }
-
-  std::size_t n_ = 0, span_ = 0;
-  std::vector<double> l_, inv_, v_;  // l_: the inputs' linear parts, n_ rows of span_
-  std::vector<TaylorModel> models_;
-};
-}  // namespace
-
 std::vector<TaylorModel> Network::propagate(const std::vector<TaylorModel>& in, const TMContext& ctx) const {
   if (in.size() != inputs()) throw std::invalid_argument("network called with " + std::to_string(in.size()) + " inputs");
-  // The layers' models live in per-thread buffers that keep their capacity between calls (a call
-  // is a closed-loop step, so warm steps allocate only the returned outputs).
+  if (ctx.order == 1 && ctx.project_inputs) {
+    if (auto out = propagate_order1(layers_, weights_, in, ctx)) return std::move(*out);
+  }
+  // The layers' models live in per-thread buffers that keep their capacity between calls.
   thread_local std::vector<TaylorModel> a, next;
-  thread_local InputBasis basis;
-  const bool projected = ctx.order == 1 && ctx.project_inputs && basis.build(in);
-  std::uint32_t local = static_cast<std::uint32_t>(in.size());  // next neuron symbol (projected)
-  const std::vector<TaylorModel>* x = projected ? &basis.inputs() : &in;
+  const std::vector<TaylorModel>* x = &in;
   for (std::size_t l = 0; l < layers_.size(); ++l) {
     const Layer& L = layers_[l];
     affine_map(weights_[l], L.biases, *x, next);
     if (L.activation != Activation::linear) {
       for (TaylorModel& z : next) {
-        if (!projected) {
-          z = compose(elementary_of(L.activation), std::move(z), ctx.order, ctx.slope);
-          ctx.symbolize(z);
-          continue;
-        }
-        const Interval r = basis.range(z);
-        z = compose(elementary_of(L.activation), std::move(z), ctx.order, r, ctx.slope);
-        if (ctx.new_symbol && z.remainder().width() > 0) z.symbolize_remainder(local++);
+        z = compose(elementary_of(L.activation), std::move(z), ctx.order, ctx.slope);
+        ctx.symbolize(z);
       }
     }
     std::swap(a, next);
     x = &a;
   }
-  if (!projected) return std::vector<TaylorModel>(a.begin(), a.end());
-  std::vector<std::uint32_t> symbols;
-  for (std::uint32_t m = static_cast<std::uint32_t>(in.size()); m < local; ++m) symbols.push_back(ctx.new_symbol());
-  std::vector<TaylorModel> out;
-  for (const TaylorModel& t : a) out.push_back(basis.to_symbols(t, symbols));
-  return out;
+  return std::vector<TaylorModel>(a.begin(), a.end());
 }
 
 std::vector<Interval> Network::propagate(const std::vector<Interval>& in) const {

@@ -1,6 +1,7 @@
 // Taylor models (see taylor_model.hpp for the soundness argument).
 #include "sdcp/taylor_model.hpp"
 
+#include "affine_rows.hpp"
 #include "linearise.hpp"
 
 #include <algorithm>
@@ -12,7 +13,6 @@ namespace {
 using Vector = Eigen::Map<Eigen::VectorXd>;
 using ConstVector = Eigen::Map<const Eigen::VectorXd>;
 ConstVector view(const std::vector<double>& v) { return ConstVector(v.data(), static_cast<Eigen::Index>(v.size())); }
-Vector view(std::vector<double>& v) { return Vector(v.data(), static_cast<Eigen::Index>(v.size())); }
 }  // namespace
 
 using rounding::add_up;
@@ -213,12 +213,17 @@ TaylorModel TaylorModel::operator-() const {
   return t;
 }
 
+void scale_row(double& c, double* lin, std::size_t n, double w, RoundoffLedger& ledger) {
+  c *= w;
+  ledger.add(c);
+  Eigen::Map<Eigen::ArrayXd> l(lin, static_cast<Eigen::Index>(n));
+  l *= w;
+  ledger.add_sum(inflate_sum(l.abs().sum(), n), n);
+}
+
 TaylorModel& TaylorModel::scale(double w) {
   RoundoffLedger ledger;
-  c0_ *= w;
-  ledger.add(c0_);
-  view(lin_) *= w;
-  ledger.add_sum(inflate_sum(view(lin_).cwiseAbs().sum(), lin_.size()), lin_.size());
+  scale_row(c0_, lin_.data(), lin_.size(), w, ledger);
   for (auto& [m, c] : high_) { c *= w; ledger.add(c); }
   rem_ = rem_ * Interval(w) + Interval::symmetric(ledger.bound());
   return *this;
@@ -232,12 +237,16 @@ TaylorModel& TaylorModel::scale(const Interval& w) {
   return *this;
 }
 
-TaylorModel& TaylorModel::add_constant(const Interval& c) {
-  const double m = c.mid();
+void shift_row(double& c, Interval& rem, const Interval& k) {
+  const double m = k.mid();
   RoundoffLedger ledger;
-  c0_ += m;
-  ledger.add(c0_);
-  rem_ += (c - Interval(m)) + Interval::symmetric(ledger.bound());
+  c += m;
+  ledger.add(c);
+  rem += (k - Interval(m)) + Interval::symmetric(ledger.bound());
+}
+
+TaylorModel& TaylorModel::add_constant(const Interval& c) {
+  shift_row(c0_, rem_, c);
   return *this;
 }
 
@@ -315,12 +324,15 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
 // ---------------------------------------------------------------- affine maps (network layers)
 
 namespace {
-using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 // Scratch matrices of affine_map, per thread, grown but never shrunk: warm calls allocate nothing.
 struct AffineScratch {
-  std::vector<double> x, y, norm, radius;
+  std::vector<double> x, y, norm, radius, r;
 };
 thread_local AffineScratch scratch;
+double* grow(std::vector<double>& v, Eigen::Index size) {
+  if (v.size() < static_cast<std::size_t>(size)) v.resize(static_cast<std::size_t>(size));
+  return v.data();
+}
 }  // namespace
 
 // z_i = b_i + sum_j w_ij x_j with x_j = c_j + l_j . s + h_j(s) + [m_j - rho_j, m_j + rho_j]
@@ -338,7 +350,42 @@ thread_local AffineScratch scratch;
 //  (4) c_i = fl(b_i + Y_i0) errs by <= u |c_i|; the higher terms go through a RoundoffLedger.
 //  The 2^-1000 absolute term covers every underflow above ((2 + s) n < 2^70).
 //  So rem_i = Y_i1 +- (E_i + P_i (1 + (n + 2) 2^-52) + 2^-52 |c_i| + ledger + 2^-1000), rounded outward.
-// A remainder that is not finite (verisig model, a blown-up set) takes the axpy path instead.
+//  A row's own coefficient d_j at column own_j (a neuron's own symbol: no other row of x has that
+//  column) is the column's whole sum: fl(w_ij d_j), one rounding, within (1) with |d_j| in R_j.
+void affine_rows(const Eigen::MatrixXd& w, const double* b, const Eigen::Ref<const RowMatrix>& x, const double* rho,
+                 const Eigen::Index* own, const double* d, Eigen::Ref<RowMatrix> y, double* r) {
+  const Eigen::Index m = w.rows(), n = w.cols(), cols = x.cols();
+  double* norm = grow(scratch.norm, n);
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const bool has = own && own[j] >= 0;
+    norm[j] = inflate_sum(x.row(j).cwiseAbs().sum() + (has ? std::fabs(d[j]) : 0.0), static_cast<std::size_t>(cols + 1));
+  }
+  // Row by row, a sum of scaled rows of x (contiguous, vectorised; the bound holds in any order).
+  for (Eigen::Index i = 0; i < m; ++i) {
+    auto yi = y.row(i).head(cols);
+    yi.noalias() = w(i, 0) * x.row(0);
+    for (Eigen::Index j = 1; j < n; ++j) yi.noalias() += w(i, j) * x.row(j);
+    if (own)
+      for (Eigen::Index j = 0; j < n; ++j) if (own[j] >= 0) y(i, own[j]) = w(i, j) * d[j];
+  }
+  const double grow_n = static_cast<double>(n + 2) * 0x1p-53;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    double g = 0.0, p = 0.0;
+    for (Eigen::Index j = 0; j < n; ++j) {
+      g += std::fabs(w(i, j)) * norm[j];
+      p += std::fabs(w(i, j)) * rho[j];
+    }
+    y(i, 0) = b[i] + y(i, 0);
+    RoundoffLedger ledger;
+    ledger.add(y(i, 0));
+    const double e = g * grow_n;
+    r[i] = add_up(add_up(add_up(e, p * (1.0 + 2.0 * grow_n)), ledger.bound()), 0x1p-1000);
+  }
+}
+
+// The rows of X are the models [c, m, l]; a remainder that is not finite (verisig model, a
+// blown-up set) takes the axpy path instead. Higher terms are summed by axpy's rule, their
+// rounding in a second ledger.
 void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const std::vector<TaylorModel>& x,
                 std::vector<TaylorModel>& z) {
   const Eigen::Index m = w.rows(), n = w.cols();
@@ -361,13 +408,8 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     return;
   }
   const Eigen::Index cols = 2 + static_cast<Eigen::Index>(span);
-  auto grow = [](std::vector<double>& v, Eigen::Index size) {
-    if (v.size() < static_cast<std::size_t>(size)) v.resize(static_cast<std::size_t>(size));
-    return v.data();
-  };
   Eigen::Map<RowMatrix> X(grow(scratch.x, n * cols), n, cols);
   Eigen::Map<RowMatrix> Y(grow(scratch.y, m * cols), m, cols);
-  double* norm = grow(scratch.norm, n);
   double* radius = grow(scratch.radius, n);
   for (Eigen::Index j = 0; j < n; ++j) {
     const TaylorModel& t = x[static_cast<std::size_t>(j)];
@@ -377,24 +419,18 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     X(j, 1) = mid;
     X.row(j).segment(2, lin) = view(t.lin_).transpose();
     X.row(j).tail(cols - 2 - lin).setZero();
-    norm[j] = inflate_sum(X.row(j).cwiseAbs().sum(), static_cast<std::size_t>(cols));
     radius[j] = rounding::max(sub_up(t.rem_.hi(), mid), sub_up(mid, t.rem_.lo()));
   }
-  Y.noalias() = w * X;
-  const double grow_n = static_cast<double>(n + 2) * 0x1p-53;
+  double* r = grow(scratch.r, m);
+  affine_rows(w, b.data(), X, radius, nullptr, nullptr, Y, r);
   for (Eigen::Index i = 0; i < m; ++i) {
-    double g = 0.0, p = 0.0;
-    for (Eigen::Index j = 0; j < n; ++j) {
-      g += std::fabs(w(i, j)) * norm[j];
-      p += std::fabs(w(i, j)) * radius[j];
-    }
     TaylorModel& t = z[static_cast<std::size_t>(i)];
-    RoundoffLedger ledger;
-    t.c0_ = b[static_cast<std::size_t>(i)] + Y(i, 0);
-    ledger.add(t.c0_);
+    t.c0_ = Y(i, 0);
     t.lin_.assign(Y.row(i).data() + 2, Y.row(i).data() + cols);
     t.high_.clear();
+    double ri = r[i];
     if (high) {
+      RoundoffLedger ledger;
       for (Eigen::Index j = 0; j < n; ++j) {
         if (w(i, j) == 0.0) continue;
         for (const auto& [mono, c] : x[static_cast<std::size_t>(j)].high_) {
@@ -405,11 +441,10 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
           ledger.add(dst);
         }
       }
+      ri = add_up(ri, ledger.bound());
     }
-    const double e = g * grow_n;
-    const double r = add_up(add_up(add_up(e, p * (1.0 + 2.0 * grow_n)), ledger.bound()), 0x1p-1000);
-    const bool bounded = std::isfinite(r) && std::isfinite(Y(i, 1));  // else an overflow on the way
-    t.rem_ = bounded ? Interval(sub_down(Y(i, 1), r), add_up(Y(i, 1), r)) : Interval::entire();
+    const bool bounded = std::isfinite(ri) && std::isfinite(Y(i, 1));  // else an overflow on the way
+    t.rem_ = bounded ? Interval(sub_down(Y(i, 1), ri), add_up(Y(i, 1), ri)) : Interval::entire();
   }
 }
 
@@ -524,15 +559,20 @@ TaylorModel& TaylorModel::renumber(const std::vector<std::uint32_t>& map) {
   return *this;
 }
 
-TaylorModel& TaylorModel::symbolize_remainder(std::uint32_t j) {
-  if (!rem_.is_finite()) throw std::domain_error("remainder is not finite");
-  const double m = rem_.mid();
-  const double r = std::fmax(sub_up(rem_.hi(), m), sub_up(m, rem_.lo()));
+double symbolize_row(double& c, Interval& rem) {
+  if (!rem.is_finite()) throw std::domain_error("remainder is not finite");
+  const double m = rem.mid();
+  const double r = std::fmax(sub_up(rem.hi(), m), sub_up(m, rem.lo()));
   RoundoffLedger ledger;
-  c0_ += m;
-  ledger.add(c0_);
+  c += m;
+  ledger.add(c);
+  rem = Interval::symmetric(ledger.bound());
+  return r;
+}
+
+TaylorModel& TaylorModel::symbolize_remainder(std::uint32_t j) {
+  const double r = symbolize_row(c0_, rem_);
   if (r > 0.0) set_lin(j, r);
-  rem_ = Interval::symmetric(ledger.bound());
   return *this;
 }
 
@@ -617,18 +657,10 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, NeuronSlope slope) {
 TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& range, NeuronSlope slope) {
   if (!range.is_finite()) throw std::domain_error(std::string(name_of(f)) + " of an unbounded range");
   const double l = range.lo(), u = range.hi();
-  if (f == Elementary::relu) {
-    if (l >= 0) return t;
-    if (u <= 0) return TaylorModel(Interval(0.0));
-    // relu(x) - lam x over [l, u] lies in [0, max(-lam l, (1 - lam) u)] for any lam in [0, 1].
-    const double lam = u / (u - l);
-    t.scale(lam);
-    const Interval top = hull(Interval(-lam) * Interval(l), (Interval(1.0) - Interval(lam)) * Interval(u));
-    t.add_constant(Interval(0.0, top.hi()));
-    return t;
-  }
-  if (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh)) {  // linearise.cpp
+  if (f == Elementary::relu || (order == 1 && (f == Elementary::sigmoid || f == Elementary::tanh))) {  // linearise.cpp
     const LinearEnclosure e = linearise(f, l, u, slope);
+    if (e.slope == 1.0 && e.rest == Interval(0.0)) return t;
+    if (e.slope == 0.0) return TaylorModel(e.rest);
     t.scale(e.slope);
     t.add_constant(e.rest);
     return t;

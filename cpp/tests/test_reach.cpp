@@ -1,6 +1,7 @@
 // Networks, expressions, problem checking and the engine (jumps, regions, soundness by sampling).
 #include <doctest/doctest.h>
 
+#include <array>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -15,11 +16,11 @@ using namespace sdcp;
 using nlohmann::json;
 
 namespace {
-Network random_network(std::mt19937_64& rng) {
+Network random_network(std::mt19937_64& rng,
+                       std::array<Activation, 3> acts = {Activation::sigmoid, Activation::relu, Activation::tanh}) {
   std::normal_distribution<double> g(0.0, 1.0);
   std::vector<Layer> layers;
   const std::size_t widths[] = {2, 8, 8, 1};
-  const Activation acts[] = {Activation::sigmoid, Activation::relu, Activation::tanh};
   for (int l = 0; l < 3; ++l) {
     Layer L;
     L.activation = acts[l];
@@ -138,11 +139,18 @@ TEST_CASE("network propagation on Taylor models encloses point evaluation") {
 
 TEST_CASE("network over its inputs' directions: sound by sampling, the same enclosure as layer by layer") {
   // Inputs over many symbols (as in the tight model), with remainders: the projected propagation
-  // (TMContext::project_inputs) must enclose every point and match the plain one up to rounding.
+  // (TMContext::project_inputs, network_order1.cpp) must enclose every point and match the plain
+  // one up to rounding, with and without neuron symbols (tight / verisig), both slopes, and linear
+  // hidden layers.
   std::mt19937_64 rng(12);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (int trial = 0; trial < 20; ++trial) {
-    const Network net = random_network(rng);
+  const std::array<Activation, 3> nets[] = {{Activation::sigmoid, Activation::relu, Activation::tanh},
+                                            {Activation::tanh, Activation::linear, Activation::sigmoid},
+                                            {Activation::relu, Activation::sigmoid, Activation::linear}};
+  for (int trial = 0; trial < 60; ++trial) {
+    const Network net = random_network(rng, nets[trial % 3]);
+    const bool symbolize = trial % 2 == 0;
+    const NeuronSlope slope = (trial / 2) % 2 == 0 ? NeuronSlope::min_range : NeuronSlope::secant;
     const std::uint32_t S = 40;
     std::vector<TaylorModel> in;
     for (int k = 0; k < 2; ++k) {
@@ -156,7 +164,8 @@ TEST_CASE("network over its inputs' directions: sound by sampling, the same encl
     for (int projected = 0; projected < 2; ++projected) {
       std::uint32_t next = S;
       TMContext ctx;
-      ctx.new_symbol = [&next] { return next++; };
+      ctx.slope = slope;
+      if (symbolize) ctx.new_symbol = [&next] { return next++; };
       ctx.project_inputs = projected == 1;
       out[projected] = net.propagate(in, ctx).front();
       made[projected] = next;
