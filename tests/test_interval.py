@@ -10,7 +10,9 @@ The property test draws 8,000 seeded cases for each of 13 operations (104,000 in
 magnitudes from subnormal to 1e308, near 0, near multiples of pi/2 and of ln 2 (where argument
 reduction cancels), near the overflow/underflow thresholds of exp, at the branch points of tanh and
 sigmoid, exact small values, negative arguments. For a wide interval the true range is checked
-through its extremes (endpoints, corners, interior extrema) plus two sample points inside.
+through its extremes (endpoints, corners, interior extrema) plus two sample points inside. The fast
+enclosures (elementary_fast.cpp) get their own runs: exp, tanh, sigmoid 36,000 cases each, sin and
+cos 50,000 each with infinite ends, negative zero and ends at the extrema added.
 """
 
 from __future__ import annotations
@@ -102,6 +104,9 @@ def _points(rng: np.random.Generator, n: int, fn: str) -> np.ndarray:
             k * (math.pi / 2) + _signed(rng, 10.0 ** rng.uniform(-15, -1, n)),
             rng.uniform(-1e6, 1e6, n),
             _signed(rng, 2**19 * math.pi / 2 * rng.uniform(0.999, 1.001, n)),  # reduction limit
+            _signed(rng, _ulps(rng, np.full(n, 2.0**19), 4)),  # fast limit (beyond: the reference)
+            _signed(rng, _ulps(rng, np.full(n, 2.0**-26), 4)),  # fast tiny branch
+            _signed(rng, TINY * rng.integers(1, 2**20, n)),  # subnormals
         ]
     elif fn == "tanh":
         parts = g + [
@@ -304,18 +309,78 @@ def test_property_soundness_104k_cases():
     assert total >= 100_000
 
 
-FAST = ("exp", "tanh", "sigmoid")  # fast enclosures (elementary_fast.cpp); reference_* the series
+FAST = ("exp", "tanh", "sigmoid", "sin", "cos")  # fast enclosures (elementary_fast.cpp); reference_* the series
 
 
 def test_fast_elementary_soundness_108k_cases():
     """The fast exp, tanh, sigmoid (the engine's hot path) against mpmath, 36,000 cases each, half
     thin and half wide intervals (monotone range through the endpoints plus interior samples)."""
     rng = np.random.default_rng(SEED + 1)
-    failures = [f for fn in FAST for f in _check_unary(fn, 36_000, rng)]
+    failures = [f for fn in ("exp", "tanh", "sigmoid") for f in _check_unary(fn, 36_000, rng)]
     assert not failures, f"{len(failures)} unsound enclosures, e.g.:\n" + "\n".join(failures[:10])
 
 
+def _sincos_edges(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Turn some of the wide intervals (second half) into the fast sin/cos's edge cases, in place:
+    an end at an extremum j pi/2 (a few ulps off), an infinite end, a negative-zero end."""
+    half = len(lo) // 2
+    idx = np.arange(half, len(lo))
+    which = rng.integers(0, 8, idx.size)
+    j = rng.integers(-40, 41, idx.size) * (math.pi / 2)
+    near_j = _ulps(rng, j, 3)
+    width = rng.uniform(0, 3, idx.size)
+    sel = idx[which == 0]  # [j pi/2 + ulps, ...]: the extremum just at or outside the low end
+    lo[sel], hi[sel] = near_j[which == 0], near_j[which == 0] + width[which == 0]
+    sel = idx[which == 1]  # [..., j pi/2 + ulps]: at the high end
+    lo[sel], hi[sel] = near_j[which == 1] - width[which == 1], near_j[which == 1]
+    sel = idx[which == 2]
+    hi[sel] = math.inf
+    sel = idx[which == 3]
+    lo[sel] = -math.inf
+    sel = idx[which == 4]  # [-0.0, w] and [-w, -0.0]
+    lo[sel], hi[sel] = -0.0, width[which == 4]
+    sel = idx[which == 5]
+    lo[sel], hi[sel] = -width[which == 5], -0.0
+
+
+def test_fast_sincos_soundness_100k_cases():
+    """The fast sin and cos against mpmath, 50,000 cases each: half thin, half wide intervals
+    (thin and huge arguments, near multiples of pi/2, subnormals, the fast range's ends), a quarter
+    of the wide ones at the extrema, with infinite ends or negative zero."""
+    rng = np.random.default_rng(SEED + 4)
+    failures: list[str] = []
+    for fn in ("sin", "cos"):
+        lo, hi = _intervals(rng, 50_000, fn)
+        _sincos_edges(rng, lo, hi)
+        out_lo, out_hi = iv.apply(fn, lo, hi)
+        for a, b, ylo, yhi in zip(lo.tolist(), hi.tolist(), out_lo.tolist(), out_hi.tolist()):
+            if math.isinf(a) or math.isinf(b):
+                ok = (ylo, yhi) == (-1.0, 1.0)
+            else:
+                ok = ylo <= yhi and all(_contains(ylo, yhi, v) for v in _true_values(fn, a, b, rng))
+            if not ok:
+                failures.append(f"{fn}([{a!r}, {b!r}]) = [{ylo!r}, {yhi!r}]")
+    assert not failures, f"{len(failures)} unsound enclosures, e.g.:\n" + "\n".join(failures[:10])
+
+
+def test_fast_sincos_within_4_ulps_each_side():
+    """Thin intervals in the fast range (2^-26 < |x| <= 2^19): each bound within 4 ulps of the
+    true value (the widening is 3 steps each side of a result within ~1 ulp)."""
+    rng = np.random.default_rng(SEED + 5)
+    x = _points(rng, 20_000, "sin")
+    x = x[(np.abs(x) > 2.0**-26) & (np.abs(x) <= 2.0**19)]
+    worst = 0.0
+    for fn in ("sin", "cos"):
+        lo, hi = iv.apply(fn, x, x)
+        for xi, a, b in zip(x.tolist(), lo.tolist(), hi.tolist()):
+            t = MP_FUNCS[fn](mpmath.mpf(xi))
+            ulp = mpmath.mpf(math.ulp(float(t)))
+            worst = max(worst, float((t - mpmath.mpf(a)) / ulp), float((mpmath.mpf(b) - t) / ulp))
+    assert worst <= 4.0, worst
+
+
 def test_reference_elementary_soundness():
+    """The reference_* enclosures the fast ones are compared with, 4,000 cases each."""
     rng = np.random.default_rng(SEED + 2)
     failures = [f for fn in FAST for f in _check_unary(fn, 4_000, rng, impl=f"reference_{fn}")]
     assert not failures, "\n".join(failures[:10])
@@ -345,7 +410,7 @@ ELEMENTARY = Path(__file__).resolve().parents[1] / "cpp" / "src" / "elementary.c
 def _hexfloat_constants() -> dict[str, str]:
     src = ELEMENTARY.read_text()
     found = {}
-    for name in ("kLn2Hi", "kLn2Lo", "kLn2", "kPio2_1", "kPio2_2", "kPio2_3", "kPio2"):
+    for name in ("kLn2Hi", "kLn2Lo", "kLn2", "kPio2_1", "kPio2_2", "kPio2_3"):
         m = re.search(rf"\b{name}\b\s*(?:=\s*|\()([^;]*);", src)
         assert m, f"constant {name} not found in {ELEMENTARY}"
         found[name] = m.group(1)
@@ -382,7 +447,9 @@ def test_cody_waite_constants():
         (p3,) = set(_hex_values(c["kPio2_3"]))
         tail = pio2 - mpmath.mpf(p1) - mpmath.mpf(p2)
         assert mpmath.mpf(np.nextafter(p3, -np.inf)) < tail < mpmath.mpf(np.nextafter(p3, np.inf))
-        lo2, hi2 = _hex_values(c["kPio2"])
+        forms = ELEMENTARY.with_name("elementary_forms.hpp").read_text()  # the sin/cos extrema test
+        (lo2,) = _hex_values(re.search(r"kPio2Lo\s*=\s*([^;]*);", forms).group(1))
+        (hi2,) = _hex_values(re.search(r"kPio2Hi\s*=\s*([^;]*);", forms).group(1))
         assert mpmath.mpf(lo2) < pio2 < mpmath.mpf(hi2)
 
 
@@ -405,6 +472,53 @@ def test_fast_kernel_constants():
         tail = mpmath.log(2) - mpmath.mpf(hi)
         assert float(tail) == lo  # mpf -> float rounds to nearest
         assert abs(mpmath.mpf(lo) - tail) < mpmath.mpf(2) ** -86
+
+
+def _fast_constant(src: str, name: str) -> float:
+    (v,) = _hex_values(re.search(rf"\b{name}\s*=\s*([^;]*);", src).group(1))
+    return v
+
+
+@pytest.mark.skipif(not FAST_SOURCE.exists(), reason="C++ source tree not present")
+def test_fast_sincos_constants():
+    """The premises of the sin/cos proof in elementary_fast.cpp: coefficients (-1)^j/n! rounded to
+    nearest; pi/2 = P1 + P2 + P3 + P4 + tau with P1, P2, P3 multiples of 2^-32, 2^-65, 2^-98 below
+    2, 2^-33, 2^-66, P4 the double nearest the rest, |tau| < 2^-159."""
+    src = FAST_SOURCE.read_text()
+    sin_c = _hex_values(re.search(r"kSinCoef\[8\]\s*=\s*\{([^}]*)\}", src).group(1))
+    cos_c = _hex_values(re.search(r"kCosCoef\[7\]\s*=\s*\{([^}]*)\}", src).group(1))
+    assert sin_c == [float(Fraction((-1) ** j, math.factorial(2 * j + 1))) for j in range(1, 9)]
+    assert cos_c == [float(Fraction((-1) ** j, math.factorial(2 * j + 4))) for j in range(0, 7)]
+    p = [Fraction(_fast_constant(src, f"kPio2_{i}")) for i in (1, 2, 3, 4)]
+    for pi_, step, top in zip(p[:3], (2**-32, 2**-65, 2**-98), (2, 2**-33, 2**-66)):
+        assert (pi_ / Fraction(step)).denominator == 1 and 0 < pi_ < top
+    with mpmath.workprec(300):
+        rest = mpmath.pi / 2 - sum(mpmath.mpf(float(x)) for x in p[:3])
+        assert float(rest) == float(p[3])  # mpf -> float rounds to nearest
+        assert abs(rest - mpmath.mpf(float(p[3]))) < mpmath.mpf(2) ** -159
+
+
+def test_fast_sincos_reduction_premise():
+    """|x - k pi/2| >= 2^-61 for every double x with 1 <= |k| <= 2^19 (the proof's premise). In the
+    binade [2^e, 2^(e+1)), x = m 2^(e-52) and |x - k pi/2| = 2^(e-52) |m - k beta|, beta = pi/2
+    2^(52-e); the least |k beta - m| over 1 <= k <= K is at a convergent of beta (best
+    approximations), so the continued fraction of beta gives the minimum (m unrestricted: a
+    lower bound)."""
+    with mpmath.workprec(400):
+        least = mpmath.inf
+        for e in range(-1, 20):
+            beta = mpmath.pi / 2 * mpmath.mpf(2) ** (52 - e)
+            kmax = int(mpmath.ceil(mpmath.mpf(2) ** (e + 1) / (mpmath.pi / 2))) + 1
+            h, x = (0, 1), beta  # denominators q_{n-2}, q_{n-1}
+            while True:
+                a = int(mpmath.floor(x))
+                h = (h[1], a * h[1] + h[0])
+                if h[1] > kmax:
+                    break
+                q = h[1]
+                least = min(least, abs(q * beta - mpmath.nint(q * beta)) * mpmath.mpf(2) ** (e - 52))
+                x = 1 / (x - a)
+        assert least >= mpmath.mpf(2) ** -61, mpmath.log(least, 2)
 
 
 def test_reduction_at_hard_points():
@@ -558,8 +672,8 @@ def _ulps_of_truth(fn: str, xs: np.ndarray, impl: str | None = None) -> np.ndarr
 
 @pytest.mark.parametrize("fn", list(MP_FUNCS))
 def test_thin_enclosures_are_a_few_ulps(fn):
-    """The series enclosures (log, sin, cos and reference_*) are 1-2 ulps wide; the fast exp, tanh,
-    sigmoid widen by a fixed 8-16 u relative (elementary_fast.cpp), about 10 ulps."""
+    """The series enclosures (log and reference_*) are 1-2 ulps wide; the fast exp, tanh, sigmoid
+    widen by a fixed 8-16 u relative, sin and cos by 3 ulps each side (elementary_fast.cpp)."""
     rng = np.random.default_rng(SEED + 1)
     xs = rng.uniform(0.01, 100, 400) if fn == "log" else rng.uniform(-20, 20, 400)
     impls = [(fn, 4, 32)] if fn not in FAST else [(f"reference_{fn}", 4, 32), (fn, 16, 64)]

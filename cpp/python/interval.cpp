@@ -21,6 +21,8 @@ UnaryFn function_by_name(const std::string& name) {
   if (name == "tanh") return sdcp::tanh;
   if (name == "sigmoid") return sdcp::sigmoid;
   if (name == "reference_exp") return sdcp::reference::exp;
+  if (name == "reference_sin") return sdcp::reference::sin;
+  if (name == "reference_cos") return sdcp::reference::cos;
   if (name == "reference_tanh") return sdcp::reference::tanh;
   if (name == "reference_sigmoid") return sdcp::reference::sigmoid;
   if (name == "sqrt") return sdcp::sqrt;

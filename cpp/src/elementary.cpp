@@ -1,12 +1,12 @@
-// Proven enclosures of log, sin, cos and the reference enclosures of exp, tanh, sigmoid (the fast
-// ones in elementary_fast.cpp are tested against these).
+// Proven enclosures of log and the reference enclosures of exp, tanh, sigmoid, sin, cos (the fast
+// ones in elementary_fast.cpp are tested against these and call them beyond their ranges).
 //
 // No libm transcendental is trusted (glibc does not promise correct rounding). Each function is
 // evaluated at an endpoint in interval arithmetic: exact-by-construction argument reduction
 // (Cody-Waite constants whose products with the reduction index are exact, the leftover constant
 // kept as an interval), then a truncated Taylor series with interval coefficients plus a Lagrange
 // remainder interval. The range over an interval argument follows from monotonicity (exp, log,
-// tanh, sigmoid) or from the endpoints plus the extrema inside (sin, cos). The constants are
+// tanh, sigmoid) or from the endpoints plus the extrema inside (sin, cos: forms::sincos_of). The constants are
 // checked against mpmath at 300 bits in tests/test_interval.py.
 #include <array>
 #include <cstdint>
@@ -28,7 +28,6 @@ const Interval kLn2(0x1.62e42fefa39efp-1, 0x1.62e42fefa39f0p-1);
 constexpr double kPio2_1 = 0x1.921fb544p+0;
 constexpr double kPio2_2 = 0x1.0b4611a6p-34;
 const Interval kPio2_3(next_down(0x1.3198a2e037073p-69), next_up(0x1.3198a2e037073p-69));
-const Interval kPio2(0x1.921fb54442d18p+0, 0x1.921fb54442d19p+0);
 constexpr double kMaxReduction = 0x1p19;  // |x| / (pi/2) beyond this: sin, cos return [-1, 1]
 
 // Series coefficients as intervals, computed once: 1/n! (n! is exact in double up to 22!) and
@@ -201,26 +200,10 @@ Interval sincos_point(double x, int phase) {
     default: return -cos_series(red);
   }
 }
-Interval clamp_unit(const Interval& y) { return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0)); }
-
-// Range of sin (phase 0) or cos (phase 1) over [a, b]: the endpoint values plus every extremum
-// that may lie inside. Extrema of sin(x + phase pi/2) sit at x = j pi/2 with j + phase odd; the
-// test "j pi/2 may lie in [a, b]" uses an outward enclosure of a/(pi/2) and b/(pi/2), so it can
-// only include an extremum too many, never miss one.
+// sin (phase 0) or cos (phase 1) over x; beyond the reduction's range, every value.
 Interval sincos(const Interval& x, int phase) {
-  if (!x.is_finite() || x.mag() / 1.5707963267948966 >= kMaxReduction || x.width() >= 6.3) {
-    return Interval(-1.0, 1.0);
-  }
-  if (x.lo() == x.hi()) return clamp_unit(sincos_point(x.lo(), phase));
-  Interval y = hull(sincos_point(x.lo(), phase), sincos_point(x.hi(), phase));
-  const double qa = (Interval(x.lo()) / kPio2).lo(), qb = (Interval(x.hi()) / kPio2).hi();
-  for (double j = std::ceil(qa); j <= qb; j += 1.0) {
-    const auto ji = static_cast<std::int64_t>(j) + phase;
-    if (ji % 2 == 0) continue;
-    const bool max = ((ji % 4) + 4) % 4 == 1;  // sin(j pi/2) = 1 for j = 1 mod 4
-    y = hull(y, Interval(max ? 1.0 : -1.0));
-  }
-  return clamp_unit(y);
+  if (x.mag() / 1.5707963267948966 >= kMaxReduction) return Interval(-1.0, 1.0);  // +-inf too
+  return forms::sincos_of(x, phase, [phase](double v) { return sincos_point(v, phase); });
 }
 
 }  // namespace
@@ -231,10 +214,9 @@ Interval log(const Interval& x) {
   return forms::monotone(x, log_point);
 }
 
+namespace reference {
 Interval sin(const Interval& x) { return sincos(x, 0); }
 Interval cos(const Interval& x) { return sincos(x, 1); }
-
-namespace reference {
 Interval exp(const Interval& x) { return forms::monotone(x, exp_point); }
 Interval tanh(const Interval& x) {
   return forms::tanh_of(x, [](double v) { return forms::tanh_point(v, exp_point, expm1_point, 1.0); });

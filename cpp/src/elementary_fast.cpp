@@ -1,4 +1,5 @@
-// Fast proven enclosures of exp, tanh and sigmoid: the engine's hot path (two per neuron a step).
+// Fast proven enclosures of exp, tanh, sigmoid (the engine's hot path, two per neuron a step) and
+// of sin and cos (plants such as Mountain Car's cos(3 p), three a step).
 //
 // The reference enclosures (elementary.cpp) run every series operation in interval arithmetic,
 // ~1 us a call. Here the series runs in plain round-to-nearest double, its rounding error is bounded
@@ -42,6 +43,39 @@
 // Underflow: for tiny r (|r| < 2^-400) some products in the kernel are subnormal; each such op errs
 // by at most 2^-1075 absolute (not u relative), a dozen of them far below the slack of the widening
 // (8 - 1.01 - 5.44) u y > 2^-54. In expm1 (z > 2^-28) nothing underflows.
+//
+// sin and cos at a point x, 2^-26 < |x| <= 2^19 (beyond: the reference; below: the tiny forms in
+// sincos_point). Reduction: k = the integer nearest fl(x fl(2/pi)), |x 2/pi - k| <= 0.5 + 2^-33, so
+// r* = x - k pi/2 has |r*| <= pi/4 + 2^-32. pi/2 = P1 + P2 + P3 + P4 + tau with P1, P2, P3 multiples
+// of 2^-32, 2^-65, 2^-98 below 2, 2^-33, 2^-66 (<= 33 bits: k Pi exact, |k| < 2^20), P4 the double
+// nearest the rest, |tau| < 2^-159. r1 = x - k P1 is exact (k != 0: x and k P1 are multiples of 2^-53,
+// |r1| < 1); (a, ea) = TwoSum(r1, -k P2), (b, eb) = TwoSum(a, -k P3) are exact; c = fl(fl(ea + eb) -
+// fl(k P4)). Then r* = b + c + delta, |delta| <= 4 u^2 |r*| + 2^-130 (|ea| <= u |a|, |eb| <= u |b|,
+// |a| <= |b| + 2^-48, |k P4| < 2^-84), |c| <= 2.01 u |b| + 2^-83, |b| <= 0.786. Premise (checked by
+// continued fractions in tests/test_interval.py): |r*| >= 2^-61 for every double x, 1 <= |k| <= 2^19,
+// so |delta| <= 2^-15 u |r*|. For k = 0: b = x, c = 0, delta = 0.
+// Kernels (z = fl(b^2), |z - b^2| <= u b^2, z <= 0.618; coefficients (-1)^j/n! rounded to nearest,
+// checked at 300 bits; Horner; each |Horner - exact| is bounded level by level: rounding of the
+// coefficient (half an ulp), of the product, of the sum, plus z times the level below):
+//  sin: y = fl(b + fl(fl(fl(b z) S) + fl(c - fl(fl(z/2) c)))), S = -1/3! + z/5! - ... + z^7/17!.
+//   sin(b + c) = b + b^3 S(b^2) + R + c (1 - b^2/2) + e, |R| <= |b|^19/19! <= 0.001 u |b|,
+//   |e| <= |c| b^4/24 + c^2 <= 0.032 u |b|. |fl S - S(b^2)| <= 0.32 u <= 1.98 u S(b^2) (S >= 0.1615),
+//   so the product errs by <= (1.98 + 3) u |b^3 S| <= 4.99 u 0.103 |b| = 0.52 u |b|; the bracket
+//   c (1 - z/2) by 1.7 u |c|; the inner sum by u (0.103 |b| + |c|) <= 0.104 u |b|. Total before the
+//   last sum 0.66 u |b| (+ delta) <= 0.73 u |y| (sin b / b >= 0.900); the last sum u |y|: <= 1.74 u |y|.
+//  cos: y = fl(1 - fl(fl(z/2) - fl(fl(fl(z z) C) - fl(b c)))), C = 1/4! - z/6! + ... + z^6/16!.
+//   cos(b + c) = 1 - b^2/2 + b^4 C(b^2) + R - c b + e, |R| <= b^18/18! <= 0.019 u,
+//   |e| <= |c| |b|^3/6 + c^2 <= 0.128 u. z/2 errs by <= 0.309 u; |fl C - C(b^2)| <= 0.077 u
+//   <= 1.89 u C(b^2) (C >= 0.0408), the product by (1.89 + 4) u b^4 C <= 0.096 u; fl(b c) by
+//   <= u^2; the difference by u 0.017, the next by u 0.309; total before the last difference
+//   0.88 u <= 1.25 u |y| (|y| >= 0.707); the last difference u |y|: <= 2.25 u |y|.
+// Widening: [y - 3 steps, y + 3 steps] on the double grid (bits -+ 3, |y| >= 2^-62 is normal, the
+// sign kept). Away from 0 the three steps are >= 3 ulp(y) > 3 u |y|; towards 0 they are >= 3 u |y|
+// even where they cross a power of 2 (y = 2^e: 3 half-size steps = 3 u y). 3 u |y| > 2.25 u |y|
+// covers either kernel, and the steps themselves are exact. Nothing in the kernels underflows
+// (|b| >= 2^-62: products >= 2^-250) except fl(fl(z/2) c) when c is below 2^-900, an absolute
+// 2^-1075, far below the slack.
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 
@@ -145,6 +179,74 @@ Interval sigmoid_point(double x) {
   return Interval(lo - lo * 0x1p-51, hi + hi * 0x1p-51);
 }
 
+// pi/2 = kPio2_1 + kPio2_2 + kPio2_3 + kPio2_4 + tau (see the header): 33-bit pieces, the last the
+// double nearest the rest.
+constexpr double kTwoOverPi = 0x1.45f306dc9c883p-1;  // only picks k
+constexpr double kPio2_1 = 0x1.921fb544p+0;
+constexpr double kPio2_2 = 0x1.0b4611a6p-34;
+constexpr double kPio2_3 = 0x1.3198a2ep-69;
+constexpr double kPio2_4 = 0x1.b839a252049c1p-104;
+constexpr double kSinCosLimit = 0x1p19;  // |x| beyond: the reference enclosures
+
+// (-1)^j / (2j+1)!, j = 1..8, and (-1)^j / (2j+4)!, j = 0..6, rounded to nearest.
+constexpr double kSinCoef[8] = {
+    -0x1.5555555555555p-3, 0x1.1111111111111p-7,  -0x1.a01a01a01a01ap-13, 0x1.71de3a556c734p-19,
+    -0x1.ae64567f544e4p-26, 0x1.6124613a86d09p-33, -0x1.ae7f3e733b81fp-41, 0x1.952c77030ad4ap-49,
+};
+constexpr double kCosCoef[7] = {
+    0x1.5555555555555p-5,  -0x1.6c16c16c16c17p-10, 0x1.a01a01a01a01ap-16, -0x1.27e4fb7789f5cp-22,
+    0x1.1eed8eff8d898p-29, -0x1.93974a8c07c9dp-37, 0x1.ae7f3e733b81fp-45,
+};
+
+// sin(b + c) and cos(b + c) for the reduced argument b + c, |b| <= 0.786, |c| tiny (header).
+inline double sin_kernel(double b, double c) {
+  const double z = b * b;
+  double s = kSinCoef[7];
+  for (int j = 6; j >= 0; --j) s = kSinCoef[j] + z * s;
+  return b + ((b * z) * s + (c - (0.5 * z) * c));
+}
+inline double cos_kernel(double b, double c) {
+  const double z = b * b;
+  double s = kCosCoef[6];
+  for (int j = 5; j >= 0; --j) s = kCosCoef[j] + z * s;
+  return 1.0 - (0.5 * z - ((z * z) * s - b * c));
+}
+
+// y moved three steps of the double grid outward each side (|y| normal, >= 2^-62).
+inline Interval three_steps(double y) {
+  std::uint64_t bits;
+  std::memcpy(&bits, &y, sizeof bits);
+  const std::uint64_t towards0 = bits - 3, away = bits + 3;
+  double t, a;
+  std::memcpy(&t, &towards0, sizeof t);
+  std::memcpy(&a, &away, sizeof a);
+  return y > 0 ? Interval(t, a) : Interval(a, t);
+}
+
+// sin(x + phase pi/2) at a point (phase 0: sin, 1: cos), |x| <= kSinCosLimit.
+Interval sincos_point(double x, int phase) {
+  if (std::fabs(x) <= 0x1p-26) {
+    // sin x in [prev x, x] (x - sin x <= |x|^3/6 < half the gap below x), cos x in [prev 1, 1]
+    // (1 - cos x <= x^2/2 <= 2^-53).
+    if (phase == 1) return x == 0 ? Interval(1.0) : Interval(rounding::next_down(1.0), 1.0);
+    if (x == 0) return Interval(x);
+    return x > 0 ? Interval(rounding::next_down(x), x) : Interval(x, rounding::next_up(x));
+  }
+  const double kd = (x * kTwoOverPi + kShift) - kShift;
+  const double r1 = x - kd * kPio2_1;  // exact
+  const double p2 = kd * kPio2_2, a = r1 - p2, ea = rounding::two_sum_err(r1, -p2, a);
+  const double p3 = kd * kPio2_3, b = a - p3, eb = rounding::two_sum_err(a, -p3, b);
+  const double c = (ea + eb) - kd * kPio2_4;
+  const int q = (static_cast<int>(kd) + phase) & 3;  // sin(x) = sin(r + q pi/2)
+  const double y = (q & 1) ? cos_kernel(b, c) : sin_kernel(b, c);
+  return three_steps((q & 2) ? -y : y);
+}
+
+Interval sincos(const Interval& x, int phase) {
+  if (!(x.mag() <= kSinCosLimit)) return phase == 0 ? reference::sin(x) : reference::cos(x);
+  return forms::sincos_of(x, phase, [phase](double v) { return sincos_point(v, phase); });
+}
+
 }  // namespace
 
 Interval exp(const Interval& x) { return forms::monotone(x, kExp); }
@@ -152,5 +254,7 @@ Interval tanh(const Interval& x) {
   return forms::tanh_of(x, [](double v) { return forms::tanh_point(v, kExp, kExpm1, kExpm1Limit); });
 }
 Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, sigmoid_point); }
+Interval sin(const Interval& x) { return sincos(x, 0); }
+Interval cos(const Interval& x) { return sincos(x, 1); }
 
 }  // namespace sdcp

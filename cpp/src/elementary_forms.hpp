@@ -1,10 +1,14 @@
-// How sigmoid and tanh are built from enclosures of exp and expm1 (private to cpp/src).
+// How sigmoid and tanh are built from enclosures of exp and expm1, and sin and cos over an interval
+// from their point enclosures (private to cpp/src).
 //
 // Shared by the reference enclosures (elementary.cpp, interval series) and the fast ones
-// (elementary_fast.cpp, a-priori bounded polynomial): one set of formulas, two exp kernels (the
+// (elementary_fast.cpp, a-priori bounded polynomial): one set of formulas, two kernels each (the
 // fast sigmoid has its own plain-double form for the common arguments). `Exp` and `Expm1` map a
 // double to an enclosure of e^x (any x) and of e^x - 1 (0 < x <= expm1_limit).
 #pragma once
+
+#include <cmath>
+#include <cstdint>
 
 #include "sdcp/interval.hpp"
 
@@ -66,6 +70,36 @@ Interval sigmoid_of(const Interval& x, Point point) {
   const auto f = [&](double v) { return std::isinf(v) ? Interval(v > 0 ? 1.0 : 0.0) : point(v); };
   const Interval y = monotone(x, f);
   return Interval(rounding::max(y.lo(), 0.0), rounding::min(y.hi(), 1.0));
+}
+
+// pi/2 lies strictly between these neighbouring doubles (checked at 300 bits in tests/test_interval.py).
+constexpr double kPio2Lo = 0x1.921fb54442d18p+0;
+constexpr double kPio2Hi = 0x1.921fb54442d19p+0;
+
+// Range of sin (phase 0) or cos (phase 1) over x from `point(v)`, an enclosure of sin(v + phase pi/2)
+// at a double; for |x| within the point enclosure's range (callers send the rest to [-1, 1]). The
+// endpoint values plus every extremum that may lie inside: extrema of sin(v + phase pi/2) sit at
+// v = j pi/2 with j + phase odd, and "j pi/2 may lie in [a, b]" is decided from outward bounds of
+// a / (pi/2) and b / (pi/2), so it can include an extremum too many, never miss one. Wider than
+// 6.3 > 2 pi: every value, [-1, 1].
+template <class Point>
+Interval sincos_of(const Interval& x, int phase, Point point) {
+  const auto clamp = [](const Interval& y) {
+    return Interval(rounding::max(y.lo(), -1.0), rounding::min(y.hi(), 1.0));
+  };
+  const double a = x.lo(), b = x.hi();
+  if (a == b) return clamp(point(a));
+  if (x.width() >= 6.3) return Interval(-1.0, 1.0);
+  Interval y = hull(point(a), point(b));
+  const double qa = rounding::div_down(a, a >= 0 ? kPio2Hi : kPio2Lo);
+  const double qb = rounding::div_up(b, b >= 0 ? kPio2Lo : kPio2Hi);
+  for (double j = std::ceil(qa); j <= qb; j += 1.0) {
+    const auto ji = static_cast<std::int64_t>(j) + phase;
+    if (ji % 2 == 0) continue;
+    const bool max = ((ji % 4) + 4) % 4 == 1;  // sin(j pi/2) = 1 for j = 1 mod 4
+    y = hull(y, Interval(max ? 1.0 : -1.0));
+  }
+  return clamp(y);
 }
 
 }  // namespace sdcp::forms

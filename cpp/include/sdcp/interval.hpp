@@ -264,11 +264,14 @@ Interval cos(const Interval& x);
 Interval tanh(const Interval& x);
 Interval sigmoid(const Interval& x);
 
-// exp, tanh and sigmoid above are the fast enclosures (elementary_fast.cpp: a polynomial kernel in
-// plain double with an a-priori error bound, a few ulps wide, tens of ns). These are the reference
-// enclosures they are tested against (elementary.cpp: interval Taylor series, 1-2 ulps, ~1 us).
+// exp, sin, cos, tanh and sigmoid above are the fast enclosures (elementary_fast.cpp: a polynomial
+// kernel in plain double with an a-priori error bound, a few ulps wide, tens of ns). These are the
+// reference enclosures they are tested against (elementary.cpp: interval Taylor series, 1-2 ulps,
+// ~1 us); the fast sin and cos call them for |x| > 2^19.
 namespace reference {
 Interval exp(const Interval& x);
+Interval sin(const Interval& x);
+Interval cos(const Interval& x);
 Interval tanh(const Interval& x);
 Interval sigmoid(const Interval& x);
 }  // namespace reference
