@@ -1,9 +1,11 @@
 """Engine speed (issue 13): fast elementary enclosures and the engine before/after, in one run.
 
-1. Elementary functions: ns per enclosure of the fast exp, tanh, sigmoid (elementary_fast.cpp) and
-   of the reference interval-series versions (sdcp::reference), through sdcp._core.interval_apply
-   over the same 200,000 thin intervals (the kind the engine asks for: one endpoint of a neuron's
-   range), best of 5 (the binding's loop, a few ns, is in both).
+1. Elementary functions: ns per enclosure of the fast exp, tanh, sigmoid, sin, cos
+   (elementary_fast.cpp) and of the reference interval-series versions (sdcp::reference), through
+   sdcp._core.interval_apply over the same 200,000 thin intervals (the kind the engine asks for: one
+   endpoint of a neuron's range, the expansion point of cos(3 p)), and for sin and cos also over
+   intervals 0.05 wide (the Lagrange remainder's range), best of 5 (the binding's loop, a few ns,
+   is in both).
 2. The engine (sdcp-verify, --threads 1): the median of the per-subset times (result `time_s` of
    each subset) over [-0.51, -0.49] in 200 subsets, Mountain Car (examples/mountain_car.json,
    simulator order, tight model) with calibrated 7-region bounds, 90 steps, merge max and opp;
@@ -46,21 +48,26 @@ CALIBRATED_7 = {
 
 def bench_elementary(n: int = 200_000) -> None:
     rng = np.random.default_rng(0)
-    args = {"exp": rng.uniform(-20, 20, n), "tanh": rng.uniform(-4, 4, n), "sigmoid": rng.uniform(-8, 8, n)}
+    # (function, row label, lower ends, width): thin unless a width is given
+    rows = [("exp", "", rng.uniform(-20, 20, n), 0.0), ("tanh", "", rng.uniform(-4, 4, n), 0.0),
+            ("sigmoid", "", rng.uniform(-8, 8, n), 0.0), ("sin", "", rng.uniform(-4, 4, n), 0.0),
+            ("cos", "", rng.uniform(-3.6, 1.8, n), 0.0), ("sin", ", width 0.05", rng.uniform(-4, 4, n), 0.05),
+            ("cos", ", width 0.05", rng.uniform(-3.6, 1.8, n), 0.05)]
 
-    def ns(name: str, x: np.ndarray) -> float:
+    def ns(name: str, lo: np.ndarray, hi: np.ndarray) -> float:
         best = float("inf")
         for _ in range(5):
             t0 = time.perf_counter()
-            _core.interval_apply(name, x, x)
+            _core.interval_apply(name, lo, hi)
             best = min(best, time.perf_counter() - t0)
-        return 1e9 * best / len(x)
+        return 1e9 * best / len(lo)
 
-    print(f"elementary, ns per enclosure incl. the binding's loop (best of 5, {n} thin intervals)")
+    print(f"elementary, ns per enclosure incl. the binding's loop (best of 5, {n} intervals)")
     print("function | arguments | fast | reference | ratio")
-    for fn, x in args.items():
-        fast, ref = ns(fn, x), ns(f"reference_{fn}", x)
-        print(f"{fn} | [{x.min():.0f}, {x.max():.0f}] | {fast:.1f} | {ref:.1f} | {ref / fast:.1f}x")
+    for fn, label, lo, width in rows:
+        hi = lo + width
+        fast, ref = ns(fn, lo, hi), ns(f"reference_{fn}", lo, hi)
+        print(f"{fn}{label} | [{lo.min():.1f}, {hi.max():.1f}] | {fast:.1f} | {ref:.1f} | {ref / fast:.1f}x")
 
 
 def build_old(commit: str) -> Path:

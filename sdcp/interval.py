@@ -2,12 +2,13 @@
 
 `Interval(lo, hi)` (or `Interval(x)` for a point) supports + - * / (also with floats) and `**` for
 integer powers, each rounded outward to the tightest double bounds. `exp, log, sin, cos, tanh,
-sigmoid` are proven enclosures (no libm value is trusted): log, sin, cos by argument reduction with
-exact constants and Taylor series with rigorous remainders, all in interval arithmetic (1-2 ulps);
-exp, tanh, sigmoid by a plain-double polynomial whose rounding error is bounded a priori, then
-widened by a fixed amount (a few ulps, ~50x faster; the engine's hot path). The interval-series
-versions of those three stay as the reference: `interval_apply("reference_exp" | "reference_tanh" |
-"reference_sigmoid", lo, hi)`. `sqrt, sqr, pow` are outward rounded. `apply(name, lo, hi)` evaluates
+sigmoid` are proven enclosures (no libm value is trusted): log by argument reduction with exact
+constants and a Taylor series with a rigorous remainder, all in interval arithmetic (1-2 ulps);
+exp, tanh, sigmoid, sin, cos by a plain-double polynomial whose rounding error is bounded a priori,
+then widened by a fixed amount (a few ulps, 10-20x faster; the engine's hot path). The
+interval-series versions of those five stay as the reference: `interval_apply("reference_exp" |
+"reference_tanh" | "reference_sigmoid" | "reference_sin" | "reference_cos", lo, hi)`; the fast sin
+and cos use them for |x| > 2^19. `sqrt, sqr, pow` are outward rounded. `apply(name, lo, hi)` evaluates
 one of the unary functions over NumPy arrays of interval endpoints.
 
 Rules (the C++ header sdcp/interval.hpp states the same):
