@@ -245,10 +245,18 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
       return t;
     }
     case K::variable: return env.vars->at(static_cast<std::size_t>(e.index));
-    case K::neg: return -arg(0);
-    case K::add: {
+    case K::neg: {
       TaylorModel r = arg(0);
-      for (std::size_t i = 1; i < e.args.size(); ++i) r += arg(i);
+      r.negate();  // in place: no copy
+      return r;
+    }
+    case K::add: {  // a variable term is added from where it is (no copy)
+      TaylorModel r = arg(0);
+      for (std::size_t i = 1; i < e.args.size(); ++i) {
+        const Expr& a = e.args[i];
+        if (a.kind == K::variable) r += env.vars->at(static_cast<std::size_t>(a.index));
+        else r += arg(i);
+      }
       return r;
     }
     case K::mul: {
@@ -294,6 +302,7 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
     }
     case K::call: {
       std::vector<TaylorModel> in;
+      in.reserve(e.args.size());
       for (std::size_t i = 0; i < e.args.size(); ++i) in.push_back(arg(i));
       const std::uint32_t first = env.symbol_count ? env.symbol_count() : 0;
       TaylorModel out = env.networks->at(static_cast<std::size_t>(e.index)).propagate(in, env.ctx).front();

@@ -41,6 +41,7 @@ struct Branch {
   // branch satisfied since the variable was last assigned): the reported box is range ∩ known.
   std::vector<Interval> known;
   std::uint64_t seq = 0;            // next sequence number in the current item
+  std::uint64_t item = 0;           // the item being evaluated (env(); its symbols' tag)
   int family = -1;                  // greedy: the set this branch was split from in this step
 
   std::uint32_t add_symbol(std::uint64_t id) {

@@ -10,23 +10,23 @@
 
 namespace sdcp::engine {
 
-// Removes unused symbols and renumbers the rest.
+// Removes unused symbols and renumbers the rest (one marking pass per value; the ids are
+// renumbered in place, and the buffers are per thread: warm calls allocate nothing).
 void SubsetEngine::compact(Branch& b) {
-  std::vector<bool> used(b.ids.size(), false);
-  for (const TaylorModel& v : b.values) {
-    for (std::uint32_t j = 0; j < std::min<std::uint32_t>(v.symbol_span(), static_cast<std::uint32_t>(used.size())); ++j)
-      if (!used[j] && v.depends_on(j)) used[j] = true;
-  }
-  std::vector<std::uint32_t> map(b.ids.size(), 0);
-  std::vector<std::uint64_t> ids;
+  thread_local std::vector<char> used;
+  thread_local std::vector<std::uint32_t> map;
+  used.assign(b.ids.size(), 0);
+  for (const TaylorModel& v : b.values) v.mark_symbols(used);
+  map.assign(b.ids.size(), 0);
+  std::size_t kept = 0;
   for (std::size_t j = 0; j < used.size(); ++j) {
     if (!used[j]) continue;
-    map[j] = static_cast<std::uint32_t>(ids.size());
-    ids.push_back(b.ids[j]);
+    map[j] = static_cast<std::uint32_t>(kept);
+    b.ids[kept++] = b.ids[j];  // kept <= j: an id moves down or stays
   }
-  if (ids.size() == b.ids.size()) return;
+  if (kept == b.ids.size()) return;
   for (TaylorModel& v : b.values) v.renumber(map);
-  b.ids = std::move(ids);
+  b.ids.resize(kept);
 }
 
 // Join of branches (same mode) into one. For each variable, the coefficients of the symbols all
@@ -159,6 +159,7 @@ std::optional<std::vector<Interval>> SubsetEngine::wrapped_set(const Branch& b) 
 std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
   const std::size_t n = p_.state_size();
   std::vector<bool> wrapped;  // shrink-wrapped here, after every item of the step (opp)
+  std::vector<bool> feasible;  // has a true point (checked last, as reduce() may narrow a range)
   for (Branch& b : bs) {
     for (std::size_t v = n; v < b.values.size(); ++v) {  // locals end with the step
       b.values[v] = TaylorModel();
@@ -166,23 +167,29 @@ std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
     }
     compact(b);
     if (tight()) reduce(b);
-    bool wrap = false;
+    bool wrap = false, meets = true;
     for (std::size_t v = 0; v < n; ++v) {
+      const Interval r = b.values[v].range();
       const double rw = b.values[v].remainder().width();
-      if (rw > o_.shrink_wrap_abs && rw > o_.shrink_wrap_rel * b.values[v].range().width()) wrap = true;
+      if (rw > o_.shrink_wrap_abs && rw > o_.shrink_wrap_rel * r.width()) wrap = true;
+      meets = meets && overlaps(r, b.known[v]);  // box_of(b, n) exists, from the same ranges
     }
-    if (wrap) shrink_wrap(b);
+    if (wrap) {
+      shrink_wrap(b);
+      meets = box_of(b, n).has_value();
+    }
     wrapped.push_back(wrap);
+    feasible.push_back(meets);
   }
-  {  // infeasible branches (no true point) go; checked last, as reduce() may narrow a range
-    std::vector<Branch> feasible;
+  {  // infeasible branches (no true point) go
+    std::vector<Branch> kept;
     std::vector<bool> w;
     for (std::size_t a = 0; a < bs.size(); ++a) {
-      if (!box_of(bs[a], n)) continue;
-      feasible.push_back(std::move(bs[a]));
+      if (!feasible[a]) continue;
+      kept.push_back(std::move(bs[a]));
       w.push_back(wrapped[a]);
     }
-    bs = std::move(feasible);
+    bs = std::move(kept);
     wrapped = std::move(w);
   }
   if (o_.merge == Merge::opp) {

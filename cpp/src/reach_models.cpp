@@ -14,7 +14,9 @@ TMEnv SubsetEngine::env(Branch& b, std::size_t item) const {
   e.ctx.order = o_.order;
   e.ctx.slope = o_.neuron_slope;
   if (tight()) {
-    e.ctx.new_symbol = [&b, item, this] { return b.add_symbol(symbol_id(step_, item, b.seq++)); };
+    // Two pointers fit std::function's local buffer: no allocation per item (the item is in b).
+    b.item = item;
+    e.ctx.new_symbol = [&b, this] { return b.add_symbol(symbol_id(step_, b.item, b.seq++)); };
     e.symbol_count = [&b] { return static_cast<std::uint32_t>(b.ids.size()); };
     e.release_symbols_from = [&b](std::uint32_t first) { b.ids.resize(first); };
   }
@@ -47,7 +49,9 @@ void SubsetEngine::reduce(Branch& b) {
   const std::size_t n = p_.state_size();
   const std::size_t cap = static_cast<std::size_t>(o_.max_symbols);
   if (b.ids.size() <= cap) return;
-  std::vector<double> score(b.ids.size(), 0.0);
+  thread_local std::vector<double> score;  // per thread, reused: no allocation once warm
+  thread_local std::vector<std::uint32_t> order;
+  score.assign(b.ids.size(), 0.0);
   for (std::size_t v = 0; v < n; ++v) {
     const TaylorModel& t = b.values[v];
     const double w = std::fmax(t.range().width(), 1e-300);
@@ -55,10 +59,13 @@ void SubsetEngine::reduce(Branch& b) {
     for (const auto& [m, c] : t.high())
       for (int q = 0; q < m.degree; ++q) score[m.sym[static_cast<std::size_t>(q)]] += std::fabs(c) / w;
   }
-  std::vector<std::uint32_t> order(b.ids.size());
+  // The `drop` lowest scores, ties by index, in that order (the order of a stable sort: the
+  // remainders sum the dropped terms in it), found by a partial sort.
+  order.resize(b.ids.size());
   for (std::uint32_t j = 0; j < order.size(); ++j) order[j] = j;
-  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t x, std::uint32_t y) { return score[x] < score[y]; });
   const std::size_t drop = b.ids.size() - (cap > n ? cap - n : 1);
+  std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(drop), order.end(),
+                    [&](std::uint32_t x, std::uint32_t y) { return score[x] < score[y] || (score[x] == score[y] && x < y); });
   for (std::size_t k = 0; k < drop; ++k)
     for (std::size_t v = 0; v < n; ++v) b.values[v].drop_symbol(order[k]);
   compact(b);

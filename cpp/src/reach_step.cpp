@@ -106,8 +106,9 @@ void SubsetEngine::process(Branch b, std::size_t i, std::vector<Branch>& done) {
           if (b.family < 0) b.family = next_family_++;
         }
         const std::uint64_t seq_after = b.seq;
-        for (std::size_t r : met) {
-          Branch child = b;
+        for (std::size_t m = 0; m < met.size(); ++m) {
+          const std::size_t r = met[m];
+          Branch child = m + 1 < met.size() ? b : std::move(b);  // the last box takes b itself
           bool feasible = true;  // contracted to the box on every axis
           for (std::size_t a = 0; a < k && feasible; ++a) {
             const auto v = static_cast<std::size_t>(bd.variables[a]);
@@ -125,12 +126,17 @@ void SubsetEngine::process(Branch b, std::size_t i, std::vector<Branch>& done) {
         return;
       }
       case Item::Kind::jump: {
-        Interval gr = guard_range(b, it.guard);
+        Interval gr;
         if (const auto h = half_line(it.guard, false)) {  // what is known about the variable bounds g too
-          const auto xb = value_box(b, h->first);
-          if (!xb) return;
-          const Interval gk = it.guard.coeff[h->first] * *xb + it.guard.constant;
+          // guard_range's one-variable form and value_box, from one range of the variable
+          const std::size_t v = h->first;
+          const Interval xr = b.values[v].range();
+          gr = it.guard.coeff[v] * xr + it.guard.constant;
+          if (!overlaps(xr, b.known[v])) return;  // no true point: the branch is infeasible
+          const Interval gk = it.guard.coeff[v] * intersect(xr, b.known[v]) + it.guard.constant;
           if (overlaps(gr, gk)) gr = intersect(gr, gk);
+        } else {
+          gr = guard_range(b, it.guard);
         }
         // The guard holds where g <= 0 (g < 0 for a strict guard).
         const bool none = it.guard.strict ? gr.lo() >= 0 : gr.lo() > 0;

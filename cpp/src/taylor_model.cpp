@@ -661,4 +661,24 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
   return acc;
 }
 
+// ---------------------------------------------------------------- symbol bookkeeping (engine)
+
+void TaylorModel::mark_symbols(std::vector<char>& used) const {
+  const std::size_t n = std::min(lin_.size(), used.size());
+  for (std::size_t j = 0; j < n; ++j) used[j] = static_cast<char>(used[j] | (lin_[j] != 0.0));
+  for (const auto& [m, c] : high_)
+    for (int i = 0; i < m.degree; ++i) {
+      const std::uint32_t s = m.sym[static_cast<std::size_t>(i)];
+      if (s < used.size()) used[s] = 1;
+    }
+}
+
+TaylorModel& TaylorModel::negate() {
+  c0_ = -c0_;
+  for (double& c : lin_) c = -c;
+  for (auto& [m, c] : high_) c = -c;
+  rem_ = -rem_;
+  return *this;
+}
+
 }  // namespace sdcp

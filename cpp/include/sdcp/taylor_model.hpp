@@ -121,6 +121,12 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
   friend void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const std::vector<TaylorModel>& x,
                          std::vector<TaylorModel>& z);
 
+  // Sets used[j] = 1 for every symbol j < used.size() the model references: one pass over the
+  // linear part and the higher terms (the same set as depends_on(j) for every j, in O(n)).
+  void mark_symbols(std::vector<char>& used) const;
+  // -*this in place (exact, as operator-, without the copy).
+  TaylorModel& negate();
+
  private:
   void set_lin(std::uint32_t j, double v);
   double c0_ = 0.0;
