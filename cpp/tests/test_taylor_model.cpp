@@ -141,3 +141,33 @@ TEST_CASE("derivative enclosures of sigmoid and tanh match finite differences") 
     }
   }
 }
+
+TEST_CASE("mark_symbols marks exactly the symbols depends_on reports; negate is operator-") {
+  std::mt19937_64 rng(13);
+  for (int trial = 0; trial < 50; ++trial) {
+    const std::uint32_t n = 2 + static_cast<std::uint32_t>(trial % 7);
+    TaylorModel t = random_model(rng, n, trial % 2 == 0 ? 1 : 3);
+    if (trial % 3 == 0) t.drop_symbol(static_cast<std::uint32_t>(trial) % n);  // a zero coefficient inside
+    for (std::uint32_t size : {n + 2, n - 1}) {  // a mark vector longer and shorter than the span
+      std::vector<char> used(size, 0);
+      t.mark_symbols(used);
+      for (std::uint32_t j = 0; j < size; ++j) CHECK(static_cast<bool>(used[j]) == t.depends_on(j));
+    }
+    std::vector<char> used(n, 0);
+    used[0] = 1;  // marks are only ever set
+    TaylorModel(Interval(1.0)).mark_symbols(used);
+    CHECK(used[0] == 1);
+    TaylorModel neg = t;
+    neg.negate();
+    const TaylorModel ref = -t;
+    CHECK(neg.constant() == ref.constant());
+    CHECK(neg.linear() == ref.linear());
+    REQUIRE(neg.high().size() == ref.high().size());
+    for (auto a = neg.high().begin(), b = ref.high().begin(); a != neg.high().end(); ++a, ++b) {
+      CHECK(!(a->first < b->first));
+      CHECK(!(b->first < a->first));
+      CHECK(a->second == b->second);
+    }
+    CHECK(neg.remainder() == ref.remainder());
+  }
+}
