@@ -65,7 +65,78 @@ Monomial monomial_of(const std::vector<std::uint32_t>& symbols) {
   return m;
 }
 
+double& HighTerms::operator[](const Monomial& m) {
+  auto it = std::lower_bound(terms_.begin(), terms_.end(), m, [](const Term& t, const Monomial& x) { return t.first < x; });
+  if (it == terms_.end() || m < it->first) it = terms_.emplace(it, m, 0.0);
+  return it->second;
+}
+
+void HighTerms::sort() {
+  std::sort(terms_.begin(), terms_.end(), [](const Term& a, const Term& b) { return a.first < b.first; });
+}
+
 namespace {
+// Sums of higher terms by monomial, each added to in the order the terms arrive (so every sum, and
+// every value a caller reads back to bound its rounding, is the one HighTerms::operator[] gives).
+// With few symbols the sums live in dense slots: a monomial s_i1 .. s_id (i1 <= .. <= id < span)
+// is slot offset(d) + the base-span number i1 .. id, so the slots' order is the monomials' order
+// (degree, then the symbols lexicographically) and the touched ones come out sorted. Many symbols:
+// the HighTerms search. Per thread, reused: warm calls allocate nothing.
+class TermSum {
+ public:
+  // For monomials of degree <= `degree` over the symbols below `span`.
+  void begin(std::uint32_t span, int degree) {
+    touched_.clear();
+    sparse_.clear();
+    dense_ = false;
+    span_ = span;
+    std::size_t size = 0, power = std::size_t{span} * span;  // the slots of degree 2
+    for (int d = 2; d <= degree; ++d, power *= span) {
+      if (power > kDenseSlots) return;
+      offset_[static_cast<std::size_t>(d)] = size;
+      size += power;
+    }
+    offset_[static_cast<std::size_t>(std::max(degree, 1) + 1)] = size;
+    dense_ = true;
+    if (slots_.size() < size) { slots_.resize(size, 0.0); used_.resize(size, 0); }
+  }
+  double& operator[](const Monomial& m) {
+    if (!dense_) return sparse_[m];
+    std::size_t k = 0;
+    for (int i = 0; i < m.degree; ++i) k = k * span_ + m.sym[static_cast<std::size_t>(i)];
+    k += offset_[static_cast<std::size_t>(m.degree)];
+    if (!used_[k]) { used_[k] = 1; touched_.push_back(static_cast<std::uint32_t>(k)); }
+    return slots_[k];
+  }
+  // Moves the sums into out (cleared first), in order.
+  void finish(HighTerms& out) {
+    out.clear();
+    if (!dense_) { std::swap(out, sparse_); return; }
+    std::sort(touched_.begin(), touched_.end());
+    int d = 2;
+    for (std::uint32_t k : touched_) {
+      while (k >= offset_[static_cast<std::size_t>(d + 1)]) ++d;  // k < offset_[degree + 1]
+      Monomial m;
+      m.degree = d;
+      std::size_t x = k - offset_[static_cast<std::size_t>(d)];
+      for (int i = d - 1; i >= 0; --i) { m.sym[static_cast<std::size_t>(i)] = static_cast<std::uint32_t>(x % span_); x /= span_; }
+      out.append(m, slots_[k]);
+      slots_[k] = 0.0;
+      used_[k] = 0;
+    }
+  }
+
+ private:
+  static constexpr std::size_t kDenseSlots = 4096;  // per degree
+  bool dense_ = false;
+  std::size_t span_ = 0;
+  std::array<std::size_t, kMaxOrder + 2> offset_{};
+  std::vector<double> slots_;
+  std::vector<char> used_;
+  std::vector<std::uint32_t> touched_;
+  HighTerms sparse_;
+};
+
 // Range of c * monomial over [-1, 1]^n: [0, c] (or [c, 0]) for an even monomial, else [-|c|, |c|].
 Interval term_range(double c, const Monomial& m) {
   if (m.even()) return c >= 0 ? Interval(0.0, c) : Interval(c, 0.0);
@@ -113,7 +184,7 @@ void TaylorModel::set_lin(std::uint32_t j, double v) {
 }
 
 int TaylorModel::degree() const {
-  if (!high_.empty()) return high_.rbegin()->first.degree;
+  if (!high_.empty()) return high_.back().first.degree;
   for (double c : lin_) if (c != 0.0) return 1;
   return 0;
 }
@@ -276,10 +347,11 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   const int da = a.degree(), db = b.degree();
   // Range of each homogeneous part, computed once per model (index = degree): the poly_range of
   // the part alone, its sums taken in the same order, in one pass over the higher terms.
+  using Parts = std::array<Interval, kMaxOrder + 1>;
   auto part_ranges = [](const TaylorModel& t, int deg) {
-    std::vector<Interval> out;
-    out.emplace_back(t.c0_);
-    if (deg >= 1) out.push_back(polynomial_range(0.0, view(t.lin_).cwiseAbs().sum(), 0.0, 0.0, t.lin_.size()));
+    Parts out;
+    out[0] = Interval(t.c0_);
+    if (deg >= 1) out[1] = polynomial_range(0.0, view(t.lin_).cwiseAbs().sum(), 0.0, 0.0, t.lin_.size());
     std::array<double, kMaxOrder + 1> odd{}, even_pos{}, even_neg{};
     std::array<std::size_t, kMaxOrder + 1> count{};
     for (const auto& [m, c] : t.high_) {
@@ -289,13 +361,19 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
     }
     for (int d = 2; d <= deg; ++d) {
       const auto k = static_cast<std::size_t>(d);
-      out.push_back(polynomial_range(0.0, odd[k], even_pos[k], even_neg[k], count[k]));
+      out[k] = polynomial_range(0.0, odd[k], even_pos[k], even_neg[k], count[k]);
     }
     return out;
   };
-  std::vector<Interval> ra, rb;
+  Parts ra, rb;
+  bool ranged = false;
   TaylorModel r;
+  const std::uint32_t span = std::max(a.symbol_span(), b.symbol_span());
+  r.lin_.assign(span, 0.0);  // no growth on the way; cut to the symbols used at the end
+  std::size_t lin_used = 0;
   RoundoffLedger ledger;
+  thread_local TermSum high;
+  high.begin(span, std::min(da + db, order));
   auto add_term = [&](const Monomial* m1, const Monomial* m2, std::uint32_t l1, std::uint32_t l2, int deg, double c) {
     // The product of two terms: symbols from a monomial (m != nullptr) or a linear symbol l.
     ledger.add(c);
@@ -304,14 +382,14 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
       dst = &r.c0_;
     } else if (deg == 1) {
       const std::uint32_t j = m1 == nullptr && l1 != UINT32_MAX ? l1 : l2;
-      if (j >= r.lin_.size()) r.lin_.resize(j + 1, 0.0);
+      lin_used = std::max<std::size_t>(lin_used, j + 1);
       dst = &r.lin_[j];
     } else {
       Monomial x = m1 ? *m1 : Monomial{};
       if (!m1 && l1 != UINT32_MAX) { x.sym[0] = l1; x.degree = 1; }
       Monomial y = m2 ? *m2 : Monomial{};
       if (!m2 && l2 != UINT32_MAX) { y.sym[0] = l2; y.degree = 1; }
-      dst = &r.high_[monomial_product(x, y)];
+      dst = &high[monomial_product(x, y)];
     }
     *dst += c;
     ledger.add(*dst);
@@ -321,7 +399,7 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   for (int d1 = 0; d1 <= da; ++d1) {
     for (int d2 = 0; d2 <= db; ++d2) {
       if (d1 + d2 > order) {
-        if (ra.empty()) { ra = part_ranges(a, da); rb = part_ranges(b, db); }
+        if (!ranged) { ra = part_ranges(a, da); rb = part_ranges(b, db); ranged = true; }
         truncated += ra[static_cast<std::size_t>(d1)] * rb[static_cast<std::size_t>(d2)];
         continue;
       }
@@ -341,6 +419,8 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
       });
     }
   }
+  high.finish(r.high_);
+  r.lin_.resize(lin_used);
   const Interval pa = a.poly_range(), pb = b.poly_range();
   r.rem_ = truncated + pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
   return r;
@@ -432,10 +512,14 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
   if (static_cast<std::size_t>(n) != x.size() || static_cast<std::size_t>(m) != b.size())
     throw std::invalid_argument("affine_map: shapes of w, b and x differ");
   std::size_t span = 0;
+  std::uint32_t high_span = 0;
+  int high_degree = 0;
   bool high = false, finite = true;
   for (const TaylorModel& t : x) {
     span = std::max(span, t.lin_.size());
     high = high || !t.high_.empty();
+    for (const auto& [mono, c] : t.high_) high_span = std::max(high_span, mono.sym[static_cast<std::size_t>(mono.degree - 1)] + 1);
+    if (!t.high_.empty()) high_degree = std::max(high_degree, t.high_.back().first.degree);
     finite = finite && t.rem_.is_finite() && std::isfinite(t.c0_);
   }
   z.resize(static_cast<std::size_t>(m));
@@ -471,16 +555,19 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     double ri = r[i];
     if (high) {
       RoundoffLedger ledger;
+      thread_local TermSum sum;
+      sum.begin(high_span, high_degree);
       for (Eigen::Index j = 0; j < n; ++j) {
         if (w(i, j) == 0.0) continue;
         for (const auto& [mono, c] : x[static_cast<std::size_t>(j)].high_) {
           const double q = w(i, j) * c;
           ledger.add(q);
-          double& dst = t.high_[mono];
+          double& dst = sum[mono];
           dst += q;
           ledger.add(dst);
         }
       }
+      sum.finish(t.high_);
       ri = add_up(ri, ledger.bound());
     }
     const bool bounded = std::isfinite(ri) && std::isfinite(Y(i, 1));  // else an overflow on the way
@@ -489,14 +576,11 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
 }
 
 TaylorModel& TaylorModel::truncate(int order) {
-  for (auto it = high_.begin(); it != high_.end();) {
-    if (it->first.degree > order) {
-      rem_ += term_range(it->second, it->first);
-      it = high_.erase(it);
-    } else {
-      ++it;
-    }
-  }
+  high_.erase_if([&](const HighTerms::Term& t) {
+    if (t.first.degree <= order) return false;
+    rem_ += term_range(t.second, t.first);
+    return true;
+  });
   if (order < 1) {
     for (double& c : lin_) { rem_ += Interval::symmetric(std::fabs(c)); c = 0.0; }
   }
@@ -506,27 +590,21 @@ TaylorModel& TaylorModel::truncate(int order) {
 TaylorModel& TaylorModel::drop_symbols_from(std::uint32_t first) {
   for (std::size_t j = first; j < lin_.size(); ++j) rem_ += Interval::symmetric(std::fabs(lin_[j]));
   if (lin_.size() > first) lin_.resize(first);
-  for (auto it = high_.begin(); it != high_.end();) {
-    if (it->first.sym[static_cast<std::size_t>(it->first.degree - 1)] >= first) {
-      rem_ += term_range(it->second, it->first);
-      it = high_.erase(it);
-    } else {
-      ++it;
-    }
-  }
+  high_.erase_if([&](const HighTerms::Term& t) {
+    if (t.first.sym[static_cast<std::size_t>(t.first.degree - 1)] < first) return false;
+    rem_ += term_range(t.second, t.first);
+    return true;
+  });
   return *this;
 }
 
 TaylorModel& TaylorModel::drop_symbol(std::uint32_t j) {
   if (j < lin_.size()) { rem_ += Interval::symmetric(std::fabs(lin_[j])); lin_[j] = 0.0; }
-  for (auto it = high_.begin(); it != high_.end();) {
-    if (it->first.power_of(j) > 0) {
-      rem_ += term_range(it->second, it->first);
-      it = high_.erase(it);
-    } else {
-      ++it;
-    }
-  }
+  high_.erase_if([&](const HighTerms::Term& t) {
+    if (t.first.power_of(j) == 0) return false;
+    rem_ += term_range(t.second, t.first);
+    return true;
+  });
   return *this;
 }
 
@@ -541,11 +619,11 @@ TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
     lin_[j] = a * r;
     ledger.add(lin_[j]);
   }
-  std::map<Monomial, double> kept;
+  HighTerms kept;
   std::vector<std::pair<Monomial, double>> expanded;
   for (const auto& [mono, c] : high_) {
     const int p = mono.power_of(j);
-    if (p == 0) { kept.emplace(mono, c); continue; }
+    if (p == 0) { kept.append(mono, c); continue; }  // in order: kept stays sorted
     // c s_j^p rest = sum_i c C(p, i) m^(p-i) r^i s_j^i rest, each coefficient as an interval.
     Monomial rest;
     for (int i = 0; i < mono.degree; ++i) {
@@ -588,14 +666,11 @@ TaylorModel& TaylorModel::renumber(const std::vector<std::uint32_t>& map) {
   lin.assign(size, 0.0);
   for (std::size_t j = 0; j < lin_.size(); ++j) if (lin_[j] != 0.0) lin[map[j]] = lin_[j];
   lin_.swap(lin);
-  std::map<Monomial, double> high;
-  for (const auto& [m0, c] : high_) {
-    Monomial m = m0;
+  for (auto& [m, c] : high_) {
     for (int i = 0; i < m.degree; ++i) m.sym[static_cast<std::size_t>(i)] = map.at(m.sym[static_cast<std::size_t>(i)]);
     std::sort(m.sym.begin(), m.sym.begin() + m.degree);
-    high[m] += c;  // distinct symbols map to distinct symbols: no addition happens
   }
-  high_ = std::move(high);
+  high_.sort();  // distinct symbols map to distinct symbols: the monomials stay distinct
   return *this;
 }
 
@@ -689,6 +764,21 @@ Interval derivative(Elementary f, int k, const Interval& x) {
 
 Interval apply(Elementary f, const Interval& x) { return derivative(f, 0, x); }
 
+namespace {
+// derivative(f, k, x) for k = 0..order, with sigmoid(x) or tanh(x) computed once (the same values).
+void derivatives(Elementary f, int order, const Interval& x, Interval* out) {
+  if (f != Elementary::sigmoid && f != Elementary::tanh) {
+    for (int k = 0; k <= order; ++k) out[k] = derivative(f, k, x);
+    return;
+  }
+  const bool s = f == Elementary::sigmoid;
+  const Interval y = s ? sigmoid(x) : tanh(x);
+  const auto& polys = s ? sigmoid_polys() : tanh_polys();
+  out[0] = y;
+  for (int k = 1; k <= order; ++k) out[k] = horner(polys[static_cast<std::size_t>(k)], y);
+}
+}  // namespace
+
 TaylorModel compose(Elementary f, TaylorModel t, int order, NeuronSlope slope) {
   const Interval range = t.range();
   return compose(f, std::move(t), order, range, slope);
@@ -711,10 +801,11 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
   d.add_constant(Interval(-x0));
   const Interval dr = d.range();
   double fact = 1.0;
-  std::vector<Interval> coef;
+  std::array<Interval, kMaxOrder + 1> coef;
+  derivatives(f, order, Interval(x0), coef.data());
   for (int k = 0; k <= order; ++k) {
     if (k > 0) fact *= k;
-    coef.push_back(derivative(f, k, Interval(x0)) / Interval(fact));
+    coef[static_cast<std::size_t>(k)] = coef[static_cast<std::size_t>(k)] / Interval(fact);
   }
   fact *= order + 1;
   const Interval lagrange = derivative(f, order + 1, range) / Interval(fact) * pow(dr, order + 1);
@@ -724,7 +815,7 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
     d.add_to_remainder(lagrange);
     return d;
   }
-  TaylorModel acc(coef.back());
+  TaylorModel acc(coef[static_cast<std::size_t>(order)]);
   for (int k = order - 1; k >= 0; --k) {
     acc = multiply(acc, d, order);
     acc.add_constant(coef[static_cast<std::size_t>(k)]);

@@ -11,13 +11,14 @@
 //         quantities use sdcp::Interval (outward rounding). Compositions use Taylor expansions with
 //         Lagrange remainders whose derivative enclosures come from the proven interval functions.
 // Layout: the linear part is a dense vector (the tight model has many symbols, all linear), worked on
-//         with Eigen; terms of degree >= 2 are a sorted sparse map (few symbols in practice). An
-//         affine map of many models (a network layer) is one dense matrix product (affine_map).
+//         with Eigen; terms of degree >= 2 are a sorted flat array (HighTerms: few symbols in
+//         practice). An affine map of many models (a network layer) is one dense matrix product
+//         (affine_map).
 #pragma once
 
 #include <array>
 #include <cstdint>
-#include <map>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -39,6 +40,44 @@ struct Monomial {
 };
 Monomial monomial_product(const Monomial& a, const Monomial& b);  // degrees must sum <= kMaxOrder
 Monomial monomial_of(const std::vector<std::uint32_t>& symbols);  // sorted copy
+
+// The terms of degree >= 2 of a model, sorted by monomial, in one flat array: a model has a few
+// dozen of them, and an array is searched, walked and copied without an allocation per term (a
+// std::map's nodes were a quarter of the verisig model's time).
+class HighTerms {
+ public:
+  using Term = std::pair<Monomial, double>;
+  using iterator = std::vector<Term>::iterator;
+  using const_iterator = std::vector<Term>::const_iterator;
+
+  // The coefficient of m, inserted as 0 in its place when absent (a reference valid until the
+  // next insertion).
+  double& operator[](const Monomial& m);
+  // Appends a term after every present one (m must be above them: a sorted build).
+  void append(const Monomial& m, double c) { terms_.emplace_back(m, c); }
+  // Removes the terms for which drop(term) holds, the others kept in order; drop is called once
+  // per term, in order.
+  template <class Drop>
+  void erase_if(Drop&& drop) {
+    auto out = terms_.begin();
+    for (auto it = terms_.begin(); it != terms_.end(); ++it)
+      if (!drop(*it)) *out++ = *it;
+    terms_.erase(out, terms_.end());
+  }
+  // Sorts terms appended in any order with distinct monomials.
+  void sort();
+  void clear() { terms_.clear(); }
+  bool empty() const { return terms_.empty(); }
+  std::size_t size() const { return terms_.size(); }
+  const Term& back() const { return terms_.back(); }
+  iterator begin() { return terms_.begin(); }
+  iterator end() { return terms_.end(); }
+  const_iterator begin() const { return terms_.begin(); }
+  const_iterator end() const { return terms_.end(); }
+
+ private:
+  std::vector<Term> terms_;
+};
 
 // Accumulates bounds of coefficient rounding errors; bound() is a rigorous upper bound of their sum.
 class RoundoffLedger {
@@ -65,7 +104,7 @@ class TaylorModel {
   double constant() const { return c0_; }
   const std::vector<double>& linear() const { return lin_; }
   double linear(std::uint32_t j) const { return j < lin_.size() ? lin_[j] : 0.0; }
-  const std::map<Monomial, double>& high() const { return high_; }
+  const HighTerms& high() const { return high_; }
   const Interval& remainder() const { return rem_; }
   int degree() const;
 
@@ -131,7 +170,7 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
   void set_lin(std::uint32_t j, double v);
   double c0_ = 0.0;
   std::vector<double> lin_;
-  std::map<Monomial, double> high_;
+  HighTerms high_;
   Interval rem_{0.0};
 };
 
