@@ -171,3 +171,52 @@ TEST_CASE("mark_symbols marks exactly the symbols depends_on reports; negate is 
     CHECK(neg.remainder() == ref.remainder());
   }
 }
+
+TEST_CASE("products and affine maps over few symbols (dense sums) equal those over many (sparse)") {
+  // The same models with symbol j renamed to 40 + 7 j (order kept, span > 16: TermSum's sparse
+  // path) must give the same coefficients, renamed, and remainders that differ only by the
+  // rounding bounds, which count the longer linear part's zeros.
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const std::uint32_t n = 4;
+  std::vector<std::uint32_t> spread(n), back(40 + 7 * n, 0);
+  for (std::uint32_t j = 0; j < n; ++j) { spread[j] = 40 + 7 * j; back[spread[j]] = j; }
+  auto rich = [&]() {  // every degree up to 3 over the n symbols
+    TaylorModel t = random_model(rng, n, 1);
+    for (int k = 0; k < 6; ++k) {
+      const auto i = static_cast<std::uint32_t>(rng() % n), j = static_cast<std::uint32_t>(rng() % n);
+      TaylorModel p = multiply(TaylorModel::symbol(i, 0.1 * u(rng), 0.3), TaylorModel::symbol(j, 0.0, 0.2 * u(rng)), 3);
+      if (k % 2 == 0) p = multiply(p, TaylorModel::symbol(static_cast<std::uint32_t>(rng() % n), 0.0, 0.5), 3);
+      t += p;
+    }
+    return t;
+  };
+  auto same = [&](TaylorModel few, const TaylorModel& many) {
+    TaylorModel m = many;
+    m.renumber(back);
+    CHECK(few.constant() == m.constant());
+    CHECK(few.linear() == m.linear());
+    REQUIRE(few.high().size() == m.high().size());
+    for (auto a = few.high().begin(), b = m.high().begin(); a != few.high().end(); ++a, ++b) {
+      CHECK(!(a->first < b->first));
+      CHECK(!(b->first < a->first));
+      CHECK(a->second == b->second);
+    }
+    CHECK(few.remainder().lo() == doctest::Approx(m.remainder().lo()).epsilon(1e-9));
+    CHECK(few.remainder().hi() == doctest::Approx(m.remainder().hi()).epsilon(1e-9));
+  };
+  for (int trial = 0; trial < 40; ++trial) {
+    const TaylorModel a = rich(), b = rich();
+    REQUIRE(a.degree() == 3);
+    TaylorModel wa = a, wb = b;
+    wa.renumber(spread);
+    wb.renumber(spread);
+    for (int order : {2, 3, 5}) same(multiply(a, b, order), multiply(wa, wb, order));
+    Eigen::MatrixXd w(3, 2);
+    w << u(rng), u(rng), u(rng), 0.0, u(rng), u(rng);
+    std::vector<TaylorModel> few, many;
+    affine_map(w, {0.5, -0.25, 1.0}, {a, b}, few);
+    affine_map(w, {0.5, -0.25, 1.0}, {wa, wb}, many);
+    for (std::size_t i = 0; i < 3; ++i) same(few[i], many[i]);
+  }
+}
