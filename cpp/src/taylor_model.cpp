@@ -32,13 +32,11 @@ bool Monomial::operator<(const Monomial& o) const {
   return false;
 }
 
+// The symbols are sorted, so every run is even exactly when the symbols pair up from the start.
 bool Monomial::even() const {
-  for (int i = 0; i < degree;) {
-    int run = 1;
-    while (i + run < degree && sym[static_cast<std::size_t>(i + run)] == sym[static_cast<std::size_t>(i)]) ++run;
-    if (run % 2 != 0) return false;
-    i += run;
-  }
+  if (degree % 2 != 0) return false;
+  for (int i = 0; i < degree; i += 2)
+    if (sym[static_cast<std::size_t>(i)] != sym[static_cast<std::size_t>(i + 1)]) return false;
   return true;
 }
 
@@ -51,8 +49,15 @@ int Monomial::power_of(std::uint32_t s) const {
 Monomial monomial_product(const Monomial& a, const Monomial& b) {
   if (a.degree + b.degree > kMaxOrder) throw std::logic_error("monomial degree above kMaxOrder");
   Monomial m;
-  std::merge(a.sym.begin(), a.sym.begin() + a.degree, b.sym.begin(), b.sym.begin() + b.degree, m.sym.begin());
-  m.degree = a.degree + b.degree;
+  int i = 0, j = 0, k = 0;
+  while (i < a.degree && j < b.degree) {
+    const std::uint32_t x = a.sym[static_cast<std::size_t>(i)], y = b.sym[static_cast<std::size_t>(j)];
+    if (y < x) { m.sym[static_cast<std::size_t>(k++)] = y; ++j; }
+    else { m.sym[static_cast<std::size_t>(k++)] = x; ++i; }
+  }
+  while (i < a.degree) m.sym[static_cast<std::size_t>(k++)] = a.sym[static_cast<std::size_t>(i++)];
+  while (j < b.degree) m.sym[static_cast<std::size_t>(k++)] = b.sym[static_cast<std::size_t>(j++)];
+  m.degree = k;
   return m;
 }
 
@@ -113,6 +118,7 @@ class TermSum {
     out.clear();
     if (!dense_) { std::swap(out, sparse_); return; }
     std::sort(touched_.begin(), touched_.end());
+    out.reserve(touched_.size());
     int d = 2;
     for (std::uint32_t k : touched_) {
       while (k >= offset_[static_cast<std::size_t>(d + 1)]) ++d;  // k < offset_[degree + 1]

@@ -220,3 +220,21 @@ TEST_CASE("products and affine maps over few symbols (dense sums) equal those ov
     for (std::size_t i = 0; i < 3; ++i) same(few[i], many[i]);
   }
 }
+
+TEST_CASE("monomial products merge the symbols; even() is every symbol's power even") {
+  std::mt19937_64 rng(5);
+  for (int trial = 0; trial < 20000; ++trial) {
+    std::vector<std::uint32_t> a(rng() % 5), b(rng() % 4);
+    for (auto& s : a) s = static_cast<std::uint32_t>(rng() % 4);
+    for (auto& s : b) s = static_cast<std::uint32_t>(rng() % 4);
+    const Monomial p = monomial_product(monomial_of(a), monomial_of(b));
+    std::vector<std::uint32_t> all = a;
+    all.insert(all.end(), b.begin(), b.end());
+    std::sort(all.begin(), all.end());
+    REQUIRE(p.degree == static_cast<int>(all.size()));
+    for (std::size_t i = 0; i < all.size(); ++i) CHECK(p.sym[i] == all[i]);
+    bool even = true;
+    for (std::uint32_t s = 0; s < 4; ++s) even = even && p.power_of(s) % 2 == 0;
+    CHECK(p.even() == even);
+  }
+}

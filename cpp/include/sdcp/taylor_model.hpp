@@ -67,6 +67,7 @@ class HighTerms {
   // Sorts terms appended in any order with distinct monomials.
   void sort();
   void clear() { terms_.clear(); }
+  void reserve(std::size_t n) { terms_.reserve(n); }
   bool empty() const { return terms_.empty(); }
   std::size_t size() const { return terms_.size(); }
   const Term& back() const { return terms_.back(); }
