@@ -57,6 +57,20 @@ def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
         assert "usage:" in p.stdout
 
 
+HEAVY = ("gymnasium", "matplotlib", "onnx", "PIL", "pygame", "ray", "scipy", "torch")
+
+
+def test_the_parser_imports_no_heavy_library() -> None:
+    """`sdcp --help` and every command's argument parsing stay fast: building the full parser
+    imports none of the heavy libraries (the handlers import them). A fresh interpreter: this one
+    has them already."""
+    code = ("import sys; from sdcp.cli import build_parser; build_parser(); "
+            f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r})))")
+    p = run([sys.executable, "-c", code])
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]", p.stdout
+
+
 @pytest.mark.parametrize(
     "args",
     [

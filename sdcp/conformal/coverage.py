@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.stats import beta
 
 from ..data import TrajectorySet
 from ..errors import InputError
@@ -26,6 +25,8 @@ from .samples import ErrorSamples, as_samples
 
 def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Exact two-sided binomial interval for k successes in n trials."""
+    from scipy.stats import beta  # here: scipy.stats takes seconds to import, and the CLI imports this module
+
     if n <= 0:
         return (0.0, 1.0)
     a = 1 - confidence

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 from ..errors import InputError
 from .problem import Objective
@@ -269,6 +268,8 @@ def search_de(
     polish is off: the objective is piecewise constant, so L-BFGS-B polishing cannot move.
     updating "immediate" is scipy's default (one candidate at a time); "deferred" evaluates each
     generation in one vectorised call (faster, a slightly different algorithm)."""
+    from scipy.optimize import differential_evolution  # here: slow to import, and the CLI imports this module
+
     g, k = obj.problem.cells, obj.m - 1
     grid = obj.problem.grid
     if not (maxiter >= 1 and popsize >= 1 and tol >= 0):

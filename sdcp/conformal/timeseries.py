@@ -35,9 +35,6 @@ from fractions import Fraction
 from typing import Any
 
 import numpy as np
-from scipy.optimize import Bounds as LinearBounds
-from scipy.optimize import LinearConstraint, milp
-from scipy.sparse import coo_matrix
 
 from .quantile import InfiniteBoundWarning, as_level, conformal_quantile, conformal_rank, required_samples
 from .samples import ErrorSamples
@@ -146,6 +143,11 @@ def weights_milp(errors: np.ndarray, alpha: float | Fraction, *, time_limit: flo
     largest r_jt, any kept set has m_t >= max(L_t, floor), so a_t <= q_ub / max(L_t, floor); a
     trajectory at or below L_t at every step can always be swapped for a kept one without raising
     any m_t, so it need not be dropped (b_j = 0)."""
+    # here: scipy.optimize and scipy.sparse are slow to import, and the CLI imports this module
+    from scipy.optimize import Bounds as LinearBounds
+    from scipy.optimize import LinearConstraint, milp
+    from scipy.sparse import coo_matrix
+
     t0 = time.perf_counter()
     full = np.asarray(errors, dtype=np.float64)
     nz = full.max(axis=0) > 0
