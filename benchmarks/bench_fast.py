@@ -9,13 +9,17 @@
 2. The engine (sdcp-verify, --threads 1): the median of the per-subset times (result `time_s` of
    each subset) over [-0.51, -0.49] in 200 subsets, Mountain Car (examples/mountain_car.json,
    simulator order, tight model) with calibrated 7-region bounds, 90 steps, merge max and opp;
-   and POLAR's Mountain Car (examples/mc_polar.json, one subset, repeated). The old engine is a
+   and POLAR's Mountain Car (examples/mc_polar.json, one subset, repeated); and the verisig model
+   with opp on the 7-region example as it ships (examples/mountain_car.json: order 3, the
+   illustrative bounds), its first --verisig-subsets of the 200 subsets (hundreds of branches each,
+   seconds a subset), with the time 200 subsets would take on 2 threads at that median. The old engine is a
    build of commit --old-commit (default: the commit before issue 13) in build/bench-old-<commit>,
    made on first use; old and new runs alternate so both see the same machine load. The reach
    sets of old and new are compared (max difference of the per-step hulls).
 
 usage: python benchmarks/bench_fast.py [--new-bin build/dev/sdcp-verify] [--old-commit 7519fdf]
        [--reps 3] [--bounds BOUNDS.json] [--controller ../shared/reference/verisig/sig16x16.yml]
+       [--verisig-subsets 4]
 Skips the engine part when ../shared/reference/verisig/sig16x16.yml is absent.
 """
 from __future__ import annotations
@@ -97,7 +101,8 @@ def hulls(result: dict) -> np.ndarray:
     return np.array([s["hull"] for s in result["steps"]], dtype=float)
 
 
-def compare(name: str, old_bin: Path, new_bin: Path, problem: dict, reps: int) -> None:
+def compare(name: str, old_bin: Path, new_bin: Path, problem: dict, reps: int) -> float:
+    """Prints the row; returns the new median, in ms."""
     times = {"old": [], "new": []}
     results = {}
     for _ in range(reps):  # alternate, so both see the same load
@@ -110,6 +115,7 @@ def compare(name: str, old_bin: Path, new_bin: Path, problem: dict, reps: int) -
     diff = float(np.max(np.abs(hulls(results["old"]) - hulls(results["new"]))))
     print(f"{name} | {med['old']:.2f} | {med['new']:.2f} | {med['old'] / med['new']:.2f}x | "
           f"{len(times['new'])} | {width['old']:.6f} {width['new']:.6f} | {diff:.1e} | {results['new']['verdict']}")
+    return med["new"]
 
 
 def main() -> int:
@@ -119,6 +125,7 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--bounds", help="a BOUNDS.json (kind region) instead of the calibrated 7 regions above")
     ap.add_argument("--controller", default=str(CONTROLLER), help="the Verisig sig16x16 YAML")
+    ap.add_argument("--verisig-subsets", type=int, default=4, help="subsets timed in the verisig/opp row (0: no row)")
     args = ap.parse_args()
     bench_elementary()
     controller = Path(args.controller).resolve()
@@ -142,6 +149,16 @@ def main() -> int:
     polar = json.loads((ROOT / "examples" / "mc_polar.json").read_text())
     polar["networks"]["controller"]["yaml"] = str(controller)
     compare("POLAR Mountain Car (examples/mc_polar.json), 1 subset", old_bin, new_bin, polar, 10 * args.reps)
+    if args.verisig_subsets > 0:
+        vo = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
+        vo["networks"]["controller"]["yaml"] = str(controller)
+        vo["options"].update(model="verisig", order=3, merge="opp", record_branches=False, threads=1)
+        k = args.verisig_subsets
+        vo["initial"]["box"]["position"] = [-0.51, -0.51 + k * 1e-4]
+        vo["initial"]["split"]["position"] = k
+        med = compare(f"Mountain Car, 7-region example, verisig order 3, opp, first {k} of 200 subsets",
+                      old_bin, new_bin, vo, args.reps)
+        print(f"  -> 200 subsets on 2 threads at that median: {200 * med / 2e3:.0f} s (target 30 s)")
     return 0
 
 
