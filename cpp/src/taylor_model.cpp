@@ -509,24 +509,35 @@ void affine_rows(const Eigen::MatrixXd& w, const double* b, const Eigen::Ref<con
   }
 }
 
-// The rows of X are the models [c, m, l]; a remainder that is not finite (verisig model, a
-// blown-up set) takes the axpy path instead. Higher terms are summed by axpy's rule, their
-// rounding in a second ledger.
+// The rows of X are the models [c, m, l, h]: h the coefficients of the higher terms, one column per
+// monomial that some x[j] has (in order; a layer's inputs mostly share one list). A monomial of
+// symbols in [-1, 1] lies in [-1, 1] as a symbol does, so affine_rows' bound covers those columns
+// too. A remainder that is not finite (verisig model, a blown-up set) takes the axpy path instead.
 void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const std::vector<TaylorModel>& x,
                 std::vector<TaylorModel>& z) {
   const Eigen::Index m = w.rows(), n = w.cols();
   if (static_cast<std::size_t>(n) != x.size() || static_cast<std::size_t>(m) != b.size())
     throw std::invalid_argument("affine_map: shapes of w, b and x differ");
   std::size_t span = 0;
-  std::uint32_t high_span = 0;
-  int high_degree = 0;
-  bool high = false, finite = true;
+  bool finite = true;
+  thread_local std::vector<Monomial> monos, merged;  // the union of the inputs' monomials, sorted
+  monos.clear();
+  auto same = [](const Monomial& p, const Monomial& q) { return !(p < q) && !(q < p); };
   for (const TaylorModel& t : x) {
     span = std::max(span, t.lin_.size());
-    high = high || !t.high_.empty();
-    for (const auto& [mono, c] : t.high_) high_span = std::max(high_span, mono.sym[static_cast<std::size_t>(mono.degree - 1)] + 1);
-    if (!t.high_.empty()) high_degree = std::max(high_degree, t.high_.back().first.degree);
     finite = finite && t.rem_.is_finite() && std::isfinite(t.c0_);
+    const auto& h = t.high_;
+    if (h.size() == monos.size() && std::equal(h.begin(), h.end(), monos.begin(), [&](const auto& term, const Monomial& q) { return same(term.first, q); }))
+      continue;
+    merged.clear();
+    auto a = monos.begin();
+    for (const auto& [mono, c] : h) {
+      while (a != monos.end() && *a < mono) merged.push_back(*a++);
+      if (a != monos.end() && same(*a, mono)) ++a;
+      merged.push_back(mono);
+    }
+    merged.insert(merged.end(), a, monos.end());
+    std::swap(monos, merged);
   }
   z.resize(static_cast<std::size_t>(m));
   if (!finite) {
@@ -537,7 +548,8 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     }
     return;
   }
-  const Eigen::Index cols = 2 + static_cast<Eigen::Index>(span);
+  const Eigen::Index base = 2 + static_cast<Eigen::Index>(span);  // the first higher column
+  const Eigen::Index cols = base + static_cast<Eigen::Index>(monos.size());
   Eigen::Map<RowMatrix> X(grow(scratch.x, n * cols), n, cols);
   Eigen::Map<RowMatrix> Y(grow(scratch.y, m * cols), m, cols);
   double* radius = grow(scratch.radius, n);
@@ -549,6 +561,11 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     X(j, 1) = mid;
     X.row(j).segment(2, lin) = view(t.lin_).transpose();
     X.row(j).tail(cols - 2 - lin).setZero();
+    Eigen::Index k = base;
+    for (const auto& [mono, c] : t.high_) {  // a sub-list of monos, in order
+      while (!same(monos[static_cast<std::size_t>(k - base)], mono)) ++k;
+      X(j, k++) = c;
+    }
     radius[j] = rounding::max(sub_up(t.rem_.hi(), mid), sub_up(mid, t.rem_.lo()));
   }
   double* r = grow(scratch.r, m);
@@ -556,26 +573,11 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
   for (Eigen::Index i = 0; i < m; ++i) {
     TaylorModel& t = z[static_cast<std::size_t>(i)];
     t.c0_ = Y(i, 0);
-    t.lin_.assign(Y.row(i).data() + 2, Y.row(i).data() + cols);
+    t.lin_.assign(Y.row(i).data() + 2, Y.row(i).data() + base);
     t.high_.clear();
-    double ri = r[i];
-    if (high) {
-      RoundoffLedger ledger;
-      thread_local TermSum sum;
-      sum.begin(high_span, high_degree);
-      for (Eigen::Index j = 0; j < n; ++j) {
-        if (w(i, j) == 0.0) continue;
-        for (const auto& [mono, c] : x[static_cast<std::size_t>(j)].high_) {
-          const double q = w(i, j) * c;
-          ledger.add(q);
-          double& dst = sum[mono];
-          dst += q;
-          ledger.add(dst);
-        }
-      }
-      sum.finish(t.high_);
-      ri = add_up(ri, ledger.bound());
-    }
+    for (Eigen::Index k = base; k < cols; ++k)
+      if (Y(i, k) != 0.0) t.high_.append(monos[static_cast<std::size_t>(k - base)], Y(i, k));
+    const double ri = r[i];
     const bool bounded = std::isfinite(ri) && std::isfinite(Y(i, 1));  // else an overflow on the way
     t.rem_ = bounded ? Interval(sub_down(Y(i, 1), ri), add_up(Y(i, 1), ri)) : Interval::entire();
   }
