@@ -22,6 +22,17 @@ TaylorModel random_model(std::mt19937_64& rng, std::uint32_t n, int deg) {
   t.add_to_remainder(Interval(-1e-3, 2e-3));
   return t;
 }
+// The same coefficients, term by term (the remainders are the caller's to compare).
+void check_same_polynomial(const TaylorModel& x, const TaylorModel& y) {
+  CHECK(x.constant() == y.constant());
+  CHECK(x.linear() == y.linear());
+  REQUIRE(x.high().size() == y.high().size());
+  for (auto a = x.high().begin(), b = y.high().begin(); a != x.high().end(); ++a, ++b) {
+    CHECK(!(a->first < b->first));
+    CHECK(!(b->first < a->first));
+    CHECK(a->second == b->second);
+  }
+}
 std::vector<double> random_point(std::mt19937_64& rng, std::uint32_t n) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::vector<double> s(n);
@@ -160,14 +171,7 @@ TEST_CASE("mark_symbols marks exactly the symbols depends_on reports; negate is 
     TaylorModel neg = t;
     neg.negate();
     const TaylorModel ref = -t;
-    CHECK(neg.constant() == ref.constant());
-    CHECK(neg.linear() == ref.linear());
-    REQUIRE(neg.high().size() == ref.high().size());
-    for (auto a = neg.high().begin(), b = ref.high().begin(); a != neg.high().end(); ++a, ++b) {
-      CHECK(!(a->first < b->first));
-      CHECK(!(b->first < a->first));
-      CHECK(a->second == b->second);
-    }
+    check_same_polynomial(neg, ref);
     CHECK(neg.remainder() == ref.remainder());
   }
 }
@@ -194,14 +198,7 @@ TEST_CASE("products and affine maps over few symbols (dense sums) equal those ov
   auto same = [&](TaylorModel few, const TaylorModel& many) {
     TaylorModel m = many;
     m.renumber(back);
-    CHECK(few.constant() == m.constant());
-    CHECK(few.linear() == m.linear());
-    REQUIRE(few.high().size() == m.high().size());
-    for (auto a = few.high().begin(), b = m.high().begin(); a != few.high().end(); ++a, ++b) {
-      CHECK(!(a->first < b->first));
-      CHECK(!(b->first < a->first));
-      CHECK(a->second == b->second);
-    }
+    check_same_polynomial(few, m);
     CHECK(few.remainder().lo() == doctest::Approx(m.remainder().lo()).epsilon(1e-9));
     CHECK(few.remainder().hi() == doctest::Approx(m.remainder().hi()).epsilon(1e-9));
   };
