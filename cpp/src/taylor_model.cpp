@@ -91,6 +91,7 @@ class TermSum {
  public:
   // For monomials of degree <= `degree` over the symbols below `span`.
   void begin(std::uint32_t span, int degree) {
+    for (std::uint32_t k : touched_) { slots_[k] = 0.0; used_[k] = 0; }  // left by a throw before finish
     touched_.clear();
     sparse_.clear();
     dense_ = false;

@@ -143,7 +143,8 @@ class TaylorModel {
   TaylorModel& drop_symbol(std::uint32_t j);
   // Replace symbol j by (m + r s_j) (r >= 0): the model over the sub-box s_j in [m - r, m + r].
   TaylorModel& substitute(std::uint32_t j, double m, double r);
-  // Renumber symbols: new index = map[old] (all referenced symbols must map to a valid index).
+  // Renumber symbols: new index = map[old] (every referenced symbol must map to a valid index, and
+  // distinct ones to distinct indices).
   TaylorModel& renumber(const std::vector<std::uint32_t>& map);
   // Move the remainder onto a new symbol j (not referenced yet): rem = [c - r, c + r] becomes
   // c + r s_j; a rounding-size remainder stays.
