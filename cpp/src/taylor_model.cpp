@@ -818,14 +818,15 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
   }
   fact *= order + 1;
   const Interval lagrange = derivative(f, order + 1, range) / Interval(fact) * pow(dr, order + 1);
-  if (order == 1) {  // c0 + c1 (t - x0): an interval scaling in place, no product of models
-    d.scale(coef[1]);
-    d.add_constant(coef[0]);
-    d.add_to_remainder(lagrange);
-    return d;
-  }
-  TaylorModel acc(coef[static_cast<std::size_t>(order)]);
-  for (int k = order - 1; k >= 0; --k) {
+  // Horner's rule; its first step, c_n (t - x0), is an interval scaling (the same enclosure as the
+  // product with the constant model, up to rounding, without the product). At order 1 that is all,
+  // in place.
+  TaylorModel acc;
+  if (order == 1) acc = std::move(d);
+  else acc = d;
+  acc.scale(coef[static_cast<std::size_t>(order)]);
+  acc.add_constant(coef[static_cast<std::size_t>(order - 1)]);
+  for (int k = order - 2; k >= 0; --k) {
     acc = multiply(acc, d, order);
     acc.add_constant(coef[static_cast<std::size_t>(k)]);
   }
