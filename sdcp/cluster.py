@@ -195,7 +195,12 @@ class RayCluster:
                     if done is not None:
                         done(i, out[i])
                     bar.update(1)
-        except BaseException:  # Ctrl-C or a failed task: the rest is not wanted
+        except KeyboardInterrupt:
+            # Not cancelled: Ray 2.61 can abort the driver (a check in its task manager fails when a
+            # reply arrives for a task cancelled mid-reply), and the driver is on its way out
+            # (sdcp.cli exits at once), which ends its tasks.
+            raise
+        except BaseException:  # a failed task: the rest is not wanted
             for ref in pending:
                 ray.cancel(ref, force=True)
             raise
