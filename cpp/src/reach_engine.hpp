@@ -77,6 +77,7 @@ class SubsetEngine {
   TMEnv env(Branch& b, std::size_t item) const;
   void add_noise(Branch& b, TaylorModel& y, double e, std::uint64_t id) const;
   void shrink_wrap(Branch& b);
+  void merge_parallel(Branch& b);
   void reduce(Branch& b);
 
   // reach_contraction.cpp

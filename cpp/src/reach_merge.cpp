@@ -165,6 +165,7 @@ std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
       b.values[v] = TaylorModel();
       b.known[v] = Interval::entire();
     }
+    if (tight()) merge_parallel(b);  // its merged symbols go with the unused ones
     compact(b);
     if (tight()) reduce(b);
     bool wrap = false, meets = true;

@@ -42,6 +42,96 @@ void SubsetEngine::shrink_wrap(Branch& b) {
   ++out_.shrink_wraps;
 }
 
+// Tight model, end of a step: symbols whose columns over the state are parallel are one direction of
+// the set (parallel generators of a zonotope: their sum is one generator as long as all of them),
+// so each such group becomes one symbol (TaylorModel::merge_symbols). The set is the same up to
+// rounding, and so is the range of every combination of the state that later steps take; only
+// domain contraction, which narrows one symbol at a time, sees the merged symbol instead of its
+// parts. The candidates are the symbols made in this step: they all enter the state through the
+// same updates (Mountain Car: the noise, the network's output and the cos remainder, through the
+// velocity), so a step adds one symbol instead of three and the cap below is reached later or not
+// at all. Older symbols were merged when they were made, and later linear maps keep distinct
+// directions apart (a reset that makes them parallel again is not looked for). Symbols in a higher
+// term stay. Columns are grouped by direction (scaled so that the largest entry is 1, rounded to
+// 2^-36, hashed); a member joins when it is that multiple of the group's first column to 2^-40 of
+// its size, and the residuals go into the remainders, bounded.
+void SubsetEngine::merge_parallel(Branch& b) {
+  const std::size_t n = p_.state_size();
+  const std::size_t S = b.ids.size();
+  if (S < 2) return;
+  struct Column {
+    std::uint64_t key;  // a hash of the largest entry's row and the direction
+    double size;        // |largest entry|
+    std::uint32_t j;
+    std::uint32_t p;    // the largest entry's row
+  };
+  thread_local std::vector<std::uint32_t> fresh;  // the symbols made in this step
+  thread_local std::vector<char> high;  // symbol in a term of degree >= 2
+  thread_local std::vector<double> col;  // column j: the coefficients of s_j over the state, n each
+  thread_local std::vector<Column> cols;
+  thread_local std::vector<std::uint32_t> group;
+  thread_local std::vector<double> lambda;
+  fresh.clear();
+  for (std::uint32_t j = 0; j < S; ++j) if (b.ids[j] >> 40 == static_cast<std::uint64_t>(step_ + 1)) fresh.push_back(j);
+  if (fresh.size() < 2) return;
+  high.assign(S, 0);
+  for (const TaylorModel& t : b.values)  // the locals are empty at the end of a step
+    for (const auto& term : t.high())
+      for (int q = 0; q < term.first.degree; ++q) high[term.first.sym[static_cast<std::size_t>(q)]] = 1;
+  col.resize(S * n);
+  cols.clear();
+  for (std::uint32_t j : fresh) {
+    if (high[j]) continue;
+    double* g = &col[j * n];
+    for (std::size_t v = 0; v < n; ++v) g[v] = b.values[v].linear(j);
+    std::size_t p = 0;
+    bool finite = true;
+    for (std::size_t v = 0; v < n; ++v) {
+      finite = finite && std::isfinite(g[v]);
+      if (std::fabs(g[v]) > std::fabs(g[p])) p = v;
+    }
+    if (!finite || g[p] == 0.0) continue;
+    const double scale = 0x1p36 / g[p];
+    std::uint64_t key = p;
+    for (std::size_t v = 0; v < n; ++v) {  // |g_v / g_p| <= 1: the entry fits; rounded to nearest, so
+      if (v == p) continue;                // the common ratios (+-1, 0) are far from a rounding boundary
+      const double q = g[v] * scale;
+      key = (key ^ static_cast<std::uint64_t>(static_cast<std::int64_t>(q + (q < 0 ? -0.5 : 0.5)))) * 0x9E3779B97F4A7C15ull;
+    }
+    cols.push_back({key, std::fabs(g[p]), j, static_cast<std::uint32_t>(p)});
+  }
+  // By key, the largest column first within a key (the group's reference), then by index.
+  std::sort(cols.begin(), cols.end(), [](const Column& x, const Column& y) {
+    if (x.key != y.key) return x.key < y.key;
+    return x.size > y.size || (x.size == y.size && x.j < y.j);
+  });
+  for (std::size_t a = 0; a < cols.size();) {
+    std::size_t e = a + 1;
+    while (e < cols.size() && cols[e].key == cols[a].key) ++e;
+    if (e - a >= 2) {
+      const std::uint32_t k = cols[a].j, p = cols[a].p;
+      const double* gk = &col[k * n];
+      group.assign(1, k);
+      lambda.assign(1, 1.0);
+      double Lambda = 1.0;
+      for (std::size_t m = a + 1; m < e; ++m) {
+        const double* gj = &col[cols[m].j * n];
+        const double l = gj[p] / gk[p];
+        bool parallel = cols[m].p == p;  // (a hash collision fails here or below: not merged)
+        for (std::size_t v = 0; v < n && parallel; ++v) parallel = std::fabs(gj[v] - l * gk[v]) <= 0x1p-40 * cols[m].size;
+        if (!parallel) continue;
+        group.push_back(cols[m].j);
+        lambda.push_back(l);
+        Lambda = rounding::add_up(Lambda, std::fabs(l));
+      }
+      if (group.size() >= 2) {
+        for (TaylorModel& t : b.values) t.merge_symbols(group.data(), lambda.data(), group.size(), Lambda);
+      }
+    }
+    a = e;
+  }
+}
+
 // Tight model: keep at most max_symbols symbols; the least important ones (by coefficient
 // magnitude relative to each variable's width) are bounded into the remainders, which then
 // become one new symbol per state variable (the box of the dropped part: Girard-style reduction).

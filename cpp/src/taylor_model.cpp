@@ -196,17 +196,6 @@ int TaylorModel::degree() const {
   return 0;
 }
 
-// An upper bound of a sum of n nonnegative doubles summed in round-to-nearest in any order (Eigen's
-// reductions reassociate; each term passes <= n - 1 additions; s the computed sum, S the true one):
-// S <= s / (1 - g) <= s (1 + 2g) with g = n u / (1 - n u), u = 2^-53, and for n < 2^26, 2g <= (n + 1) 2^-52, so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own
-// rounding costs at most 2^-53 relative). Tiny s: the absolute 2^-1000 covers subnormal rounding.
-double inflate_sum(double s, std::size_t n) {
-  if (n >= (1u << 26)) return rounding::kInf;
-  if (s == 0.0) return 0.0;  // a round-to-nearest sum of nonnegative values is 0 only when all are
-  if (n <= 1) return s;      // 0 + x is exact
-  const double f = 1.0 + static_cast<double>(n + 2) * 0x1p-52;
-  return s < 0x1p-900 ? s * f + 0x1p-1000 : s * f;
-}
 
 namespace {
 // c0 plus a polynomial whose terms' magnitudes sum (round to nearest, n terms) to `odd` over the odd
@@ -614,6 +603,25 @@ TaylorModel& TaylorModel::drop_symbol(std::uint32_t j) {
     rem_ += term_range(t.second, t.first);
     return true;
   });
+  return *this;
+}
+
+TaylorModel& TaylorModel::merge_symbols(const std::uint32_t* group, const double* lambda, std::size_t count,
+                                        double Lambda) {
+  const double ak = linear(group[0]);
+  double err = 0.0;  // an upper bound of sum_i |a_i - lambda_i a_k| plus the new coefficient's rounding
+  for (std::size_t i = 1; i < count; ++i) {
+    const std::uint32_t j = group[i];
+    err = add_up(err, (Interval(linear(j)) - Interval(lambda[i]) * Interval(ak)).mag());
+    if (j < lin_.size()) lin_[j] = 0.0;
+  }
+  if (ak != 0.0) {
+    const Interval c = Interval(ak) * Interval(Lambda);
+    const double mid = c.mid();
+    err = add_up(err, rounding::max(rounding::sub_up(c.hi(), mid), rounding::sub_up(mid, c.lo())));
+    lin_[group[0]] = mid;
+  }
+  if (err > 0.0) rem_ += Interval::symmetric(err);
   return *this;
 }
 

@@ -125,6 +125,51 @@ TEST_CASE("substitution is the model on the sub-box") {
   }
 }
 
+TEST_CASE("merge_symbols: parallel columns become one symbol, the residuals go into the remainder") {
+  // Rows over symbols 0..5; symbols 1, 3, 4 have columns lambda_i times symbol 1's (lambda 1, -0.5,
+  // 0.25), exactly or perturbed by delta; s'_1 = t / Lambda with t = sum_i lambda_i s_i.
+  const std::uint32_t group[] = {1, 3, 4};
+  const double lambda[] = {1.0, -0.5, 0.25};
+  const double Lambda = 1.75;
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (double delta : {0.0, 1e-9}) {
+    for (int trial = 0; trial < 200; ++trial) {
+      std::vector<TaylorModel> rows, merged;
+      std::vector<std::vector<double>> lin;
+      for (int r = 0; r < 3; ++r) {
+        std::vector<double> l(6);
+        for (double& x : l) x = u(rng);
+        l[3] = -0.5 * l[1] + delta * u(rng);
+        l[4] = 0.25 * l[1] + delta * u(rng);
+        lin.push_back(l);
+        rows.push_back(TaylorModel::affine(u(rng), l, Interval(0.0)));
+      }
+      merged = rows;
+      for (TaylorModel& t : merged) t.merge_symbols(group, lambda, 3, Lambda);
+      for (std::size_t r = 0; r < 3; ++r) {
+        CHECK(merged[r].linear(3) == 0.0);
+        CHECK(merged[r].linear(4) == 0.0);
+        if (delta == 0.0) {  // the same set: the same range, up to rounding
+          CHECK(merged[r].linear(1) == doctest::Approx(1.75 * lin[r][1]).epsilon(1e-15));
+          CHECK(merged[r].range().lo() == doctest::Approx(rows[r].range().lo()).epsilon(1e-14));
+          CHECK(merged[r].range().hi() == doctest::Approx(rows[r].range().hi()).epsilon(1e-14));
+        }
+      }
+      // Random points and the corners that push the residuals one way (a missing residual shows).
+      std::vector<double> s = random_point(rng, 6);
+      if (trial % 2) for (std::uint32_t j : {3u, 4u}) s[j] = ((lin[trial % 3][j] - lambda[j == 3 ? 1 : 2] * lin[trial % 3][1]) > 0) == (trial % 4 == 1) ? 1.0 : -1.0;
+      auto t = s;
+      t[1] = (s[1] - 0.5 * s[3] + 0.25 * s[4]) / Lambda;
+      REQUIRE(std::fabs(t[1]) <= 1.0);
+      for (std::size_t r = 0; r < 3; ++r) {
+        const Interval widened = merged[r].eval(t) + Interval::symmetric(1e-14);
+        CHECK(overlaps(rows[r].eval(s), widened));
+      }
+    }
+  }
+}
+
 TEST_CASE("composition with elementary functions encloses them (Taylor and min-range)") {
   for (Elementary f : {Elementary::sigmoid, Elementary::tanh, Elementary::cos, Elementary::sin, Elementary::exp,
                        Elementary::reciprocal, Elementary::relu}) {

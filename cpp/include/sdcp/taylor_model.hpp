@@ -141,6 +141,13 @@ class TaylorModel {
   TaylorModel& drop_symbols_from(std::uint32_t first);
   // Bound every term that references symbol j into the remainder.
   TaylorModel& drop_symbol(std::uint32_t j);
+  // One symbol for a direction: with group[0] = k, lambda[0] = 1 and Lambda >= sum_i |lambda[i]|,
+  // sum_i a_{group[i]} s_{group[i]} = a_k t + sum_i (a_{group[i]} - lambda[i] a_k) s_{group[i]}, where
+  // t = sum_i lambda[i] s_{group[i]} lies in [-Lambda, Lambda], so t = Lambda s'_k. The coefficient
+  // of k becomes a_k Lambda, the others 0; the residuals and the rounding go into the remainder.
+  // Sound only when every model that references these symbols gets the same call (s'_k is then
+  // one value for all of them) and none of the symbols is in a higher term.
+  TaylorModel& merge_symbols(const std::uint32_t* group, const double* lambda, std::size_t count, double Lambda);
   // Replace symbol j by (m + r s_j) (r >= 0): the model over the sub-box s_j in [m - r, m + r].
   TaylorModel& substitute(std::uint32_t j, double m, double r);
   // Renumber symbols: new index = map[old] (every referenced symbol must map to a valid index, and
@@ -187,8 +194,18 @@ Interval apply(Elementary f, const Interval& x);
 Interval derivative(Elementary f, int k, const Interval& x);
 
 // An upper bound of the true sum of n >= 0 nonnegative doubles whose round-to-nearest sum, in any
-// order, is s.
-double inflate_sum(double s, std::size_t n);
+// order, is s (inline: the order-1 network calls it a few times a neuron). Proof: each term passes
+// <= n - 1 additions (Eigen's reductions reassociate); with s the computed sum, S the true one,
+// S <= s / (1 - g) <= s (1 + 2g), g = n u / (1 - n u), u = 2^-53; for n < 2^26, 2g <= (n + 1) 2^-52,
+// so fl(s (1 + (n + 2) 2^-52)) >= s (1 + 2g) (the product's own rounding costs at most 2^-53
+// relative). Tiny s: the absolute 2^-1000 covers subnormal rounding.
+inline double inflate_sum(double s, std::size_t n) {
+  if (n >= (1u << 26)) return rounding::kInf;
+  if (s == 0.0) return 0.0;  // a round-to-nearest sum of nonnegative values is 0 only when all are
+  if (n <= 1) return s;      // 0 + x is exact
+  const double f = 1.0 + static_cast<double>(n + 2) * 0x1p-52;
+  return s < 0x1p-900 ? s * f + 0x1p-1000 : s * f;
+}
 
 // The slope of order-1 sigmoid/tanh enclosures (cpp/src/linearise.cpp): min_range (the smaller
 // endpoint derivative: the exact output range) or secant (the smaller of the two rests: less error
