@@ -356,6 +356,45 @@ TEST_CASE("engine soundness by sampling: region, time and constant bounds, both 
   }
 }
 
+TEST_CASE("tight model: a step's parallel noise symbols merge into one, and the linear loop's set stays exact") {
+  // x2' = 0.5 x2 - 0.3 y1 - 0.2 y2 with y1, y2 two measurements of x1 (noise 0.01, 0.02), then
+  // x1' = x1 + 0.1 x2': x' = A x + B1 w1 + B2 w2, and the reachable set is the zonotope of the
+  // initial generator mapped by A and the B's added every step. Both noises of a step enter through
+  // x2' alone, so they are parallel: merged, 20 steps keep 1 + 20 symbols, under max_symbols 24, and
+  // nothing is boxed (unmerged, 1 + 40 symbols would reach the cap, and A's mixed signs widen boxes).
+  const json prob = json::parse(R"({"format": "sdcp-problem/1", "variables": ["x1", "x2"], "locals": ["y1", "y2"],
+    "initial": {"mode": "m", "box": {"x1": [0.0, 0.1], "x2": [0.0, 0.0]}}, "steps": 20,
+    "modes": {"m": {"update": [
+      {"measure": "y1", "expr": "x1", "bound": {"kind": "constant", "eta": 0.01}},
+      {"measure": "y2", "expr": "x1", "bound": {"kind": "constant", "eta": 0.02}},
+      {"assign": "x2", "expr": "0.5*x2 - 0.3*y1 - 0.2*y2"},
+      {"assign": "x1", "expr": "x1 + 0.1*x2"}]}},
+    "options": {"model": "tight", "max_symbols": 24, "merge": "none"}})");
+  const json res = json::parse(verify_json(prob.dump(), ".", 1));
+  REQUIRE(res["status"] == "ok");
+  std::vector<std::array<double, 2>> gens = {{0.05, 0.0}};
+  std::array<double, 2> c = {0.05, 0.0};
+  for (int k = 1; k <= 20; ++k) {
+    const auto step = [](const std::array<double, 2>& x) {  // A x
+      const double x2 = 0.5 * x[1] - 0.5 * x[0];
+      return std::array<double, 2>{x[0] + 0.1 * x2, x2};
+    };
+    c = step(c);
+    for (auto& g : gens) g = step(g);
+    gens.push_back({-0.1 * 0.3 * 0.01, -0.3 * 0.01});
+    gens.push_back({-0.1 * 0.2 * 0.02, -0.2 * 0.02});
+    for (std::size_t v = 0; v < 2; ++v) {
+      double r = 0.0;
+      for (const auto& g : gens) r += std::fabs(g[v]);
+      const json& h = res["steps"][static_cast<std::size_t>(k)]["hull"][v];
+      INFO("step " << k << " variable " << v);
+      CHECK(h[0].get<double>() <= c[v] - r + 1e-12 * r);  // sound: the zonotope's extremes are in it
+      CHECK(h[1].get<double>() >= c[v] + r - 1e-12 * r);
+      CHECK(h[1].get<double>() - h[0].get<double>() <= 2.0 * r * (1.0 + 1e-9));  // and exact
+    }
+  }
+}
+
 TEST_CASE("a clip jump bounds the reported box in both models (guard knowledge)") {
   for (const char* model : {"tight", "verisig"}) {
     json prob = json::parse(R"({"format": "sdcp-problem/1", "variables": ["x", "y"],
