@@ -119,9 +119,11 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
-    """Write `obj` as JSON atomically; NaN and infinities are written as null (see `json_safe`)."""
-    return write_text(path, json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n")
+def write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = 2) -> Path:
+    """Write `obj` as JSON atomically; NaN and infinities are written as null (see `json_safe`).
+    `indent=None` writes one line through json's C encoder (an indent takes the pure-Python one:
+    2.1x slower on a 12 MB REACH.json, and 2.5x the bytes); for large machine-read results."""
+    return write_text(path, json.dumps(json_safe(obj), indent=indent, allow_nan=False) + "\n")
 
 
 def write_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:

@@ -110,7 +110,9 @@ def test_sdcp_verify_end_to_end(tmp_path: Path) -> None:
     p = run(SDCP + ["verify", "--controller", str(CONTROLLER), "--bounds", str(bounds), "--initial", "-0.51", "-0.49",
                     "--subsets", "4", "--steps", "20", "--out", str(out), "--problem-out", str(problem), "--threads", "1"])
     assert p.returncode == 0, p.stderr
-    reach = json.loads(out.read_text())
+    text = out.read_text()
+    assert text.count("\n") == 1  # REACH.json is one line (json's C encoder; an indent is 2x slower)
+    reach = json.loads(text)
     assert reach["subsets"] == 4 and len(reach["steps"]) == 21 and reach["max_branches"] >= 1 and reach["time_s"] > 0
     assert reach["steps"][0]["hull"][0] == pytest.approx([-0.51, -0.49], abs=1e-12)
     if VERIFY_BIN:  # the standalone binary gives the same hulls on the written problem

@@ -135,7 +135,7 @@ def _run_problem(args: argparse.Namespace, problem: dict, controller: str | None
         result.extra["lower_max_set_size"] = lb.max_set_size
         result.extra["gap"] = result.max_set_size(first) / lb.max_set_size if lb.max_set_size > 0 else None
     result.extra["max_set_size"] = result.max_set_size(first)
-    write_json(Path(args.out), result.to_json())
+    write_json(Path(args.out), result.to_json(), indent=None)  # megabytes, read by programs
     msg = (f"{result.raw.get('subset_count')} subsets x {args.steps} steps ({result.raw.get('model', args.model)} model): "
            f"max set size {result.max_set_size(first):.4g}, max branches {result.max_branches}, {result.time_s:.2f} s, "
            f"verdict {result.verdict}")
