@@ -52,23 +52,15 @@ void SubsetEngine::shrink_wrap(Branch& b) {
 // velocity), so a step adds one symbol instead of three and the cap below is reached later or not
 // at all. Older symbols were merged when they were made, and later linear maps keep distinct
 // directions apart (a reset that makes them parallel again is not looked for). Symbols in a higher
-// term stay. Columns are grouped by direction (scaled so that the largest entry is 1, rounded to
-// 2^-36, hashed); a member joins when it is that multiple of the group's first column to 2^-40 of
-// its size, and the residuals go into the remainders, bounded.
+// term stay. A member of a group is a multiple of the group's first column to 2^-40 of its size,
+// and the residuals go into the remainders, bounded.
 void SubsetEngine::merge_parallel(Branch& b) {
   const std::size_t n = p_.state_size();
   const std::size_t S = b.ids.size();
-  if (S < 2) return;
-  struct Column {
-    std::uint64_t key;  // a hash of the largest entry's row and the direction
-    double size;        // |largest entry|
-    std::uint32_t j;
-    std::uint32_t p;    // the largest entry's row
-  };
-  thread_local std::vector<std::uint32_t> fresh;  // the symbols made in this step
-  thread_local std::vector<char> high;  // symbol in a term of degree >= 2
-  thread_local std::vector<double> col;  // column j: the coefficients of s_j over the state, n each
-  thread_local std::vector<Column> cols;
+  thread_local std::vector<std::uint32_t> fresh;  // candidates: made in this step, linear only, a finite nonzero column
+  thread_local std::vector<char> high;            // symbol in a term of degree >= 2
+  thread_local std::vector<double> col;           // candidate m's column (coefficients over the state), n each
+  thread_local std::vector<std::vector<std::uint32_t>> groups;  // candidate indices; the first is the reference
   thread_local std::vector<std::uint32_t> group;
   thread_local std::vector<double> lambda;
   fresh.clear();
@@ -78,57 +70,66 @@ void SubsetEngine::merge_parallel(Branch& b) {
   for (const TaylorModel& t : b.values)  // the locals are empty at the end of a step
     for (const auto& term : t.high())
       for (int q = 0; q < term.first.degree; ++q) high[term.first.sym[static_cast<std::size_t>(q)]] = 1;
-  col.resize(S * n);
-  cols.clear();
+  col.clear();
+  std::size_t kept = 0;
   for (std::uint32_t j : fresh) {
     if (high[j]) continue;
-    double* g = &col[j * n];
-    for (std::size_t v = 0; v < n; ++v) g[v] = b.values[v].linear(j);
-    std::size_t p = 0;
+    double size = 0.0;
     bool finite = true;
     for (std::size_t v = 0; v < n; ++v) {
-      finite = finite && std::isfinite(g[v]);
-      if (std::fabs(g[v]) > std::fabs(g[p])) p = v;
+      const double g = b.values[v].linear(j);
+      finite = finite && std::isfinite(g);
+      size = std::fmax(size, std::fabs(g));
+      col.push_back(g);
     }
-    if (!finite || g[p] == 0.0) continue;
-    const double scale = 0x1p36 / g[p];
-    std::uint64_t key = p;
-    for (std::size_t v = 0; v < n; ++v) {  // |g_v / g_p| <= 1: the entry fits; rounded to nearest, so
-      if (v == p) continue;                // the common ratios (+-1, 0) are far from a rounding boundary
-      const double q = g[v] * scale;
-      key = (key ^ static_cast<std::uint64_t>(static_cast<std::int64_t>(q + (q < 0 ? -0.5 : 0.5)))) * 0x9E3779B97F4A7C15ull;
-    }
-    cols.push_back({key, std::fabs(g[p]), j, static_cast<std::uint32_t>(p)});
+    if (!finite || size == 0.0) { col.resize(col.size() - n); continue; }
+    fresh[kept++] = j;
   }
-  // By key, the largest column first within a key (the group's reference), then by index.
-  std::sort(cols.begin(), cols.end(), [](const Column& x, const Column& y) {
-    if (x.key != y.key) return x.key < y.key;
-    return x.size > y.size || (x.size == y.size && x.j < y.j);
-  });
-  for (std::size_t a = 0; a < cols.size();) {
-    std::size_t e = a + 1;
-    while (e < cols.size() && cols[e].key == cols[a].key) ++e;
-    if (e - a >= 2) {
-      const std::uint32_t k = cols[a].j, p = cols[a].p;
+  fresh.resize(kept);
+  // Each candidate joins the first group whose reference column k it is a multiple of (the ratio
+  // taken at k's largest entry p), else starts a group. A step makes a handful of candidates, so
+  // this is pairwise; past kMaxGroups groups the rest are not compared (they stay as they are).
+  constexpr std::size_t kMaxGroups = 32;
+  const auto largest = [&](std::size_t k) {
+    std::size_t p = 0;
+    for (std::size_t v = 1; v < n; ++v) if (std::fabs(col[k * n + v]) > std::fabs(col[k * n + p])) p = v;
+    return p;
+  };
+  for (auto& g : groups) g.clear();
+  std::size_t used = 0;
+  for (std::uint32_t m = 0; m < fresh.size(); ++m) {
+    const double* gm = &col[m * n];
+    double size = 0.0;
+    for (std::size_t v = 0; v < n; ++v) size = std::fmax(size, std::fabs(gm[v]));
+    bool joined = false;
+    for (std::size_t g = 0; g < used && !joined; ++g) {
+      const std::uint32_t k = groups[g][0];
       const double* gk = &col[k * n];
-      group.assign(1, k);
-      lambda.assign(1, 1.0);
-      double Lambda = 1.0;
-      for (std::size_t m = a + 1; m < e; ++m) {
-        const double* gj = &col[cols[m].j * n];
-        const double l = gj[p] / gk[p];
-        bool parallel = cols[m].p == p;  // (a hash collision fails here or below: not merged)
-        for (std::size_t v = 0; v < n && parallel; ++v) parallel = std::fabs(gj[v] - l * gk[v]) <= 0x1p-40 * cols[m].size;
-        if (!parallel) continue;
-        group.push_back(cols[m].j);
-        lambda.push_back(l);
-        Lambda = rounding::add_up(Lambda, std::fabs(l));
-      }
-      if (group.size() >= 2) {
-        for (TaylorModel& t : b.values) t.merge_symbols(group.data(), lambda.data(), group.size(), Lambda);
-      }
+      const std::size_t p = largest(k);
+      const double l = gm[p] / gk[p];
+      joined = true;
+      for (std::size_t v = 0; v < n && joined; ++v) joined = std::fabs(gm[v] - l * gk[v]) <= 0x1p-40 * size;
+      if (joined) groups[g].push_back(m);
     }
-    a = e;
+    if (joined || used == kMaxGroups) continue;
+    if (groups.size() <= used) groups.emplace_back();
+    groups[used++].assign(1, m);
+  }
+  for (std::size_t g = 0; g < used; ++g) {
+    if (groups[g].size() < 2) continue;
+    const std::uint32_t k = groups[g][0];
+    const std::size_t p = largest(k);
+    group.assign(1, fresh[k]);
+    lambda.assign(1, 1.0);
+    double Lambda = 1.0;
+    for (std::size_t i = 1; i < groups[g].size(); ++i) {
+      const std::uint32_t m = groups[g][i];
+      const double l = col[m * n + p] / col[k * n + p];
+      group.push_back(fresh[m]);
+      lambda.push_back(l);
+      Lambda = rounding::add_up(Lambda, std::fabs(l));
+    }
+    for (TaylorModel& t : b.values) t.merge_symbols(group.data(), lambda.data(), group.size(), Lambda);
   }
 }
 
