@@ -129,6 +129,7 @@ void SubsetEngine::merge_parallel(Branch& b) {
       lambda.push_back(l);
       Lambda = rounding::add_up(Lambda, std::fabs(l));
     }
+    if (!std::isfinite(2.0 * Lambda * std::fabs(col[k * n + p]))) continue;  // a merged coefficient would overflow
     for (TaylorModel& t : b.values) t.merge_symbols(group.data(), lambda.data(), group.size(), Lambda);
   }
 }
