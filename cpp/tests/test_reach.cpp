@@ -354,6 +354,17 @@ TEST_CASE("engine soundness by sampling: region, time and constant bounds, both 
       }
     }
   }
+  // The tight model with the smallest symbol cap: the parallel merge and the cap's boxing every step.
+  for (const json& bound : bounds) {
+    for (const char* merge : {"none", "opp", "join", "max", "greedy"}) {
+      json prob = small_problem(net, bound);
+      prob["options"] = {{"model", "tight"}, {"merge", merge}, {"max_symbols", 4}};
+      const json res = json::parse(verify_json(prob.dump(), ".", 1));
+      INFO(bound["kind"].get<std::string>() << " tight max_symbols 4 " << merge);
+      REQUIRE(res["status"] == "ok");
+      CHECK(escapes(net, prob, res, 5, 300) == 0);
+    }
+  }
 }
 
 TEST_CASE("tight model: a step's parallel noise symbols merge into one, and the linear loop's set stays exact") {
