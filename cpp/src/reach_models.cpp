@@ -59,8 +59,9 @@ void SubsetEngine::merge_parallel(Branch& b) {
   const std::size_t S = b.ids.size();
   thread_local std::vector<std::uint32_t> fresh;  // candidates: made in this step, linear only, a finite nonzero column
   thread_local std::vector<char> high;            // symbol in a term of degree >= 2
-  thread_local std::vector<double> col;           // candidate m's column (coefficients over the state), n each
-  thread_local std::vector<std::vector<std::uint32_t>> groups;  // candidate indices; the first is the reference
+  thread_local std::vector<double> col, size;     // candidate m's column (coefficients over the state) and its largest |entry|
+  // Candidate indices with their ratio lambda to the group's first (its reference, lambda 1).
+  thread_local std::vector<std::vector<std::pair<std::uint32_t, double>>> groups;
   thread_local std::vector<std::uint32_t> group;
   thread_local std::vector<double> lambda;
   fresh.clear();
@@ -71,65 +72,57 @@ void SubsetEngine::merge_parallel(Branch& b) {
     for (const auto& term : t.high())
       for (int q = 0; q < term.first.degree; ++q) high[term.first.sym[static_cast<std::size_t>(q)]] = 1;
   col.clear();
+  size.clear();
   std::size_t kept = 0;
   for (std::uint32_t j : fresh) {
     if (high[j]) continue;
-    double size = 0.0;
+    double largest = 0.0;
     bool finite = true;
     for (std::size_t v = 0; v < n; ++v) {
       const double g = b.values[v].linear(j);
       finite = finite && std::isfinite(g);
-      size = std::fmax(size, std::fabs(g));
+      largest = std::fmax(largest, std::fabs(g));
       col.push_back(g);
     }
-    if (!finite || size == 0.0) { col.resize(col.size() - n); continue; }
+    if (!finite || largest == 0.0) { col.resize(col.size() - n); continue; }
+    size.push_back(largest);
     fresh[kept++] = j;
   }
   fresh.resize(kept);
   // Each candidate joins the first group whose reference column k it is a multiple of (the ratio
-  // taken at k's largest entry p), else starts a group. A step makes a handful of candidates, so
+  // taken at k's largest entry), else starts a group. A step makes a handful of candidates, so
   // this is pairwise; past kMaxGroups groups the rest are not compared (they stay as they are).
   constexpr std::size_t kMaxGroups = 32;
-  const auto largest = [&](std::size_t k) {
-    std::size_t p = 0;
-    for (std::size_t v = 1; v < n; ++v) if (std::fabs(col[k * n + v]) > std::fabs(col[k * n + p])) p = v;
-    return p;
-  };
   for (auto& g : groups) g.clear();
   std::size_t used = 0;
   for (std::uint32_t m = 0; m < fresh.size(); ++m) {
     const double* gm = &col[m * n];
-    double size = 0.0;
-    for (std::size_t v = 0; v < n; ++v) size = std::fmax(size, std::fabs(gm[v]));
     bool joined = false;
     for (std::size_t g = 0; g < used && !joined; ++g) {
-      const std::uint32_t k = groups[g][0];
+      const std::uint32_t k = groups[g][0].first;
       const double* gk = &col[k * n];
-      const std::size_t p = largest(k);
+      std::size_t p = 0;
+      while (std::fabs(gk[p]) != size[k]) ++p;
       const double l = gm[p] / gk[p];
       joined = true;
-      for (std::size_t v = 0; v < n && joined; ++v) joined = std::fabs(gm[v] - l * gk[v]) <= 0x1p-40 * size;
-      if (joined) groups[g].push_back(m);
+      for (std::size_t v = 0; v < n && joined; ++v) joined = std::fabs(gm[v] - l * gk[v]) <= 0x1p-40 * size[m];
+      if (joined) groups[g].emplace_back(m, l);
     }
     if (joined || used == kMaxGroups) continue;
     if (groups.size() <= used) groups.emplace_back();
-    groups[used++].assign(1, m);
+    groups[used++].assign(1, {m, 1.0});
   }
   for (std::size_t g = 0; g < used; ++g) {
     if (groups[g].size() < 2) continue;
-    const std::uint32_t k = groups[g][0];
-    const std::size_t p = largest(k);
-    group.assign(1, fresh[k]);
-    lambda.assign(1, 1.0);
-    double Lambda = 1.0;
-    for (std::size_t i = 1; i < groups[g].size(); ++i) {
-      const std::uint32_t m = groups[g][i];
-      const double l = col[m * n + p] / col[k * n + p];
+    group.clear();
+    lambda.clear();
+    double Lambda = 0.0;
+    for (const auto& [m, l] : groups[g]) {
       group.push_back(fresh[m]);
       lambda.push_back(l);
       Lambda = rounding::add_up(Lambda, std::fabs(l));
     }
-    if (!std::isfinite(2.0 * Lambda * std::fabs(col[k * n + p]))) continue;  // a merged coefficient would overflow
+    if (!std::isfinite(2.0 * Lambda * size[groups[g][0].first])) continue;  // a merged coefficient would overflow
     for (TaylorModel& t : b.values) t.merge_symbols(group.data(), lambda.data(), group.size(), Lambda);
   }
 }
