@@ -91,7 +91,8 @@ std::optional<std::pair<std::size_t, Interval>> SubsetEngine::half_line(const Gu
     v = i;
   }
   if (!v) return std::nullopt;
-  const Interval limit = -g.constant / g.coeff[*v];
+  const Interval& a = g.coeff[*v];  // (+-1 for a limit: no division, the same interval)
+  const Interval limit = a == Interval(1.0) ? -g.constant : a == Interval(-1.0) ? g.constant : -g.constant / a;
   const bool below = (g.coeff[*v].lo() > 0) != complement;  // x <= limit
   return std::make_pair(*v, below ? Interval(-rounding::kInf, limit.hi()) : Interval(limit.lo(), rounding::kInf));
 }

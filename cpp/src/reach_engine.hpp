@@ -84,7 +84,13 @@ class SubsetEngine {
   TaylorModel guard_model(const Branch& b, const Guard& g) const;
   Interval guard_range(const Branch& b, const Guard& g) const;
   // A guard that reads one variable v (the others' coefficients 0), over a range x of v.
-  static Interval guard_over(const Guard& g, std::size_t v, const Interval& x) { return g.coeff[v] * x + g.constant; }
+  // (A limit x > c or x < c has the coefficient +-1: then no product, the same interval.)
+  static Interval guard_over(const Guard& g, std::size_t v, const Interval& x) {
+    const Interval& a = g.coeff[v];
+    if (a == Interval(1.0)) return x + g.constant;
+    if (a == Interval(-1.0)) return g.constant - x;
+    return a * x + g.constant;
+  }
   bool contract(Branch& b, TaylorModel g) const;
   bool contract_to(Branch& b, std::size_t v, double lo, double hi) const;
   bool restrict(Branch& b, std::size_t v, const Interval& allowed);
