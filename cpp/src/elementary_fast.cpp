@@ -5,7 +5,8 @@
 // ~1 us a call. Here the series runs in plain round-to-nearest double, its rounding error is bounded
 // once, below, and the result is widened by a fixed relative amount that covers the bound: ~20 ns,
 // enclosures a few ulps wide. tanh is the reference's formula (elementary_forms.hpp) on top of
-// this exp; sigmoid is one plain quotient with its own widening (sigmoid_point).
+// this exp; sigmoid is one plain quotient with its own widening (sigmoid_point), and a neuron's
+// two range ends run through it together, two lanes of the same operations (sigmoid_points).
 //
 // Proof (u = 2^-53; every op below is one IEEE binary64 op in round-to-nearest, -ffp-contract=off;
 // a result within the normal range has relative error <= u).
@@ -75,9 +76,12 @@
 // covers either kernel, and the steps themselves are exact. Nothing in the kernels underflows
 // (|b| >= 2^-62: products >= 2^-250) except fl(fl(z/2) c) when c is below 2^-900, an absolute
 // 2^-1075, far below the slack.
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+
+#include <Eigen/Core>
 
 #include "elementary_forms.hpp"
 #include "sdcp/interval.hpp"
@@ -101,11 +105,17 @@ constexpr double kInvFact[12] = {
     0x1.27e4fb7789f5cp-22, 0x1.ae64567f544e4p-26, 0x1.1eed8eff8d898p-29, 0x1.6124613a86d09p-33,
 };
 
+// Two doubles (Eigen: one SSE2 / NEON register): every operator is the scalar IEEE operation on
+// each lane, so a pair is computed exactly as two scalars would be.
+using Two = Eigen::Array2d;
+
 // K(r) = r + r^2 q(r) for |r| <= 0.35: q in pairs (c_{2j+2} + c_{2j+3} r), combined by Horner in
 // r^2 (the pairs are independent, so the dependent chain is half as long as plain Horner's).
-inline double kernel(double r) {
-  const double r2 = r * r;
-  double q = kInvFact[10] + kInvFact[11] * r;
+// T = double, or Two for two arguments at once (the same operations).
+template <class T>
+inline T kernel(const T& r) {
+  const T r2 = r * r;
+  T q = kInvFact[10] + kInvFact[11] * r;
   for (int j = 4; j >= 0; --j) q = q * r2 + (kInvFact[2 * j] + kInvFact[2 * j + 1] * r);
   return r + r2 * q;
 }
@@ -177,6 +187,27 @@ Interval sigmoid_point(double x) {
     hi = e.hi() / (1.0 + e.hi());
   }
   return Interval(lo - lo * 0x1p-51, hi + hi * 0x1p-51);
+}
+
+// sigmoid_point at a and b, lane by lane the same operations (so the same enclosures, bit for bit),
+// with exp_point's kernel on both at once; where either point is outside the common range
+// (0 < |x|, -600 <= x <= 38: e^-|x| in exp_point's plain path, |k| <= 866) both go one by one.
+std::array<Interval, 2> sigmoid_points(double a, double b) {
+  const auto common = [](double x) { return x != 0 && x >= -600 && x <= 38; };
+  if (!(common(a) && common(b))) return {sigmoid_point(a), sigmoid_point(b)};
+  const Two x(-std::fabs(a), -std::fabs(b));  // the exponent sigmoid_point takes: x < 0 ? x : -x
+  const Two kd = (x * kInvLn2 + kShift) - kShift;
+  const Two r = (x - kd * kLn2Hi) - kd * kLn2Lo;
+  const Two y = 1.0 + kernel(r);
+  const Two w = y * 0x1p-50;
+  const Two p(pow2(static_cast<int>(kd[0])), pow2(static_cast<int>(kd[1])));
+  const Two elo = (y - w) * p, ehi = (y + w) * p;  // scale2's exact path
+  // x > 0: [1 / (1 + ehi), 1 / (1 + elo)]; x < 0: [elo / (1 + elo), ehi / (1 + ehi)].
+  const Eigen::Array<bool, 2, 1> positive = Two(a, b) > 0.0;
+  const Two lo = positive.select(Two::Ones(), elo) / (1.0 + positive.select(ehi, elo));
+  const Two hi = positive.select(Two::Ones(), ehi) / (1.0 + positive.select(elo, ehi));
+  const Two l = lo - lo * 0x1p-51, h = hi + hi * 0x1p-51;
+  return {Interval(l[0], h[0]), Interval(l[1], h[1])};
 }
 
 // pi/2 = kPio2_1 + kPio2_2 + kPio2_3 + kPio2_4 + tau (see the header): 33-bit pieces, the last the
@@ -254,6 +285,12 @@ Interval tanh(const Interval& x) {
   return forms::tanh_of(x, [](double v) { return forms::tanh_point(v, kExp, kExpm1, kExpm1Limit); });
 }
 Interval sigmoid(const Interval& x) { return forms::sigmoid_of(x, sigmoid_point); }
+std::array<Interval, 2> sigmoid_at(double a, double b) {
+  if (!(std::isfinite(a) && std::isfinite(b))) return {sigmoid(Interval(a)), sigmoid(Interval(b))};  // (throws, as Interval(inf) does)
+  std::array<Interval, 2> y = sigmoid_points(a, b);
+  for (Interval& v : y) v = Interval(rounding::max(v.lo(), 0.0), rounding::min(v.hi(), 1.0));  // as sigmoid_of
+  return y;
+}
 Interval sin(const Interval& x) { return sincos(x, 0); }
 Interval cos(const Interval& x) { return sincos(x, 1); }
 

@@ -12,6 +12,7 @@
 // "neuron slope").
 #include "linearise.hpp"
 
+#include <array>
 #include <cmath>
 #include <optional>
 
@@ -33,6 +34,11 @@ Interval slope_from_value(Elementary f, const Interval& y) {
 
 // f at a point (sigmoid or tanh), without apply()'s dispatch over every elementary function.
 Interval value_at(Elementary f, double x) { return f == Elementary::sigmoid ? sigmoid(Interval(x)) : tanh(Interval(x)); }
+// f at the two ends of a range (sigmoid's two enclosures computed together).
+std::array<Interval, 2> values_at(Elementary f, double l, double u) {
+  if (f == Elementary::sigmoid) return sigmoid_at(l, u);
+  return {tanh(Interval(l)), tanh(Interval(u))};
+}
 
 double peak_slope(Elementary f) { return f == Elementary::sigmoid ? 0.25 : 1.0; }
 
@@ -106,7 +112,7 @@ LinearEnclosure linearise(Elementary f, double l, double u, NeuronSlope slope) {
     const Interval top = hull(Interval(-lam) * Interval(l), (Interval(1.0) - Interval(lam)) * Interval(u));
     return {lam, Interval(0.0, top.hi())};
   }
-  const Interval fl = value_at(f, l), fu = value_at(f, u);
+  const auto [fl, fu] = values_at(f, l, u);
   // Min-range: lam = min f' on [l, u], at an endpoint (f' unimodal): g is nondecreasing.
   const double lam = rounding::min(slope_from_value(f, fl).lo(), slope_from_value(f, fu).lo());
   LinearEnclosure best{lam, Interval(below(fl.lo() - above(lam * l)),  // as rest_over

@@ -109,6 +109,25 @@ TaylorModel random_model(std::mt19937_64& rng, std::uint32_t n, bool high) {
 }
 }  // namespace
 
+TEST_CASE("sigmoid_at is sigmoid at both points, bit for bit (the pair path and its fallbacks)") {
+  std::mt19937_64 rng(41);
+  std::uniform_real_distribution<double> wide(-700.0, 60.0), narrow(-10.0, 10.0);
+  const double edges[] = {0.0, -0.0, 1e-300, -1e-300, kSub, -600.0, std::nextafter(-600.0, -kInf), 38.0,
+                          std::nextafter(38.0, kInf), -745.3, 709.8, kMax, -kMax, 0.5, -0.5};
+  std::vector<double> xs(std::begin(edges), std::end(edges));
+  for (int i = 0; i < 20000; ++i) xs.push_back(i % 2 ? wide(rng) : narrow(rng));
+  for (std::size_t i = 0; i + 1 < xs.size(); ++i) {
+    for (const auto& [a, b] : {std::pair{xs[i], xs[i + 1]}, std::pair{xs[i + 1], xs[i]}, std::pair{xs[i], xs[i]}}) {
+      const auto y = sigmoid_at(a, b);
+      const Interval ya = sigmoid(Interval(a)), yb = sigmoid(Interval(b));
+      INFO(a << " " << b);
+      CHECK((y[0].lo() == ya.lo() && y[0].hi() == ya.hi()));
+      CHECK((y[1].lo() == yb.lo() && y[1].hi() == yb.hi()));
+    }
+  }
+  CHECK_THROWS(sigmoid_at(0.0, kInf));  // as Interval(inf) does
+}
+
 TEST_CASE("affine_map encloses the affine combination and matches the axpy sum") {
   std::mt19937_64 rng(23);
   std::uniform_real_distribution<double> u(-1.0, 1.0);

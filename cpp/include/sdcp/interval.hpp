@@ -18,6 +18,7 @@
 //         std::domain_error. Division by an interval containing 0 gives [-inf, inf].
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -274,6 +275,8 @@ Interval sin(const Interval& x);
 Interval cos(const Interval& x);
 Interval tanh(const Interval& x);
 Interval sigmoid(const Interval& x);
+// sigmoid(Interval(a)) and sigmoid(Interval(b)), computed together (a neuron's two range ends).
+std::array<Interval, 2> sigmoid_at(double a, double b);
 
 // exp, sin, cos, tanh and sigmoid above are the fast enclosures (elementary_fast.cpp: a polynomial
 // kernel in plain double with an a-priori error bound, a few ulps wide, tens of ns). These are the
