@@ -36,7 +36,8 @@ def test_mountain_car_through_the_system_gives_the_reference_hulls(case: int) ->
     assert {k: v for k, v in prob.items() if k not in ("description", "networks")} == c["problem"]  # the same automaton
     r = reach(prob, threads=2)
     assert r.raw["status"] == c["status"]
-    # the same sets (up to the engine's rounding: the fast elementary enclosures came later)
+    # the same sets (up to the engine's rounding: the fast elementary enclosures came later; the tight
+    # hulls were re-made after the parallel-symbol merge tightened them, see made_by)
     np.testing.assert_allclose(np.array([s["hull"] for s in r.raw["steps"]]), np.array(c["hulls"]), rtol=0, atol=1e-9)
 
 
