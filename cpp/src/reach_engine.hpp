@@ -32,6 +32,8 @@ struct NoBound : std::runtime_error {
 // tag = update item or a special tag (16 bits), sequence number within the item (24 bits).
 constexpr std::uint64_t kTagWrap = 0xFFFF, kTagJoin = 0xFFFE, kTagReduce = 0xFFFD;
 std::uint64_t symbol_id(long step, std::uint64_t tag, std::uint64_t seq);
+// The step a symbol id was made in (symbol_id's step; -1: the initial set's symbols).
+inline long step_of(std::uint64_t id) { return static_cast<long>(id >> 40) - 1; }
 
 struct Branch {
   int mode = 0;

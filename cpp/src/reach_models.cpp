@@ -60,12 +60,13 @@ void SubsetEngine::merge_parallel(Branch& b) {
   thread_local std::vector<std::uint32_t> fresh;  // candidates: made in this step, linear only, a finite nonzero column
   thread_local std::vector<char> high;            // symbol in a term of degree >= 2
   thread_local std::vector<double> col, size;     // candidate m's column (coefficients over the state) and its largest |entry|
+  thread_local std::vector<std::size_t> row;      // where that entry is
   // Candidate indices with their ratio lambda to the group's first (its reference, lambda 1).
   thread_local std::vector<std::vector<std::pair<std::uint32_t, double>>> groups;
   thread_local std::vector<std::uint32_t> group;
   thread_local std::vector<double> lambda;
   fresh.clear();
-  for (std::uint32_t j = 0; j < S; ++j) if (b.ids[j] >> 40 == static_cast<std::uint64_t>(step_ + 1)) fresh.push_back(j);
+  for (std::uint32_t j = 0; j < S; ++j) if (step_of(b.ids[j]) == step_) fresh.push_back(j);
   if (fresh.size() < 2) return;
   high.assign(S, 0);
   for (const TaylorModel& t : b.values)  // the locals are empty at the end of a step
@@ -73,19 +74,22 @@ void SubsetEngine::merge_parallel(Branch& b) {
       for (int q = 0; q < term.first.degree; ++q) high[term.first.sym[static_cast<std::size_t>(q)]] = 1;
   col.clear();
   size.clear();
+  row.clear();
   std::size_t kept = 0;
   for (std::uint32_t j : fresh) {
     if (high[j]) continue;
     double largest = 0.0;
+    std::size_t at = 0;
     bool finite = true;
     for (std::size_t v = 0; v < n; ++v) {
       const double g = b.values[v].linear(j);
       finite = finite && std::isfinite(g);
-      largest = std::fmax(largest, std::fabs(g));
+      if (std::fabs(g) > largest) { largest = std::fabs(g); at = v; }
       col.push_back(g);
     }
     if (!finite || largest == 0.0) { col.resize(col.size() - n); continue; }
     size.push_back(largest);
+    row.push_back(at);
     fresh[kept++] = j;
   }
   fresh.resize(kept);
@@ -101,9 +105,7 @@ void SubsetEngine::merge_parallel(Branch& b) {
     for (std::size_t g = 0; g < used && !joined; ++g) {
       const std::uint32_t k = groups[g][0].first;
       const double* gk = &col[k * n];
-      std::size_t p = 0;
-      while (std::fabs(gk[p]) != size[k]) ++p;
-      const double l = gm[p] / gk[p];
+      const double l = gm[row[k]] / gk[row[k]];
       joined = true;
       for (std::size_t v = 0; v < n && joined; ++v) joined = std::fabs(gm[v] - l * gk[v]) <= 0x1p-40 * size[m];
       if (joined) groups[g].emplace_back(m, l);
