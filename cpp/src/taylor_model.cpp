@@ -81,68 +81,115 @@ void HighTerms::sort() {
 }
 
 namespace {
-// Sums of higher terms by monomial, each added to in the order the terms arrive (so every sum, and
-// every value a caller reads back to bound its rounding, is the one HighTerms::operator[] gives).
-// With few symbols the sums live in dense slots: a monomial s_i1 .. s_id (i1 <= .. <= id < span)
-// is slot offset(d) + the base-span number i1 .. id, so the slots' order is the monomials' order
-// (degree, then the symbols lexicographically) and the touched ones come out sorted. Many symbols:
-// the HighTerms search. Per thread, reused: warm calls allocate nothing.
-class TermSum {
+// Sums of a product's terms of degree >= 2 by monomial, each added to in the order the pairs
+// arrive (so every sum, and every value a caller reads back to bound its rounding, is the one
+// HighTerms::operator[] gives). A monomial's key holds its exponents in fields of `bits` bits, one
+// per symbol (s0^2 s3 = 2 + 2^(3 bits)); no exponent of a kept product exceeds its degree, so the
+// key of a product is the sum of its factors' keys, and a pair of terms finds its sum by one
+// addition and a hash probe instead of merging two symbol lists. Keys that would not fit in 64
+// bits (many symbols): the HighTerms search. Per thread, reused: warm calls allocate nothing.
+class ProductSum {
  public:
-  // For monomials of degree <= `degree` over the symbols below `span`.
+  // For monomials of degree 2..`degree` over the symbols below `span`: the key layout.
   void begin(std::uint32_t span, int degree) {
-    for (std::uint32_t k : touched_) { slots_[k] = 0.0; used_[k] = 0; }  // left by a throw before finish
+    for (std::size_t k : touched_) keys_[k] = 0;  // left by a throw before finish
     touched_.clear();
     sparse_.clear();
-    dense_ = false;
-    span_ = span;
-    std::size_t size = 0, power = std::size_t{span} * span;  // the slots of degree 2
-    for (int d = 2; d <= degree; ++d, power *= span) {
-      if (power > kDenseSlots) return;
-      offset_[static_cast<std::size_t>(d)] = size;
-      size += power;
+    bits_ = 1;
+    while ((1 << bits_) <= degree) ++bits_;
+    keyed_ = std::uint64_t{span} * static_cast<std::uint64_t>(bits_) <= 64;
+  }
+  // Room for `count` distinct monomials.
+  void reserve(std::size_t count) {
+    if (!keyed_) return;
+    std::size_t cap = 64;
+    while (cap < 2 * count) cap *= 2;  // load <= 1/2
+    if (keys_.size() < cap) { keys_.assign(cap, 0); values_.resize(cap); }
+    shift_ = 64;
+    for (std::size_t c = keys_.size(); c > 1; c /= 2) --shift_;  // keys_.size() = 2^(64 - shift_)
+  }
+  bool keyed() const { return keyed_; }
+  std::uint64_t key_of_symbol(std::uint32_t j) const { return keyed_ ? std::uint64_t{1} << (bits_ * j) : 0; }
+  std::uint64_t key_of(const Monomial& m) const {
+    std::uint64_t k = 0;
+    for (int i = 0; i < m.degree; ++i) k += key_of_symbol(m.sym[static_cast<std::size_t>(i)]);
+    return k;
+  }
+  double& operator[](std::uint64_t key) {  // keyed: a monomial's key (never 0: degree >= 2)
+    const std::size_t mask = keys_.size() - 1;
+    std::size_t h = static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> shift_);
+    while (keys_[h] != key) {
+      if (keys_[h] == 0) {
+        keys_[h] = key;
+        values_[h] = 0.0;
+        touched_.push_back(h);
+        break;
+      }
+      h = (h + 1) & mask;
     }
-    offset_[static_cast<std::size_t>(std::max(degree, 1) + 1)] = size;
-    dense_ = true;
-    if (slots_.size() < size) { slots_.resize(size, 0.0); used_.resize(size, 0); }
+    return values_[h];
   }
-  double& operator[](const Monomial& m) {
-    if (!dense_) return sparse_[m];
-    std::size_t k = 0;
-    for (int i = 0; i < m.degree; ++i) k = k * span_ + m.sym[static_cast<std::size_t>(i)];
-    k += offset_[static_cast<std::size_t>(m.degree)];
-    if (!used_[k]) { used_[k] = 1; touched_.push_back(static_cast<std::uint32_t>(k)); }
-    return slots_[k];
-  }
-  // Moves the sums into out (cleared first), in order.
+  double& operator[](const Monomial& m) { return sparse_[m]; }  // not keyed
+  // Moves the sums into out (cleared first), sorted by monomial.
   void finish(HighTerms& out) {
     out.clear();
-    if (!dense_) { std::swap(out, sparse_); return; }
-    std::sort(touched_.begin(), touched_.end());
+    if (!keyed_) { std::swap(out, sparse_); return; }
+    const std::uint64_t field = (std::uint64_t{1} << bits_) - 1;
     out.reserve(touched_.size());
-    int d = 2;
-    for (std::uint32_t k : touched_) {
-      while (k >= offset_[static_cast<std::size_t>(d + 1)]) ++d;  // k < offset_[degree + 1]
+    for (std::size_t k : touched_) {
       Monomial m;
-      m.degree = d;
-      std::size_t x = k - offset_[static_cast<std::size_t>(d)];
-      for (int i = d - 1; i >= 0; --i) { m.sym[static_cast<std::size_t>(i)] = static_cast<std::uint32_t>(x % span_); x /= span_; }
-      out.append(m, slots_[k]);
-      slots_[k] = 0.0;
-      used_[k] = 0;
+      std::uint64_t key = keys_[k];
+      for (std::uint32_t s = 0; key != 0; ++s, key >>= bits_)
+        for (std::uint64_t e = key & field; e > 0; --e) m.sym[static_cast<std::size_t>(m.degree++)] = s;
+      out.append(m, values_[k]);
+      keys_[k] = 0;
     }
+    touched_.clear();
+    out.sort();
   }
 
  private:
-  static constexpr std::size_t kDenseSlots = 4096;  // per degree
-  bool dense_ = false;
-  std::size_t span_ = 0;
-  std::array<std::size_t, kMaxOrder + 2> offset_{};
-  std::vector<double> slots_;
-  std::vector<char> used_;
-  std::vector<std::uint32_t> touched_;
+  bool keyed_ = false;
+  int bits_ = 1, shift_ = 58;
+  std::vector<std::uint64_t> keys_;  // 0: an empty slot
+  std::vector<double> values_;
+  std::vector<std::size_t> touched_;
   HighTerms sparse_;
 };
+
+// A nonzero term of a factor of a product (a higher term even when 0, as it is stored): its
+// coefficient, its ProductSum key, the monomial of a higher term or the symbol of a linear one.
+struct FactorTerm {
+  double c;
+  std::uint64_t key;
+  const Monomial* m;
+  std::uint32_t sym;
+};
+using DegreeStarts = std::array<std::size_t, kMaxOrder + 2>;
+// t's terms of degree 0..deg in the order of its parts (constant, linear by symbol, higher terms as
+// stored: by degree, then monomial); those of degree d are out[start[d]] .. out[start[d + 1]).
+void factor_terms(double c0, const std::vector<double>& lin, const HighTerms& high, int deg, const ProductSum& sum,
+                  std::vector<FactorTerm>& out, DegreeStarts& start) {
+  out.clear();
+  start.fill(0);
+  if (c0 != 0.0) out.push_back({c0, 0, nullptr, 0});
+  start[1] = out.size();
+  if (deg >= 1)
+    for (std::size_t j = 0; j < lin.size(); ++j)
+      if (lin[j] != 0.0) out.push_back({lin[j], sum.key_of_symbol(static_cast<std::uint32_t>(j)), nullptr, static_cast<std::uint32_t>(j)});
+  auto it = high.begin();
+  for (int d = 2; d <= deg + 1; ++d) {
+    start[static_cast<std::size_t>(d)] = out.size();
+    for (; it != high.end() && it->first.degree == d; ++it) out.push_back({it->second, sum.key_of(it->first), &it->first, 0});
+  }
+}
+// The monomial of a factor term of degree d (0: none).
+Monomial monomial_of_term(const FactorTerm& t, int d) {
+  if (t.m) return *t.m;
+  Monomial x;
+  if (d == 1) { x.sym[0] = t.sym; x.degree = 1; }
+  return x;
+}
 
 // Range of c * monomial over [-1, 1]^n: [0, c] (or [c, 0]) for an even monomial, else [-|c|, |c|].
 Interval term_range(double c, const Monomial& m) {
@@ -338,6 +385,13 @@ TaylorModel& TaylorModel::add_constant(const Interval& c) {
 void TaylorModel::add_to_remainder(const Interval& e) { rem_ += e; }
 
 TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
+  TaylorModel r;
+  multiply_into(a, b, order, r);
+  return r;
+}
+
+void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& r) {
+  if (&r == &a || &r == &b) throw std::logic_error("multiply_into: the output is a factor");
   // Homogeneous parts by degree; a pair whose degrees sum above `order` is bounded as the product
   // of the parts' ranges (O(n)), the others are multiplied out.
   const int da = a.degree(), db = b.degree();
@@ -363,34 +417,23 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   };
   Parts ra, rb;
   bool ranged = false;
-  TaylorModel r;
+  r.c0_ = 0.0;
   const std::uint32_t span = std::max(a.symbol_span(), b.symbol_span());
   r.lin_.assign(span, 0.0);  // no growth on the way; cut to the symbols used at the end
   std::size_t lin_used = 0;
   RoundoffLedger ledger;
-  thread_local TermSum high;
+  thread_local ProductSum high;
+  thread_local std::vector<FactorTerm> ta, tb;
+  DegreeStarts sa, sb;
   high.begin(span, std::min(da + db, order));
-  auto add_term = [&](const Monomial* m1, const Monomial* m2, std::uint32_t l1, std::uint32_t l2, int deg, double c) {
-    // The product of two terms: symbols from a monomial (m != nullptr) or a linear symbol l.
-    ledger.add(c);
-    double* dst;
-    if (deg == 0) {
-      dst = &r.c0_;
-    } else if (deg == 1) {
-      const std::uint32_t j = m1 == nullptr && l1 != UINT32_MAX ? l1 : l2;
-      lin_used = std::max<std::size_t>(lin_used, j + 1);
-      dst = &r.lin_[j];
-    } else {
-      Monomial x = m1 ? *m1 : Monomial{};
-      if (!m1 && l1 != UINT32_MAX) { x.sym[0] = l1; x.degree = 1; }
-      Monomial y = m2 ? *m2 : Monomial{};
-      if (!m2 && l2 != UINT32_MAX) { y.sym[0] = l2; y.degree = 1; }
-      dst = &high[monomial_product(x, y)];
-    }
-    *dst += c;
-    ledger.add(*dst);
-  };
-  constexpr std::uint32_t kNone = UINT32_MAX;
+  factor_terms(a.c0_, a.lin_, a.high_, da, high, ta, sa);
+  factor_terms(b.c0_, b.lin_, b.high_, db, high, tb, sb);
+  auto count = [](const DegreeStarts& st, int d) { return st[static_cast<std::size_t>(d) + 1] - st[static_cast<std::size_t>(d)]; };
+  std::size_t pairs = 0;  // products of degree >= 2 kept: at most that many distinct monomials
+  for (int d1 = 0; d1 <= da; ++d1)
+    for (int d2 = 0; d2 <= db; ++d2)
+      if (d1 + d2 >= 2 && d1 + d2 <= order) pairs += count(sa, d1) * count(sb, d2);
+  high.reserve(pairs);
   Interval truncated(0.0);
   for (int d1 = 0; d1 <= da; ++d1) {
     for (int d2 = 0; d2 <= db; ++d2) {
@@ -399,27 +442,36 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
         truncated += ra[static_cast<std::size_t>(d1)] * rb[static_cast<std::size_t>(d2)];
         continue;
       }
-      // Enumerate terms of degree d1 in a and d2 in b.
-      auto for_terms = [](const TaylorModel& t, int d, auto&& fn) {
-        if (d == 0) { if (t.c0_ != 0.0) fn(nullptr, kNone, t.c0_); return; }
-        if (d == 1) {
-          for (std::size_t j = 0; j < t.lin_.size(); ++j) if (t.lin_[j] != 0.0) fn(nullptr, static_cast<std::uint32_t>(j), t.lin_[j]);
-          return;
+      // Every term of degree d1 in a times every one of degree d2 in b, in order.
+      const int deg = d1 + d2;
+      for (std::size_t i = sa[static_cast<std::size_t>(d1)]; i < sa[static_cast<std::size_t>(d1) + 1]; ++i) {
+        const FactorTerm& x = ta[i];
+        for (std::size_t j = sb[static_cast<std::size_t>(d2)]; j < sb[static_cast<std::size_t>(d2) + 1]; ++j) {
+          const FactorTerm& y = tb[j];
+          const double c = x.c * y.c;
+          ledger.add(c);
+          double* dst;
+          if (deg == 0) {
+            dst = &r.c0_;
+          } else if (deg == 1) {
+            const std::uint32_t s = d1 == 1 ? x.sym : y.sym;
+            lin_used = std::max<std::size_t>(lin_used, s + 1);
+            dst = &r.lin_[s];
+          } else if (high.keyed()) {
+            dst = &high[x.key + y.key];
+          } else {
+            dst = &high[monomial_product(monomial_of_term(x, d1), monomial_of_term(y, d2))];
+          }
+          *dst += c;
+          ledger.add(*dst);
         }
-        for (const auto& [m, c] : t.high_) if (m.degree == d) fn(&m, kNone, c);
-      };
-      for_terms(a, d1, [&](const Monomial* m1, std::uint32_t l1, double c1) {
-        for_terms(b, d2, [&](const Monomial* m2, std::uint32_t l2, double c2) {
-          add_term(m1, m2, l1, l2, d1 + d2, c1 * c2);
-        });
-      });
+      }
     }
   }
   high.finish(r.high_);
   r.lin_.resize(lin_used);
   const Interval pa = a.poly_range(), pb = b.poly_range();
   r.rem_ = truncated + pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
-  return r;
 }
 
 // ---------------------------------------------------------------- affine maps (network layers)
@@ -834,8 +886,10 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
   else acc = d;
   acc.scale(coef[static_cast<std::size_t>(order)]);
   acc.add_constant(coef[static_cast<std::size_t>(order - 1)]);
+  thread_local TaylorModel product;  // its storage and acc's trade places each step
   for (int k = order - 2; k >= 0; --k) {
-    acc = multiply(acc, d, order);
+    multiply_into(acc, d, order, product);
+    std::swap(acc, product);
     acc.add_constant(coef[static_cast<std::size_t>(k)]);
   }
   acc.add_to_remainder(lagrange);

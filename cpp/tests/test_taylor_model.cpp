@@ -222,14 +222,15 @@ TEST_CASE("mark_symbols marks exactly the symbols depends_on reports; negate is 
 }
 
 TEST_CASE("products and affine maps over few symbols (dense sums) equal those over many (sparse)") {
-  // The same models with symbol j renamed to 40 + 7 j (order kept, span > 16: TermSum's sparse
-  // path) must give the same coefficients, renamed, and remainders that differ only by the
-  // rounding bounds, which count the longer linear part's zeros.
+  // The same models with symbol j renamed to 40 + 7 j (order kept, span > 32: exponent keys over
+  // 64 bits, ProductSum's sparse path) must give the same coefficients, renamed, and remainders
+  // that differ only by the rounding bounds, which count the longer linear part's zeros.
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   const std::uint32_t n = 4;
-  std::vector<std::uint32_t> spread(n), back(40 + 7 * n, 0);
+  std::vector<std::uint32_t> spread(n), back(40 + 7 * n, 0), top(n);
   for (std::uint32_t j = 0; j < n; ++j) { spread[j] = 40 + 7 * j; back[spread[j]] = j; }
+  for (std::uint32_t j = 0; j < n; ++j) { top[j] = 28 + j; back[top[j]] = j; }  // span 32: order 3's keys fill 64 bits
   auto rich = [&]() {  // every degree up to 3 over the n symbols
     TaylorModel t = random_model(rng, n, 1);
     for (int k = 0; k < 6; ++k) {
@@ -254,6 +255,10 @@ TEST_CASE("products and affine maps over few symbols (dense sums) equal those ov
     wa.renumber(spread);
     wb.renumber(spread);
     for (int order : {2, 3, 5}) same(multiply(a, b, order), multiply(wa, wb, order));
+    TaylorModel ta = a, tb = b;
+    ta.renumber(top);
+    tb.renumber(top);
+    for (int order : {2, 3, 5}) same(multiply(a, b, order), multiply(ta, tb, order));
     Eigen::MatrixXd w(3, 2);
     w << u(rng), u(rng), u(rng), 0.0, u(rng), u(rng);
     std::vector<TaylorModel> few, many;

@@ -234,6 +234,9 @@ inline Interval operator*(const Interval& a, const Interval& b) {
   }
   if (b1 >= 0) return Interval(mul_down(a1, b2), mul_up(a2, b2));
   if (b2 <= 0) return Interval(mul_down(a2, b1), mul_up(a1, b1));
+  // Both straddle 0. Both symmetric (the range of an odd part, a rounding bound): the corners are
+  // +-a2 b2, and mul_down(-x, y) = -mul_up(x, y), so one product gives the same interval.
+  if (a1 == -a2 && b1 == -b2) return Interval::symmetric(mul_up(a2, b2));
   return Interval(min(mul_down(a1, b2), mul_down(a2, b1)), max(mul_up(a1, b1), mul_up(a2, b2)));
 }
 inline Interval operator/(const Interval& a, const Interval& b) {

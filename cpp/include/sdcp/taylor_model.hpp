@@ -157,7 +157,7 @@ class TaylorModel {
   // c + r s_j; a rounding-size remainder stays.
   TaylorModel& symbolize_remainder(std::uint32_t j);
 
-  friend TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order);
+  friend void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out);
 
 // z[i] = b[i] + sum_j w(i, j) x[j] for every row i of w (x.size() == w.cols(), b.size() == w.rows()),
 // into z (resized to w.rows(); the buffers of its models are reused, so a warm caller allocates
@@ -186,6 +186,8 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
 inline TaylorModel operator+(TaylorModel a, const TaylorModel& b) { return a += b; }
 inline TaylorModel operator-(TaylorModel a, const TaylorModel& b) { return a -= b; }
 TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order);
+// The same product written over `out` (not a or b), its storage reused: no allocation once warm.
+void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out);
 
 enum class Elementary { sigmoid, tanh, cos, sin, exp, reciprocal, relu };
 const char* name_of(Elementary f);
