@@ -198,18 +198,6 @@ Interval term_range(double c, const Monomial& m) {
 }
 }  // namespace
 
-// Each recorded op has |error| <= 2^-52 |computed| (round to nearest) + 2^-1074 (underflow of a
-// product). The magnitudes were summed in round-to-nearest: the true sum is at most
-// sum (1 + n 2^-53) <= sum (1 + 2^-22) for n < 2^31. b = sum 2^-52 is exact (or, subnormal, off by
-// at most 2^-1074); fl(b (1 + 2^-20)) >= b (1 + 2^-21) covers the summation error and those
-// underflow terms when b is normal, and the added 2^-1000 covers n 2^-1074 otherwise.
-double RoundoffLedger::bound() const {
-  if (count_ == 0) return 0.0;
-  if (count_ >= (1ull << 31) || !std::isfinite(sum_)) return rounding::kInf;
-  const double b = sum_ * 0x1p-52;
-  return b * (1.0 + 0x1p-20) + 0x1p-1000;
-}
-
 // ---------------------------------------------------------------- construction and queries
 
 TaylorModel::TaylorModel(const Interval& constant) {
@@ -532,14 +520,20 @@ void affine_rows(const Eigen::MatrixXd& w, const double* b, const Eigen::Ref<con
   }
   if (own)
     for (Eigen::Index j = 0; j < n; ++j) if (own[j] >= 0) y.col(own[j]) = w.col(j) * d[j];
-  // g = |w| norm and p = |w| rho, column by column (vectorised over the rows, the sums over j in order).
-  Eigen::Map<Eigen::ArrayXd> g(grow(scratch.g, m), m), p(grow(scratch.p, m), m);
-  g.setZero();
-  p.setZero();
+  // g = |w| norm and p = |w| rho, column by column (vectorised over the rows, the sums over j in
+  // order), |w_ij| read once for both.
+  double* g = grow(scratch.g, m);
+  double* p = grow(scratch.p, m);
+  std::fill(g, g + m, 0.0);
+  std::fill(p, p + m, 0.0);
   for (Eigen::Index j = 0; j < n; ++j) {
-    const auto a = w.col(j).array().abs();
-    g += a * norm[j];
-    p += a * rho[j];
+    const double* wj = w.data() + j * m;  // column j (w is column-major)
+    const double nj = norm[j], rj = rho[j];
+    for (Eigen::Index i = 0; i < m; ++i) {
+      const double a = std::fabs(wj[i]);
+      g[i] += a * nj;
+      p[i] += a * rj;
+    }
   }
   const double grow_n = static_cast<double>(n + 2) * 0x1p-53;
   for (Eigen::Index i = 0; i < m; ++i) {

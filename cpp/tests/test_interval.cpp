@@ -2,7 +2,9 @@
 // (The 100,000-case property test against mpmath lives in tests/test_interval.py.)
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -216,4 +218,85 @@ TEST_CASE("above / below step past the neighbouring doubles in every binade") {
     }
   }
   CHECK(checked > 80000);
+}
+
+TEST_CASE("directed products are the neighbouring doubles of the exact product, at every magnitude") {
+  // mul_down / mul_up test the common case (a finite product of at least kTiny) before the others;
+  // whichever path a pair takes, the result must be the largest double <= x y (mul_down) and the
+  // smallest >= x y (mul_up). Exact arbiter where the residual is exact (|x y| >= 2^-960, finite):
+  // the sign of fma(x, y, -d). Elsewhere (zeros, infinities, overflow, tiny products) the result
+  // must bracket the product by at most one step past it, on the side the rounding asks for.
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> frac(1.0, 2.0);
+  std::uniform_int_distribution<int> expo(-560, 560);
+  std::vector<std::pair<double, double>> pairs;
+  const double edge[] = {0.0, 1.0, rounding::kMinSub, 0x1p-1022, rounding::kTiny, rounding::next_down(rounding::kTiny),
+                         rounding::kMax, rounding::kInf, 3.0, 0x1p-480, 0x1p-481, 0x1p512};
+  for (double a : edge)
+    for (double b : edge) pairs.emplace_back(a, b);
+  for (int k = 0; k < 200000; ++k) pairs.emplace_back(std::ldexp(frac(rng), expo(rng)), std::ldexp(frac(rng), expo(rng)));
+  long exact = 0;
+  for (const auto& [a0, b0] : pairs) {
+    for (double a : {a0, -a0}) {
+      for (double b : {b0, -b0}) {
+        const double lo = rounding::mul_down(a, b), hi = rounding::mul_up(a, b), p = a * b;
+        if (std::isnan(p)) {  // 0 * inf: the convention 0
+          CHECK(lo == 0.0);
+          CHECK(hi == 0.0);
+          continue;
+        }
+        REQUIRE(lo <= hi);
+        if (std::isfinite(p) && std::fabs(p) >= rounding::kTiny) {
+          ++exact;
+          if (!(std::fma(a, b, -lo) >= 0 && std::fma(a, b, -rounding::next_up(lo)) < 0 && std::fma(a, b, -hi) <= 0 &&
+                std::fma(a, b, -rounding::next_down(hi)) > 0))
+            FAIL_CHECK("not the neighbours of " << a << " * " << b << ": [" << lo << ", " << hi << "]");
+        } else if (std::isfinite(p)) {  // tiny: within one step past the nearest product
+          CHECK(lo <= p);
+          CHECK(hi >= p);
+          CHECK(lo >= rounding::next_down(p));
+          CHECK(hi <= rounding::next_up(p));
+        } else {  // overflow or an infinite operand
+          CHECK(((lo == p && hi == p) || (p > 0 && lo == rounding::kMax && hi == rounding::kInf) ||
+                 (p < 0 && lo == -rounding::kInf && hi == -rounding::kMax)));
+        }
+      }
+    }
+  }
+  CHECK(exact > 700000);
+}
+
+TEST_CASE("directed sums are the neighbouring doubles of the exact sum") {
+  // add_down / add_up test the common case (a finite sum) before the others. Arbiter: the exact
+  // sum in long double (64 significand bits on x86, more elsewhere) for operands at most 10 binades
+  // apart, which it holds exactly; infinite operands and overflow give the IEEE sum or the largest
+  // double on the inner side.
+  static_assert(std::numeric_limits<long double>::digits >= 64, "needs a long double of >= 64 bits");
+  std::mt19937_64 rng(19);
+  std::uniform_real_distribution<double> frac(1.0, 2.0);
+  std::uniform_int_distribution<int> expo(-1000, 1000), gap(-10, 10);
+  long checked = 0;
+  for (int k = 0; k < 200000; ++k) {
+    const int e = expo(rng);
+    const double a0 = std::ldexp(frac(rng), e), b0 = std::ldexp(frac(rng), std::min(1023, e + gap(rng)));
+    for (double a : {a0, -a0}) {
+      for (double b : {b0, -b0}) {
+        const double lo = rounding::add_down(a, b), hi = rounding::add_up(a, b);
+        const long double exact = static_cast<long double>(a) + static_cast<long double>(b);
+        if (!std::isfinite(a + b)) {
+          CHECK((a + b > 0 ? lo == rounding::kMax && hi == rounding::kInf : lo == -rounding::kInf && hi == -rounding::kMax));
+          continue;
+        }
+        ++checked;
+        if (!(static_cast<long double>(lo) <= exact && exact < static_cast<long double>(rounding::next_up(lo)) &&
+              static_cast<long double>(hi) >= exact && exact > static_cast<long double>(rounding::next_down(hi))))
+          FAIL_CHECK("not the neighbours of " << a << " + " << b << ": [" << lo << ", " << hi << "]");
+      }
+    }
+  }
+  CHECK(checked > 790000);
+  CHECK(rounding::add_up(rounding::kInf, 1.0) == rounding::kInf);
+  CHECK(rounding::add_down(-rounding::kInf, 1.0) == -rounding::kInf);
+  CHECK(rounding::add_up(rounding::kMax, rounding::kMax) == rounding::kInf);
+  CHECK(rounding::add_down(rounding::kMax, rounding::kMax) == rounding::kMax);
 }

@@ -83,14 +83,17 @@ inline double two_sum_err(double a, double b, double s) {
   return (a - (s - bb)) + (b - bb);
 }
 
-// Each op: x, y finite or infinite; an infinite operand gives the IEEE result (exact).
+// Each op: x, y finite or infinite; an infinite operand gives the IEEE result (exact). A finite sum
+// has finite operands (inf + x is inf or NaN), so it is tested first: the common case.
 inline double add_down(double x, double y) {
   const double s = x + y;
+  if (std::fabs(s) <= kMax) return two_sum_err(x, y, s) >= 0 ? s : next_down(s);
   if (!std::isfinite(x) || !std::isfinite(y)) return s;
   return down_from(s, two_sum_err(x, y, s));
 }
 inline double add_up(double x, double y) {
   const double s = x + y;
+  if (std::fabs(s) <= kMax) return two_sum_err(x, y, s) <= 0 ? s : next_up(s);
   if (!std::isfinite(x) || !std::isfinite(y)) return s;
   return up_from(s, two_sum_err(x, y, s));
 }
@@ -109,16 +112,20 @@ inline double tiny_up(double p, bool positive) {
   const double u = next_up(p);
   return !positive && u > 0 ? 0.0 : u;
 }
+// The common case is tested first: a product that is finite and at least kTiny in magnitude has
+// finite, nonzero operands, so none of the cases after it applies and the result is the same.
 inline double mul_down(double x, double y) {
-  if (x == 0 || y == 0) return 0.0;
   const double p = x * y;
+  if (std::fabs(p) >= kTiny && std::fabs(p) <= kMax) return std::fma(x, y, -p) >= 0 ? p : next_down(p);
+  if (x == 0 || y == 0) return 0.0;
   if (!std::isfinite(x) || !std::isfinite(y)) return p;
   if (std::fabs(p) < kTiny) return tiny_down(p, (x > 0) == (y > 0));
   return down_from(p, std::fma(x, y, -p));
 }
 inline double mul_up(double x, double y) {
-  if (x == 0 || y == 0) return 0.0;
   const double p = x * y;
+  if (std::fabs(p) >= kTiny && std::fabs(p) <= kMax) return std::fma(x, y, -p) <= 0 ? p : next_up(p);
+  if (x == 0 || y == 0) return 0.0;
   if (!std::isfinite(x) || !std::isfinite(y)) return p;
   if (std::fabs(p) < kTiny) return tiny_up(p, (x > 0) == (y > 0));
   return up_from(p, std::fma(x, y, -p));

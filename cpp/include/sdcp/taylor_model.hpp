@@ -93,6 +93,18 @@ class RoundoffLedger {
   std::size_t count_ = 0;
 };
 
+// Each recorded op has |error| <= 2^-52 |computed| (round to nearest) + 2^-1074 (underflow of a
+// product). The magnitudes were summed in round-to-nearest: the true sum is at most
+// sum (1 + n 2^-53) <= sum (1 + 2^-22) for n < 2^31. b = sum 2^-52 is exact (or, subnormal, off by
+// at most 2^-1074); fl(b (1 + 2^-20)) >= b (1 + 2^-21) covers the summation error and those
+// underflow terms when b is normal, and the added 2^-1000 covers n 2^-1074 otherwise.
+inline double RoundoffLedger::bound() const {  // inline: a few flops, called by every operation
+  if (count_ == 0) return 0.0;
+  if (count_ >= (1ull << 31) || !std::isfinite(sum_)) return rounding::kInf;
+  const double b = sum_ * 0x1p-52;
+  return b * (1.0 + 0x1p-20) + 0x1p-1000;
+}
+
 class TaylorModel {
  public:
   TaylorModel() = default;
