@@ -168,6 +168,8 @@ struct FactorTerm {
 using DegreeStarts = std::array<std::size_t, kMaxOrder + 2>;
 // t's terms of degree 0..deg in the order of its parts (constant, linear by symbol, higher terms as
 // stored: by degree, then monomial); those of degree d are out[start[d]] .. out[start[d + 1]).
+// A term of degree above the product's kept degree may carry an exponent past its key field: its
+// key is then meaningless, but such a term only enters truncated pairs, which read no key.
 void factor_terms(double c0, const std::vector<double>& lin, const HighTerms& high, int deg, const ProductSum& sum,
                   std::vector<FactorTerm>& out, DegreeStarts& start) {
   out.clear();
