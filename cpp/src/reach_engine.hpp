@@ -1,6 +1,6 @@
 // The reachability engine's internals (private to cpp/src): a branch, and the engine that runs one
 // initial subset through the steps. The methods live in one file per concept:
-//   reach_step.cpp         the update items of a step, jumps, the record of boxes
+//   reach_step.cpp         a step breadth-first: each item's outcomes, jumps, the record of boxes
 //   reach_contraction.cpp  guards, regions and boxes by domain contraction
 //   reach_models.cpp       the tight and verisig models (noise, shrink-wrap, order reduction)
 //   reach_merge.cpp        end of step: merge policies (opp, greedy, join), the branch cap
@@ -45,6 +45,10 @@ struct Branch {
   std::uint64_t seq = 0;            // next sequence number in the current item
   std::uint64_t item = 0;           // the item being evaluated (env(); its symbols' tag)
   int family = -1;                  // greedy: the set this branch was split from in this step
+  // The outcomes it took at the splits of this step (its index first): finished branches sorted by
+  // it are in depth-first order, the order the merges see whatever order the items ran in.
+  std::vector<std::uint32_t> path;
+  bool wrapped = false;             // shrink-wrapped since the current item began (its box is its set)
 
   std::uint32_t add_symbol(std::uint64_t id) {
     ids.push_back(id);
@@ -70,8 +74,19 @@ class SubsetEngine {
   const std::vector<Item>& items(const Branch& b) const { return p_.modes[static_cast<std::size_t>(b.mode)].update; }
   bool tight() const { return o_.model == Model::tight; }
 
-  // reach_step.cpp
-  void process(Branch b, std::size_t i, std::vector<Branch>& done);
+  // reach_step.cpp. Branch `branch` of a step at an outcome of item i: its region (a measurement),
+  // in or out (a jump), 0 (an assignment); with what finishing the item needs.
+  struct Arrival {
+    int mode;
+    std::uint32_t outcome;
+    std::size_t branch;
+    double eta = 0.0;            // a measurement: its noise bound
+    std::uint64_t noise_id = 0;  // a partition measurement: the noise symbol's id (shared by siblings)
+  };
+  enum class Fate : char { gone, next, done };  // after an item: dropped or infeasible, on, step over
+  std::vector<Branch> step(std::vector<Branch> bs);
+  void route(std::vector<Branch>& bs, std::size_t k, std::size_t i, std::vector<Arrival>& out);
+  Fate finish_item(Branch& b, const Arrival& a, std::size_t i);
   bool apply_jump(Branch& b, const Item& it, std::size_t i);
   void record(const std::vector<Branch>& bs);
 
@@ -105,6 +120,7 @@ class SubsetEngine {
   std::vector<Branch> join_by_mode(std::vector<Branch> bs, bool by_family);
   static bool box_contains(const std::vector<Interval>& outer, const std::vector<Interval>& inner);
   std::optional<std::vector<Interval>> wrapped_set(const Branch& b) const;
+  std::vector<bool> inside_wrapped(const std::vector<const Branch*>& bs) const;
   std::vector<Branch> finish_step(std::vector<Branch> bs);
 
   const Problem& p_;
@@ -113,6 +129,8 @@ class SubsetEngine {
   const std::atomic<bool>* cancel_;
   long step_ = -1;
   int next_family_ = 0;
+  std::vector<Arrival> at_;  // step()'s buffers, kept between items and steps
+  std::vector<Fate> fate_;
 };
 
 std::string verdict_of(const Problem& p, const SubsetResult& s);

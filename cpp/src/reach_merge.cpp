@@ -1,5 +1,5 @@
-// Branch merge policies at the end of a step: opp (drop branches inside a set wrapped at the end
-// of the step), greedy (hull of a family), join (sound join of Taylor models), the branch cap.
+// Branch merge policies: opp (drop branches inside a set shrink-wrapped at the same point of the
+// step), greedy (hull of a family), join (sound join of Taylor models), the branch cap.
 #include "reach_engine.hpp"
 
 #include <algorithm>
@@ -129,22 +129,25 @@ bool SubsetEngine::box_contains(const std::vector<Interval>& outer, const std::v
   return true;
 }
 
-// The set a branch shrink-wrapped at the end of the step stands for, exactly: per variable the
-// real interval [c - r, c + r] of its identity model (taken inward to doubles) within what is
-// known. Only such a branch may drop others (opp): a branch wrapped earlier in the step was
-// transformed after the wrap, so its box no longer describes its set.
-// nullopt when that set cannot be shown to hold a box (then the branch drops nothing).
+// The set a shrink-wrapped branch stands for, exactly: per value the real interval [c - r, c + r]
+// of its identity model (taken inward to doubles) within what is known; each value on a symbol of
+// its own, so the set is the product of those intervals. nullopt when it cannot be shown to hold a
+// box (then the branch drops nothing).
 std::optional<std::vector<Interval>> SubsetEngine::wrapped_set(const Branch& b) const {
   using rounding::add_down;
   using rounding::add_up;
+  thread_local std::vector<char> used;
+  used.assign(b.ids.size(), 0);
   std::vector<Interval> set;
-  for (std::size_t v = 0; v < p_.state_size(); ++v) {
+  for (std::size_t v = 0; v < b.values.size(); ++v) {
     const TaylorModel& t = b.values[v];
     if (!t.high().empty() || !t.remainder().contains(0.0)) return std::nullopt;
     double a = 0.0;  // the one linear coefficient of the identity model
-    for (double c : t.linear()) {
+    for (std::size_t j = 0; j < t.linear().size(); ++j) {
+      const double c = t.linear()[j];
       if (c == 0.0) continue;
-      if (a != 0.0) return std::nullopt;
+      if (a != 0.0 || used[j]) return std::nullopt;
+      used[j] = 1;
       a = std::fabs(c);
     }
     // c + a s + R over s in [-1, 1] holds [c - a + R.lo, c + a + R.hi], rounded inward.
@@ -156,11 +159,33 @@ std::optional<std::vector<Interval>> SubsetEngine::wrapped_set(const Branch& b) 
   return set;
 }
 
+// opp: which of the branches lie in the set of another one of the same mode that was shrink-wrapped
+// since the current item began (then its box is its set) and is not itself dropped. All are at the
+// same point of the step (one outcome of an item, or its end), so all go on the same way from there:
+// a dropped branch's true points are points of that set, whose branch covers what follows from them.
+std::vector<bool> SubsetEngine::inside_wrapped(const std::vector<const Branch*>& bs) const {
+  std::vector<bool> dropped(bs.size(), false);
+  std::vector<std::optional<std::vector<Interval>>> sets, boxes;
+  bool any = false;
+  for (const Branch* b : bs) {
+    sets.push_back(b->wrapped ? wrapped_set(*b) : std::nullopt);
+    any = any || sets.back().has_value();
+  }
+  if (!any) return dropped;
+  for (const Branch* b : bs) boxes.push_back(box_of(*b, b->values.size()));
+  for (std::size_t a = 0; a < bs.size(); ++a) {
+    if (dropped[a] || !sets[a]) continue;
+    for (std::size_t c = 0; c < bs.size(); ++c)
+      if (c != a && !dropped[c] && boxes[c] && bs[c]->mode == bs[a]->mode && box_contains(*sets[a], *boxes[c])) dropped[c] = true;
+  }
+  return dropped;
+}
+
 std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
   const std::size_t n = p_.state_size();
-  std::vector<bool> wrapped;  // shrink-wrapped here, after every item of the step (opp)
   std::vector<bool> feasible;  // has a true point (checked last, as reduce() may narrow a range)
   for (Branch& b : bs) {
+    b.wrapped = false;  // opp: shrink-wrapped here, after every item of the step
     for (std::size_t v = n; v < b.values.size(); ++v) {  // locals end with the step
       b.values[v] = TaylorModel();
       b.known[v] = Interval::entire();
@@ -179,35 +204,20 @@ std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
       shrink_wrap(b);
       meets = box_of(b, n).has_value();
     }
-    wrapped.push_back(wrap);
     feasible.push_back(meets);
   }
   {  // infeasible branches (no true point) go
     std::vector<Branch> kept;
-    std::vector<bool> w;
-    for (std::size_t a = 0; a < bs.size(); ++a) {
-      if (!feasible[a]) continue;
-      kept.push_back(std::move(bs[a]));
-      w.push_back(wrapped[a]);
-    }
+    for (std::size_t a = 0; a < bs.size(); ++a)
+      if (feasible[a]) kept.push_back(std::move(bs[a]));
     bs = std::move(kept);
-    wrapped = std::move(w);
   }
   if (o_.merge == Merge::opp) {
-    std::vector<std::vector<Interval>> boxes;
-    std::vector<std::optional<std::vector<Interval>>> sets(bs.size());
-    for (std::size_t a = 0; a < bs.size(); ++a) {
-      boxes.push_back(*box_of(bs[a], n));
-      if (wrapped[a]) sets[a] = wrapped_set(bs[a]);
-    }
-    std::vector<bool> alive(bs.size(), true);
-    for (std::size_t a = 0; a < bs.size(); ++a) {
-      if (!alive[a] || !sets[a]) continue;
-      for (std::size_t c = 0; c < bs.size(); ++c)
-        if (c != a && alive[c] && bs[c].mode == bs[a].mode && box_contains(*sets[a], boxes[c])) alive[c] = false;
-    }
+    std::vector<const Branch*> all;
+    for (const Branch& b : bs) all.push_back(&b);
+    const std::vector<bool> dropped = inside_wrapped(all);
     std::vector<Branch> kept;
-    for (std::size_t a = 0; a < bs.size(); ++a) if (alive[a]) kept.push_back(std::move(bs[a]));
+    for (std::size_t a = 0; a < bs.size(); ++a) if (!dropped[a]) kept.push_back(std::move(bs[a]));
     bs = std::move(kept);
   } else if (o_.merge == Merge::greedy) {
     bs = join_by_mode(std::move(bs), true);

@@ -39,6 +39,7 @@ void SubsetEngine::shrink_wrap(Branch& b) {
     const auto [c, r] = center_radius(x);
     b.values[i] = r == 0.0 ? TaylorModel(Interval(c)) : TaylorModel::symbol(b.add_symbol(symbol_id(step_, kTagWrap, i)), c, r);
   }
+  b.wrapped = true;
   ++out_.shrink_wraps;
 }
 

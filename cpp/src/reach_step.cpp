@@ -1,6 +1,6 @@
-// One step of the automaton on a branch: its update items in order (assignments, measurements
-// with region or box branching, guarded jumps), then the end-of-step bookkeeping; the record of
-// boxes per step.
+// One step of the automaton on every branch: its update items in order (assignments, measurements
+// with region or box branching, guarded jumps), each item first routed to the outcomes it meets,
+// then finished there; the record of boxes per step.
 #include "reach_engine.hpp"
 
 #include <algorithm>
@@ -22,146 +22,219 @@ void SubsetEngine::run(const std::vector<Interval>& initial) {
   std::vector<Branch> branches{std::move(b)};
   record(branches);
   for (step_ = 0; step_ < p_.steps; ++step_) {
-    std::vector<Branch> done;
     if (cancel_ && cancel_->load()) throw Cancelled();
-    for (Branch& br : branches) {
-      br.family = -1;
-      if (p_.modes[static_cast<std::size_t>(br.mode)].update.empty()) done.push_back(std::move(br));
-      else process(std::move(br), 0, done);
-    }
-    branches = finish_step(std::move(done));
+    branches = finish_step(step(std::move(branches)));
     record(branches);
   }
 }
 
-// Runs items[i..] on b; finished branches go to `done`.
-void SubsetEngine::process(Branch b, std::size_t i, std::vector<Branch>& done) {
-  const std::vector<Item>& list = items(b);
-  for (; i < list.size(); ++i) {
-    const Item& it = list[i];
-    b.seq = 0;
-    const auto var = static_cast<std::size_t>(it.variable);
-    switch (it.kind) {
-      case Item::Kind::assign: {
-        b.values[var] = evaluate(it.expr, env(b, i));
-        b.known[var] = Interval::entire();
-        break;
+// One step of every branch, breadth-first: all branches take item i before any takes item i + 1,
+// so those that reach the same outcome of an item can be compared there (opp drops a branch inside
+// one shrink-wrapped there). The branches stay in place in `bs` (a split appends its copies);
+// returns the finished ones in depth-first order.
+std::vector<Branch> SubsetEngine::step(std::vector<Branch> bs) {
+  std::vector<Branch> done;
+  for (std::size_t k = 0; k < bs.size(); ++k) {
+    bs[k].family = -1;
+    bs[k].path.assign(1, static_cast<std::uint32_t>(k));
+  }
+  auto point_less = [](const Arrival& x, const Arrival& y) {
+    return x.mode != y.mode ? x.mode < y.mode : x.outcome < y.outcome;
+  };
+  std::vector<bool> drop;
+  for (std::size_t i = 0; !bs.empty(); ++i) {
+    at_.clear();
+    fate_.assign(bs.size(), Fate::gone);
+    const std::size_t before = bs.size();
+    for (std::size_t k = 0; k < before; ++k) {
+      if (i < items(bs[k]).size()) route(bs, k, i, at_);
+      else fate_[k] = Fate::done;
+    }
+    fate_.resize(bs.size(), Fate::gone);
+    // Branches at one outcome of one mode's item i go on the same way (stable: each keeps its order).
+    if (!std::is_sorted(at_.begin(), at_.end(), point_less)) std::stable_sort(at_.begin(), at_.end(), point_less);
+    for (std::size_t g = 0; g < at_.size();) {
+      std::size_t e = g + 1;
+      while (e < at_.size() && !point_less(at_[g], at_[e])) ++e;
+      // Under opp a measurement meeting several regions always splits, so all at one outcome
+      // had the same noise bound.
+      drop.clear();
+      if (o_.merge == Merge::opp && e - g > 1) {
+        std::vector<const Branch*> group;
+        for (std::size_t a = g; a < e; ++a) group.push_back(&bs[at_[a].branch]);
+        drop = inside_wrapped(group);
       }
-      case Item::Kind::measure: {
-        const Bound& bd = it.bound;
-        if (bd.kind != Bound::Kind::partition) {
-          const double e = bd.kind == Bound::Kind::time ? bd.eta[static_cast<std::size_t>(step_)] : bd.eta[0];
-          if (!std::isfinite(e)) throw NoBound("step " + std::to_string(step_) + " has no bound");
-          TaylorModel y = evaluate(it.expr, env(b, i));
-          add_noise(b, y, e, symbol_id(step_, i, b.seq++));
-          b.values[var] = std::move(y);
-          b.known[var] = Interval::entire();
-          break;
-        }
-        // The set's box on the partition's axes; it must lie in the domain (else no bound holds).
-        const std::size_t k = bd.variables.size();
-        std::vector<Interval> x;
-        for (std::size_t a = 0; a < k; ++a) {
-          const auto xa = value_box(b, static_cast<std::size_t>(bd.variables[a]));
-          if (!xa) return;  // infeasible branch
-          x.push_back(*xa);
-        }
-        auto describe = [&] {
-          std::string d;
-          for (std::size_t a = 0; a < k; ++a) d += (a ? ", " : "") + p_.variables[static_cast<std::size_t>(bd.variables[a])] + " range " + to_string(x[a]);
-          return "step " + std::to_string(step_) + ": " + d;
-        };
-        for (std::size_t a = 0; a < k; ++a)
-          if (!bd.domain[a].contains(x[a]))
-            throw LeftRegions(describe() + " leaves the " + (k == 1 ? "regions' range " : "partition's domain on that axis ") + to_string(bd.domain[a]));
-        // Box r is lower < x <= upper on every axis (closed at the domain's lower edge); with
-        // inexact edges a box reaches over the rounding of both of its edges.
-        std::vector<std::size_t> met;
-        for (std::size_t r = 0; r < bd.eta.size(); ++r) {
-          bool meets = true;
-          for (std::size_t a = 0; a < k && meets; ++a) {
-            const double lo = bd.lower[r][a].lo();
-            meets = (bd.at_domain_floor(r, a) ? x[a].hi() >= lo : x[a].hi() > lo) && x[a].lo() <= bd.upper[r][a].hi();
-          }
-          if (meets) met.push_back(r);
-        }
-        auto box_eta = [&](std::size_t r) {
-          if (std::isfinite(bd.eta[r])) return bd.eta[r];
-          std::string box;
-          for (std::size_t a = 0; a < k; ++a) box += (a ? " x " : "") + to_string(Interval(bd.lower[r][a].lo(), bd.upper[r][a].hi()));
-          throw NoBound(describe() + " meets " + (k == 1 ? "region " : "box ") + std::to_string(r) + " (" + box + "), which has no bound");
-        };
-        const std::uint64_t noise_id = symbol_id(step_, i, b.seq++);
-        if (met.size() == 1 || o_.merge == Merge::max) {
-          double e = 0.0;
-          for (std::size_t r : met) e = std::fmax(e, box_eta(r));
-          TaylorModel y = evaluate(it.expr, env(b, i));
-          add_noise(b, y, e, noise_id);
-          b.values[var] = std::move(y);
-          b.known[var] = Interval::entire();
-          break;
-        }
-        if (o_.merge == Merge::greedy) {
-          shrink_wrap(b);
-          if (b.family < 0) b.family = next_family_++;
-        }
-        const std::uint64_t seq_after = b.seq;
-        for (std::size_t m = 0; m < met.size(); ++m) {
-          const std::size_t r = met[m];
-          Branch child = m + 1 < met.size() ? b : std::move(b);  // the last box takes b itself
-          bool feasible = true;  // contracted to the box on every axis
-          for (std::size_t a = 0; a < k && feasible; ++a) {
-            const auto v = static_cast<std::size_t>(bd.variables[a]);
-            const double lo = bd.lower[r][a].lo(), hi = bd.upper[r][a].hi();
-            feasible = contract_to(child, v, lo, hi) && restrict(child, v, Interval(lo, hi));
-          }
-          if (!feasible) continue;
-          child.seq = seq_after;
-          TaylorModel y = evaluate(it.expr, env(child, i));
-          add_noise(child, y, box_eta(r), noise_id);
-          child.values[var] = std::move(y);
-          child.known[var] = Interval::entire();
-          process(std::move(child), i + 1, done);
-        }
+      for (std::size_t a = g; a < e; ++a)
+        if (drop.empty() || !drop[a - g]) fate_[at_[a].branch] = finish_item(bs[at_[a].branch], at_[a], i);
+      g = e;
+    }
+    std::size_t w = 0;  // the branches that go on, kept in place
+    for (std::size_t k = 0; k < bs.size(); ++k) {
+      if (fate_[k] == Fate::done) done.push_back(std::move(bs[k]));
+      if (fate_[k] != Fate::next) continue;
+      if (w != k) bs[w] = std::move(bs[k]);
+      ++w;
+    }
+    bs.resize(w);
+  }
+  if (done.size() > 1) std::sort(done.begin(), done.end(), [](const Branch& x, const Branch& y) { return x.path < y.path; });
+  return done;
+}
+
+// The first part of item i on branch bs[k]: the outcomes it meets, each restricted to what it
+// requires (a split appends copies of it to bs), recorded in `out`. An infeasible part records none.
+void SubsetEngine::route(std::vector<Branch>& bs, std::size_t k, std::size_t i, std::vector<Arrival>& out) {
+  Branch& b = bs[k];  // valid until bs grows
+  const Item& it = items(b)[i];
+  b.seq = 0;
+  b.wrapped = false;
+  const int mode = b.mode;
+  switch (it.kind) {
+    case Item::Kind::assign: {
+      out.push_back(Arrival{mode, 0, k});
+      return;
+    }
+    case Item::Kind::measure: {
+      const Bound& bd = it.bound;
+      if (bd.kind != Bound::Kind::partition) {
+        const double e = bd.kind == Bound::Kind::time ? bd.eta[static_cast<std::size_t>(step_)] : bd.eta[0];
+        if (!std::isfinite(e)) throw NoBound("step " + std::to_string(step_) + " has no bound");
+        out.push_back(Arrival{mode, 0, k, e});
         return;
       }
-      case Item::Kind::jump: {
-        Interval gr;
-        if (const auto h = half_line(it.guard, false)) {  // what is known about the variable bounds g too
-          // guard_range's one-variable form and value_box, from one range of the variable
-          const std::size_t v = h->first;
-          const Interval xr = b.values[v].range();
-          gr = guard_over(it.guard, v, xr);
-          if (!overlaps(xr, b.known[v])) return;  // no true point: the branch is infeasible
-          const Interval gk = guard_over(it.guard, v, intersect(xr, b.known[v]));
-          if (overlaps(gr, gk)) gr = intersect(gr, gk);
-        } else {
-          gr = guard_range(b, it.guard);
-        }
-        // The guard holds where g <= 0 (g < 0 for a strict guard).
-        const bool none = it.guard.strict ? gr.lo() >= 0 : gr.lo() > 0;
-        const bool all = it.guard.strict ? gr.hi() < 0 : gr.hi() <= 0;
-        if (none) break;
-        if (all) {
-          if (apply_jump(b, it, i)) { done.push_back(std::move(b)); return; }
-          break;
-        }
-        if (o_.merge == Merge::greedy) {  // the paper's greedy: shrink-wrap whenever a branch would split
-          shrink_wrap(b);
-          if (b.family < 0) b.family = next_family_++;
-        }
-        const TaylorModel gs = guard_model(b, it.guard);  // after greedy's shrink-wrap
-        Branch in = b;
-        if (contract(in, gs) && restrict_guard(in, it.guard, false)) {
-          if (apply_jump(in, it, i)) done.push_back(std::move(in));
-          else process(std::move(in), i + 1, done);
-        }
-        if (!contract(b, -gs) || !restrict_guard(b, it.guard, true)) return;
-        break;
+      // The set's box on the partition's axes; it must lie in the domain (else no bound holds).
+      const std::size_t dims = bd.variables.size();
+      std::vector<Interval> x;
+      for (std::size_t a = 0; a < dims; ++a) {
+        const auto xa = value_box(b, static_cast<std::size_t>(bd.variables[a]));
+        if (!xa) return;  // infeasible branch
+        x.push_back(*xa);
       }
+      auto describe = [&] {
+        std::string d;
+        for (std::size_t a = 0; a < dims; ++a) d += (a ? ", " : "") + p_.variables[static_cast<std::size_t>(bd.variables[a])] + " range " + to_string(x[a]);
+        return "step " + std::to_string(step_) + ": " + d;
+      };
+      for (std::size_t a = 0; a < dims; ++a)
+        if (!bd.domain[a].contains(x[a]))
+          throw LeftRegions(describe() + " leaves the " + (dims == 1 ? "regions' range " : "partition's domain on that axis ") + to_string(bd.domain[a]));
+      // Box r is lower < x <= upper on every axis (closed at the domain's lower edge); with
+      // inexact edges a box reaches over the rounding of both of its edges.
+      std::vector<std::size_t> met;
+      for (std::size_t r = 0; r < bd.eta.size(); ++r) {
+        bool meets = true;
+        for (std::size_t a = 0; a < dims && meets; ++a) {
+          const double lo = bd.lower[r][a].lo();
+          meets = (bd.at_domain_floor(r, a) ? x[a].hi() >= lo : x[a].hi() > lo) && x[a].lo() <= bd.upper[r][a].hi();
+        }
+        if (meets) met.push_back(r);
+      }
+      auto box_eta = [&](std::size_t r) {
+        if (std::isfinite(bd.eta[r])) return bd.eta[r];
+        std::string box;
+        for (std::size_t a = 0; a < dims; ++a) box += (a ? " x " : "") + to_string(Interval(bd.lower[r][a].lo(), bd.upper[r][a].hi()));
+        throw NoBound(describe() + " meets " + (dims == 1 ? "region " : "box ") + std::to_string(r) + " (" + box + "), which has no bound");
+      };
+      const std::uint64_t noise_id = symbol_id(step_, i, b.seq++);
+      if (met.size() == 1 || o_.merge == Merge::max) {
+        double e = 0.0;
+        for (std::size_t r : met) e = std::fmax(e, box_eta(r));
+        const auto r = static_cast<std::uint32_t>(met.size() == 1 ? met[0] : bd.eta.size());
+        out.push_back(Arrival{mode, r, k, e, noise_id});
+        return;
+      }
+      if (o_.merge == Merge::greedy) {
+        shrink_wrap(b);
+        if (b.family < 0) b.family = next_family_++;
+      }
+      const std::uint64_t seq_after = b.seq;
+      for (std::size_t m = 0; m < met.size(); ++m) {
+        const std::size_t r = met[m];
+        const bool own = m + 1 == met.size();  // the last box takes the branch itself
+        Branch copy;
+        if (!own) copy = bs[k];
+        Branch& child = own ? bs[k] : copy;
+        bool feasible = true;  // contracted to the box on every axis
+        for (std::size_t a = 0; a < dims && feasible; ++a) {
+          const auto v = static_cast<std::size_t>(bd.variables[a]);
+          const double lo = bd.lower[r][a].lo(), hi = bd.upper[r][a].hi();
+          feasible = contract_to(child, v, lo, hi) && restrict(child, v, Interval(lo, hi));
+        }
+        if (!feasible) continue;
+        child.seq = seq_after;
+        child.path.push_back(static_cast<std::uint32_t>(m));
+        const double e = box_eta(r);
+        if (!own) bs.push_back(std::move(copy));
+        out.push_back(Arrival{mode, static_cast<std::uint32_t>(r), own ? k : bs.size() - 1, e, noise_id});
+      }
+      return;
+    }
+    case Item::Kind::jump: {
+      Interval gr;
+      if (const auto h = half_line(it.guard, false)) {  // what is known about the variable bounds g too
+        // guard_range's one-variable form and value_box, from one range of the variable
+        const std::size_t v = h->first;
+        const Interval xr = b.values[v].range();
+        gr = guard_over(it.guard, v, xr);
+        if (!overlaps(xr, b.known[v])) return;  // no true point: the branch is infeasible
+        const Interval gk = guard_over(it.guard, v, intersect(xr, b.known[v]));
+        if (overlaps(gr, gk)) gr = intersect(gr, gk);
+      } else {
+        gr = guard_range(b, it.guard);
+      }
+      // The guard holds where g <= 0 (g < 0 for a strict guard). Outcome 0: it holds, 1: not.
+      const bool none = it.guard.strict ? gr.lo() >= 0 : gr.lo() > 0;
+      const bool all = it.guard.strict ? gr.hi() < 0 : gr.hi() <= 0;
+      if (none || all) {
+        out.push_back(Arrival{mode, none ? 1u : 0u, k});
+        return;
+      }
+      if (o_.merge == Merge::greedy) {  // the paper's greedy: shrink-wrap whenever a branch would split
+        shrink_wrap(b);
+        if (b.family < 0) b.family = next_family_++;
+      }
+      const TaylorModel gs = guard_model(b, it.guard);  // after greedy's shrink-wrap
+      Branch in = b;
+      const bool holds = contract(in, gs) && restrict_guard(in, it.guard, false);
+      const bool fails = contract(b, -gs) && restrict_guard(b, it.guard, true);
+      if (holds) {
+        in.path.push_back(0);
+        bs.push_back(std::move(in));
+        out.push_back(Arrival{mode, 0, bs.size() - 1});
+      }
+      if (fails) {
+        bs[k].path.push_back(1);
+        out.push_back(Arrival{mode, 1, k});
+      }
+      return;
     }
   }
-  done.push_back(std::move(b));
+}
+
+// The rest of item i at the outcome a reached: the assignment, the measurement with its noise, the
+// jump. Says whether the branch's step ends here or it goes on.
+SubsetEngine::Fate SubsetEngine::finish_item(Branch& b, const Arrival& a, std::size_t i) {
+  const Item& it = items(b)[i];
+  const auto var = static_cast<std::size_t>(it.variable);
+  switch (it.kind) {
+    case Item::Kind::assign:
+      b.values[var] = evaluate(it.expr, env(b, i));
+      b.known[var] = Interval::entire();
+      break;
+    case Item::Kind::measure: {
+      TaylorModel y = evaluate(it.expr, env(b, i));
+      // a time or constant bound's noise symbol comes after the expression's (its sequence number)
+      const bool partition = it.bound.kind == Bound::Kind::partition;
+      add_noise(b, y, a.eta, partition ? a.noise_id : symbol_id(step_, i, b.seq++));
+      b.values[var] = std::move(y);
+      b.known[var] = Interval::entire();
+      break;
+    }
+    case Item::Kind::jump:
+      if (a.outcome == 0 && apply_jump(b, it, i)) return Fate::done;
+      break;
+  }
+  return Fate::next;
 }
 
 // Applies the resets (simultaneously) and the mode change; true when the step ends here.

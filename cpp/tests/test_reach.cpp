@@ -5,6 +5,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include "sdcp/expression.hpp"
@@ -363,6 +364,55 @@ TEST_CASE("engine soundness by sampling: region, time and constant bounds, both 
       INFO(bound["kind"].get<std::string>() << " tight max_symbols 4 " << merge);
       REQUIRE(res["status"] == "ok");
       CHECK(escapes(net, prob, res, 5, 300) == 0);
+    }
+  }
+}
+
+TEST_CASE("verisig model, opp: a branch wrapped at a split drops those inside it there; the rest are none's") {
+  // Step 1 makes three branches from x in [-1, 1]: A = [0.3, 0.4] (jumped at item 0), B = [-1, 1]
+  // (jumped at item 1) and C = [0, 0]. At step 2, item 0 splits B, and the verisig model wraps both
+  // halves: B_in = [0, 1] holds A, which takes the jump too, and B_out = [-1, 0] holds C, which does
+  // not. Under opp they are dropped there (a branch wrapped only at the end of the step would keep
+  // them all); a kept branch is computed as under none, so every box opp reports is one of none's.
+  json prob = json::parse(R"({"format": "sdcp-problem/1", "variables": ["x"],
+    "initial": {"mode": "m", "box": {"x": [-1, 1]}}, "steps": 3,
+    "modes": {"m": {"update": [
+       {"jump": {"guard": "x > 0", "reset": {"x": "0.3 + 0.1 * x"}}},
+       {"jump": {"guard": "x < 0", "reset": {"x": "2 * x + 1"}}}]}},
+    "options": {"model": "verisig", "merge": "none", "record_branches": true}})");
+  const json none = json::parse(verify_json(prob.dump(), ".", 1));
+  prob["options"]["merge"] = "opp";
+  const json opp = json::parse(verify_json(prob.dump(), ".", 1));
+  REQUIRE(none["status"] == "ok");
+  REQUIRE(opp["status"] == "ok");
+  const json& sn = none["subsets"][0]["steps"];
+  const json& so = opp["subsets"][0]["steps"];
+  CHECK(sn[1]["branches"].size() == 3);
+  CHECK(so[1]["branches"].size() == 3);
+  CHECK(sn[2]["branches"].size() == 5);  // A, B_in, the two halves of B_out at item 1, C
+  CHECK(so[2]["branches"].size() == 3);  // A and C dropped at item 0
+  for (std::size_t k = 0; k < sn.size(); ++k) {
+    std::multiset<std::string> boxes;
+    for (const json& br : sn[k]["branches"]) boxes.insert(br.dump());
+    for (const json& br : so[k]["branches"]) {
+      CAPTURE(k);
+      const auto at = boxes.find(br.dump());
+      REQUIRE(at != boxes.end());
+      boxes.erase(at);
+    }
+  }
+  // Every true run, the guards' edges included, is in a box opp kept at every step.
+  for (int t = 0; t <= 2000; ++t) {
+    double x = -1.0 + t / 1000.0;
+    for (std::size_t k = 1; k < so.size(); ++k) {
+      if (x > 0) x = 0.3 + 0.1 * x;
+      if (x < 0) x = 2 * x + 1;
+      bool in = false;
+      for (const json& br : so[k]["branches"])
+        in = in || (br["box"][0][0].get<double>() <= x && x <= br["box"][0][1].get<double>());
+      CAPTURE(t);
+      CAPTURE(k);
+      REQUIRE(in);
     }
   }
 }
