@@ -11,8 +11,9 @@
    simulator order, tight model) with calibrated 7-region bounds, 90 steps, merge max and opp;
    and POLAR's Mountain Car (examples/mc_polar.json, one subset, repeated); and the verisig model
    with opp on the 7-region example as it ships (examples/mountain_car.json: order 3, the
-   illustrative bounds), its first --verisig-subsets of the 200 subsets (hundreds of branches each,
-   seconds a subset), with the time 200 subsets would take on 2 threads at that median. The old engine is a
+   illustrative bounds), its first --verisig-subsets of the 200 subsets (the heaviest: ~190 branches
+   each), with the time 200 subsets would take on 2 threads at that median (an upper estimate:
+   later subsets keep fewer branches). The old engine is a
    build of commit --old-commit (default: the commit before issue 13) in build/bench-old-<commit>,
    made on first use; old and new runs alternate so both see the same machine load. The reach
    sets of old and new are compared (max difference of the per-step hulls).

@@ -389,6 +389,13 @@ TEST_CASE("verisig model, opp: a branch wrapped at a split drops those inside it
   const json& so = opp["subsets"][0]["steps"];
   CHECK(sn[1]["branches"].size() == 3);
   CHECK(so[1]["branches"].size() == 3);
+  // in depth-first order (a guard's side that holds first), however the items ran
+  const double step1[3][2] = {{0.3, 0.4}, {-1.0, 1.0}, {0.0, 0.0}};
+  for (std::size_t j = 0; j < 3; ++j) {
+    const json& box = so[1]["branches"][j]["box"][0];
+    CHECK(box[0].get<double>() == doctest::Approx(step1[j][0]).epsilon(1e-12));
+    CHECK(box[1].get<double>() == doctest::Approx(step1[j][1]).epsilon(1e-12));
+  }
   CHECK(sn[2]["branches"].size() == 5);  // A, B_in, the two halves of B_out at item 1, C
   CHECK(so[2]["branches"].size() == 3);  // A and C dropped at item 0
   for (std::size_t k = 0; k < sn.size(); ++k) {

@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--subsets", type=positive_int, default=200, help="number of equal initial subsets K (default 200)")
     p.add_argument("--steps", type=non_negative_int, default=90, help="horizon T, at most the calibration data's (default 90)")
     p.add_argument("--out", required=True, help="REACH.json to write")
-    p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, greedy for verisig; opp there keeps hundreds of branches a subset)")
+    p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, greedy for verisig; opp there is tighter and keeps ~30x the branches)")
     p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
     p.add_argument("--order", type=positive_int, help="Taylor order (default 1 for tight, 3 for verisig; docs/problem-format.md)")
     p.add_argument("--neuron-slope", choices=("min-range", "secant"), help="order-1 sigmoid/tanh enclosures (default min-range; secant for "
