@@ -533,6 +533,21 @@ TEST_CASE("Mountain Car example with the Verisig controller: sound, and within 1
   const double spread = hi[static_cast<std::size_t>(T)] - lo[static_cast<std::size_t>(T)];
   CHECK(width >= spread);
   CHECK(width <= 1.5 * spread);
+  // The verisig model under opp on the same subset holds the same samples at every step, and drops
+  // branches where a split's wrapped halves hold others (opp at the end of the step alone kept 454).
+  prob["options"]["model"] = "verisig";
+  prob["options"]["order"] = 3;
+  prob["options"]["merge"] = "opp";
+  const json vo = json::parse(verify_json(prob.dump(), root + "/examples", 1));
+  REQUIRE(vo["status"] == "ok");
+  CHECK(vo["max_branches"].get<int>() <= 150);
+  for (std::size_t K = 1; K <= static_cast<std::size_t>(T); ++K) {
+    if (lo[K] > hi[K]) continue;  // every sample had reached the goal
+    const json& vh = vo["steps"][K]["hull"][0];
+    CAPTURE(K);
+    CHECK(vh[0].get<double>() <= lo[K] + 1e-12);
+    CHECK(hi[K] <= vh[1].get<double>() + 1e-12);
+  }
 #endif
 }
 
