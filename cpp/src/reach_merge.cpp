@@ -146,6 +146,7 @@ std::optional<std::vector<Interval>> SubsetEngine::wrapped_set(const Branch& b) 
     for (std::size_t j = 0; j < t.linear().size(); ++j) {
       const double c = t.linear()[j];
       if (c == 0.0) continue;
+      if (j >= used.size()) used.resize(j + 1, 0);
       if (a != 0.0 || used[j]) return std::nullopt;
       used[j] = 1;
       a = std::fabs(c);
