@@ -369,6 +369,16 @@ def test_atomic_write_honours_umask(tmp_path: Path) -> None:
         os.umask(old)
 
 
+def test_write_json_nulls_non_finite_numbers_anywhere(tmp_path: Path) -> None:
+    finite = {"a": [1.5, (2, 3.0)], "b": {"c": np.float64(0.25), "d": None, "e": "x"}}
+    for indent in (2, None):
+        write_json(tmp_path / "f.json", finite, indent=indent)
+        assert (tmp_path / "f.json").read_text() == json.dumps(finite, indent=indent) + "\n"
+    bad = {"a": [1.5, (float("nan"), 3.0)], "b": {"c": np.float64("-inf"), "d": [[float("inf")]]}, "e": 2}
+    write_json(tmp_path / "g.json", bad)
+    assert json.loads((tmp_path / "g.json").read_text()) == {"a": [1.5, [None, 3.0]], "b": {"c": None, "d": [[None]]}, "e": 2}
+
+
 def test_atomic_write_keeps_special_files_and_links(tmp_path: Path) -> None:
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)

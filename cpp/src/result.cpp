@@ -1,107 +1,120 @@
 // The documented result JSON of a reach run (docs/problem-format.md, "Result").
 #include <optional>
-#include <nlohmann/json.hpp>
 
+#include "sdcp/json_writer.hpp"
 #include "sdcp/reach.hpp"
 #include "sdcp/version.hpp"
 
 namespace sdcp {
 
 namespace {
-nlohmann::json box_json(const std::vector<Interval>& box) {
-  nlohmann::json a = nlohmann::json::array();
-  for (const Interval& x : box) a.push_back({x.lo(), x.hi()});
-  return a;
+void put_box(JsonWriter& w, const std::vector<Interval>& box) {
+  w.begin_array();
+  for (const Interval& x : box) w.begin_array().number(x.lo()).number(x.hi()).end_array();
+  w.end_array();
+}
+
+// Each step's hull of the branches' boxes (none when no branch was kept there).
+std::optional<std::vector<Interval>> hull_of(const std::vector<BranchBox>& boxes) {
+  std::optional<std::vector<Interval>> h;
+  for (const BranchBox& b : boxes) {
+    if (!h) h = b.box;
+    else for (std::size_t v = 0; v < b.box.size(); ++v) (*h)[v] = hull((*h)[v], b.box[v]);
+  }
+  return h;
 }
 }  // namespace
 
+// Written as it goes (200 subsets hold ~20 k step objects), every object's keys in alphabetical
+// order: the text an nlohmann document of the same values dumps.
 std::string result_json(const Problem& p, const ReachResult& r) {
-  using nlohmann::json;
   const Options& o = p.options;
-  json out;
-  out["format"] = "sdcp-result/1";
-  out["sdcp_version"] = version;
-  out["model"] = name_of(o.model);
-  out["options"] = {{"model", name_of(o.model)}, {"order", o.order},
-                    {"neuron_slope", o.neuron_slope == NeuronSlope::secant ? "secant" : "min-range"}, {"max_symbols", o.max_symbols},
-                    {"shrink_wrap", {{"remainder_abs", o.shrink_wrap_abs}, {"remainder_rel", o.shrink_wrap_rel}}},
-                    {"merge", name_of(o.merge)}, {"max_branches", o.max_branches}, {"record_branches", o.record_branches}};
-  out["variables"] = p.variables;
-  out["modes"] = json::array();
-  for (const Mode& m : p.modes) out["modes"].push_back(m.name);
-  out["steps_count"] = p.steps;
-  out["subset_count"] = r.subsets.size();
+  const std::size_t K = static_cast<std::size_t>(p.steps) + 1;
+  // A subset's step k is missing when it stopped before it (or failed with nothing kept there).
+  auto missing = [&](const SubsetResult& s, std::size_t k) { return k >= s.steps.size() || (s.steps[k].empty() && s.status != "ok"); };
   std::string status = "ok", verdict = p.property.kind == Property::Kind::none ? "none" : "proved";
   int max_branches = 0, cap_hits = 0, wraps = 0;
-  json subsets = json::array();
-  const std::size_t K = static_cast<std::size_t>(p.steps) + 1;
+  std::vector<std::vector<std::optional<std::vector<Interval>>>> hulls;  // [subset][step]
   std::vector<std::optional<std::vector<Interval>>> hull_all(K);
   std::vector<bool> complete(K, true);
-  std::vector<long> branch_count(K, 0);
+  std::vector<long long> branch_count(K, 0);
   for (const SubsetResult& s : r.subsets) {
     if (status == "ok" && s.status != "ok") status = s.status;
     if (s.verdict != "proved" && verdict == "proved") verdict = "unknown";
     max_branches = std::max(max_branches, s.max_branches);
     cap_hits += s.branch_cap_hits;
     wraps += s.shrink_wraps;
-    json js;
-    js["index"] = s.index;
-    js["initial"] = box_json(s.initial);
-    js["status"] = s.status;
-    js["error"] = s.error.empty() ? json(nullptr) : json(s.error);
-    js["verdict"] = s.verdict;
-    js["time_s"] = s.time_s;
-    js["max_branches"] = s.max_branches;
-    js["branch_cap_hits"] = s.branch_cap_hits;
-    js["shrink_wraps"] = s.shrink_wraps;
-    json steps = json::array();
+    auto& mine = hulls.emplace_back(K);
     for (std::size_t k = 0; k < K; ++k) {
-      json st;
-      st["k"] = k;
-      if (k >= s.steps.size() || (s.steps[k].empty() && s.status != "ok")) {
-        st["hull"] = nullptr;
+      if (missing(s, k)) {
         complete[k] = false;
-        steps.push_back(st);
         continue;
       }
-      std::optional<std::vector<Interval>> h;
-      json brs = json::array();
-      for (const BranchBox& b : s.steps[k]) {
-        if (!h) h = b.box;
-        else for (std::size_t v = 0; v < b.box.size(); ++v) (*h)[v] = hull((*h)[v], b.box[v]);
-        if (o.record_branches) brs.push_back({{"mode", p.modes[static_cast<std::size_t>(b.mode)].name}, {"box", box_json(b.box)}});
-      }
-      branch_count[k] += static_cast<long>(s.steps[k].size());
-      st["hull"] = h ? box_json(*h) : json(nullptr);
-      st["branch_count"] = s.steps[k].size();
-      if (o.record_branches) st["branches"] = brs;
-      if (h) {
-        if (!hull_all[k]) hull_all[k] = h;
-        else for (std::size_t v = 0; v < h->size(); ++v) (*hull_all[k])[v] = hull((*hull_all[k])[v], (*h)[v]);
-      }
-      steps.push_back(st);
+      branch_count[k] += static_cast<long long>(s.steps[k].size());
+      const auto& h = mine[k] = hull_of(s.steps[k]);
+      if (!h) continue;
+      if (!hull_all[k]) hull_all[k] = h;
+      else for (std::size_t v = 0; v < h->size(); ++v) (*hull_all[k])[v] = hull((*hull_all[k])[v], (*h)[v]);
     }
-    js["steps"] = steps;
-    subsets.push_back(js);
   }
-  json steps = json::array();
+  auto put_hull = [](JsonWriter& w, const std::optional<std::vector<Interval>>& h) {
+    if (h) put_box(w, *h);
+    else w.null();
+  };
+
+  JsonWriter w;
+  w.begin_object().key("branch_cap_hits").integer(cap_hits).key("format").string("sdcp-result/1");
+  w.key("max_branches").integer(max_branches).key("model").string(name_of(o.model)).key("modes").begin_array();
+  for (const Mode& m : p.modes) w.string(m.name);
+  w.end_array().key("options").begin_object();
+  w.key("max_branches").integer(o.max_branches).key("max_symbols").integer(o.max_symbols);
+  w.key("merge").string(name_of(o.merge)).key("model").string(name_of(o.model));
+  w.key("neuron_slope").string(o.neuron_slope == NeuronSlope::secant ? "secant" : "min-range");
+  w.key("order").integer(o.order).key("record_branches").boolean(o.record_branches);
+  w.key("shrink_wrap").begin_object().key("remainder_abs").number(o.shrink_wrap_abs);
+  w.key("remainder_rel").number(o.shrink_wrap_rel).end_object().end_object();
+  w.key("sdcp_version").string(version).key("shrink_wraps").integer(wraps).key("status").string(status);
+  w.key("steps").begin_array();
   for (std::size_t k = 0; k < K; ++k) {
-    json st;
-    st["k"] = k;
-    st["hull"] = complete[k] && hull_all[k] ? box_json(*hull_all[k]) : json(nullptr);
-    st["branches"] = branch_count[k];
-    steps.push_back(st);
+    w.begin_object().key("branches").integer(branch_count[k]).key("hull");
+    put_hull(w, complete[k] ? hull_all[k] : std::nullopt);
+    w.key("k").integer(static_cast<long long>(k)).end_object();
   }
-  out["steps"] = steps;
-  out["max_branches"] = max_branches;
-  out["branch_cap_hits"] = cap_hits;
-  out["shrink_wraps"] = wraps;
-  out["time_s"] = r.time_s;
-  out["threads"] = r.threads;
-  out["verdict"] = status == "ok" ? verdict : "unknown";
-  out["status"] = status;
-  out["subsets"] = subsets;
-  return out.dump();
+  w.end_array().key("steps_count").integer(p.steps).key("subset_count").integer(static_cast<long long>(r.subsets.size()));
+  w.key("subsets").begin_array();
+  for (std::size_t i = 0; i < r.subsets.size(); ++i) {
+    const SubsetResult& s = r.subsets[i];
+    w.begin_object().key("branch_cap_hits").integer(s.branch_cap_hits).key("error");
+    if (s.error.empty()) w.null();
+    else w.string(s.error);
+    w.key("index").integer(s.index).key("initial");
+    put_box(w, s.initial);
+    w.key("max_branches").integer(s.max_branches).key("shrink_wraps").integer(s.shrink_wraps);
+    w.key("status").string(s.status).key("steps").begin_array();
+    for (std::size_t k = 0; k < K; ++k) {
+      w.begin_object();
+      if (!missing(s, k)) {
+        w.key("branch_count").integer(static_cast<long long>(s.steps[k].size()));
+        if (o.record_branches) {
+          w.key("branches").begin_array();
+          for (const BranchBox& b : s.steps[k]) {
+            w.begin_object().key("box");
+            put_box(w, b.box);
+            w.key("mode").string(p.modes[static_cast<std::size_t>(b.mode)].name).end_object();
+          }
+          w.end_array();
+        }
+      }
+      w.key("hull");
+      put_hull(w, hulls[i][k]);
+      w.key("k").integer(static_cast<long long>(k)).end_object();
+    }
+    w.end_array().key("time_s").number(s.time_s).key("verdict").string(s.verdict).end_object();
+  }
+  w.end_array().key("threads").integer(r.threads).key("time_s").number(r.time_s).key("variables").begin_array();
+  for (const std::string& v : p.variables) w.string(v);
+  w.end_array().key("verdict").string(status == "ok" ? verdict : "unknown").end_object();
+  return w.take();
 }
 
 std::string verify_json(const std::string& problem_json, const std::string& base_dir, int threads) {
