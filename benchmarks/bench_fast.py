@@ -16,7 +16,8 @@
    later subsets keep fewer branches). The old engine is a
    build of commit --old-commit (default: the commit before issue 13) in build/bench-old-<commit>,
    made on first use; old and new runs alternate so both see the same machine load. The reach
-   sets of old and new are compared (max difference of the per-step hulls).
+   sets of old and new are compared (max difference of the per-step hulls). The last column is the
+   median wall time of one whole sdcp-verify run (parse, the engine, the result JSON written).
 
 usage: python benchmarks/bench_fast.py [--new-bin build/dev/sdcp-verify] [--old-commit 7519fdf]
        [--reps 3] [--bounds BOUNDS.json] [--controller ../shared/reference/verisig/sig16x16.yml]
@@ -90,12 +91,15 @@ def build_old(commit: str) -> Path:
     return binary
 
 
-def run(binary: Path, problem: dict) -> dict:
+def run(binary: Path, problem: dict) -> tuple[dict, float]:
+    """The result, and the wall time of the whole run (parse, engine, result JSON written)."""
     with tempfile.TemporaryDirectory() as d:
         pf, rf = Path(d) / "p.json", Path(d) / "r.json"
         pf.write_text(json.dumps(problem))
+        t0 = time.perf_counter()
         subprocess.run([str(binary), str(pf), "-o", str(rf), "--threads", "1"], check=True)
-        return json.loads(rf.read_text())
+        wall = time.perf_counter() - t0
+        return json.loads(rf.read_text()), wall
 
 
 def hulls(result: dict) -> np.ndarray:
@@ -105,17 +109,21 @@ def hulls(result: dict) -> np.ndarray:
 def compare(name: str, old_bin: Path, new_bin: Path, problem: dict, reps: int) -> float:
     """Prints the row; returns the new median, in ms."""
     times = {"old": [], "new": []}
+    walls = {"old": [], "new": []}
     results = {}
     for _ in range(reps):  # alternate, so both see the same load
         for which, binary in (("old", old_bin), ("new", new_bin)):
-            res = run(binary, problem)
+            res, wall = run(binary, problem)
             times[which] += [s["time_s"] for s in res["subsets"]]
+            walls[which].append(wall)
             results[which] = res
     med = {k: 1e3 * statistics.median(v) for k, v in times.items()}
+    run_s = {k: statistics.median(v) for k, v in walls.items()}
     width = {k: float(np.max(h[:, 0, 1] - h[:, 0, 0])) for k, h in ((k, hulls(r)) for k, r in results.items())}
     diff = float(np.max(np.abs(hulls(results["old"]) - hulls(results["new"]))))
     print(f"{name} | {med['old']:.2f} | {med['new']:.2f} | {med['old'] / med['new']:.2f}x | "
-          f"{len(times['new'])} | {width['old']:.6f} {width['new']:.6f} | {diff:.1e} | {results['new']['verdict']}")
+          f"{len(times['new'])} | {width['old']:.6f} {width['new']:.6f} | {diff:.1e} | {results['new']['verdict']} | "
+          f"{run_s['old']:.3f} {run_s['new']:.3f}")
     return med["new"]
 
 
@@ -139,7 +147,7 @@ def main() -> int:
         b = json.loads(Path(args.bounds).read_text())
         bound = {k: b[k] for k in ("kind", "variable", "edges", "eta", "alpha")}
     print(f"\nengine, median ms per subset, 1 thread, {args.reps} alternating runs each (old = {args.old_commit})")
-    print("problem | old | new | speed-up | subsets timed | max set size old new | max hull diff | verdict")
+    print("problem | old | new | speed-up | subsets timed | max set size old new | max hull diff | verdict | whole run s old new")
     mc = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
     mc["networks"]["controller"]["yaml"] = str(controller)
     mc["modes"]["run"]["update"][0]["bound"] = bound
