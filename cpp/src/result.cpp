@@ -14,14 +14,13 @@ void put_box(JsonWriter& w, const std::vector<Interval>& box) {
   w.end_array();
 }
 
-// Each step's hull of the branches' boxes (none when no branch was kept there).
-std::optional<std::vector<Interval>> hull_of(const std::vector<BranchBox>& boxes) {
-  std::optional<std::vector<Interval>> h;
-  for (const BranchBox& b : boxes) {
-    if (!h) h = b.box;
-    else for (std::size_t v = 0; v < b.box.size(); ++v) (*h)[v] = hull((*h)[v], b.box[v]);
+// h becomes the hull of h and box (box itself when h is none yet).
+void join_into(std::optional<std::vector<Interval>>& h, const std::vector<Interval>& box) {
+  if (!h) {
+    h = box;
+    return;
   }
-  return h;
+  for (std::size_t v = 0; v < box.size(); ++v) (*h)[v] = hull((*h)[v], box[v]);
 }
 }  // namespace
 
@@ -51,10 +50,8 @@ std::string result_json(const Problem& p, const ReachResult& r) {
         continue;
       }
       branch_count[k] += static_cast<long long>(s.steps[k].size());
-      const auto& h = mine[k] = hull_of(s.steps[k]);
-      if (!h) continue;
-      if (!hull_all[k]) hull_all[k] = h;
-      else for (std::size_t v = 0; v < h->size(); ++v) (*hull_all[k])[v] = hull((*hull_all[k])[v], (*h)[v]);
+      for (const BranchBox& b : s.steps[k]) join_into(mine[k], b.box);  // none when no branch was kept
+      if (mine[k]) join_into(hull_all[k], *mine[k]);
     }
   }
   auto put_hull = [](JsonWriter& w, const std::optional<std::vector<Interval>>& h) {
