@@ -2,18 +2,17 @@
 (sdcp/verify/commands.py), which refuses a --subsets that cannot fit before the engine starts.
 
 Peak RSS growth of one process over: the engine run (its JSON text, the parsed result, the NumPy
-hulls) and REACH.json's text as `sdcp verify` writes it (indent 2), divided by K x (T+1).
+hulls) and REACH.json's text as `sdcp verify` writes it (one line), divided by K x (T+1).
 Usage: python benchmarks/bench_verify_memory.py [K]   (a fresh process per K: peak RSS only grows)
 """
 
 from __future__ import annotations
 
-import json
 import resource
 import sys
 from pathlib import Path
 
-from sdcp.io import json_safe
+from sdcp.io import json_text
 from sdcp.verify.problem import mountain_car_problem
 from sdcp.verify.reach import reach
 
@@ -25,7 +24,7 @@ def main(k: int, steps: int = 90) -> None:
     problem = mountain_car_problem(ROOT / "models" / "controller.yml", BOUNDS, (-0.51, -0.49), k, steps)
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     result = reach(problem, threads=1)
-    text = json.dumps(json_safe(result.to_json()), indent=2)
+    text = json_text(result.to_json(), indent=None)  # as sdcp verify writes it
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     cells = k * (steps + 1)
     print(f"K={k} T={steps}: peak RSS growth {(peak - before) * 1024 / cells:.0f} bytes per subset-step, "

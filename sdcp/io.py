@@ -119,15 +119,19 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """`obj` as JSON text, NaN and infinities as null (see `json_safe`)."""
+    try:  # most objects hold no NaN or infinity: the encoder alone (json_safe's walk costs 5x it)
+        return json.dumps(obj, indent=indent, allow_nan=False)
+    except ValueError:  # allow_nan=False refuses a non-finite float: the same text with nulls there
+        return json.dumps(json_safe(obj), indent=indent, allow_nan=False)
+
+
 def write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = 2) -> Path:
-    """Write `obj` as JSON atomically; NaN and infinities are written as null (see `json_safe`).
+    """Write `obj` as JSON atomically; NaN and infinities are written as null (see `json_text`).
     `indent=None` writes one line through json's C encoder (an indent takes the pure-Python one:
     2.1x slower on a 12 MB REACH.json, and 2.5x the bytes); for large machine-read results."""
-    try:  # most objects hold no NaN or infinity: the encoder alone (json_safe's walk costs 5x it)
-        text = json.dumps(obj, indent=indent, allow_nan=False)
-    except ValueError:  # allow_nan=False refuses a non-finite float: the same text with nulls there
-        text = json.dumps(json_safe(obj), indent=indent, allow_nan=False)
-    return write_text(path, text + "\n")
+    return write_text(path, json_text(obj, indent) + "\n")
 
 
 def write_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:

@@ -14,9 +14,9 @@ from ..resources import check_memory
 from .problem import MERGES, MODELS, mountain_car_problem
 from .reach import reach
 
-# Memory of a result per subset and step (engine JSON text, its parse, the arrays), measured in
-# benchmarks/BENCHMARKS.md ("verify memory") and rounded up.
-REACH_BYTES_PER_SUBSET_STEP = 8192
+# Memory of a result per subset and step (engine JSON text, its parse, the arrays, REACH.json's
+# text): ~2.1 KiB measured in benchmarks/BENCHMARKS.md ("verify memory"), with room to spare.
+REACH_BYTES_PER_SUBSET_STEP = 4096
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
