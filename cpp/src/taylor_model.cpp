@@ -347,11 +347,12 @@ TaylorModel& TaylorModel::scale(double w) {
   return *this;
 }
 
-TaylorModel& TaylorModel::scale(const Interval& w) {
+TaylorModel& TaylorModel::scale(const Interval& w) { return scale(w, range()); }
+
+TaylorModel& TaylorModel::scale(const Interval& w, const Interval& range) {
   const double m = w.mid();
-  const Interval before = range();
   scale(m);
-  rem_ += before * (w - Interval(m));
+  rem_ += range * (w - Interval(m));
   return *this;
 }
 
@@ -380,7 +381,7 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
   return r;
 }
 
-void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& r) {
+void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& r, FactorRanges* b_ranges) {
   if (&r == &a || &r == &b) throw std::logic_error("multiply_into: the output is a factor");
   // Homogeneous parts by degree; a pair whose degrees sum above `order` is bounded as the product
   // of the parts' ranges (O(n)), the others are multiplied out.
@@ -405,7 +406,9 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
     }
     return out;
   };
-  Parts ra, rb;
+  FactorRanges own_b;
+  FactorRanges& kb = b_ranges ? *b_ranges : own_b;
+  Parts ra;
   bool ranged = false;
   r.c0_ = 0.0;
   const std::uint32_t span = std::max(a.symbol_span(), b.symbol_span());
@@ -428,8 +431,12 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
   for (int d1 = 0; d1 <= da; ++d1) {
     for (int d2 = 0; d2 <= db; ++d2) {
       if (d1 + d2 > order) {
-        if (!ranged) { ra = part_ranges(a, da); rb = part_ranges(b, db); ranged = true; }
-        truncated += ra[static_cast<std::size_t>(d1)] * rb[static_cast<std::size_t>(d2)];
+        if (!ranged) {
+          ra = part_ranges(a, da);
+          if (!kb.parts) kb.parts = part_ranges(b, db);
+          ranged = true;
+        }
+        truncated += ra[static_cast<std::size_t>(d1)] * (*kb.parts)[static_cast<std::size_t>(d2)];
         continue;
       }
       // Every term of degree d1 in a times every one of degree d2 in b, in order.
@@ -460,7 +467,8 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
   }
   high.finish(r.high_);
   r.lin_.resize(lin_used);
-  const Interval pa = a.poly_range(), pb = b.poly_range();
+  if (!kb.poly) kb.poly = b.poly_range();
+  const Interval pa = a.poly_range(), pb = *kb.poly;
   r.rem_ = truncated + pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
 }
 
@@ -864,7 +872,9 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
   const double x0 = range.mid();
   TaylorModel& d = t;  // t - x0
   d.add_constant(Interval(-x0));
-  const Interval dr = d.range();
+  FactorRanges dk;  // d's ranges, computed once for the scaling and every product below
+  dk.poly = d.poly_range();
+  const Interval dr = *dk.poly + d.remainder();
   double fact = 1.0;
   std::array<Interval, kMaxOrder + 1> coef;
   derivatives(f, order, Interval(x0), coef.data());
@@ -880,11 +890,11 @@ TaylorModel compose(Elementary f, TaylorModel t, int order, const Interval& rang
   TaylorModel acc;
   if (order == 1) acc = std::move(d);
   else acc = d;
-  acc.scale(coef[static_cast<std::size_t>(order)]);
+  acc.scale(coef[static_cast<std::size_t>(order)], dr);  // acc is d here
   acc.add_constant(coef[static_cast<std::size_t>(order - 1)]);
   thread_local TaylorModel product;  // its storage and acc's trade places each step
   for (int k = order - 2; k >= 0; --k) {
-    multiply_into(acc, d, order, product);
+    multiply_into(acc, d, order, product, &dk);
     std::swap(acc, product);
     acc.add_constant(coef[static_cast<std::size_t>(k)]);
   }

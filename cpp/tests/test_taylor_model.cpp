@@ -285,3 +285,38 @@ TEST_CASE("monomial products merge the symbols; even() is every symbol's power e
     CHECK(p.even() == even);
   }
 }
+
+TEST_CASE("multiply_into with the second factor's ranges kept is the product without them, bit for bit") {
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  auto same = [](const TaylorModel& x, const TaylorModel& y) {
+    check_same_polynomial(x, y);
+    CHECK(x.remainder() == y.remainder());
+  };
+  for (int trial = 0; trial < 40; ++trial) {
+    TaylorModel b = random_model(rng, 3, 3);
+    b += multiply(multiply(TaylorModel::symbol(1, 0.1, 0.3), TaylorModel::symbol(2, 0.0, 0.2 * u(rng)), 3),
+                  TaylorModel::symbol(0, 0.0, 0.4), 3);  // a cubic part: products past the order are ranged
+    const TaylorModel a0 = random_model(rng, 3, 2);
+    for (int order : {1, 2, 3, 4}) {
+      FactorRanges kept;
+      if (order % 2 == 0) kept.poly = b.poly_range();  // given before the first product, as compose does
+      TaylorModel a = a0, with, without;
+      for (int k = 0; k < 3; ++k) {  // Horner-like: the same b, a new a each time
+        multiply_into(a, b, order, with, &kept);
+        multiply_into(a, b, order, without);
+        same(with, without);
+        a = with;
+        a.add_constant(Interval(0.25 * u(rng)));
+      }
+      REQUIRE(kept.poly);
+      CHECK(*kept.poly == b.poly_range());
+    }
+    // scale with the range given is scale with it computed
+    const Interval w(0.3, 0.30001);
+    TaylorModel s1 = b, s2 = b;
+    s1.scale(w);
+    s2.scale(w, b.range());
+    same(s1, s2);
+  }
+}

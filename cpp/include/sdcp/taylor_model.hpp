@@ -17,6 +17,7 @@
 #pragma once
 
 #include <array>
+#include <optional>
 #include <cstdint>
 #include <utility>
 #include <vector>
@@ -105,6 +106,13 @@ inline double RoundoffLedger::bound() const {  // inline: a few flops, called by
   return b * (1.0 + 0x1p-20) + 0x1p-1000;
 }
 
+// Ranges of a product's factor (multiply_into): its polynomial's, and each homogeneous part's (index
+// = degree), filled as a product needs them.
+struct FactorRanges {
+  std::optional<Interval> poly;
+  std::optional<std::array<Interval, kMaxOrder + 1>> parts;
+};
+
 class TaylorModel {
  public:
   TaylorModel() = default;
@@ -142,6 +150,8 @@ class TaylorModel {
   // Multiplication by an exact double / by an interval (mid in the polynomial, rest in remainder).
   TaylorModel& scale(double w);
   TaylorModel& scale(const Interval& w);
+  // The same, with range() already known (it must be this model's range()).
+  TaylorModel& scale(const Interval& w, const Interval& range);
   TaylorModel& add_constant(const Interval& c);
   // this += w * o (one pass, no temporary; w an exact double).
   TaylorModel& axpy(double w, const TaylorModel& o);
@@ -169,7 +179,8 @@ class TaylorModel {
   // c + r s_j; a rounding-size remainder stays.
   TaylorModel& symbolize_remainder(std::uint32_t j);
 
-  friend void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out);
+  friend void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out,
+                            FactorRanges* b_ranges);
 
 // z[i] = b[i] + sum_j w(i, j) x[j] for every row i of w (x.size() == w.cols(), b.size() == w.rows()),
 // into z (resized to w.rows(); the buffers of its models are reused, so a warm caller allocates
@@ -199,7 +210,9 @@ inline TaylorModel operator+(TaylorModel a, const TaylorModel& b) { return a += 
 inline TaylorModel operator-(TaylorModel a, const TaylorModel& b) { return a -= b; }
 TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order);
 // The same product written over `out` (not a or b), its storage reused: no allocation once warm.
-void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out);
+// b_ranges: what the product computes of b, kept for the next product by the same unchanged b
+// (compose's Horner steps); poly may be given (b.poly_range()) before the first.
+void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out, FactorRanges* b_ranges = nullptr);
 
 enum class Elementary { sigmoid, tanh, cos, sin, exp, reciprocal, relu };
 const char* name_of(Elementary f);
