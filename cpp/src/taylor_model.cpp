@@ -621,6 +621,7 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     t.c0_ = Y(i, 0);
     t.lin_.assign(Y.row(i).data() + 2, Y.row(i).data() + base);
     t.high_.clear();
+    t.high_.reserve(static_cast<std::size_t>(cols - base));  // one allocation, not one per doubling
     for (Eigen::Index k = base; k < cols; ++k)
       if (Y(i, k) != 0.0) t.high_.append(monos[static_cast<std::size_t>(k - base)], Y(i, k));
     const double ri = r[i];
