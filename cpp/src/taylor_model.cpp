@@ -23,23 +23,6 @@ using rounding::sub_up;
 
 // ---------------------------------------------------------------- monomials
 
-bool Monomial::operator<(const Monomial& o) const {
-  if (degree != o.degree) return degree < o.degree;
-  for (int i = 0; i < degree; ++i) {
-    const auto k = static_cast<std::size_t>(i);
-    if (sym[k] != o.sym[k]) return sym[k] < o.sym[k];
-  }
-  return false;
-}
-
-// The symbols are sorted, so every run is even exactly when the symbols pair up from the start.
-bool Monomial::even() const {
-  if (degree % 2 != 0) return false;
-  for (int i = 0; i < degree; i += 2)
-    if (sym[static_cast<std::size_t>(i)] != sym[static_cast<std::size_t>(i + 1)]) return false;
-  return true;
-}
-
 int Monomial::power_of(std::uint32_t s) const {
   int p = 0;
   for (int i = 0; i < degree; ++i) p += sym[static_cast<std::size_t>(i)] == s ? 1 : 0;
@@ -387,28 +370,35 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
   // of the parts' ranges (O(n)), the others are multiplied out.
   const int da = a.degree(), db = b.degree();
   // Range of each homogeneous part, computed once per model (index = degree): the poly_range of
-  // the part alone, its sums taken in the same order, in one pass over the higher terms.
+  // the part alone, its sums taken in the same order, in one pass over the higher terms. The same
+  // pass gives the whole polynomial's range into *poly (when not null and not yet known), its sums
+  // in poly_range()'s order: the same interval.
   using Parts = std::array<Interval, kMaxOrder + 1>;
-  auto part_ranges = [](const TaylorModel& t, int deg) {
+  auto part_ranges = [](const TaylorModel& t, int deg, std::optional<Interval>* poly) {
     Parts out;
     out[0] = Interval(t.c0_);
-    if (deg >= 1) out[1] = polynomial_range(0.0, view(t.lin_).cwiseAbs().sum(), 0.0, 0.0, t.lin_.size());
+    const double lin = view(t.lin_).cwiseAbs().sum();
+    if (deg >= 1) out[1] = polynomial_range(0.0, lin, 0.0, 0.0, t.lin_.size());
     std::array<double, kMaxOrder + 1> odd{}, even_pos{}, even_neg{};
     std::array<std::size_t, kMaxOrder + 1> count{};
+    double all_odd = lin, all_pos = 0.0, all_neg = 0.0;
     for (const auto& [m, c] : t.high_) {
       const auto d = static_cast<std::size_t>(m.degree);
       add_term_magnitude(m, c, odd[d], even_pos[d], even_neg[d]);
+      add_term_magnitude(m, c, all_odd, all_pos, all_neg);
       ++count[d];
     }
     for (int d = 2; d <= deg; ++d) {
       const auto k = static_cast<std::size_t>(d);
       out[k] = polynomial_range(0.0, odd[k], even_pos[k], even_neg[k], count[k]);
     }
+    if (poly && !*poly) *poly = polynomial_range(t.c0_, all_odd, all_pos, all_neg, t.lin_.size() + t.high_.size());
     return out;
   };
   FactorRanges own_b;
   FactorRanges& kb = b_ranges ? *b_ranges : own_b;
   Parts ra;
+  std::optional<Interval> pa;  // a's poly_range
   bool ranged = false;
   r.c0_ = 0.0;
   const std::uint32_t span = std::max(a.symbol_span(), b.symbol_span());
@@ -432,8 +422,8 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
     for (int d2 = 0; d2 <= db; ++d2) {
       if (d1 + d2 > order) {
         if (!ranged) {
-          ra = part_ranges(a, da);
-          if (!kb.parts) kb.parts = part_ranges(b, db);
+          ra = part_ranges(a, da, &pa);
+          if (!kb.parts) kb.parts = part_ranges(b, db, &kb.poly);
           ranged = true;
         }
         truncated += ra[static_cast<std::size_t>(d1)] * (*kb.parts)[static_cast<std::size_t>(d2)];
@@ -468,8 +458,9 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
   high.finish(r.high_);
   r.lin_.resize(lin_used);
   if (!kb.poly) kb.poly = b.poly_range();
-  const Interval pa = a.poly_range(), pb = *kb.poly;
-  r.rem_ = truncated + pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
+  if (!pa) pa = a.poly_range();
+  const Interval pb = *kb.poly;
+  r.rem_ = truncated + *pa * b.rem_ + pb * a.rem_ + a.rem_ * b.rem_ + Interval::symmetric(ledger.bound());
 }
 
 // ---------------------------------------------------------------- affine maps (network layers)

@@ -17,6 +17,7 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <utility>
@@ -31,12 +32,25 @@ namespace sdcp {
 constexpr int kMaxOrder = 8;
 
 // A monomial of degree 2..kMaxOrder: its symbols as a nondecreasing list (s0^2 s3 = {0, 0, 3}).
+// (Inline: sorts, searches and ranges call these once per term.)
 struct Monomial {
   std::array<std::uint32_t, kMaxOrder> sym{};
   int degree = 0;
-  bool operator<(const Monomial& o) const;
-  // Whether every symbol appears an even number of times (then the monomial is in [0, 1]).
-  bool even() const;
+  // By degree, then lexicographically by symbols.
+  bool operator<(const Monomial& o) const {
+    if (degree != o.degree) return degree < o.degree;
+    for (std::size_t i = 0; i < static_cast<std::size_t>(degree); ++i)
+      if (sym[i] != o.sym[i]) return sym[i] < o.sym[i];
+    return false;
+  }
+  // Whether every symbol appears an even number of times (then the monomial is in [0, 1]). The
+  // symbols are sorted, so that holds exactly when they pair up from the start.
+  bool even() const {
+    if (degree % 2 != 0) return false;
+    for (std::size_t i = 0; i < static_cast<std::size_t>(degree); i += 2)
+      if (sym[i] != sym[i + 1]) return false;
+    return true;
+  }
   int power_of(std::uint32_t s) const;
 };
 Monomial monomial_product(const Monomial& a, const Monomial& b);  // degrees must sum <= kMaxOrder
