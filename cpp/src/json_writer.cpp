@@ -3,7 +3,6 @@
 
 #include <charconv>
 #include <cmath>
-#include <cstdlib>
 
 namespace sdcp {
 
@@ -28,7 +27,12 @@ void append_json_number(std::string& out, double x) {
   int len = 0;
   for (; *p != 'e'; ++p)
     if (*p != '.') digits[len++] = *p;
-  const int exponent = std::atoi(std::string(p + 1, end).c_str());
+  const char* q = p + 1;  // the exponent: a sign, then digits
+  const bool negative = *q == '-';
+  if (*q == '-' || *q == '+') ++q;
+  int exponent = 0;
+  std::from_chars(q, end, exponent);
+  if (negative) exponent = -exponent;
   const int n = exponent + 1;  // the decimal point comes after n digits
   const std::string_view d(digits, static_cast<std::size_t>(len));
   if (len <= n && n <= 15) {  // an integral value: the digits, zeros, ".0"
