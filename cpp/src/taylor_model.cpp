@@ -69,22 +69,33 @@ namespace {
 // HighTerms::operator[] gives). A monomial's key holds its exponents in fields of `bits` bits, one
 // per symbol (s0^2 s3 = 2 + 2^(3 bits)); no exponent of a kept product exceeds its degree, so the
 // key of a product is the sum of its factors' keys, and a pair of terms finds its sum by one
-// addition and a hash probe instead of merging two symbol lists. Keys that would not fit in 64
-// bits (many symbols): the HighTerms search. Per thread, reused: warm calls allocate nothing.
+// addition and a lookup instead of merging two symbol lists. Keys of at most kDirectBits bits (the
+// verisig model's products are over 1-3 symbols) index a table directly, and the sums come out
+// in the order of a list of every monomial there, sorted once per layout; longer keys go through a
+// hash table and a sort; keys that would not fit in 64 bits (many symbols), the HighTerms search.
+// Per thread, reused: warm calls allocate nothing.
 class ProductSum {
  public:
   // For monomials of degree 2..`degree` over the symbols below `span`: the key layout.
   void begin(std::uint32_t span, int degree) {
     for (std::size_t k : touched_) keys_[k] = 0;  // left by a throw before finish
     touched_.clear();
+    if (direct_count_ > 0) std::fill(used_.begin(), used_.end(), 0);
+    direct_count_ = 0;
     sparse_.clear();
     bits_ = 1;
     while ((1 << bits_) <= degree) ++bits_;
-    keyed_ = std::uint64_t{span} * static_cast<std::uint64_t>(bits_) <= 64;
+    const std::uint64_t width = std::uint64_t{span} * static_cast<std::uint64_t>(bits_);
+    keyed_ = width <= 64;
+    direct_ = width <= kDirectBits;
+    if (direct_) {
+      order_ = &sorted_monomials(span, degree);
+      if (used_.empty()) { used_.assign(std::size_t{1} << kDirectBits, 0); direct_values_.resize(used_.size()); }
+    }
   }
   // Room for `count` distinct monomials.
   void reserve(std::size_t count) {
-    if (!keyed_) return;
+    if (!keyed_ || direct_) return;
     std::size_t cap = 64;
     while (cap < 2 * count) cap *= 2;  // load <= 1/2
     if (keys_.size() < cap) { keys_.assign(cap, 0); values_.resize(cap); }
@@ -99,6 +110,14 @@ class ProductSum {
     return k;
   }
   double& operator[](std::uint64_t key) {  // keyed: a monomial's key (never 0: degree >= 2)
+    if (direct_) {
+      if (!used_[key]) {
+        used_[key] = 1;
+        direct_values_[key] = 0.0;
+        ++direct_count_;
+      }
+      return direct_values_[key];
+    }
     const std::size_t mask = keys_.size() - 1;
     std::size_t h = static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> shift_);
     while (keys_[h] != key) {
@@ -117,6 +136,16 @@ class ProductSum {
   void finish(HighTerms& out) {
     out.clear();
     if (!keyed_) { std::swap(out, sparse_); return; }
+    if (direct_) {
+      out.reserve(direct_count_);
+      for (const auto& [key, m] : *order_) {
+        if (!used_[key]) continue;
+        out.append(m, direct_values_[key]);
+        used_[key] = 0;
+      }
+      direct_count_ = 0;
+      return;
+    }
     const std::uint64_t field = (std::uint64_t{1} << bits_) - 1;
     out.reserve(touched_.size());
     for (std::size_t k : touched_) {
@@ -132,11 +161,45 @@ class ProductSum {
   }
 
  private:
-  bool keyed_ = false;
+  static constexpr std::uint64_t kDirectBits = 8;  // a table of 256 sums
+  using Sorted = std::vector<std::pair<std::uint64_t, Monomial>>;
+  // Every monomial of degree 2..degree over the symbols below span with its key (this bits_), in
+  // HighTerms order: by degree, then lexicographically (nondecreasing symbol lists in lex order).
+  const Sorted& sorted_monomials(std::uint32_t span, int degree) {
+    for (const Layout& l : layouts_)
+      if (l.span == span && l.bits == bits_ && l.degree == degree) return l.sorted;
+    Layout l{span, bits_, degree, {}};
+    for (int d = 2; d <= degree && span > 0; ++d) {
+      Monomial m;
+      m.degree = d;  // sym starts all 0
+      for (;;) {
+        l.sorted.emplace_back(key_of(m), m);
+        int i = d - 1;  // the last place that can grow; the places after it restart from it
+        while (i >= 0 && m.sym[static_cast<std::size_t>(i)] + 1 == span) --i;
+        if (i < 0) break;
+        const std::uint32_t v = m.sym[static_cast<std::size_t>(i)] + 1;
+        for (int k = i; k < d; ++k) m.sym[static_cast<std::size_t>(k)] = v;
+      }
+    }
+    layouts_.push_back(std::move(l));
+    return layouts_.back().sorted;
+  }
+  struct Layout {
+    std::uint32_t span;
+    int bits, degree;
+    Sorted sorted;
+  };
+
+  bool keyed_ = false, direct_ = false;
   int bits_ = 1, shift_ = 58;
   std::vector<std::uint64_t> keys_;  // 0: an empty slot
   std::vector<double> values_;
   std::vector<std::size_t> touched_;
+  std::vector<char> used_;  // direct: the sums present
+  std::vector<double> direct_values_;
+  std::size_t direct_count_ = 0;
+  std::vector<Layout> layouts_;  // the layouts seen (a few: span <= 8 / bits, degree <= kMaxOrder)
+  const Sorted* order_ = nullptr;
   HighTerms sparse_;
 };
 

@@ -222,9 +222,11 @@ TEST_CASE("mark_symbols marks exactly the symbols depends_on reports; negate is 
 }
 
 TEST_CASE("products and affine maps over few symbols (dense sums) equal those over many (sparse)") {
-  // The same models with symbol j renamed to 40 + 7 j (order kept, span > 32: exponent keys over
-  // 64 bits, ProductSum's sparse path) must give the same coefficients, renamed, and remainders
-  // that differ only by the rounding bounds, which count the longer linear part's zeros.
+  // Over the n = 4 symbols, ProductSum indexes its table directly (order <= 3: keys of 8 bits;
+  // order 5: the hash). The same models with symbol j renamed to 28 + j (keys of 64 bits: the hash)
+  // and to 40 + 7 j (order kept, span > 32: keys over 64 bits, the sparse path) must give the same
+  // coefficients, renamed, and remainders that differ only by the rounding bounds, which count the
+  // longer linear part's zeros.
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   const std::uint32_t n = 4;
