@@ -748,7 +748,14 @@ TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
     ledger.add(lin_[j]);
   }
   HighTerms kept;
-  std::vector<std::pair<Monomial, double>> expanded;
+  thread_local std::vector<std::pair<Monomial, double>> expanded;
+  expanded.clear();
+  // pow(m, k) and pow(r, k) for the powers k the terms need, each computed once.
+  std::array<std::optional<Interval>, kMaxOrder + 1> pm, pr;
+  auto power = [](std::optional<Interval>& cache, double x, int k) -> const Interval& {
+    if (!cache) cache = pow(Interval(x), k);
+    return *cache;
+  };
   for (const auto& [mono, c] : high_) {
     const int p = mono.power_of(j);
     if (p == 0) { kept.append(mono, c); continue; }  // in order: kept stays sorted
@@ -761,7 +768,8 @@ TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
     double binom = 1.0;
     for (int i = 0; i <= p; ++i) {
       if (i > 0) binom = binom * (p - i + 1) / i;  // exact small integers
-      const Interval coef = Interval(c) * Interval(binom) * pow(Interval(m), p - i) * pow(Interval(r), i);
+      const Interval coef = Interval(c) * Interval(binom) * power(pm[static_cast<std::size_t>(p - i)], m, p - i) *
+                            power(pr[static_cast<std::size_t>(i)], r, i);
       Monomial term = rest;
       for (int q = 0; q < i; ++q) term.sym[static_cast<std::size_t>(term.degree++)] = j;
       std::sort(term.sym.begin(), term.sym.begin() + term.degree);
