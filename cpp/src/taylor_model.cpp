@@ -622,18 +622,17 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
   bool finite = true;
   thread_local std::vector<Monomial> monos, merged;  // the union of the inputs' monomials, sorted
   monos.clear();
-  auto same = [](const Monomial& p, const Monomial& q) { return !(p < q) && !(q < p); };
   for (const TaylorModel& t : x) {
     span = std::max(span, t.lin_.size());
     finite = finite && t.rem_.is_finite() && std::isfinite(t.c0_);
     const auto& h = t.high_;
-    if (h.size() == monos.size() && std::equal(h.begin(), h.end(), monos.begin(), [&](const auto& term, const Monomial& q) { return same(term.first, q); }))
+    if (h.size() == monos.size() && std::equal(h.begin(), h.end(), monos.begin(), [](const auto& term, const Monomial& q) { return term.first == q; }))
       continue;
     merged.clear();
     auto a = monos.begin();
     for (const auto& [mono, c] : h) {
       while (a != monos.end() && *a < mono) merged.push_back(*a++);
-      if (a != monos.end() && same(*a, mono)) ++a;
+      if (a != monos.end() && *a == mono) ++a;
       merged.push_back(mono);
     }
     merged.insert(merged.end(), a, monos.end());
@@ -663,7 +662,7 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
     X.row(j).tail(cols - 2 - lin).setZero();
     Eigen::Index k = base;
     for (const auto& [mono, c] : t.high_) {  // a sub-list of monos, in order
-      while (!same(monos[static_cast<std::size_t>(k - base)], mono)) ++k;
+      while (!(monos[static_cast<std::size_t>(k - base)] == mono)) ++k;
       X(j, k++) = c;
     }
     radius[j] = rounding::max(sub_up(t.rem_.hi(), mid), sub_up(mid, t.rem_.lo()));

@@ -43,6 +43,12 @@ struct Monomial {
       if (sym[i] != o.sym[i]) return sym[i] < o.sym[i];
     return false;
   }
+  bool operator==(const Monomial& o) const {
+    if (degree != o.degree) return false;
+    for (std::size_t i = 0; i < static_cast<std::size_t>(degree); ++i)
+      if (sym[i] != o.sym[i]) return false;
+    return true;
+  }
   // Whether every symbol appears an even number of times (then the monomial is in [0, 1]). The
   // symbols are sorted, so that holds exactly when they pair up from the start.
   bool even() const {
