@@ -285,6 +285,12 @@ namespace {
 // monomials (range [-|c|, |c|]) and to even_pos / even_neg over the even ones with c > 0 / c < 0
 // (range [0, c] / [c, 0]).
 Interval polynomial_range(double c0, double odd, double even_pos, double even_neg, std::size_t n) {
+  // A part with odd monomials only, about +0 (multiply_into's part ranges of degrees 1 and 3): the
+  // additions below are exact then, and give [-r, r] with [+0, +0] for r = 0.
+  if (even_pos == 0.0 && even_neg == 0.0 && c0 == 0.0 && !std::signbit(c0)) {
+    const double r = inflate_sum(odd, n);
+    return Interval(r == 0.0 ? 0.0 : -r, r);
+  }
   odd = inflate_sum(odd, n);
   even_pos = inflate_sum(even_pos, n);
   even_neg = inflate_sum(even_neg, n);
