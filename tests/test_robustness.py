@@ -288,6 +288,18 @@ def test_json_duplicate_keys_and_nan_are_refused(work: Path, capsys: pytest.Capt
 # -- 7. network YAML numbers -------------------------------------------------------------------------
 
 
+@pytest.fixture(params=["SafeLoader", "CSafeLoader"])
+def yaml_parser(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Network files read on PyYAML's own parser and on libyaml's (used where PyYAML has it): the same rules."""
+    import yaml
+
+    from sdcp.mountain_car import controller
+
+    if not hasattr(yaml, request.param):
+        pytest.skip("PyYAML was built without libyaml")
+    monkeypatch.setattr(controller, "_NetworkLoader", controller._network_loader(getattr(yaml, request.param)))
+
+
 def _yaml_with_first_offset(text: str) -> str:
     doc = to_yaml(load_controller(CONTROLLER))
     lines = doc.splitlines()
@@ -297,17 +309,17 @@ def _yaml_with_first_offset(text: str) -> str:
 
 
 @pytest.mark.parametrize("text", ["010", "-01.5", "0x1f", "0o10", "1:30", ".inf", "-.inf", ".nan", "1_000", "+1", "'0.5'", "true", "1e999"])
-def test_yaml_numbers_other_than_plain_decimals_are_refused(text: str) -> None:
+def test_yaml_numbers_other_than_plain_decimals_are_refused(text: str, yaml_parser: None) -> None:
     with pytest.raises(InputError, match="controller file"):
         from_yaml(_yaml_with_first_offset(text))
 
 
 @pytest.mark.parametrize("text, value", [("0", 0.0), ("0.5", 0.5), ("-0.5", -0.5), ("-0", 0.0), ("1e-3", 1e-3), ("2.5E+2", 250.0)])
-def test_yaml_plain_decimals_read_as_written(text: str, value: float) -> None:
+def test_yaml_plain_decimals_read_as_written(text: str, value: float, yaml_parser: None) -> None:
     assert from_yaml(_yaml_with_first_offset(text)).layers[0].biases[0] == value
 
 
-def test_shipped_controller_reads_the_same_as_plain_yaml() -> None:
+def test_shipped_controller_reads_the_same_as_plain_yaml(yaml_parser: None) -> None:
     import yaml
 
     text = CONTROLLER.read_text()
@@ -316,6 +328,9 @@ def test_shipped_controller_reads_the_same_as_plain_yaml() -> None:
         assert np.array_equal(layer.weights, np.array(plain["weights"][i], dtype=np.float64).reshape(layer.weights.shape))
     with pytest.raises(InputError, match="duplicate key"):
         from_yaml(text + "weights: {}\n")
+    for deep in ("[" * 100_000 + "]" * 100_000, "a:\n" + "".join(" " * i + "- b:\n" for i in range(1, 3000))):
+        with pytest.raises(InputError, match="not valid YAML"):
+            from_yaml(deep)
 
 
 # -- 8. nothing a user gave is lost -------------------------------------------------------------------
