@@ -4,7 +4,8 @@ For each case (controller x engine model x merge policy) the engine computes per
 closed-loop runs of the same System (`System.simulate`, float64) start in their subset, with noise
 s_k e(x_k) where e is the bound of the box the TRUE state is in and s_k is extreme, uniform, one sign
 throughout, or one sign switch. Every sampled state must lie in its subset's box at every step the
-engine produced one (tolerance 1e-12 for the float64 replay only).
+engine produced one, and in the box of one of its branches there (tolerance 1e-12 for the float64
+replay only).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from sdcp.mountain_car.shipped import controller_path
 from sdcp.system import noise_patterns
 from sdcp.verify.problem import mountain_car_problem, mountain_car_system
 from sdcp.verify.reach import reach
+from soundness import assert_inside_reach_sets
 
 PARTITION = Bounds("partition", np.array([[0.02], [0.01], [0.03], [0.015], [0.025]]), 0.05,
                    variables=("position", "velocity"), domain=[[-1.2, 0.6], [-0.07, 0.07]],
@@ -42,7 +44,7 @@ def test_no_sampled_trajectory_escapes_a_partition_bound(make_controller, model:
     ctrl = make_controller() or load_controller(controller_path())
     steps, subsets = 60, 4
     result = reach(mountain_car_problem(ctrl, PARTITION, (-0.51, -0.49), subsets, steps, model=model, merge=merge,
-                                        options={"record_branches": False, "max_branches": 256}), threads=2)
+                                        options={"record_branches": True, "max_branches": 256}), threads=2)
     if result.status != "ok":  # the loose model may leave the domain: it must say so, never miss a state
         assert result.status in ("left_regions", "no_bound"), result.raw.get("status")
     system = mountain_car_system(controller=ctrl)
@@ -53,7 +55,6 @@ def test_no_sampled_trajectory_escapes_a_partition_bound(make_controller, model:
     sim = system.simulate(x0, steps, bounds=PARTITION, scale=noise_patterns(N_SAMPLES, steps + 1, 1, rng))
     boxes = result.subset_hulls[which]  # (N, T+1, n, 2); NaN after a subset stopped
     assert np.isfinite(boxes[:, :20]).all(), "the engine must produce real sets for the first 20 steps at least"
-    escapes = (sim.states < boxes[..., 0] - 1e-12) | (sim.states > boxes[..., 1] + 1e-12)
-    assert not escapes.any(), f"{int(escapes.any(axis=(1, 2)).sum())} of {N_SAMPLES} runs escape; first at {np.argwhere(escapes)[0].tolist()}"
+    assert_inside_reach_sets(result, which, sim.states)
     # the engine stops a subset exactly where a run may leave the partition's domain or meet no bound
     assert sim.alive[np.isfinite(boxes[:, -1]).all(axis=(1, 2))].all()

@@ -16,6 +16,7 @@ from sdcp.experiments.pendulum_study import Config, hull_array
 from sdcp.mountain_car import shipped
 from sdcp.system import System, noise_patterns
 from sdcp.verify.reach import reach
+from soundness import assert_inside_reach_sets
 
 N_SAMPLES = 10_000
 
@@ -82,7 +83,7 @@ def test_mountain_car_only_options_are_refused(tmp_path: Path, capsys: pytest.Ca
 
 @pytest.mark.parametrize("scale", [1.0, 2.5], ids=["study-bound", "study-boxes-eta-x2.5"])
 @pytest.mark.parametrize("model", ["tight-secant", "tight-min-range", "verisig"])
-def test_sampled_runs_stay_inside_the_subset_hulls(run_dir: Path, model: str, scale: float) -> None:
+def test_sampled_runs_stay_inside_the_reach_sets(run_dir: Path, model: str, scale: float) -> None:
     # The study's own bound, which the tight model with the secant slope follows to the end and
     # proves, and the same boxes at 2.5 x eta, where the engine loses its sets (checked where they exist).
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -91,7 +92,7 @@ def test_sampled_runs_stay_inside_the_subset_hulls(run_dir: Path, model: str, sc
     system = System.load(shipped.system_path("pendulum"))
     c, steps, subsets = Config.quick_config(), 30, {"theta": 2, "theta_dot": 2}
     tight = model.startswith("tight")
-    options = {"record_branches": False, **({"neuron_slope": model.removeprefix("tight-")} if tight else {})}
+    options = {"record_branches": True, **({"neuron_slope": model.removeprefix("tight-")} if tight else {})}
     result = reach(system.problem(bound, c.box(c.verify_initial), subsets, steps, model="tight" if tight else "verisig",
                                   merge="max" if tight else "greedy", options=options), threads=2)
     if model == "tight-secant" and scale == 1:
@@ -107,6 +108,5 @@ def test_sampled_runs_stay_inside_the_subset_hulls(run_dir: Path, model: str, sc
     sim = system.simulate(x0, steps, bounds=bound, scale=noise_patterns(N_SAMPLES, steps + 1, 1, rng))
     boxes = result.subset_hulls[which]  # (N, T+1, n, 2); NaN after a subset stopped
     assert np.isfinite(boxes[:, :2]).all(), "the engine must produce real sets for the first 2 steps at least"
-    escapes = (sim.states < boxes[..., 0] - 1e-12) | (sim.states > boxes[..., 1] + 1e-12)
-    assert not escapes.any(), f"{int(escapes.any(axis=(1, 2)).sum())} of {N_SAMPLES} runs escape; first at {np.argwhere(escapes)[0].tolist()}"
+    assert_inside_reach_sets(result, which, sim.states)
     assert sim.alive[np.isfinite(boxes[:, -1]).all(axis=(1, 2))].all()  # where the engine went on, every run had a bound

@@ -5,9 +5,11 @@ boxes; 10,000 trajectories (initial position uniform in a subset, velocity 0) ar
 independent world code (`sdcp.mountain_car`), with the noise n_k = s_k e(p_k) drawn independently
 at every step: s_k = +-1 (extremes) for half of them, uniform in [-1, 1] for the other half, plus
 the adversarial patterns of DESIGN.md (the same sign every step, one sign switch at a random step).
-Every sampled state must lie in its subset's box at every step the engine produced a box for. The only tolerance is for the
-float64 replay itself (1e-12, far below any set width here): the engine encloses the real-valued
-trajectory, the replay rounds.
+Every sampled state must lie in its subset's box at every step the engine produced a box for, and
+in the box of at least one of that subset's branches there (the reach set is the union of the
+branches; the subset's box is only their hull). The only tolerance is for the float64 replay itself
+(1e-12, far below any set width here): the engine encloses the real-valued trajectory, the replay
+rounds.
 """
 
 from __future__ import annotations
@@ -21,9 +23,9 @@ from sdcp.mountain_car import Controller, Layer, load_controller
 from sdcp.verify.lower_bound import load_bound, replay
 from sdcp.verify.problem import mountain_car_problem
 from sdcp.verify.reach import reach
+from soundness import TOL, assert_inside_reach_sets
 
 VERISIG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "verisig" / "sig16x16.yml"
-TOL = 1e-12
 N_SAMPLES = 10_000
 
 REGION_BOUND = {"kind": "region", "variable": "position", "edges": [-1.2, -0.75, -0.55, -0.47, -0.35, -0.1, 0.25, 0.6],
@@ -67,7 +69,7 @@ def test_no_sampled_trajectory_escapes(make_controller, bounds, model, merge) ->
     ctrl = make_controller()
     steps, subsets, lo, hi = 90, 4, -0.51, -0.49
     result = reach(mountain_car_problem(ctrl, bounds, (lo, hi), subsets, steps, model=model, merge=merge,
-                                        options={"record_branches": False}), threads=2)
+                                        options={"record_branches": True}), threads=2)
     if result.status != "ok":
         # The loose Verisig-faithful model may blow up on a wild random controller; it must then say
         # so (a subset stops with status left_regions) and never give a box that misses a state.
@@ -77,16 +79,9 @@ def test_no_sampled_trajectory_escapes(make_controller, bounds, model, merge) ->
     init = result.subset_hulls[which, 0, 0]  # each trajectory starts in its subset's initial box
     p0 = rng.uniform(init[:, 0], init[:, 1])
     states, noise = replay(ctrl, load_bound(bounds, steps), p0, noise_scales(N_SAMPLES, steps, rng), "simulator")
-    boxes = result.subset_hulls[which]  # (N, T+1, 2, 2); NaN after a subset stopped
-    produced = np.isfinite(boxes).all(axis=(2, 3))
+    produced = np.isfinite(result.subset_hulls[which]).all(axis=(2, 3))
     assert produced[:, :40].all(), "the engine must produce real sets for the first 40 steps at least"
-    below = states < boxes[..., 0] - TOL
-    above = states > boxes[..., 1] + TOL
-    escapes = below | above
-    assert not escapes.any(), (
-        f"{int(escapes.any(axis=(1, 2)).sum())} of {N_SAMPLES} trajectories escape; first at "
-        f"{np.argwhere(escapes)[0].tolist()}"
-    )
+    assert_inside_reach_sets(result, which, states, TOL)
     # The global hull contains every subset's box where all subsets have one (engine bookkeeping).
     full = np.isfinite(result.subset_hulls).all(axis=(0, 2, 3))
     assert full[:40].all()
