@@ -37,7 +37,7 @@ def random_controller(seed: int) -> Controller:
 
 
 @pytest.mark.parametrize("make_controller", [lambda: None, lambda: random_controller(3)], ids=["shipped", "random3"])
-@pytest.mark.parametrize("model, merge", [(m, p) for m in ("tight", "verisig") for p in ("none", "opp", "max")])
+@pytest.mark.parametrize("model, merge", [(m, p) for m in ("tight", "verisig") for p in ("none", "opp", "greedy", "join", "max")])
 def test_no_sampled_trajectory_escapes_a_partition_bound(make_controller, model: str, merge: str) -> None:
     from sdcp.mountain_car import load_controller
 
