@@ -14,6 +14,8 @@ def assert_inside_reach_sets(result: ReachResult, which: np.ndarray, states: np.
     set for (NaN states: a run that stopped, skipped), each state must lie in its subset's box and in
     the box of at least one of that subset's branches: the reach set is the union of the branches,
     the subset's box only their hull. The branches need the problem's `record_branches`."""
+    # Both outputs a user reads: the subsets' hull arrays (verify_arrays) and the branches of the
+    # result JSON; the second is the stronger check, the first catches arrays that disagree with it.
     boxes = result.subset_hulls[which]  # (N, T+1, n, 2); NaN after a subset stopped
     escapes = (states < boxes[..., 0] - tol) | (states > boxes[..., 1] + tol)
     assert not escapes.any(), (f"{int(escapes.any(axis=(1, 2)).sum())} of {len(which)} runs leave their subset's box; "
