@@ -10,8 +10,7 @@ option(SDCP_BUILD_PYTHON "Build the pybind11 module sdcp._core" ON)
 option(SDCP_WERROR "Treat warnings as errors (CI)" OFF)
 option(SDCP_BUILD_BENCHMARKS "Build the C++ benchmark programs in benchmarks/" OFF)
 
-# Strict warnings everywhere. -ffp-contract=off: the interval code relies on each + - * being one
-# IEEE operation (an FMA contraction would change the rounding it reasons about).
+# Strict warnings everywhere.
 set(SDCP_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
 if(SDCP_WERROR)
   list(APPEND SDCP_WARNINGS -Werror)
@@ -56,7 +55,11 @@ add_library(sdcp_core STATIC ${SDCP_CORE_SOURCES})
 target_include_directories(sdcp_core PUBLIC cpp/include)
 target_compile_definitions(sdcp_core PUBLIC SDCP_VERSION="${SDCP_VERSION}")
 target_include_directories(sdcp_core SYSTEM PUBLIC "${NLOHMANN_JSON_INCLUDE}")
-target_compile_options(sdcp_core PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
+target_compile_options(sdcp_core PRIVATE ${SDCP_WARNINGS})
+# -ffp-contract=off: the interval code relies on each + - * being one IEEE operation (an FMA
+# contraction would change the rounding it reasons about). PUBLIC, since the headers' inline
+# operations are compiled into every target that includes them (a -march with FMA contracts them).
+target_compile_options(sdcp_core PUBLIC -ffp-contract=off)
 find_package(Threads REQUIRED)
 target_link_libraries(sdcp_core PUBLIC Threads::Threads Eigen3::Eigen)
 
@@ -88,7 +91,7 @@ if(SDCP_BUILD_TESTS)
   file(GLOB SDCP_TEST_SOURCES CONFIGURE_DEPENDS cpp/tests/*.cpp)
   add_executable(sdcp_tests ${SDCP_TEST_SOURCES})
   target_link_libraries(sdcp_tests PRIVATE sdcp_core doctest::doctest)
-  target_compile_options(sdcp_tests PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
+  target_compile_options(sdcp_tests PRIVATE ${SDCP_WARNINGS})
   target_compile_definitions(sdcp_tests PRIVATE SDCP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   include(doctest)
   doctest_discover_tests(sdcp_tests)
@@ -97,5 +100,5 @@ endif()
 if(SDCP_BUILD_BENCHMARKS)
   add_executable(bench_interval benchmarks/bench_interval.cpp)
   target_link_libraries(bench_interval PRIVATE sdcp_core)
-  target_compile_options(bench_interval PRIVATE ${SDCP_WARNINGS} -ffp-contract=off)
+  target_compile_options(bench_interval PRIVATE ${SDCP_WARNINGS})
 endif()

@@ -288,6 +288,22 @@ std::optional<std::vector<TaylorModel>> propagate_order1(const std::vector<Layer
     std::swap(a, z);
   }
   std::vector<std::uint32_t> symbols;
+  if (a.x.rows() == 1 && made > 1) {
+    // One output: every neuron symbol is in it alone (they are fresh), so their terms
+    // sum_m nu_m s_m + d s_own range over exactly [-N, N], N = sum_m |nu_m| + |d|: one symbol
+    // with coefficient N (rounded up) is the same set, and the steps after the network run over
+    // one symbol instead of `made`.
+    double* row = a.x.row(0).data();
+    const std::size_t dense = static_cast<std::size_t>(a.dense - 2) - n;
+    double N = std::fabs(a.d[0]);
+    for (std::size_t m = 0; m < dense; ++m) N = add_up(N, std::fabs(row[2 + n + m]));
+    if (!std::isfinite(N)) throw std::domain_error("remainder is not finite");
+    std::fill(row + 2 + n, row + 2 + n + dense, 0.0);
+    a.dense = static_cast<Eigen::Index>(2 + n);
+    a.own[0] = static_cast<Eigen::Index>(2 + n);
+    a.d[0] = N;
+    made = 1;
+  }
   for (std::size_t m = 0; m < made; ++m) symbols.push_back(ctx.new_symbol());
   std::vector<TaylorModel> out;
   for (Eigen::Index i = 0; i < a.x.rows(); ++i) {

@@ -171,7 +171,9 @@ TEST_CASE("network over its inputs' directions: sound by sampling, the same encl
       out[projected] = net.propagate(in, ctx).front();
       made[projected] = next;
     }
-    CHECK(made[0] == made[1]);  // the same neuron symbols (a relu that is 0 throughout makes none)
+    // The same neuron symbols (a relu that is 0 throughout makes none), which the projected path
+    // sums into one for its one output.
+    CHECK(made[1] == S + std::min<std::uint32_t>(made[0] - S, 1));
     const double w0 = out[0].range().width(), w1 = out[1].range().width();
     CHECK(w1 == doctest::Approx(w0).epsilon(1e-9));
     for (int k = 0; k < 200; ++k) {  // a point of the symbol box and of the input remainders
