@@ -8,7 +8,7 @@
 // activation is linearised over needs the dependence of the q_k on s: it is that of
 // sum_k a_k q_k = (sum_k a_k / N_k l_k) . s (InputBasis::radius), the same as the range of the model
 // over s. The outputs go back to s (to_symbols); the neuron symbols get fresh branch symbols in
-// creation order, as the layer-by-layer evaluation makes them.
+// creation order, as the layer-by-layer evaluation makes them (one output: one symbol, their sum).
 //
 // Layout: a layer's models are the rows [c, m, l] of one matrix (constant, remainder midpoint,
 // coefficients over the q_k and the neuron symbols) with their remainders beside; a layer is one
