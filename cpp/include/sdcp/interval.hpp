@@ -85,13 +85,15 @@ inline double two_sum_err(double a, double b, double s) {
 
 // Each op: x, y finite or infinite; an infinite operand gives the IEEE result (exact). A finite sum
 // has finite operands (inf + x is inf or NaN), so it is tested first: the common case.
-inline double add_down(double x, double y) {
+// The four are always inlined: GCC otherwise calls them out of line in the big loops (the verisig
+// model's products, ~10^7 calls a subset; inlined, 4 % fewer instructions there, BENCHMARKS.md).
+[[gnu::always_inline]] inline double add_down(double x, double y) {
   const double s = x + y;
   if (std::fabs(s) <= kMax) return two_sum_err(x, y, s) >= 0 ? s : next_down(s);
   if (!std::isfinite(x) || !std::isfinite(y)) return s;
   return down_from(s, two_sum_err(x, y, s));
 }
-inline double add_up(double x, double y) {
+[[gnu::always_inline]] inline double add_up(double x, double y) {
   const double s = x + y;
   if (std::fabs(s) <= kMax) return two_sum_err(x, y, s) <= 0 ? s : next_up(s);
   if (!std::isfinite(x) || !std::isfinite(y)) return s;
@@ -114,7 +116,7 @@ inline double tiny_up(double p, bool positive) {
 }
 // The common case is tested first: a product that is finite and at least kTiny in magnitude has
 // finite, nonzero operands, so none of the cases after it applies and the result is the same.
-inline double mul_down(double x, double y) {
+[[gnu::always_inline]] inline double mul_down(double x, double y) {
   const double p = x * y;
   if (std::fabs(p) >= kTiny && std::fabs(p) <= kMax) return std::fma(x, y, -p) >= 0 ? p : next_down(p);
   if (x == 0 || y == 0) return 0.0;
@@ -122,7 +124,7 @@ inline double mul_down(double x, double y) {
   if (std::fabs(p) < kTiny) return tiny_down(p, (x > 0) == (y > 0));
   return down_from(p, std::fma(x, y, -p));
 }
-inline double mul_up(double x, double y) {
+[[gnu::always_inline]] inline double mul_up(double x, double y) {
   const double p = x * y;
   if (std::fabs(p) >= kTiny && std::fabs(p) <= kMax) return std::fma(x, y, -p) <= 0 ? p : next_up(p);
   if (x == 0 || y == 0) return 0.0;
