@@ -18,10 +18,11 @@ using nlohmann::json;
 
 namespace {
 Network random_network(std::mt19937_64& rng,
-                       std::array<Activation, 3> acts = {Activation::sigmoid, Activation::relu, Activation::tanh}) {
+                       std::array<Activation, 3> acts = {Activation::sigmoid, Activation::relu, Activation::tanh},
+                       std::size_t outputs = 1) {
   std::normal_distribution<double> g(0.0, 1.0);
   std::vector<Layer> layers;
-  const std::size_t widths[] = {2, 8, 8, 1};
+  const std::size_t widths[] = {2, 8, 8, outputs};
   for (int l = 0; l < 3; ++l) {
     Layer L;
     L.activation = acts[l];
@@ -149,7 +150,8 @@ TEST_CASE("network over its inputs' directions: sound by sampling, the same encl
                                             {Activation::tanh, Activation::linear, Activation::sigmoid},
                                             {Activation::relu, Activation::sigmoid, Activation::linear}};
   for (int trial = 0; trial < 60; ++trial) {
-    const Network net = random_network(rng, nets[trial % 3]);
+    const std::size_t outputs = trial % 5 == 4 ? 2 : 1;  // two: the neuron symbols are shared, none is summed
+    const Network net = random_network(rng, nets[trial % 3], outputs);
     const bool symbolize = trial % 2 == 0;
     const NeuronSlope slope = (trial / 2) % 2 == 0 ? NeuronSlope::min_range : NeuronSlope::secant;
     const std::uint32_t S = 40;
@@ -173,7 +175,7 @@ TEST_CASE("network over its inputs' directions: sound by sampling, the same encl
     }
     // The same neuron symbols (a relu that is 0 throughout makes none), which the projected path
     // sums into one for its one output.
-    CHECK(made[1] == S + std::min<std::uint32_t>(made[0] - S, 1));
+    CHECK(made[1] == (outputs == 1 ? S + std::min<std::uint32_t>(made[0] - S, 1) : made[0]));
     const double w0 = out[0].range().width(), w1 = out[1].range().width();
     CHECK(w1 == doctest::Approx(w0).epsilon(1e-9));
     for (int k = 0; k < 200; ++k) {  // a point of the symbol box and of the input remainders
