@@ -34,6 +34,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -76,8 +77,10 @@ def bench_elementary(n: int = 200_000) -> None:
         print(f"{fn}{label} | [{lo.min():.1f}, {hi.max():.1f}] | {fast:.1f} | {ref:.1f} | {ref / fast:.1f}x")
 
 
-def build_old(commit: str) -> Path:
-    out = ROOT / "build" / f"bench-old-{commit}"
+def build_old(commit: str, kind: str = "old", edit: Callable[[Path], None] | None = None) -> Path:
+    """sdcp-verify of `commit` in build/bench-<kind>-<commit> (made once), its sources changed by
+    `edit` (given the source folder) before the build."""
+    out = ROOT / "build" / f"bench-{kind}-{commit}"
     binary = out / "build" / "sdcp-verify"
     if binary.exists():
         return binary
@@ -85,6 +88,8 @@ def build_old(commit: str) -> Path:
     src.mkdir(parents=True, exist_ok=True)
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit], check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+    if edit:
+        edit(src)
     subprocess.run(["cmake", "-S", str(src), "-B", str(out / "build"), "-DCMAKE_BUILD_TYPE=Release",
                     "-DSDCP_BUILD_PYTHON=OFF", f"-DPython_EXECUTABLE={sys.executable}"], check=True, capture_output=True)
     subprocess.run(["cmake", "--build", str(out / "build"), "--target", "sdcp-verify", "-j2"], check=True, capture_output=True)

@@ -50,7 +50,7 @@ class InputBasis {
     factors_.resize(n_);
     scale_.resize(n_);
     for (std::size_t k = 0; k < n_; ++k) {
-      const std::vector<double>& lin = in[k].linear();
+      const Coefficients& lin = in[k].linear();
       double norm = 0.0;
       for (std::size_t j = 0; j < lin.size(); ++j) {
         l_[k * padded_ + j] = lin[j];
@@ -102,7 +102,7 @@ class InputBasis {
     const double bound = directions(a);
     std::size_t size = span_;
     for (std::uint32_t j : symbols) size = std::max<std::size_t>(size, j + 1);
-    std::vector<double> out(v_.begin(), v_.end());
+    Coefficients out(v_.begin(), v_.end());
     out.resize(size, 0.0);
     for (std::size_t m = 0; m < dense; ++m) out[symbols[m]] = nu[m];
     if (own >= 0) out[symbols[static_cast<std::size_t>(own)]] = d;
@@ -150,21 +150,29 @@ class InputBasis {
 // A layer's models: rows [c, m, l] of x over its first `dense` columns, remainders rem (m is rem's
 // midpoint and rho its radius once the rows go into a product), and each row's own neuron symbol:
 // coefficient d at column own (-1: none), kept apart so a product does not run over the zeros of
-// the other rows' own columns.
+// the other rows' own columns. x is a view of a buffer that keeps its capacity (an Eigen matrix
+// reallocates at every change of shape, and the layers' shapes alternate).
 struct Rows {
-  RowMatrix x;
   Eigen::Index dense = 0;
   std::vector<Interval> rem;
   std::vector<double> rho, d;
   std::vector<Eigen::Index> own;
+  Eigen::Map<RowMatrix> x() { return Eigen::Map<RowMatrix>(buffer_.data(), rows_, cols_); }
   void reset(Eigen::Index rows, Eigen::Index cols) {
     const auto n = static_cast<std::size_t>(rows);
-    if (x.rows() != rows || x.cols() != cols) x.resize(rows, cols);
+    rows_ = rows;
+    cols_ = cols;
+    const std::size_t size = n * static_cast<std::size_t>(cols);
+    if (buffer_.size() < size) buffer_.resize(size);  // never shrunk: no fill on the next growth
     rem.resize(n);
     rho.resize(n);
     d.assign(n, 0.0);
     own.assign(n, -1);
   }
+
+ private:
+  std::vector<double> buffer_;
+  Eigen::Index rows_ = 0, cols_ = 0;
 };
 
 // The remainder m +- r of a product row (affine_rows), the whole line where it overflowed.
@@ -177,7 +185,7 @@ void pack_remainders(Rows& r) {
   for (std::size_t i = 0; i < r.rem.size(); ++i) {
     const Interval& e = r.rem[i];
     const double mid = e.mid();
-    r.x(static_cast<Eigen::Index>(i), 1) = mid;
+    r.x()(static_cast<Eigen::Index>(i), 1) = mid;
     r.rho[i] = rounding::max(sub_up(e.hi(), mid), sub_up(mid, e.lo()));
   }
 }
@@ -247,10 +255,10 @@ std::optional<std::vector<TaylorModel>> propagate_order1(const std::vector<Layer
 
   a.reset(static_cast<Eigen::Index>(n), cols);
   a.dense = static_cast<Eigen::Index>(2 + n);
-  a.x.leftCols(a.dense).setZero();
+  a.x().leftCols(a.dense).setZero();
   for (std::size_t k = 0; k < n; ++k) {  // x_k = c_k + N_k q_k + R_k
-    a.x(static_cast<Eigen::Index>(k), 0) = in[k].constant();
-    a.x(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(2 + k)) = basis.scale(k);
+    a.x()(static_cast<Eigen::Index>(k), 0) = in[k].constant();
+    a.x()(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(2 + k)) = basis.scale(k);
     a.rem[k] = in[k].remainder();
   }
   std::size_t made = 0;  // neuron symbols so far: column 2 + n + m is the m-th
@@ -260,18 +268,18 @@ std::optional<std::vector<TaylorModel>> propagate_order1(const std::vector<Layer
     pack_remainders(a);
     z.reset(rows, cols);
     z.dense = static_cast<Eigen::Index>(2 + n + made);  // a's columns and a's own ones
-    affine_rows(weights[l], L.biases.data(), a.x.leftCols(a.dense), a.rho.data(), a.own.data(), a.d.data(),
-                z.x.leftCols(z.dense), z.rho.data());
+    affine_rows(weights[l], L.biases.data(), a.x().leftCols(a.dense), a.rho.data(), a.own.data(), a.d.data(),
+                z.x().leftCols(z.dense), z.rho.data());
     const std::size_t count = static_cast<std::size_t>(z.dense - 2);  // the linear part's length
     for (Eigen::Index i = 0; i < rows; ++i) {
       const auto k = static_cast<std::size_t>(i);
-      const double r = z.rho[k], m = z.x(i, 1);
+      const double r = z.rho[k], m = z.x()(i, 1);
       Interval& rem = z.rem[k];
       if (L.activation == Activation::linear) {
         rem = remainder_of(m, r);
         continue;
       }
-      double* row = z.x.row(i).data();
+      double* row = z.x().row(i).data();
       double sum_a = 0.0, sum_nu = 0.0;
       const double rad = basis.radius(row + 2, row + 2 + n, count - n, sum_a, sum_nu);
       const double d = activate_row(elementary_of(L.activation), ctx.slope, row, count, r, rad, sum_a, sum_nu, rem);
@@ -288,12 +296,12 @@ std::optional<std::vector<TaylorModel>> propagate_order1(const std::vector<Layer
     std::swap(a, z);
   }
   std::vector<std::uint32_t> symbols;
-  if (a.x.rows() == 1 && made > 1) {
+  if (a.x().rows() == 1 && made > 1) {
     // One output: every neuron symbol is in it alone (they are fresh), so their terms
     // sum_m nu_m s_m + d s_own range over exactly [-N, N], N = sum_m |nu_m| + |d|: one symbol
     // with coefficient N (rounded up) is the same set, and the steps after the network run over
     // one symbol instead of `made`.
-    double* row = a.x.row(0).data();
+    double* row = a.x().row(0).data();
     const std::size_t dense = static_cast<std::size_t>(a.dense - 2) - n;
     double N = std::fabs(a.d[0]);
     for (std::size_t m = 0; m < dense; ++m) N = add_up(N, std::fabs(row[2 + n + m]));
@@ -304,11 +312,13 @@ std::optional<std::vector<TaylorModel>> propagate_order1(const std::vector<Layer
     a.d[0] = N;
     made = 1;
   }
+  symbols.reserve(made);
   for (std::size_t m = 0; m < made; ++m) symbols.push_back(ctx.new_symbol());
   std::vector<TaylorModel> out;
-  for (Eigen::Index i = 0; i < a.x.rows(); ++i) {
+  out.reserve(static_cast<std::size_t>(a.x().rows()));
+  for (Eigen::Index i = 0; i < a.x().rows(); ++i) {
     const auto k = static_cast<std::size_t>(i);
-    const double* row = a.x.row(i).data();
+    const double* row = a.x().row(i).data();
     const auto dense = static_cast<std::size_t>(a.dense - 2) - n;
     const std::ptrdiff_t own = a.own[k] < 0 ? -1 : a.own[k] - static_cast<std::ptrdiff_t>(2 + n);
     out.push_back(basis.to_symbols(row[0], row + 2, row + 2 + n, dense, own, a.d[k], symbols, a.rem[k]));

@@ -20,6 +20,7 @@ std::optional<Interval> value_box(const Branch& b, std::size_t v) {
 
 std::optional<std::vector<Interval>> box_of(const Branch& b, std::size_t n) {
   std::vector<Interval> box;
+  box.reserve(n);
   for (std::size_t i = 0; i < n; ++i) {
     const auto x = value_box(b, i);
     if (!x) return std::nullopt;

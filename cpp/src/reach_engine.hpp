@@ -131,6 +131,9 @@ class SubsetEngine {
   int next_family_ = 0;
   std::vector<Arrival> at_;  // step()'s buffers, kept between items and steps
   std::vector<Fate> fate_;
+  std::vector<Interval> box_buffer_;     // route(): a measurement's box on the partition's axes
+  std::vector<std::size_t> met_buffer_;  // and the boxes it meets
+  std::vector<char> keep_;               // finish_step(): the branches that stay
 };
 
 std::string verdict_of(const Problem& p, const SubsetResult& s);

@@ -10,6 +10,19 @@
 
 namespace sdcp::engine {
 
+namespace {
+// Keeps the branches bs[a] with flags[a] set, in order, in place.
+void keep(std::vector<Branch>& bs, const std::vector<char>& flags) {
+  std::size_t w = 0;
+  for (std::size_t a = 0; a < bs.size(); ++a) {
+    if (!flags[a]) continue;
+    if (w != a) bs[w] = std::move(bs[a]);
+    ++w;
+  }
+  bs.resize(w);
+}
+}  // namespace
+
 // Removes unused symbols and renumbers the rest (one marking pass per value; the ids are
 // renumbered in place, and the buffers are per thread: warm calls allocate nothing).
 void SubsetEngine::compact(Branch& b) {
@@ -184,7 +197,7 @@ std::vector<bool> SubsetEngine::inside_wrapped(const std::vector<const Branch*>&
 
 std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
   const std::size_t n = p_.state_size();
-  std::vector<bool> feasible;  // has a true point (checked last, as reduce() may narrow a range)
+  keep_.clear();  // has a true point (checked last, as reduce() may narrow a range)
   for (Branch& b : bs) {
     b.wrapped = false;  // opp: shrink-wrapped here, after every item of the step
     for (std::size_t v = n; v < b.values.size(); ++v) {  // locals end with the step
@@ -205,21 +218,16 @@ std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
       shrink_wrap(b);
       meets = box_of(b, n).has_value();
     }
-    feasible.push_back(meets);
+    keep_.push_back(meets);
   }
-  {  // infeasible branches (no true point) go
-    std::vector<Branch> kept;
-    for (std::size_t a = 0; a < bs.size(); ++a)
-      if (feasible[a]) kept.push_back(std::move(bs[a]));
-    bs = std::move(kept);
-  }
+  keep(bs, keep_);  // infeasible branches (no true point) go
   if (o_.merge == Merge::opp) {
     std::vector<const Branch*> all;
     for (const Branch& b : bs) all.push_back(&b);
     const std::vector<bool> dropped = inside_wrapped(all);
-    std::vector<Branch> kept;
-    for (std::size_t a = 0; a < bs.size(); ++a) if (!dropped[a]) kept.push_back(std::move(bs[a]));
-    bs = std::move(kept);
+    keep_.assign(bs.size(), 0);
+    for (std::size_t a = 0; a < bs.size(); ++a) keep_[a] = !dropped[a];
+    keep(bs, keep_);
   } else if (o_.merge == Merge::greedy) {
     bs = join_by_mode(std::move(bs), true);
   } else if (o_.merge == Merge::join) {

@@ -34,6 +34,7 @@ void SubsetEngine::run(const std::vector<Interval>& initial) {
 // returns the finished ones in depth-first order.
 std::vector<Branch> SubsetEngine::step(std::vector<Branch> bs) {
   std::vector<Branch> done;
+  done.reserve(bs.size());
   for (std::size_t k = 0; k < bs.size(); ++k) {
     bs[k].family = -1;
     bs[k].path.assign(1, static_cast<std::uint32_t>(k));
@@ -104,7 +105,8 @@ void SubsetEngine::route(std::vector<Branch>& bs, std::size_t k, std::size_t i, 
       }
       // The set's box on the partition's axes; it must lie in the domain (else no bound holds).
       const std::size_t dims = bd.variables.size();
-      std::vector<Interval> x;
+      std::vector<Interval>& x = box_buffer_;
+      x.clear();
       for (std::size_t a = 0; a < dims; ++a) {
         const auto xa = value_box(b, static_cast<std::size_t>(bd.variables[a]));
         if (!xa) return;  // infeasible branch
@@ -120,7 +122,8 @@ void SubsetEngine::route(std::vector<Branch>& bs, std::size_t k, std::size_t i, 
           throw LeftRegions(describe() + " leaves the " + (dims == 1 ? "regions' range " : "partition's domain on that axis ") + to_string(bd.domain[a]));
       // Box r is lower < x <= upper on every axis (closed at the domain's lower edge); with
       // inexact edges a box reaches over the rounding of both of its edges.
-      std::vector<std::size_t> met;
+      std::vector<std::size_t>& met = met_buffer_;
+      met.clear();
       for (std::size_t r = 0; r < bd.eta.size(); ++r) {
         bool meets = true;
         for (std::size_t a = 0; a < dims && meets; ++a) {
@@ -255,9 +258,10 @@ bool SubsetEngine::apply_jump(Branch& b, const Item& it, std::size_t i) {
 
 void SubsetEngine::record(const std::vector<Branch>& bs) {
   std::vector<BranchBox> boxes;
+  boxes.reserve(bs.size());
   for (const Branch& b : bs) {
-    const auto box = box_of(b, p_.state_size());
-    if (box) boxes.push_back(BranchBox{b.mode, *box});
+    auto box = box_of(b, p_.state_size());
+    if (box) boxes.push_back(BranchBox{b.mode, std::move(*box)});
   }
   out_.max_branches = std::max(out_.max_branches, static_cast<int>(bs.size()));
   out_.steps.push_back(std::move(boxes));

@@ -12,7 +12,8 @@ namespace sdcp {
 namespace {
 using Vector = Eigen::Map<Eigen::VectorXd>;
 using ConstVector = Eigen::Map<const Eigen::VectorXd>;
-ConstVector view(const std::vector<double>& v) { return ConstVector(v.data(), static_cast<Eigen::Index>(v.size())); }
+template <class V>
+ConstVector view(const V& v) { return ConstVector(v.data(), static_cast<Eigen::Index>(v.size())); }
 }  // namespace
 
 using rounding::add_up;
@@ -216,7 +217,7 @@ using DegreeStarts = std::array<std::size_t, kMaxOrder + 2>;
 // stored: by degree, then monomial); those of degree d are out[start[d]] .. out[start[d + 1]).
 // A term of degree above the product's kept degree may carry an exponent past its key field: its
 // key is then meaningless, but such a term only enters truncated pairs, which read no key.
-void factor_terms(double c0, const std::vector<double>& lin, const HighTerms& high, int deg, const ProductSum& sum,
+void factor_terms(double c0, const Coefficients& lin, const HighTerms& high, int deg, const ProductSum& sum,
                   std::vector<FactorTerm>& out, DegreeStarts& start) {
   out.clear();
   start.fill(0);
@@ -260,7 +261,7 @@ TaylorModel TaylorModel::symbol(std::uint32_t j, double center, double radius) {
   return t;
 }
 
-TaylorModel TaylorModel::affine(double c, std::vector<double> lin, const Interval& rem) {
+TaylorModel TaylorModel::affine(double c, Coefficients lin, const Interval& rem) {
   TaylorModel t;
   t.c0_ = c;
   t.lin_ = std::move(lin);
@@ -801,7 +802,7 @@ TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
 TaylorModel& TaylorModel::renumber(const std::vector<std::uint32_t>& map) {
   // The new linear part is built in a per-thread buffer and swapped in (the old one becomes the
   // buffer): no allocation once warm (the engine renumbers every model at every step).
-  thread_local std::vector<double> lin;
+  thread_local Coefficients lin;
   std::size_t size = 0;
   for (std::size_t j = 0; j < lin_.size(); ++j) if (lin_[j] != 0.0) size = std::max<std::size_t>(size, map.at(j) + 1);
   lin.assign(size, 0.0);

@@ -143,7 +143,7 @@ TEST_CASE("merge_symbols: parallel columns become one symbol, the residuals go i
         l[3] = -0.5 * l[1] + delta * u(rng);
         l[4] = 0.25 * l[1] + delta * u(rng);
         lin.push_back(l);
-        rows.push_back(TaylorModel::affine(u(rng), l, Interval(0.0)));
+        rows.push_back(TaylorModel::affine(u(rng), Coefficients(l.begin(), l.end()), Interval(0.0)));
       }
       merged = rows;
       for (TaylorModel& t : merged) t.merge_symbols(group, lambda, 3, Lambda);

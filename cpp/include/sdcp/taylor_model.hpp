@@ -26,6 +26,7 @@
 #include <Eigen/Core>
 
 #include "sdcp/interval.hpp"
+#include "sdcp/pool.hpp"
 
 namespace sdcp {
 
@@ -68,8 +69,9 @@ Monomial monomial_of(const std::vector<std::uint32_t>& symbols);  // sorted copy
 class HighTerms {
  public:
   using Term = std::pair<Monomial, double>;
-  using iterator = std::vector<Term>::iterator;
-  using const_iterator = std::vector<Term>::const_iterator;
+  using Terms = std::vector<Term, PoolAllocator<Term>>;
+  using iterator = Terms::iterator;
+  using const_iterator = Terms::const_iterator;
 
   // The coefficient of m, inserted as 0 in its place when absent (a reference valid until the
   // next insertion).
@@ -98,7 +100,7 @@ class HighTerms {
   const_iterator end() const { return terms_.end(); }
 
  private:
-  std::vector<Term> terms_;
+  Terms terms_;
 };
 
 // Accumulates bounds of coefficient rounding errors; bound() is a rigorous upper bound of their sum.
@@ -133,6 +135,9 @@ struct FactorRanges {
   std::optional<std::array<Interval, kMaxOrder + 1>> parts;
 };
 
+// A model's linear part (storage from the per-thread block cache: sdcp/pool.hpp).
+using Coefficients = std::vector<double, PoolAllocator<double>>;
+
 class TaylorModel {
  public:
   TaylorModel() = default;
@@ -140,10 +145,10 @@ class TaylorModel {
   // c + r s_j (the identity model of an interval over symbol j).
   static TaylorModel symbol(std::uint32_t j, double center, double radius);
   // c + lin . s + rem, exactly these parts (no rounding happens).
-  static TaylorModel affine(double c, std::vector<double> lin, const Interval& rem);
+  static TaylorModel affine(double c, Coefficients lin, const Interval& rem);
 
   double constant() const { return c0_; }
-  const std::vector<double>& linear() const { return lin_; }
+  const Coefficients& linear() const { return lin_; }
   double linear(std::uint32_t j) const { return j < lin_.size() ? lin_[j] : 0.0; }
   const HighTerms& high() const { return high_; }
   const Interval& remainder() const { return rem_; }
@@ -221,7 +226,7 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
  private:
   void set_lin(std::uint32_t j, double v);
   double c0_ = 0.0;
-  std::vector<double> lin_;
+  Coefficients lin_;
   HighTerms high_;
   Interval rem_{0.0};
 };
