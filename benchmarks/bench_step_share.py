@@ -62,7 +62,7 @@ EDITS = [
      " { sdcp::probe::Scope s{sdcp::probe::network}; out = propagate_order1(layers_, weights_, in, ctx); }"
      " if (out) return std::move(*out); }"),
     ("cpp/src/network_order1.cpp", "    affine_rows(weights[l],", "    { sdcp::probe::Scope s{sdcp::probe::products}; affine_rows(weights[l],"),
-    ("cpp/src/network_order1.cpp", "z.x.leftCols(z.dense), z.rho.data());", "z.x.leftCols(z.dense), z.rho.data()); }"),
+    ("cpp/src/network_order1.cpp", "z.x().leftCols(z.dense), z.rho.data());", "z.x().leftCols(z.dense), z.rho.data()); }"),
     ("cpp/src/network_order1.cpp", "      double sum_a = 0.0, sum_nu = 0.0;",
      "      double sum_a = 0.0, sum_nu = 0.0; double d;\n      { sdcp::probe::Scope s{sdcp::probe::neurons};"),
     ("cpp/src/network_order1.cpp", "      const double d = activate_row(", "      d = activate_row("),
