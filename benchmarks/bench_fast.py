@@ -96,6 +96,22 @@ def build_old(commit: str, kind: str = "old", edit: Callable[[Path], None] | Non
     return binary
 
 
+def problems(controller: Path, bound: dict) -> list[tuple[str, dict, int]]:
+    """The timed rows (name, problem, runs per rep): Mountain Car tight, max and opp, 200 subsets;
+    POLAR's problem, one subset."""
+    rows = []
+    for merge in ("max", "opp"):
+        mc = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
+        mc["networks"]["controller"]["yaml"] = str(controller)
+        mc["modes"]["run"]["update"][0]["bound"] = bound
+        mc["options"].update(model="tight", order=1, merge=merge, record_branches=False, threads=1)
+        rows.append((f"Mountain Car, calibrated 7 regions, tight, {merge}, 200 subsets", mc, 1))
+    polar = json.loads((ROOT / "examples" / "mc_polar.json").read_text())
+    polar["networks"]["controller"]["yaml"] = str(controller)
+    rows.append(("POLAR Mountain Car (examples/mc_polar.json), 1 subset", polar, 10))
+    return rows
+
+
 def run(binary: Path, problem: dict) -> tuple[dict, float]:
     """The result, and the wall time of the whole run (parse, engine, result JSON written)."""
     with tempfile.TemporaryDirectory() as d:
@@ -153,16 +169,8 @@ def main() -> int:
         bound = {k: b[k] for k in ("kind", "variable", "edges", "eta", "alpha")}
     print(f"\nengine, median ms per subset, 1 thread, {args.reps} alternating runs each (old = {args.old_commit})")
     print("problem | old | new | speed-up | subsets timed | max set size old new | max hull diff | verdict | whole run s old new")
-    mc = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
-    mc["networks"]["controller"]["yaml"] = str(controller)
-    mc["modes"]["run"]["update"][0]["bound"] = bound
-    mc["options"].update(model="tight", order=1, record_branches=False, threads=1)
-    for merge in ("max", "opp"):
-        mc["options"]["merge"] = merge
-        compare(f"Mountain Car, calibrated 7 regions, tight, {merge}, 200 subsets", old_bin, new_bin, mc, args.reps)
-    polar = json.loads((ROOT / "examples" / "mc_polar.json").read_text())
-    polar["networks"]["controller"]["yaml"] = str(controller)
-    compare("POLAR Mountain Car (examples/mc_polar.json), 1 subset", old_bin, new_bin, polar, 10 * args.reps)
+    for name, problem, runs in problems(controller, bound):
+        compare(name, old_bin, new_bin, problem, runs * args.reps)
     if args.verisig_subsets > 0:
         vo = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
         vo["networks"]["controller"]["yaml"] = str(controller)

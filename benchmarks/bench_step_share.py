@@ -33,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
-from bench_fast import CALIBRATED_7, CONTROLLER, ROOT, build_old  # noqa: E402
+from bench_fast import CALIBRATED_7, CONTROLLER, ROOT, build_old, problems  # noqa: E402
 
 PROBE_HPP = r"""// Time-stamp-counter probes (benchmarks/bench_step_share.py; this copy only).
 #pragma once
@@ -127,16 +127,8 @@ def main() -> int:
     print(f"machine: {machine()}; commit {commit}; sdcp-verify --threads 1, {args.reps} runs each")
     print("problem | median ms a subset | network | its products | its neuron enclosures | "
           "ms a subset with the network free | ceiling of batching the enclosures, 2 / 4 lanes")
-    mc = json.loads((ROOT / "examples" / "mountain_car.json").read_text())
-    mc["networks"]["controller"]["yaml"] = str(controller)
-    mc["modes"]["run"]["update"][0]["bound"] = CALIBRATED_7
-    mc["options"].update(model="tight", order=1, record_branches=False, threads=1)
-    for merge in ("max", "opp"):
-        mc["options"]["merge"] = merge
-        row(f"Mountain Car, calibrated 7 regions, tight, {merge}, 200 subsets", binary, mc, args.reps)
-    polar = json.loads((ROOT / "examples" / "mc_polar.json").read_text())
-    polar["networks"]["controller"]["yaml"] = str(controller)
-    row("POLAR Mountain Car (examples/mc_polar.json), 1 subset", binary, polar, 10 * args.reps)
+    for name, problem, runs in problems(controller, CALIBRATED_7):
+        row(name, binary, problem, runs * args.reps)
     return 0
 
 
