@@ -1,7 +1,6 @@
 // The per-thread block cache behind PoolAllocator (sdcp/pool.hpp).
 #include "sdcp/pool.hpp"
 
-
 namespace sdcp::pool {
 namespace {
 
@@ -16,7 +15,6 @@ struct Block {
 // destroyed (a model held by one of them may be freed after the flush below).
 struct Cache {
   Block* head[kClasses];
-  std::size_t count[kClasses];
   std::size_t bytes;
   bool armed, closed;
 };
@@ -30,7 +28,6 @@ struct Flush {
         cache.head[c] = b->next;
         ::operator delete(b);
       }
-      cache.count[c] = 0;
     }
     cache.bytes = 0;
     cache.closed = true;
@@ -54,7 +51,6 @@ void* take(std::size_t bytes) {
   const std::size_t size = std::size_t{1} << (c + kMinShift);
   if (Block* b = cache.closed ? nullptr : cache.head[c]) {
     cache.head[c] = b->next;
-    --cache.count[c];
     cache.bytes -= size;
     return b;
   }
@@ -75,13 +71,13 @@ void give(void* p, std::size_t bytes) noexcept {
   Block* b = static_cast<Block*>(p);
   b->next = cache.head[c];
   cache.head[c] = b;
-  ++cache.count[c];
   cache.bytes += size;
 }
 
 std::size_t cached_blocks() {
   std::size_t n = 0;
-  for (unsigned c = 0; c < kClasses; ++c) n += cache.count[c];
+  for (unsigned c = 0; c < kClasses; ++c)
+    for (const Block* b = cache.head[c]; b; b = b->next) ++n;
   return n;
 }
 std::size_t cached_bytes() { return cache.bytes; }

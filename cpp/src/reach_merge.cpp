@@ -11,11 +11,12 @@
 namespace sdcp::engine {
 
 namespace {
-// Keeps the branches bs[a] with flags[a] set, in order, in place.
-void keep(std::vector<Branch>& bs, const std::vector<char>& flags) {
+// Keeps the branches bs[a] for which kept(a) holds, in order, in place.
+template <class Kept>
+void keep_if(std::vector<Branch>& bs, Kept&& kept) {
   std::size_t w = 0;
   for (std::size_t a = 0; a < bs.size(); ++a) {
-    if (!flags[a]) continue;
+    if (!kept(a)) continue;
     if (w != a) bs[w] = std::move(bs[a]);
     ++w;
   }
@@ -220,14 +221,12 @@ std::vector<Branch> SubsetEngine::finish_step(std::vector<Branch> bs) {
     }
     keep_.push_back(meets);
   }
-  keep(bs, keep_);  // infeasible branches (no true point) go
+  keep_if(bs, [&](std::size_t a) { return keep_[a] != 0; });  // infeasible branches (no true point) go
   if (o_.merge == Merge::opp) {
     std::vector<const Branch*> all;
     for (const Branch& b : bs) all.push_back(&b);
     const std::vector<bool> dropped = inside_wrapped(all);
-    keep_.assign(bs.size(), 0);
-    for (std::size_t a = 0; a < bs.size(); ++a) keep_[a] = !dropped[a];
-    keep(bs, keep_);
+    keep_if(bs, [&](std::size_t a) { return !dropped[a]; });
   } else if (o_.merge == Merge::greedy) {
     bs = join_by_mode(std::move(bs), true);
   } else if (o_.merge == Merge::join) {
