@@ -157,6 +157,8 @@ def main() -> int:
     ap.add_argument("--controller", default=str(CONTROLLER), help="the Verisig sig16x16 YAML")
     ap.add_argument("--verisig-subsets", type=int, default=4, help="subsets timed in the verisig/opp row (0: no row)")
     args = ap.parse_args()
+    if args.reps < 1:
+        ap.error("--reps must be at least 1")
     bench_elementary()
     controller = Path(args.controller).resolve()
     if not controller.exists():

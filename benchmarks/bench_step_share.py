@@ -114,6 +114,8 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--controller", default=str(CONTROLLER), help="the Verisig sig16x16 YAML")
     args = ap.parse_args()
+    if args.reps < 1:
+        ap.error("--reps must be at least 1")
     controller = Path(args.controller).resolve()
     if not controller.exists():
         print(f"skipped: {controller} not found")
@@ -121,8 +123,11 @@ def main() -> int:
     if platform.machine() not in ("x86_64", "AMD64"):
         print("skipped: the probes read x86's time-stamp counter")
         return 0
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.commit], check=True,
-                            capture_output=True, text=True).stdout.strip()
+    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "--verify", "--quiet", args.commit + "^{commit}"],
+                         capture_output=True, text=True)
+    if rev.returncode != 0:
+        ap.error(f"--commit {args.commit!r} is not a commit of this repository")
+    commit = rev.stdout.strip()
     binary = build_old(commit, "share", add_probes)
     print(f"machine: {machine()}; commit {commit}; sdcp-verify --threads 1, {args.reps} runs each")
     print("problem | median ms a subset | network | its products | its neuron enclosures | "
