@@ -79,15 +79,7 @@ std::string to_string(const Interval& x) {
 
 namespace sdcp {
 
-namespace {
-// A decimal as (negative, significant digits without leading or trailing zeros, exponent of the
-// last digit); nullopt when the text is not [-+]digits[.digits][(e|E)[-+]digits].
-struct Decimal {
-  bool negative = false;
-  std::string digits;
-  long exponent = 0;
-};
-std::optional<Decimal> read_decimal(const std::string& s) {
+std::optional<Decimal> Decimal::read(const std::string& s) {
   Decimal d;
   std::size_t i = 0;
   if (i < s.size() && (s[i] == '-' || s[i] == '+')) d.negative = s[i++] == '-';
@@ -118,10 +110,25 @@ std::optional<Decimal> read_decimal(const std::string& s) {
   d.exponent = exp10 - frac + static_cast<long>(mantissa.size() - 1 - last);
   return d;
 }
-}  // namespace
+
+std::string Decimal::text() const {
+  if (digits.empty()) return "0";
+  return (negative ? "-" : "") + digits + "e" + std::to_string(exponent);
+}
+
+int Decimal::compare(const Decimal& a, const Decimal& b) {
+  const int sa = a.digits.empty() ? 0 : a.negative ? -1 : 1, sb = b.digits.empty() ? 0 : b.negative ? -1 : 1;
+  if (sa != sb) return sa < sb ? -1 : 1;
+  if (sa == 0) return 0;
+  // Same sign: compare magnitudes by the leading digit's power of ten, then digit by digit (no
+  // trailing zeros, so a longer string with an equal prefix is the larger).
+  const long la = a.exponent + static_cast<long>(a.digits.size()), lb = b.exponent + static_cast<long>(b.digits.size());
+  const int c = la != lb ? (la < lb ? -1 : 1) : a.digits.compare(b.digits);
+  return sa * (c < 0 ? -1 : c > 0 ? 1 : 0);
+}
 
 Interval decimal_enclosure(const std::string& text) {
-  const auto dec = read_decimal(text);
+  const auto dec = Decimal::read(text);
   if (!dec) throw std::invalid_argument("'" + text + "' is not a decimal number");
   char* end = nullptr;
   const double v = std::strtod(text.c_str(), &end);
@@ -130,7 +137,7 @@ Interval decimal_enclosure(const std::string& text) {
   // them exactly) compared with the text's: equal means the text is exactly v.
   char buf[1100];
   std::snprintf(buf, sizeof buf, "%.800e", v);
-  const auto exact = read_decimal(buf);
+  const auto exact = Decimal::read(buf);
   const bool same = exact && exact->digits == dec->digits && (dec->digits.empty() || (exact->negative == dec->negative && exact->exponent == dec->exponent));
   if (same) return Interval(v);
   return Interval(rounding::next_down(v), rounding::next_up(v));

@@ -1,6 +1,7 @@
 // Strict JSON reading: an nlohmann SAX handler that builds the document (see json_reader.hpp).
 #include "sdcp/json_reader.hpp"
 
+#include <cstdio>
 #include <map>
 #include <stdexcept>
 #include <vector>
@@ -118,6 +119,21 @@ Interval JsonDocument::enclosure(const json& number) const {
   if (it != number_text_.end()) return decimal_enclosure(it->second);
   const double v = number.get<double>();  // a number not from the text: take it as it is
   return Interval(v);
+}
+
+Decimal JsonDocument::decimal(const json& number) const {
+  std::string text;
+  if (number.is_number_unsigned()) text = std::to_string(number.get<std::uint64_t>());
+  else if (number.is_number_integer()) text = std::to_string(number.get<std::int64_t>());
+  else if (const auto it = number_text_.find(&number); it != number_text_.end()) text = it->second;
+  else {  // a number not from the text: the double's exact expansion
+    char buf[1100];
+    std::snprintf(buf, sizeof buf, "%.800e", number.get<double>());
+    text = buf;
+  }
+  const auto d = Decimal::read(text);
+  if (!d) throw std::invalid_argument("'" + text + "' is not a decimal number");
+  return *d;
 }
 
 }  // namespace sdcp

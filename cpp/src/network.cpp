@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <map>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -119,6 +120,9 @@ Network Network::from_verisig_yaml(const std::string& text) {
   std::map<int, std::vector<std::vector<double>>> weights;
   std::string section;
   int layer = -1;
+  // A repeated key is refused, as Python's reader does (a typo must not change the network).
+  std::set<std::string> sections;
+  std::set<std::pair<std::string, int>> keys;
   std::istringstream in(text);
   std::string raw;
   int line = 0;
@@ -135,13 +139,18 @@ Network Network::from_verisig_yaml(const std::string& text) {
       section = t.substr(0, t.size() - 1);
       if (section != "activations" && section != "offsets" && section != "weights")
         throw std::invalid_argument(at + "unknown section '" + section + "'");
+      if (!sections.insert(section).second) throw std::invalid_argument(at + "duplicate key '" + section + "'");
       layer = -1;
       continue;
     }
     if (t[0] != '-') {
       const auto colon = t.find(':');
       if (colon == std::string::npos) throw std::invalid_argument(at + "expected 'N:' (a layer number)");
-      layer = static_cast<int>(parse_number(t.substr(0, colon), line));
+      const double key = parse_number(t.substr(0, colon), line);
+      if (!(key >= 0 && key <= 1e6 && std::nearbyint(key) == key)) throw std::invalid_argument(at + "a layer number must be an integer");
+      layer = static_cast<int>(key);
+      if (!keys.emplace(section, layer).second)
+        throw std::invalid_argument(at + "duplicate key " + std::to_string(layer) + " in '" + section + "'");
       const std::string value = trim(t.substr(colon + 1));
       if (section == "activations") {
         if (value.empty()) throw std::invalid_argument(at + "activation name missing");

@@ -105,7 +105,7 @@ Interval enclosed(const JsonDocument& doc, const json& j, const std::string& pat
 Interval pair(const JsonDocument& doc, const json& j, const std::string& path, bool outward) {
   if (!j.is_array() || j.size() != 2) fail(path, "must be [lo, hi]");
   const Interval lo = enclosed(doc, j[0], path + "[0]"), hi = enclosed(doc, j[1], path + "[1]");
-  if (lo.lo() > hi.hi()) fail(path, "lo > hi");
+  if (doc.decimal(j[1]) < doc.decimal(j[0])) fail(path, "lo > hi");  // as reals: the same double may be two numbers
   if (outward) return Interval(lo.lo(), hi.hi());
   if (lo.hi() > hi.lo()) fail(path, "lo > hi (after rounding inward)");
   return Interval(lo.hi(), hi.lo());
@@ -244,12 +244,14 @@ int state_variable(const json& j, const std::string& path, const Scope& scope) {
   return v;
 }
 
-// Boxes tile their hull exactly (checked on the doubles given): every cell of the grid of all their
-// edges lies in exactly one box. A gap would be a state with no bound, an overlap two bounds.
-using Corners = std::vector<std::vector<double>>;  // [box][axis], the doubles given
+// Boxes tile their hull exactly, checked on the reals written (two edges with the same nearest
+// double are still two edges): every cell of the grid of all their edges lies in exactly one box.
+// A gap would be a state with no bound, an overlap two bounds. O(M log M + cells): each box marks
+// the grid cells it covers.
+using Corners = std::vector<std::vector<Decimal>>;  // [box][axis], the reals written
 void check_tiling(const Corners& lower, const Corners& upper, const std::string& path) {
   const std::size_t k = lower.front().size(), M = lower.size();
-  std::vector<std::vector<double>> cuts(k);
+  std::vector<std::vector<Decimal>> cuts(k);
   for (std::size_t a = 0; a < k; ++a) {
     for (std::size_t i = 0; i < M; ++i) {
       cuts[a].push_back(lower[i][a]);
@@ -260,37 +262,56 @@ void check_tiling(const Corners& lower, const Corners& upper, const std::string&
   }
   double cells = 1;
   for (const auto& c : cuts) cells *= static_cast<double>(c.size() - 1);
-  if (cells > 1e6) fail(path + ".boxes", "more than 10^6 grid cells to check the tiling; use fewer boxes");
-  std::vector<std::size_t> idx(k, 0);
-  for (;;) {
-    int covered = 0;
-    for (std::size_t i = 0; i < M; ++i) {
-      bool in = true;
-      for (std::size_t a = 0; a < k && in; ++a)
-        in = lower[i][a] <= cuts[a][idx[a]] && cuts[a][idx[a] + 1] <= upper[i][a];
-      covered += in;
+  if (cells > 1e7) fail(path + ".boxes", "more than 10^7 grid cells to check the tiling; use fewer boxes");
+  auto index = [&](std::size_t a, const Decimal& x) {
+    return static_cast<std::size_t>(std::lower_bound(cuts[a].begin(), cuts[a].end(), x) - cuts[a].begin());
+  };
+  auto cell_text = [&](const std::vector<std::size_t>& idx) {
+    std::string cell;
+    for (std::size_t a = 0; a < k; ++a) {
+      const Interval lo = decimal_enclosure(cuts[a][idx[a]].text()), hi = decimal_enclosure(cuts[a][idx[a] + 1].text());
+      cell += (a ? " x " : "") + to_string(Interval(lo.lo(), hi.hi()));
     }
-    if (covered != 1) {
-      std::string cell;
-      for (std::size_t a = 0; a < k; ++a) cell += (a ? " x " : "") + to_string(Interval(cuts[a][idx[a]], cuts[a][idx[a] + 1]));
-      fail(path + ".boxes", covered == 0 ? "the boxes leave a gap at " + cell : "boxes overlap at " + cell);
+    return cell;
+  };
+  std::vector<std::uint8_t> covered(static_cast<std::size_t>(cells), 0);
+  std::vector<std::size_t> from(k), to(k), idx(k);
+  for (std::size_t i = 0; i < M; ++i) {
+    for (std::size_t a = 0; a < k; ++a) {
+      from[a] = index(a, lower[i][a]);
+      to[a] = index(a, upper[i][a]);
     }
-    std::size_t a = 0;
-    while (a < k && ++idx[a] + 1 >= cuts[a].size()) idx[a++] = 0;
-    if (a == k) break;
+    idx = from;
+    for (;;) {  // every cell of box i: idx over [from, to) on each axis
+      std::size_t flat = 0;
+      for (std::size_t a = k; a-- > 0;) flat = flat * (cuts[a].size() - 1) + idx[a];
+      if (covered[flat]) fail(path + ".boxes", "boxes overlap at " + cell_text(idx));
+      covered[flat] = 1;
+      std::size_t a = 0;
+      while (a < k && ++idx[a] >= to[a]) idx[a] = from[a], ++a;
+      if (a == k) break;
+    }
+  }
+  std::fill(idx.begin(), idx.end(), 0);
+  for (std::size_t flat = 0; flat < covered.size(); ++flat) {
+    if (!covered[flat]) {
+      std::size_t rest = flat;
+      for (std::size_t a = 0; a < k; ++a) idx[a] = rest % (cuts[a].size() - 1), rest /= cuts[a].size() - 1;
+      fail(path + ".boxes", "the boxes leave a gap at " + cell_text(idx));
+    }
   }
 }
 
-void finish_partition(Bound& b, const std::string& path) {
+// The domain the bound covers, taken inward on each axis (from the lowest edge's enclosure's upper
+// end to the highest edge's lower end): a state the engine lets through is then surely inside the
+// written domain, where some box's bound holds.
+void finish_partition(Bound& b, const std::vector<Interval>& floor, const std::vector<Interval>& ceiling, const std::string& path) {
   const std::size_t k = b.variables.size();
-  b.domain.assign(k, Interval(0.0));
+  b.floor = floor;
+  b.domain.clear();
   for (std::size_t a = 0; a < k; ++a) {
-    double lo = rounding::kInf, hi = -rounding::kInf;
-    for (std::size_t i = 0; i < b.lower.size(); ++i) {
-      lo = std::fmin(lo, b.lower[i][a].lo());
-      hi = std::fmax(hi, b.upper[i][a].hi());
-    }
-    b.domain[a] = Interval(lo, hi);
+    if (!(floor[a].hi() <= ceiling[a].lo())) fail(path, "the domain is narrower than the rounding of its edges");
+    b.domain.emplace_back(floor[a].hi(), ceiling[a].lo());
   }
   if (b.eta.size() != b.lower.size())
     fail(path + ".eta", "has " + std::to_string(b.eta.size()) + " entries, expected one per " + (k == 1 ? "region" : "box") + " (" + std::to_string(b.lower.size()) + ")");
@@ -317,7 +338,9 @@ Bound parse_bound(const json& j, const std::string& path, const Scope& scope, in
       b.upper.push_back({e[i]});
     }
     b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
-    finish_partition(b, path);
+    b.floor_written = {scope.doc.decimal(edges[0])};
+    b.ceiling_written = {scope.doc.decimal(edges[edges.size() - 1])};
+    finish_partition(b, {e.front()}, {e.back()}, path);
   } else if (kind == "partition") {
     b.kind = Bound::Kind::partition;
     const json& vars = need(j, "variables", path);
@@ -342,16 +365,29 @@ Bound parse_bound(const json& j, const std::string& path, const Scope& scope, in
         if (!boxes[i][a].is_array() || boxes[i][a].size() != 2) fail(ap, "must be [lo, hi]");
         lo.push_back(enclosed(scope.doc, boxes[i][a][0], ap + "[0]"));
         hi.push_back(enclosed(scope.doc, boxes[i][a][1], ap + "[1]"));
-        given_lo.back().push_back(boxes[i][a][0].get<double>());
-        given_hi.back().push_back(boxes[i][a][1].get<double>());
-        if (!(given_hi.back().back() > given_lo.back().back())) fail(ap, "a box needs lo < hi");
+        given_lo.back().push_back(scope.doc.decimal(boxes[i][a][0]));
+        given_hi.back().push_back(scope.doc.decimal(boxes[i][a][1]));
+        if (!(given_lo.back().back() < given_hi.back().back())) fail(ap, "a box needs lo < hi");
       }
       b.lower.push_back(std::move(lo));
       b.upper.push_back(std::move(hi));
     }
     b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
-    finish_partition(b, path);
     check_tiling(given_lo, given_hi, path);
+    // The tiling is exact, so the lowest and highest edges on each axis are the hull's.
+    std::vector<Interval> floor(k), ceiling(k);
+    for (std::size_t a = 0; a < k; ++a) {
+      std::size_t lo_box = 0, hi_box = 0;
+      for (std::size_t i = 1; i < given_lo.size(); ++i) {
+        if (given_lo[i][a] < given_lo[lo_box][a]) lo_box = i;
+        if (given_hi[hi_box][a] < given_hi[i][a]) hi_box = i;
+      }
+      floor[a] = b.lower[lo_box][a];
+      ceiling[a] = b.upper[hi_box][a];
+      b.floor_written.push_back(given_lo[lo_box][a]);
+      b.ceiling_written.push_back(given_hi[hi_box][a]);
+    }
+    finish_partition(b, floor, ceiling, path);
   } else if (kind == "time") {
     b.kind = Bound::Kind::time;
     b.eta = etas(scope.doc, need(j, "eta", path), path + ".eta", true);
@@ -475,10 +511,12 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   Scope scope{p, *doc};
   p.initial_box.assign(p.state_size(), Interval(0.0));
   std::vector<bool> given(p.state_size(), false);
+  std::vector<std::pair<Decimal, Decimal>> initial_written(p.state_size());  // the box's reals
   for (const auto& [name, v] : box.items()) {
     const int i = scope.variable(name);
     if (i < 0 || i >= static_cast<int>(p.state_size())) fail(IP + ".box." + name, "unknown state variable '" + name + "'");
     p.initial_box[static_cast<std::size_t>(i)] = pair(*doc, v, IP + ".box." + name, true);
+    initial_written[static_cast<std::size_t>(i)] = {doc->decimal(v[0]), doc->decimal(v[1])};
     given[static_cast<std::size_t>(i)] = true;
   }
   for (std::size_t i = 0; i < given.size(); ++i) if (!given[i]) fail(IP + ".box", "missing state variable '" + p.variables[i] + "'");
@@ -520,6 +558,8 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
     if (!up.is_array()) fail(MP + ".update", "must be a list");
     std::vector<bool> defined(p.value_size(), false);
     for (std::size_t i = 0; i < p.state_size(); ++i) defined[i] = true;
+    const bool initial_mode = &mode == &p.modes[static_cast<std::size_t>(p.initial_mode)];
+    std::vector<bool> written(p.state_size(), false);  // assigned earlier in this update
     for (std::size_t k = 0; k < up.size(); ++k) {
       const std::string IPth = MP + ".update[" + std::to_string(k) + "]";
       const json& it = up[k];
@@ -535,6 +575,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
         check_keys(it, IPth, {"assign", "expr"});
         item.kind = Item::Kind::assign;
         item.variable = target(it.at("assign"), IPth + ".assign");
+        if (item.variable < static_cast<int>(p.state_size())) written[static_cast<std::size_t>(item.variable)] = true;
         item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope);
         check_reads(item.expr, defined, p, IPth + ".expr");
         defined[static_cast<std::size_t>(item.variable)] = true;
@@ -545,7 +586,13 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
         item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope);
         check_reads(item.expr, defined, p, IPth + ".expr");
         item.bound = parse_bound(need(it, "bound", IPth), IPth + ".bound", scope, p.steps);
+        for (std::size_t a = 0; a < item.bound.variables.size(); ++a) {
+          const auto v = static_cast<std::size_t>(item.bound.variables[a]);
+          item.initial_in_domain.push_back(initial_mode && !written[v] && !(initial_written[v].first < item.bound.floor_written[a]) &&
+                                           !(item.bound.ceiling_written[a] < initial_written[v].second));
+        }
         defined[static_cast<std::size_t>(item.variable)] = true;
+        if (item.variable < static_cast<int>(p.state_size())) written[static_cast<std::size_t>(item.variable)] = true;
       } else if (it.is_object() && it.contains("jump")) {
         check_keys(it, IPth, {"jump"});
         const json& jj = it.at("jump");
@@ -563,6 +610,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
           for (const auto& [name, e] : r.items()) {
             const int v = scope.variable(name);
             if (v < 0) fail(JP + ".reset." + name, "unknown variable '" + name + "'");
+            if (v < static_cast<int>(p.state_size())) written[static_cast<std::size_t>(v)] = true;  // conservative: a reset ends the step
             Expr ex = parse_expr(e, JP + ".reset." + name, scope);
             check_reads(ex, defined, p, JP + ".reset." + name);
             item.resets.emplace_back(v, std::move(ex));

@@ -118,7 +118,7 @@ void SubsetEngine::route(std::vector<Branch>& bs, std::size_t k, std::size_t i, 
         return "step " + std::to_string(step_) + ": " + d;
       };
       for (std::size_t a = 0; a < dims; ++a)
-        if (!bd.domain[a].contains(x[a]))
+        if (!(step_ == 0 && it.initial_in_domain[a]) && !bd.domain[a].contains(x[a]))
           throw LeftRegions(describe() + " leaves the " + (dims == 1 ? "regions' range " : "partition's domain on that axis ") + to_string(bd.domain[a]));
       // Box r is lower < x <= upper on every axis (closed at the domain's lower edge); with
       // inexact edges a box reaches over the rounding of both of its edges.

@@ -231,6 +231,12 @@ TEST_CASE("Verisig YAML parser") {
   CHECK_THROWS_AS(Network::from_verisig_yaml("weights:\n  1:\n  - - x\n"), std::invalid_argument);
   CHECK_THROWS_AS(Network::from_verisig_yaml("activations:\n  1: Sigmoid\noffsets:\n  1:\n  - 0.5\nweights:\n  1:\n  - - 1.0\n  - - 2.0\n"),
                   std::invalid_argument);  // 2 rows, 1 bias
+  // A repeated key is refused, as Python's reader refuses it: one reading of a file.
+  CHECK_THROWS_WITH_AS(Network::from_verisig_yaml(yml + "activations:\n  1: Tanh\n  2: Tanh\n"), doctest::Contains("duplicate key 'activations'"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_verisig_yaml("activations:\n  1: Sigmoid\n  1: Tanh\n" + yml.substr(yml.find("offsets:"))),
+                       doctest::Contains("duplicate key 1"), std::invalid_argument);
+  CHECK_THROWS_AS(Network::from_verisig_yaml("activations:\n  1.5: Sigmoid\n" + yml.substr(yml.find("offsets:"))), std::invalid_argument);
 #ifdef SDCP_SOURCE_DIR
   std::ifstream f(std::string(SDCP_SOURCE_DIR) + "/../shared/reference/verisig/sig16x16.yml");
   if (f) {

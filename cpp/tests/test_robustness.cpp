@@ -241,3 +241,72 @@ TEST_CASE("partition bounds: boxes must tile their hull exactly; membership per 
   const ReachResult r = reach(parse_problem(wide, "."), 1);
   CHECK(r.subsets.back().status == "left_regions");
 }
+
+// The two false proofs at partition edges (issue: trust on every path). y = x + w, x = y, stay in
+// [0, 0.2]: a proof needs a bound for every true state; states outside the written partition have
+// none (y can be anything there).
+namespace {
+std::string edge_problem(const std::string& initial, const std::string& bound, bool one_dim) {
+  return std::string(R"({"format": "sdcp-problem/1", "variables": )") + (one_dim ? R"(["x"])" : R"(["x", "v"])") +
+         R"(, "locals": ["y"], "initial": {"mode": "m", "box": {"x": )" + initial + (one_dim ? "" : R"(, "v": [0.1, 0.2])") +
+         R"(}}, "steps": 2, "modes": {"m": {"update": [{"measure": "y", "expr": "x", "bound": )" + bound +
+         R"(}, {"assign": "x", "expr": "y"}]}}, "property": {"kind": "stay", "box": {"x": [0, 0.2]}}})";
+}
+}  // namespace
+
+TEST_CASE("a state just outside a written edge that is no double gets no bound") {
+  // 0.09999999999999999167 is below the written floor 0.1 but encloses to the same doubles; at
+  // step 1 the set [0.0999.., 0.11] + w (the assign moved it) starts below the floor.
+  const std::string bound = R"({"kind": "region", "variable": "x", "edges": [0.1, 0.7], "eta": [0.01]})";
+  const json below = json::parse(verify_json(edge_problem("[0.09999999999999999167, 0.11]", bound, true), ".", 1));
+  CHECK(below["verdict"] != "proved");
+  // The inward domain: its floor is above the double nearest 0.1 (0.1 is no double).
+  const Problem p = parse_problem(edge_problem("[0.15, 0.16]", bound, true), ".");
+  const Bound& b = p.modes[0].update[0].bound;
+  CHECK(b.domain[0].lo() > 0.1);
+  CHECK(b.domain[0].hi() < 0.7);
+  CHECK(b.domain[0].hi() >= b.upper[0][0].lo());
+}
+
+TEST_CASE("step 0 knows the initial box as written: inside the domain is inside") {
+  // The written initial box equals the domain's edges: not leaving it, although its enclosure does.
+  const std::string bound = R"({"kind": "region", "variable": "x", "edges": [0.1, 0.7], "eta": [0.01]})";
+  const Problem in = parse_problem(edge_problem("[0.1, 0.15]", bound, true), ".");
+  CHECK(in.modes[0].update[0].initial_in_domain == std::vector<bool>{true});
+  const Problem out = parse_problem(edge_problem("[0.09999999999999999167, 0.15]", bound, true), ".");
+  CHECK(out.modes[0].update[0].initial_in_domain == std::vector<bool>{false});
+  const ReachResult r = reach(out, 1);
+  CHECK(r.subsets[0].status == "left_regions");
+}
+
+TEST_CASE("tiling is checked on the reals written, not their nearest doubles") {
+  const std::string gap = R"({"kind": "partition", "variables": ["x", "v"], "boxes": [[[0, 0.5], [0, 1]], [[0.50000000000000001, 1], [0, 1]]], "eta": [0.01, 0.01]})";
+  CHECK_THROWS_WITH_AS(parse_problem(edge_problem("[0.1, 0.11]", gap, false), "."), doctest::Contains("leave a gap"), ProblemError);
+  const std::string overlap = R"({"kind": "partition", "variables": ["x", "v"], "boxes": [[[0, 0.50000000000000001], [0, 1]], [[0.5, 1], [0, 1]]], "eta": [0.01, 0.01]})";
+  CHECK_THROWS_WITH_AS(parse_problem(edge_problem("[0.1, 0.11]", overlap, false), "."), doctest::Contains("overlap"), ProblemError);
+  // The same real written two ways is one edge.
+  const std::string same = R"({"kind": "partition", "variables": ["x", "v"], "boxes": [[[0, 0.5], [0, 1]], [[5e-1, 1.0], [0.0, 1e0]]], "eta": [0.01, 0.01]})";
+  CHECK_NOTHROW(parse_problem(edge_problem("[0.1, 0.11]", same, false), "."));
+}
+
+TEST_CASE("tiling of many boxes is checked in time linear in the grid") {
+  // A 30 x 30 x 30 grid (27,000 boxes) over three variables.
+  std::string boxes = "[";
+  for (int i = 0; i < 30; ++i)
+    for (int j = 0; j < 30; ++j)
+      for (int k = 0; k < 30; ++k) {
+        auto e = [](int n) { return "[" + std::to_string(n / 10.0) + ", " + std::to_string((n + 1) / 10.0) + "]"; };
+        boxes += std::string(boxes.size() > 1 ? ", " : "") + "[" + e(i) + ", " + e(j) + ", " + e(k) + "]";
+      }
+  boxes += "]";
+  std::string eta = "[";
+  for (int i = 0; i < 27000; ++i) eta += std::string(i ? ", " : "") + "0.01";
+  eta += "]";
+  const std::string text = R"({"format": "sdcp-problem/1", "variables": ["x", "v", "z"], "locals": ["y"],
+    "initial": {"mode": "m", "box": {"x": [0.1, 0.2], "v": [0.1, 0.2], "z": [0.1, 0.2]}}, "steps": 1,
+    "modes": {"m": {"update": [{"measure": "y", "expr": "x", "bound": {"kind": "partition", "variables": ["x", "v", "z"], "boxes": )" +
+                           boxes + R"(, "eta": )" + eta + R"(}}, {"assign": "x", "expr": "y"}]}}})";
+  const Problem p = parse_problem(text, ".");
+  CHECK(p.modes[0].update[0].bound.lower.size() == 27000);
+  CHECK(reach(p, 1).subsets[0].status == "ok");
+}

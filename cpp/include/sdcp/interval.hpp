@@ -23,6 +23,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -303,6 +304,21 @@ Interval sigmoid(const Interval& x);
 }  // namespace reference
 
 std::string to_string(const Interval& x);
+
+// A decimal number exactly: (negative, significant digits without leading or trailing zeros,
+// exponent of the last digit); zero has no digits. Written numbers compare as the reals they are
+// (a partition's shared edge must be one real number, not two with the same nearest double).
+struct Decimal {
+  bool negative = false;
+  std::string digits;
+  long exponent = 0;
+  // nullopt when the text is not [-+]digits[.digits][(e|E)[-+]digits]
+  static std::optional<Decimal> read(const std::string& text);
+  static int compare(const Decimal& a, const Decimal& b);  // -1, 0, 1 as the reals compare
+  std::string text() const;  // "[-]digits e exponent", which read() and decimal_enclosure() take
+  bool operator<(const Decimal& o) const { return compare(*this, o) < 0; }
+  bool operator==(const Decimal& o) const { return compare(*this, o) == 0; }
+};
 
 // The real number a decimal text denotes ("-0.015", "1e-3", "42"), enclosed: the double itself
 // when the text is exactly that double, else its two neighbours (strtod rounds to nearest). Any

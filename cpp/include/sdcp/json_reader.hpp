@@ -25,6 +25,8 @@ class JsonDocument {
   // The real number a JSON number node denotes, enclosed (exact when it is a double; integers
   // beyond 2^53 and inexact decimals get their two neighbouring doubles).
   Interval enclosure(const nlohmann::json& number) const;
+  // The real number a JSON number node denotes, exactly (to compare written numbers as reals).
+  Decimal decimal(const nlohmann::json& number) const;
 
  private:
   nlohmann::json root_;

@@ -31,11 +31,15 @@ struct Bound {
   // the rounding (a point there gets both bounds) and the boxes cover the real domain.
   std::vector<int> variables;
   std::vector<std::vector<Interval>> lower, upper;  // [box][axis]
-  std::vector<Interval> domain;                     // per axis: [min lower.lo, max upper.hi]
+  std::vector<Interval> floor;                      // per axis: the lowest edge's enclosure
+  std::vector<Decimal> floor_written, ceiling_written;  // per axis: the domain's edges as written
+  // per axis, inward: [floor.hi, the highest edge's enclosure's lo]; a set must lie in it (a state
+  // just outside a written edge that is not a double must not pass as inside)
+  std::vector<Interval> domain;
   // partition: one per box (+inf: no bound there, a set meeting it stops); time: e_0..;
   // constant: one. Each is rounded up from the number written.
   std::vector<double> eta;
-  bool at_domain_floor(std::size_t box, std::size_t axis) const { return lower[box][axis].lo() <= domain[axis].lo(); }
+  bool at_domain_floor(std::size_t box, std::size_t axis) const { return lower[box][axis].lo() <= floor[axis].lo(); }
 };
 
 // sum coeff[i] x_i + constant <= 0 (a closed half-space; strict guards are over-approximated by it).
@@ -52,6 +56,11 @@ struct Item {
   int variable = -1;  // assign / measure: the variable written
   Expr expr;          // assign / measure
   Bound bound;        // measure
+  // measure, per bound axis: at step 0 the variable still holds its initial value here (initial
+  // mode, not assigned before this item) and the initial box as written lies in the bound's
+  // domain as written, so the set is inside the domain although its enclosure reaches over an
+  // edge that is no double.
+  std::vector<bool> initial_in_domain;
   Guard guard;        // jump
   std::vector<std::pair<int, Expr>> resets;  // jump
   int target_mode = -1;                      // jump: -1 = stay in the mode
