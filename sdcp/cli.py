@@ -12,6 +12,7 @@ import importlib
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
@@ -96,8 +97,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warning_line(previous: Callable[..., None]) -> Callable[..., None]:
+    """showwarning that prints sdcp's ClaimWarning as one line `sdcp: warning: ...` on stderr and
+    hands every other warning to `previous` (what was installed before)."""
+    from .errors import ClaimWarning
+
+    def show(message: Any, category: type, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
+        if issubclass(category, ClaimWarning):
+            print("sdcp: warning: " + " ".join(str(message).split()), file=sys.stderr)
+        else:
+            previous(message, category, filename, lineno, file, line)
+    show.sdcp = True  # type: ignore[attr-defined]
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    if not getattr(warnings.showwarning, "sdcp", False):
+        warnings.showwarning = _warning_line(warnings.showwarning)
     try:
         args = parser.parse_args(argv)
         if not hasattr(args, "func"):

@@ -40,6 +40,14 @@ def input_file(path: str | os.PathLike[str], what: str = "file") -> Path:
     return Path(path)
 
 
+def read_bytes(path: str | os.PathLike[str], what: str = "file") -> bytes:
+    """The bytes of a regular file (see `input_file`), read once (so a sha256 of them names what was read)."""
+    try:
+        return input_file(path, what).read_bytes()
+    except OSError as e:
+        raise InputError(f"{what} {path}: cannot be read ({e.strerror})") from None
+
+
 def _same(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
     """Same file: by inode when both exist, else by their resolved paths (an output may not exist yet)."""
     try:

@@ -244,7 +244,8 @@ class System:
             raise InputError(f"merge must be one of {MERGES}, got {merge!r}")
         if check:
             for b in per_quantity:
-                b.check_use(steps, None, self.controller.sha256)
+                # the one check of what a bound is valid for: every path that verifies comes here
+                b.check_use(steps, {v: tuple(box[i]) for i, v in enumerate(self.variables)}, self.controller.sha256)
         engine: dict[str, Any] = {"model": model}
         if merge is not None:
             engine["merge"] = merge

@@ -320,7 +320,9 @@ def test_infinite_bound_is_refused_with_the_count_needed(traj, tmp_path):
     with pytest.raises(InputError, match="infinite.*needs at least 1219"):
         c.union()
     b = c.union(allow_infinite=True)
-    assert np.isinf(b.eta).all() and b.info["coverage"]["fraction"] == 1.0
+    # no bound is no coverage (issue 29): an infinite bound covers no test trajectory, never all of them
+    cov = b.info["coverage"]
+    assert np.isinf(b.eta).all() and cov["fraction"] == 0.0 and cov["no_bound"] == cov["n_test"]
     with pytest.raises(InputError, match="not written"):
         b.save(tmp_path / "u.json")
     assert not (tmp_path / "u.json").exists()

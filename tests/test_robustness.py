@@ -216,7 +216,9 @@ def test_verify_failing_subset_exits_3_with_reason(work: Path, capsys: pytest.Ca
     code, out, err = sdcp(["verify", "--controller", work / "ctrl.yml", "--bounds", work / "bounds.json", "--subsets", 3,
                            "--steps", 5, "--out", work / "r.json"], capsys)
     assert code == 3
-    assert err.strip() == "sdcp: subset 1: left_regions: step 3: position range [0.59, 0.62] leaves the regions [-1.2, 0.6]"
+    claim, failed = err.strip().splitlines()  # the hand-written bound's claim, then the failing subset
+    assert claim.startswith("sdcp: warning: ") and "records no horizon" in claim
+    assert failed == "sdcp: subset 1: left_regions: step 3: position range [0.59, 0.62] leaves the regions [-1.2, 0.6]"
     doc = json.loads((work / "r.json").read_text())
     assert [s["status"] for s in doc["subset_results"]] == ["ok", "left_regions", "ok"]
 
@@ -454,7 +456,7 @@ def test_engine_ends_a_subset_in_a_region_without_bound(work: Path, capsys: pyte
     write_json(work / "b.json", {**REGION, "eta": [0.01, None]})
     code, out, err = sdcp(["verify", "--controller", work / "ctrl.yml", "--bounds", work / "b.json", "--subsets", 2,
                            "--steps", 5, "--initial", -0.45, -0.44, "--out", work / "r.json"], capsys)
-    assert code == 3 and err.startswith("sdcp: subset 0: no_bound:"), err
+    assert code == 3 and err.strip().splitlines()[-1].startswith("sdcp: subset 0: no_bound:"), err
     assert json.loads((work / "r.json").read_text())["subset_results"][0]["status"] == "no_bound"
 
 

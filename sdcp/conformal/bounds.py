@@ -16,29 +16,52 @@ them. Every file also says which sdcp wrote it ("sdcp_version").
 No bound: an entry is +inf where the data give none (too few scores, or a region or box no
 calibration trajectory visited); it is written as null. A bound with no finite entry at all is refused.
 
-What a bound is valid for (written by `sdcp calibrate`, checked by `check_use` before any use):
-"horizon" T of the calibration data, its "initial" position interval, the "controller_sha256" and
-"perception_sha256" it was measured with, and per region the number of visiting trajectories
-("visits"). A file without these keys (written by hand) is taken as the writer's claim.
+What a bound is valid for (written by `sdcp calibrate` for every kind, checked by `check_use`
+before any use, on every path that builds a problem: `sdcp.System.problem`): "horizon" T of the
+calibration data, its "initial" set ([LO, HI] of the position, as Mountain Car's files record it, or
+{variable: [LO, HI], ...}), the "controller_sha256" and "perception_sha256" it was measured with,
+where the data came from ("trajectories_file", "trajectories_sha256", "n_trajectories") and per
+region or box the number of visiting trajectories ("visits"). A file without some of these keys
+(written by hand) is taken as the writer's claim: it is used, with a one-line ClaimWarning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .. import __version__
-from ..errors import InputError
-from ..io import number, number_list, read_json, write_json
+from ..errors import ClaimWarning, InputError
+from ..io import number, number_list, parse_json, read_bytes, write_json
 from ..measured import check_name
 from .boxes import box_index, validate_partition
 from .regions import region_index, validate_edges
 
 KINDS = ("region", "time", "partition")
+# The records check_use reads, and what each one guards (named in the ClaimWarning when absent).
+VALIDITY_KEYS = {"horizon": "horizon", "initial": "initial set", "controller_sha256": "controller"}
+
+
+def initial_set(value: Any, what: str) -> dict[str, tuple[float, float]]:
+    """A recorded initial set per state variable: [LO, HI] is the position's (Mountain Car's files),
+    {variable: [LO, HI], ...} any system's; each LO <= HI, finite."""
+    items = {"position": value} if isinstance(value, list) else value
+    if not isinstance(items, dict) or not items:
+        raise InputError(f"{what} must be [LO, HI] or {{variable: [LO, HI], ...}}, got {str(value)[:40]}")
+    out = {}
+    for name, iv in items.items():
+        lo_hi = number_list(iv, f"{what} {name}" if items is value else what)
+        if len(lo_hi) != 2 or not (math.isfinite(lo_hi[0]) and lo_hi[0] <= lo_hi[1] and math.isfinite(lo_hi[1])):
+            raise InputError(f"{what}{f' {name}' if items is value else ''} must be [LO, HI] with LO <= HI, finite, got {iv}")
+        out[str(name)] = (float(lo_hi[0]), float(lo_hi[1]))
+    return out
 
 
 @dataclass
@@ -53,6 +76,8 @@ class Bounds:
     domain: np.ndarray | None = None  # partition kind: (k, 2)
     boxes: np.ndarray | None = None  # partition kind: (B, k, 2)
     measured: tuple[str, ...] = ("y",)  # partition kind: the m quantities (columns of eta)
+    source: str = field(default="", compare=False)  # the file it was loaded from ("" when built here)
+    sha256: str = field(default="", compare=False)  # of that file's bytes
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -110,38 +135,64 @@ class Bounds:
         return np.where(s < self.eta.size, self.eta[np.clip(s, 0, self.eta.size - 1)], np.nan)
 
     def unbounded(self) -> str:
-        """Where the bound is infinite and why, in words ("" when it is finite everywhere)."""
-        bad = np.flatnonzero(~np.isfinite(self.eta))
+        """Where the bound is infinite (null in the file) and why, in words ("" when it is finite everywhere)."""
+        finite = np.isfinite(self.eta) if self.eta.ndim == 1 else np.isfinite(self.eta).all(axis=1)  # a box: every quantity
+        bad = np.flatnonzero(~finite)
         if bad.size == 0:
             return ""
-        what = "region" if self.kind == "region" else "step"
+        what = {"region": "region(s)", "partition": "box(es)"}.get(self.kind, "step(s)")
         need = self.info.get("trajectories_needed")
         few = f"too few trajectories for the level{f'; a finite bound needs at least {need} scores' if need else ''}"
         visits = self.info.get("visits")
-        if self.kind == "region" and isinstance(visits, list) and len(visits) == self.eta.size:
+        visits = None if visits is None else np.asarray(visits)
+        if self.kind != "time" and visits is not None and visits.shape == (self.regions,):
             nobody = [int(i) + 1 for i in bad if visits[i] == 0]
             some = [int(i) + 1 for i in bad if visits[i] != 0]
-            parts = ([f"region(s) {nobody} (no calibration trajectory visited them)"] if nobody else []) + \
-                    ([f"region(s) {some} ({few})"] if some else [])
+            parts = ([f"{what} {nobody} (null: no calibration trajectory visited them, no data seen there)"] if nobody else []) + \
+                    ([f"{what} {some} ({few})"] if some else [])
             return "no bound in " + " and in ".join(parts)
-        return (f"{self.kind} bound is infinite at {what}(s) {', '.join(str(int(i) + (self.kind == 'region')) for i in bad[:8])}"
-                f"{' ...' if bad.size > 8 else ''} ({few})")
+        listed = f"{', '.join(str(int(i) + (self.kind != 'time')) for i in bad[:8])}{' ...' if bad.size > 8 else ''}"
+        if self.kind == "partition":  # no record of visits (a hand-written file): null is all it says
+            return f"no bound in box(es) {listed} (null: no data seen there, or too few for the level)"
+        return f"{self.kind} bound is infinite at {what} {listed} ({few})"
 
-    def check_use(self, steps: int, initial: tuple[float, float] | None = None, controller_sha256: str | None = None) -> None:
+    def check_use(self, steps: int, initial: Mapping[str, Any] | tuple[float, float] | None = None,
+                  controller_sha256: str | None = None) -> None:
         """Refuse a use beyond the data that made the bound: a longer horizon, an initial set outside
-        the data's, another controller (the checks whose record the file holds)."""
+        the data's, another controller (the checks whose record the file holds); warn (ClaimWarning,
+        once per use) about each record the file lacks: there its validity is the writer's claim.
+        `initial`: the initial box {variable: (lo, hi)}, or (lo, hi) of the position."""
+        name = f"bounds file {self.source}" if self.source else "bounds"
         horizon = self.info.get("horizon")
         if horizon is not None and steps > horizon:
-            raise InputError(f"bounds: made from data of {horizon} steps, they say nothing about step {steps}: "
+            raise InputError(f"{name}: made from data of {horizon} steps, they say nothing about step {steps}: "
                              f"use --steps <= {horizon} or calibrate on longer trajectories")
-        data_initial = self.info.get("initial")
-        if initial is not None and data_initial is not None and not data_initial[0] <= initial[0] <= initial[1] <= data_initial[1]:
-            raise InputError(f"bounds: made from trajectories starting in {list(data_initial)}, they say nothing about "
-                             f"the initial set {list(initial)}")
+        box = {"position": initial} if isinstance(initial, (tuple, list)) else dict(initial or {})
+        if box and self.info.get("initial") is not None:
+            recorded = initial_set(self.info["initial"], f"{name}: initial")
+            for v, (dlo, dhi) in recorded.items():
+                if v not in box:
+                    raise InputError(f"{name}: made from trajectories starting with {v} in [{dlo}, {dhi}]; "
+                                     f"the initial box has no {v} ({', '.join(box)}): they say nothing about it")
+                lo, hi = (float(x) for x in box[v])
+                if not dlo <= lo <= hi <= dhi:
+                    raise InputError(f"{name}: made from trajectories starting with {v} in [{dlo}, {dhi}], they say nothing "
+                                     f"about the initial set {v} in [{lo}, {hi}]")
         sha = self.info.get("controller_sha256")
         if controller_sha256 and sha and sha != controller_sha256:
-            raise InputError(f"bounds: measured with controller sha256 {sha[:12]}..., not this one ({controller_sha256[:12]}...): "
+            raise InputError(f"{name}: measured with controller sha256 {sha[:12]}..., not this one ({controller_sha256[:12]}...): "
                              "collect and calibrate with this controller")
+        missing = [what for key, what in VALIDITY_KEYS.items() if self.info.get(key) is None]
+        if missing:
+            warnings.warn(f"{name} records no {', '.join(missing)} of its data: that it holds for {steps} steps "
+                          "from this initial set with this controller is the writer's claim, not checked", ClaimWarning, stacklevel=2)
+
+    def provenance(self) -> dict[str, Any]:
+        """What a result under this bound is conditional on (REACH.json "conditional_on.bounds"): the
+        file and its sha256, the kind and alpha, and the data's records (None where the file has none)."""
+        keys = ("method", *VALIDITY_KEYS, "perception_sha256", "trajectories_file", "trajectories_sha256", "n_trajectories", "seed")
+        return {"file": self.source or None, "sha256": self.sha256 or None, "kind": self.kind, "alpha": float(self.alpha),
+                **{k: _jsonable(self.info.get(k)) for k in keys}}
 
     def to_json(self) -> dict[str, Any]:
         if self.kind == "partition":
@@ -189,13 +240,7 @@ class Bounds:
         eta = np.array([np.inf if e is None else e for e in number_list(obj["eta"], f"{what}: eta", null=True)], dtype=np.float64)
         edges = np.array(number_list(obj["edges"], f"{what}: edges"), dtype=np.float64) if kind == "region" else None
         alpha = number(obj["alpha"], f"{what}: alpha")
-        for key in ("horizon",):
-            if key in obj and not (isinstance(obj[key], int) and not isinstance(obj[key], bool) and obj[key] >= 0):
-                raise InputError(f"{what}: {key} must be a non-negative integer, got {obj[key]!r}")
-        if "initial" in obj:
-            number_list(obj["initial"], f"{what}: initial")
-            if len(obj["initial"]) != 2:
-                raise InputError(f"{what}: initial must be [LO, HI]")
+        _check_records(obj, what)
         # sdcp_version says who wrote the file; a re-saved bound gets the writer's own
         info = {k: v for k, v in obj.items() if k not in ("kind", "sdcp_version", "eta", "alpha", "edges", "variable")}
         try:
@@ -219,6 +264,7 @@ class Bounds:
         eta = np.array([[np.inf if e is None else e for e in number_list(row, f"{what}: eta[{b}]", null=True)]
                         for b, row in enumerate(rows)], dtype=np.float64)
         alpha = number(obj["alpha"], f"{what}: alpha")
+        _check_records(obj, what)
         info = {k: v for k, v in obj.items()
                 if k not in ("kind", "sdcp_version", "eta", "alpha", "variables", "domain", "boxes", "measured")}
         try:
@@ -233,7 +279,26 @@ class Bounds:
 
     @staticmethod
     def load(path: str | os.PathLike[str]) -> "Bounds":
-        return Bounds.from_json(read_json(path, "bounds file"), f"bounds file {path}")
+        """Read BOUNDS.json; the Bounds remembers the file and the sha256 of the bytes it read."""
+        data = read_bytes(path, "bounds file")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise InputError(f"bounds file {path}: not UTF-8 text") from None
+        b = Bounds.from_json(parse_json(text, f"bounds file {path}"), f"bounds file {path}")
+        b.source, b.sha256 = str(path), hashlib.sha256(data).hexdigest()
+        return b
+
+
+def _check_records(obj: dict[str, Any], what: str) -> None:
+    """The validity records check_use reads (any kind): typed as calibrate writes them."""
+    if "horizon" in obj and not (isinstance(obj["horizon"], int) and not isinstance(obj["horizon"], bool) and obj["horizon"] >= 0):
+        raise InputError(f"{what}: horizon must be a non-negative integer, got {str(obj['horizon'])[:40]}")
+    if obj.get("initial") is not None:
+        initial_set(obj["initial"], f"{what}: initial")
+    for key in ("controller_sha256", "perception_sha256", "trajectories_sha256"):
+        if obj.get(key) is not None and not isinstance(obj[key], str):
+            raise InputError(f"{what}: {key} must be a string, got {str(obj[key])[:40]}")
 
 
 def _jsonable(v: Any) -> Any:

@@ -21,8 +21,7 @@ import numpy as np
 
 from ..data import TrajectorySet
 from ..errors import InputError
-from ..io import number_list
-from .bounds import Bounds
+from .bounds import Bounds, initial_set
 from .coverage import CoverageReport, coverage
 from .problem import LOSS_TITLES, RegionProblem, direct_loss, make_objective
 from .quantile import as_level, required_samples
@@ -38,6 +37,20 @@ UNVISITED_TEXT = {
     "assume-zero": "a trajectory that never visits a region scores 0 there, and a region no trajectory "
                    "visited gets eta 0 (no perception error assumed where nothing was observed)",
 }
+
+
+def data_record(meta: dict[str, Any], horizon: int) -> dict[str, Any]:
+    """What a bound made from these trajectories is valid for (Bounds.check_use reads it, for every
+    kind): the horizon T, the initial set and the controller and perception sha256 the meta records."""
+    info: dict[str, Any] = {"horizon": int(horizon)}
+    if meta.get("initial") is not None:
+        initial_set(meta["initial"], "trajectory meta: initial")  # refused here, not when the bound is used
+        info["initial"] = meta["initial"]
+    for part in ("controller", "perception"):
+        identity = meta.get(part)
+        if isinstance(identity, dict) and isinstance(identity.get("sha256"), str):
+            info[f"{part}_sha256"] = identity["sha256"]
+    return info
 
 
 @dataclass(frozen=True)
@@ -121,10 +134,12 @@ class Calibration:
         domain: tuple[float, float] = POSITION_DOMAIN,
         unvisited: str = "zero",
         decay: float = 0.9,
-        variable: str = "position",
+        variable: str | None = "position",
         **split_sizes: int | None,
     ) -> None:
-        self.samples = as_samples(trajectories, variable)  # `variable` plays the position
+        # `variable` plays the position; None: no state variable (time-indexed bounds only)
+        self.variable = variable if isinstance(trajectories, TrajectorySet) else "position"
+        self.samples = as_samples(trajectories, variable)
         self.meta = trajectories.meta if isinstance(trajectories, TrajectorySet) else {}
         self.level = as_level(alpha)
         self.alpha = float(alpha)
@@ -152,26 +167,22 @@ class Calibration:
             raise InputError(f"the {name} split is empty (sizes {self.splits.sizes()})")
         return self.samples.subset(idx)
 
+    def _regions_need_a_variable(self) -> None:
+        if self.variable is None:
+            raise InputError("regions partition a state variable: name it (variable=..., --over NAME); "
+                             "time and union bounds need none")
+
     @property
     def problem(self) -> RegionProblem:
+        self._regions_need_a_variable()
         if self._problem is None:
             self._problem = RegionProblem.build(self.part("region"), self.grid, self.unvisited)
         return self._problem
 
     def _base_info(self, method: str) -> dict[str, Any]:
         """Who made the bound and what it is valid for (see sdcp.conformal.bounds: check_use)."""
-        info: dict[str, Any] = {"method": method, "seed": self.seed, "splits": self.splits.sizes(),
-                                "n_trajectories": self.samples.n, "horizon": self.samples.horizon}
-        if "initial" in self.meta:
-            initial = number_list(self.meta["initial"], "trajectory meta: initial")
-            if len(initial) != 2:
-                raise InputError(f"trajectory meta: initial must be [LO, HI], got {initial}")
-            info["initial"] = initial
-        for part in ("controller", "perception"):
-            identity = self.meta.get(part)
-            if isinstance(identity, dict) and isinstance(identity.get("sha256"), str):
-                info[f"{part}_sha256"] = identity["sha256"]
-        return info
+        return {"method": method, "seed": self.seed, "splits": self.splits.sizes(), "n_trajectories": self.samples.n,
+                **data_record(self.meta, self.samples.horizon)}
 
     def _finish(self, bounds: Bounds, allow_infinite: bool, test_coverage: bool) -> Bounds:
         """Refuse an infinite bound unless allowed; a region bound may lack bounds in some regions
@@ -234,6 +245,7 @@ class Calibration:
         The reported loss is that of these edges on the region split (comparable with searches)."""
         if not isinstance(regions, (int, np.integer)) or regions < 1:
             raise InputError(f"regions M must be a positive integer, got {regions!r}")
+        self._regions_need_a_variable()
         cal = self.samples.subset(self.splits.calibration)
         self._check_bound_split(cal.n, regions)
         edges = uniform_edges(int(regions), self.domain)

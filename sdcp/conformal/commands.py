@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
@@ -11,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import level, named_interval, non_negative_float, non_negative_int, positive_float, positive_int
+from ..cli import _number, level, named_interval, non_negative_float, non_negative_int, positive_float, positive_int
 from ..cluster import add_argument as add_cluster_argument, executor
 from ..data import load
 from ..errors import InputError
-from ..io import check_paths, write_json
+from ..io import check_paths, read_bytes, write_json
 from .bounds import Bounds
 from .calibrate import METHODS, calibrate
 from .coverage import coverage
@@ -102,7 +103,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     v.add_argument("--method", nargs="+", default=["dp-etdl-M3", "uniform-M3", "time", "union"], metavar="NAME",
                    help="bounds by `sdcp reproduce`'s names: SEARCH-LOSS-MM (e.g. dp-etdl-M3), uniform-MM, time, union "
                    "(default dp-etdl-M3 uniform-M3 time union)")
-    v.add_argument("--redraws", type=positive_int, default=500, help="re-drawn splits (default 500)")
+    v.add_argument("--redraws", type=_number(int, lambda n: n >= 2, "an integer >= 2"), default=500,
+                   help="re-drawn splits, at least 2: a mean needs a spread to be compared with 1 - alpha (default 500)")
+    v.add_argument("--over", metavar="VARIABLE", help="state variable of the regions of SEARCH-LOSS-MM and uniform-MM (default position; "
+                   "time and union need none, so they run on any trajectory file)")
     v.add_argument("--alpha", type=level, default=0.05, help="miscoverage level alpha in (0, 1) (default 0.05)")
     v.add_argument("--first-seed", type=non_negative_int, default=1, help="seed of the first re-draw (default 1)")
     v.add_argument("--out", required=True, help="VALIDITY.json to write (atomically)")
@@ -137,10 +141,14 @@ def run_calibrate(args: argparse.Namespace) -> int:
     check_paths([("--trajectories", args.trajectories)], [("--out", args.out)])
     traj = load(args.trajectories)
     sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}
-    if args.over is None and "position" not in traj.variables:
+    by_step = args.method in ("time", "union")  # indexed by step: no state variable, any trajectory file
+    if by_step and (args.over is not None or len(traj.measured) > 1):
+        raise InputError(f"--method {args.method} takes one measured quantity and no --over: its bound is indexed by step, "
+                         f"not by state (the file measures {', '.join(q['name'] for q in traj.measured)})")
+    if not by_step and args.over is None and "position" not in traj.variables:
         raise InputError(f"the trajectories have no position: name the state variables to partition with --over "
                          f"(variables: {', '.join(traj.variables)})")
-    over = args.over or ["position"]
+    over = [] if by_step else args.over or ["position"]
     for v in over:
         traj.state(v)  # an unknown variable is an error before any work
     domains = dict(args.domain)
@@ -148,9 +156,6 @@ def run_calibrate(args: argparse.Namespace) -> int:
         raise InputError(f"--domain names {sorted(set(domains) - set(over))[0]!r}, which is not among --over {over}")
     if args.method in ("state", "uniform") and (len(over) > 1 or len(traj.measured) > 1):
         return _calibrate_partition(args, traj, over, domains, sizes)
-    if args.method in ("time", "union") and (args.over is not None or len(traj.measured) > 1):
-        raise InputError(f"--method {args.method} takes one measured quantity and no --over "
-                         f"(the file measures {', '.join(q['name'] for q in traj.measured)})")
     options: dict[str, Any] = dict(sizes)
     if args.method in ("state", "uniform"):
         domain = domains.get(over[0]) or traj.domain(over[0])
@@ -161,8 +166,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         options.update(alpha_split=args.alpha_split, split_units=args.split_units, search_options=dict(args.search_option))
     if args.method == "time":
         options.update(weights=args.weights, milp_time_limit=args.milp_time_limit)
-    if args.method in ("state", "uniform"):
-        options["variable"] = over[0]
+    options["variable"] = None if by_step else over[0]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
         bounds = calibrate(traj, args.method, alpha=args.alpha, seed=args.seed, search=args.search, loss=args.loss,
@@ -172,8 +176,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
     if not bounds.finite:
         print(f"sdcp: warning: {bounds.unbounded()}: a reach set that enters such a region ends its subset (status no_bound)",
               file=sys.stderr)
-    bounds.variable = over[0]
-    bounds.info["trajectories_file"] = str(args.trajectories)
+    if not by_step:
+        bounds.variable = over[0]
+    _record_file(bounds, args.trajectories)
     bounds.save(args.out)
     info = bounds.info
     msg = f"{args.method}"
@@ -189,6 +194,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     print(msg + _coverage_text(info))
     print(f"wrote {args.out}")
     return 0
+
+
+def _record_file(bounds: Bounds, path: str) -> None:
+    """Where the bound's data came from (REACH.json carries it on): the file and the sha256 of its bytes."""
+    bounds.info["trajectories_file"] = str(path)
+    bounds.info["trajectories_sha256"] = hashlib.sha256(read_bytes(path, "trajectory file")).hexdigest()
 
 
 def _coverage_text(info: dict) -> str:
@@ -207,7 +218,7 @@ def _calibrate_partition(args: argparse.Namespace, traj: Any, over: list[str], d
                                grid_cells=args.grid_cells or 24, domains=domains, unvisited=args.unvisited,
                                decay=args.decay, **sizes)
     bounds = cal.state(args.search, args.loss, args.regions, search_options=dict(args.search_option))
-    bounds.info["trajectories_file"] = str(args.trajectories)
+    _record_file(bounds, args.trajectories)
     bounds.save(args.out)
     info = bounds.info
     msg = (f"state M={bounds.regions} boxes over {', '.join(over)} {info['search']}+{info['loss_name']}: loss {info['loss']:.6g}, "
@@ -224,15 +235,17 @@ def run_validity(args: argparse.Namespace) -> int:
     check_paths([("--trajectories", args.trajectories)], [("--out", args.out)])
     trajs = load(args.trajectories)
     methods = list(dict.fromkeys(args.method))
+    calibration = _validity_regions(args, trajs, [n for n in methods if n not in ("time", "union")])
     with warnings.catch_warnings():  # every name parses and calibrates before any task starts
         warnings.simplefilter("ignore")
         from .calibrate import Calibration
 
-        cal = Calibration(trajs, alpha=args.alpha, seed=args.first_seed)
+        cal = Calibration(trajs, alpha=args.alpha, seed=args.first_seed, **calibration)
         for name in methods:
             method_bound(cal, name)
     ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
-    result = redraw_validity(trajs, methods, args.redraws, alpha=args.alpha, first_seed=args.first_seed, executor=ex)
+    result = redraw_validity(trajs, methods, args.redraws, alpha=args.alpha, first_seed=args.first_seed, executor=ex,
+                             calibration=calibration)
     summary = result.summary()
     write_json(args.out, {"what": "test coverage over re-drawn splits", "trajectories": str(args.trajectories),
                           "alpha": args.alpha, "target": 1 - args.alpha, "redraws": args.redraws, "first_seed": args.first_seed,
@@ -241,9 +254,33 @@ def run_validity(args: argparse.Namespace) -> int:
     for name, m in summary.items():
         lo, hi = m["interval"]
         interval = "-" if lo is None else f"[{lo:.4f}, {hi:.4f}]"
+        if m["no_bound_redraws"] == args.redraws and m["mean"] == 0:  # no bound is no coverage, never a success
+            print(f"{name}: no bound on any of the {args.redraws} re-draws (too few trajectories for its level): "
+                  f"no coverage, BELOW {1 - args.alpha:g}")
+            continue
         print(f"{name}: mean coverage {m['mean']:.4f} (95% Monte Carlo interval {interval}, min {m['min']:.4f}) "
-              f"{'>=' if m['holds'] else 'BELOW'} {1 - args.alpha:g}")
+              f"{'>=' if m['holds'] else 'BELOW'} {1 - args.alpha:g}"
+              + (f"; no bound somewhere on {m['no_bound_redraws']} of {args.redraws} re-draws (not covered there)"
+                 if m["no_bound_redraws"] else ""))
     return 0 if all(m["holds"] for m in summary.values()) else 1
+
+
+def _validity_regions(args: argparse.Namespace, trajs: Any, regional: list[str]) -> dict[str, Any]:
+    """Calibration's options for the methods with regions: their state variable and its domain.
+    Time and union bounds are indexed by step: with those alone any trajectory file will do."""
+    if not regional:
+        if args.over is not None:
+            raise InputError("--over names the state variable of regions: --method time and union have none")
+        return {"variable": None}
+    variable = args.over or ("position" if "position" in trajs.variables else None)
+    if variable is None:
+        raise InputError(f"--method {regional[0]}: the trajectories have no position: name the state variable of the regions "
+                         f"with --over (variables: {', '.join(trajs.variables)})")
+    trajs.state(variable)  # an unknown name is one line
+    domain = trajs.domain(variable)
+    if domain is None:
+        raise InputError(f"--method {regional[0]}: no domain for state variable {variable!r}: record meta \"domains\" in the file")
+    return {"variable": variable, "domain": domain}
 
 
 def run_coverage(args: argparse.Namespace) -> int:
@@ -253,9 +290,14 @@ def run_coverage(args: argparse.Namespace) -> int:
     d = report.to_dict()
     what = {"region": "region", "partition": "box"}.get(bounds.kind, "step")
     worst = int(report.violation_rate.argmax())
-    print(f"coverage {d['fraction']:.4f} ({d['covered']}/{d['n_test']}), {100 * args.confidence:g}% interval "
-          f"[{d['interval'][0]:.4f}, {d['interval'][1]:.4f}], target {d['target']:.4f}; "
-          f"highest violation rate {report.violation_rate[worst]:.4f} at {what} {worst + (bounds.kind != 'time')}")
+    if not np.isfinite(bounds.eta).any():  # no bound is no coverage, never a success
+        print(f"no bound: {bounds.unbounded()}; no trajectory is covered (coverage 0/{d['n_test']}), target {d['target']:.4f}")
+    else:
+        print(f"coverage {d['fraction']:.4f} ({d['covered']}/{d['n_test']}), {100 * args.confidence:g}% interval "
+              f"[{d['interval'][0]:.4f}, {d['interval'][1]:.4f}], target {d['target']:.4f}; "
+              f"highest violation rate {report.violation_rate[worst]:.4f} at {what} {worst + (bounds.kind != 'time')}"
+              + (f"; {report.no_bound} trajectories meet a {what} without a bound (null: no data seen there), "
+                 "counted as not covered" if report.no_bound else ""))
     if args.out:
         write_json(args.out, d)
     return 0 if d["fraction"] >= d["target"] else 1

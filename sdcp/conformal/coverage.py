@@ -6,6 +6,9 @@ binomial) interval, and per region (or per step) the violation rate: the fractio
 trajectories that exceed the bound somewhere in that region (Proposition 2 bounds this by the
 region's level), plus the rate among the trajectories that visit the region. Partition bounds: per
 box, a step is violated when any measured quantity exceeds its bound there.
+No bound is no coverage: a step in a region, box or step whose bound is null (infinite: no data
+seen there, or too few for the level) is not covered - the bound says nothing there, and the engine
+ends a reach set that meets it - so an all-null bound covers no trajectory (fraction 0), never all.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ class CoverageReport:
     violation_rate: np.ndarray  # per region (or per step): violators / n
     visit_count: np.ndarray  # per region (or per step): trajectories with a step there
     per_trajectory: np.ndarray = field(repr=False)  # (n,) bool covered
+    no_bound: int = 0  # trajectories with a step where the bound has no value (null), counted as not covered
 
     @property
     def fraction(self) -> float:
@@ -63,6 +67,7 @@ class CoverageReport:
             "violation_rate": self.violation_rate.tolist(),
             "violation_rate_among_visitors": conditional.tolist(),
             "visit_count": self.visit_count.tolist(),
+            "no_bound": self.no_bound,
         }
 
 
@@ -72,9 +77,9 @@ def coverage(bounds: Bounds, trajectories: TrajectorySet | ErrorSamples | StateS
     if not 0 < confidence < 1:
         raise InputError(f"confidence must lie in (0, 1), got {confidence}")
     if bounds.kind == "partition":
-        where, exceed = _partition_exceed(bounds, trajectories)
-    else:
-        where, exceed = _exceed(bounds, as_samples(trajectories, bounds.variable))
+        where, exceed, unbounded = _partition_exceed(bounds, trajectories)
+    else:  # a time bound reads no state: any trajectory file will do
+        where, exceed, unbounded = _exceed(bounds, as_samples(trajectories, bounds.variable if bounds.kind == "region" else None))
     slots = bounds.regions if bounds.kind != "time" else bounds.eta.size
     n = exceed.shape[0]
     covered = ~exceed.any(axis=1)
@@ -85,11 +90,13 @@ def coverage(bounds: Bounds, trajectories: TrajectorySet | ErrorSamples | StateS
         visits[i] = int(here.any(axis=1).sum())
         viol[i] = (exceed & here).any(axis=1).sum() / n
     k = int(covered.sum())
-    return CoverageReport(n, k, confidence, clopper_pearson(k, n, confidence), 1 - float(bounds.alpha), viol, visits, covered)
+    return CoverageReport(n, k, confidence, clopper_pearson(k, n, confidence), 1 - float(bounds.alpha), viol, visits, covered,
+                          int(unbounded.any(axis=1).sum()))
 
 
-def _exceed(bounds: Bounds, s: ErrorSamples) -> tuple[np.ndarray, np.ndarray]:
-    """(region or step of each step, -1 where none) and (error above the bound) for region and time kinds."""
+def _exceed(bounds: Bounds, s: ErrorSamples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(region or step of each step, -1 where none), (error above the bound, or no bound there) and
+    (no bound there) for region and time kinds."""
     if bounds.kind == "region":
         check_inside(s, bounds.edges)
         where = np.where(s.valid, region_index(s.positions, bounds.edges), -1)
@@ -103,11 +110,13 @@ def _exceed(bounds: Bounds, s: ErrorSamples) -> tuple[np.ndarray, np.ndarray]:
         where = np.where(s.valid[:, :t1], np.arange(t1)[None, :], -1)
         eta_here = np.broadcast_to(bounds.eta[:t1], where.shape)
         s = ErrorSamples(s.positions[:, :t1], s.errors[:, :t1], s.valid[:, :t1])  # only steps past every end dropped
-    return where, s.valid & (s.errors > eta_here)
+    unbounded = s.valid & ~np.isfinite(eta_here)
+    return where, (s.valid & (s.errors > eta_here)) | unbounded, unbounded
 
 
-def _partition_exceed(bounds: Bounds, data: TrajectorySet | StateSamples) -> tuple[np.ndarray, np.ndarray]:
-    """Box of each step and whether any quantity's error is above its bound there (null = no bound)."""
+def _partition_exceed(bounds: Bounds, data: TrajectorySet | StateSamples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Box of each step, whether any quantity's error is above its bound there or has none (null),
+    and whether some quantity has none."""
     s = data if isinstance(data, StateSamples) else StateSamples.of(data, bounds.variables)
     if s.variables != bounds.variables or s.quantities != bounds.measured:
         raise InputError(f"partition bound over {list(bounds.variables)} measuring {list(bounds.measured)} does not fit "
@@ -115,4 +124,5 @@ def _partition_exceed(bounds: Bounds, data: TrajectorySet | StateSamples) -> tup
     s.check_inside(bounds.domain)
     where = np.where(s.valid, box_index(s.coords, bounds.boxes, bounds.domain), -1)
     eta_here = bounds.eta[np.clip(where, 0, None)]  # (N, T+1, m)
-    return where, s.valid & (s.errors > eta_here).any(axis=2)
+    unbounded = s.valid & ~np.isfinite(eta_here).all(axis=2)
+    return where, (s.valid & (s.errors > eta_here).any(axis=2)) | unbounded, unbounded

@@ -21,7 +21,7 @@ from ..data import TrajectorySet
 from ..errors import InputError
 from .bounds import Bounds
 from .boxes import StateSamples, partition_bound, quantity_scales
-from .calibrate import UNVISITED_TEXT, Splits, make_splits
+from .calibrate import UNVISITED_TEXT, Splits, data_record, make_splits
 from .coverage import CoverageReport, coverage
 from .guillotine import PARTITION_SEARCHES, PartitionProblem, make_partition_objective, run_partition_search
 from .problem import LOSS_TITLES
@@ -51,6 +51,7 @@ class PartitionCalibration:
         **split_sizes: int | None,
     ) -> None:
         self.samples = StateSamples.of(trajectories, list(over))
+        self.record = data_record(trajectories.meta, trajectories.horizon)  # what the bounds are valid for, as a region bound's
         self.alpha, self.level, self.seed = float(alpha), as_level(alpha), int(seed)
         k = len(self.samples.variables)
         cells = [grid_cells] * k if isinstance(grid_cells, (int, np.integer)) else list(grid_cells)
@@ -118,7 +119,7 @@ class PartitionCalibration:
             "alpha_split": "bonferroni", "region_alpha": [float(a) for a in levels], "visits": visits,
             "unbounded_boxes": int((visits == 0).sum()), "score": SCORE_RULE, "scales": self.scales,
             "grid_cells": [g.size - 1 for g in self.grids], "search_settings": res.settings, "evaluations": res.evaluations,
-            "search_seconds": seconds, "trajectories_needed": need,
+            "search_seconds": seconds, "trajectories_needed": need, **self.record,
         }
         b = Bounds("partition", eta, self.alpha, info=info, variables=self.samples.variables, domain=self.domain,
                    boxes=res.boxes, measured=self.samples.quantities)

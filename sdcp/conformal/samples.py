@@ -79,10 +79,12 @@ def from_arrays(positions: np.ndarray, errors: np.ndarray, lengths: np.ndarray |
     return ErrorSamples(np.where(valid, p, 0.0), np.where(valid, e, 0.0), valid)
 
 
-def as_samples(data: TrajectorySet | ErrorSamples, variable: str = "position") -> ErrorSamples:
-    """Accept a TrajectorySet (sdcp.data; its state `variable` plays the position) or ready ErrorSamples."""
+def as_samples(data: TrajectorySet | ErrorSamples, variable: str | None = "position") -> ErrorSamples:
+    """Accept a TrajectorySet (sdcp.data; its state `variable` plays the position) or ready ErrorSamples.
+    variable None: the errors alone (positions 0), for bounds indexed by step, which need no state."""
     if isinstance(data, ErrorSamples):
         return data
     if isinstance(data, TrajectorySet):
-        return from_arrays(data.state(variable), data.errors, data.lengths)
+        errors = data.errors
+        return from_arrays(np.zeros_like(errors) if variable is None else data.state(variable), errors, data.lengths)
     raise InputError(f"trajectories must be a TrajectorySet or ErrorSamples, got {type(data).__name__}")

@@ -4,7 +4,9 @@ Each re-draw makes a fresh heteroskedastic trajectory set (sdcp.conformal.synthe
 splits from its own seed, calibrates every method, and records its test coverage. Split conformal
 guarantees E[coverage] >= 1 - alpha over the draws, so the mean over R draws must be >= 1 - alpha up
 to Monte Carlo error (its standard error is reported). An infinite bound (too few scores for a
-region) is kept: it is valid and covers everything. `simulate_partition_validity` does the same for
+region) is kept, and where it has no value it covers nothing (no bound is no coverage, see
+`coverage`): a method with no bound on a re-draw scores 0 there and is reported as such.
+`simulate_partition_validity` does the same for
 boxes over position and velocity, on data whose error depends on both (`motion_blur`).
 `redraw_validity` (`sdcp validity`) re-draws only the splits of one trajectory file, in blocks of
 re-draws that run as tasks (sdcp.cluster).
@@ -15,7 +17,7 @@ from __future__ import annotations
 import itertools
 import re
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 import numpy as np
@@ -41,17 +43,20 @@ class ValidityResult:
     alpha: float
     redraws: int
     coverage: dict[str, np.ndarray]  # method label -> (redraws,) test coverage
+    no_bound: dict[str, np.ndarray] = field(default_factory=dict)  # label -> (redraws,) bool: some entry had no bound
 
     def summary(self) -> dict[str, dict[str, Any]]:
-        """Per method: mean coverage, its standard error, the Monte Carlo 95 % interval (mean +- 1.96 se)
-        and whether that interval reaches 1 - alpha (`holds`)."""
+        """Per method: mean coverage, its standard error, the Monte Carlo 95 % interval (mean +- 1.96 se),
+        whether that interval reaches 1 - alpha (`holds`), and on how many re-draws the bound had an
+        entry without a bound (`no_bound_redraws`; those steps count as not covered)."""
         out = {}
         for label, c in self.coverage.items():
             mean = float(c.mean())
             se = float(c.std(ddof=1) / np.sqrt(c.size)) if c.size > 1 else float("nan")
             interval = [mean - 1.96 * se, mean + 1.96 * se] if c.size > 1 else [None, None]
             out[label] = {"mean": mean, "se": se, "interval": interval, "min": float(c.min()),
-                          "holds": bool(c.size > 1 and interval[1] >= 1 - self.alpha)}
+                          "holds": bool(c.size > 1 and interval[1] >= 1 - self.alpha),
+                          "no_bound_redraws": int(self.no_bound[label].sum()) if label in self.no_bound else 0}
         return out
 
 
@@ -147,29 +152,39 @@ def method_bound(cal: Calibration, name: str) -> Any:
     return cal.state(m["search"], m["loss"], int(m["m"]), test_coverage=False, allow_infinite=True)
 
 
-def redraw_coverages(trajectories: Any, methods: list[str], alpha: float, seeds: list[int]) -> list[list[float]]:
+def redraw_coverages(trajectories: Any, methods: list[str], alpha: float, seeds: list[int],
+                     calibration: dict[str, Any] | None = None) -> list[list[tuple[float, bool]]]:
     """One unit of work: per seed, fresh splits of the trajectories, every method's bound, and its
-    test coverage; [seed][method]."""
+    test coverage with whether the bound had an entry without a bound; [seed][method].
+    `calibration`: Calibration's options (the regions' variable and domain)."""
     out = []
     for seed in seeds:
-        cal = Calibration(trajectories, alpha=alpha, seed=seed)
+        cal = Calibration(trajectories, alpha=alpha, seed=seed, **(calibration or {}))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # a re-draw with too few scores somewhere: the bound is infinite there
-            out.append([float(cal.coverage(method_bound(cal, name)).fraction) for name in methods])
+            row = []
+            for name in methods:
+                b = method_bound(cal, name)
+                row.append((float(cal.coverage(b).fraction), not b.finite))
+            out.append(row)
     return out
 
 
 def redraw_validity(trajectories: Any, methods: list[str], redraws: int, *, alpha: float = 0.05, first_seed: int = 1,
-                    executor: Any = None) -> ValidityResult:
+                    executor: Any = None, calibration: dict[str, Any] | None = None) -> ValidityResult:
     """Test coverage of each method over `redraws` re-drawn splits (seeds first_seed, first_seed + 1, ...):
-    split conformal promises mean coverage >= 1 - alpha over the draws."""
+    split conformal promises mean coverage >= 1 - alpha over the draws. `calibration`: options of
+    Calibration (variable, domain: the state variable of the regions and its domain)."""
     from ..cluster import Local
 
+    if not isinstance(redraws, (int, np.integer)) or isinstance(redraws, bool) or redraws < 2:
+        raise InputError(f"redraws must be an integer >= 2 (a mean needs a spread to be compared with 1 - alpha), got {redraws!r}")
     ex = executor or Local()
-    Calibration(trajectories, alpha=alpha, seed=first_seed)  # bad data or sizes fail here, once, before any task
+    Calibration(trajectories, alpha=alpha, seed=first_seed, **(calibration or {}))  # bad data or sizes fail here, once, before any task
     shared = ex.put(trajectories)
     seeds = list(range(first_seed, first_seed + redraws))
     blocks = [seeds[i:i + REDRAW_BLOCK] for i in range(0, redraws, REDRAW_BLOCK)]
-    parts = ex.map(redraw_coverages, [(shared, methods, alpha, b) for b in blocks], desc="validity re-draws")
-    cov = np.array([row for part in parts for row in part])  # (redraws, methods)
-    return ValidityResult(alpha, redraws, {name: cov[:, j] for j, name in enumerate(methods)})
+    parts = ex.map(redraw_coverages, [(shared, methods, alpha, b, calibration) for b in blocks], desc="validity re-draws")
+    rows = np.array([row for part in parts for row in part], dtype=np.float64)  # (redraws, methods, 2)
+    return ValidityResult(alpha, redraws, {name: rows[:, j, 0] for j, name in enumerate(methods)},
+                          {name: rows[:, j, 1] > 0 for j, name in enumerate(methods)})

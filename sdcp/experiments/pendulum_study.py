@@ -28,7 +28,7 @@ from .. import __version__
 from ..data import TrajectorySet, load
 from ..errors import InputError
 from ..io import read_json, write_json, write_text
-from .reproduce import _cached, _fmt
+from .reproduce import _cached, _fmt, assumption_text
 
 VARIABLES = ("theta", "theta_dot")
 
@@ -138,13 +138,11 @@ class Study:
     def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
         from ..conformal import Calibration
         from ..conformal.partition import PartitionCalibration
-        from ..conformal.samples import as_samples
 
         c = self.config
-        # One seed, one set of splits for all: the two calibrations split the same way.
-        # The 1-D calibration reads the errors along theta (ErrorSamples: its info expects Mountain
-        # Car's one-interval initial set in the trajectory meta).
-        line = Calibration(as_samples(trajs, "theta"), alpha=c.alpha, seed=c.seed, variable="theta", domain=c.domains[0])
+        # One seed, one set of splits for all: the two calibrations split the same way. Both record
+        # what their bounds are valid for (horizon, initial box, controller), checked when verified.
+        line = Calibration(trajs, alpha=c.alpha, seed=c.seed, variable="theta", domain=c.domains[0])
         plane = PartitionCalibration(trajs, VARIABLES, regions=c.box_regions, alpha=c.alpha, seed=c.seed,
                                      domains=dict(zip(VARIABLES, c.domains)))
         out = {}
@@ -161,9 +159,10 @@ class Study:
                             b.variable, cal = "theta", line
                     except InputError as e:  # too few trajectories for this M: no bound
                         return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+                if not b.finite:  # no bound is no coverage: no figure, never a success
+                    return {"infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
                 rep = cal.coverage(b)
-                obj = b.to_json() if b.finite else {"infinite": True, "reason": b.unbounded()}
-                return {**obj, "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
+                return {**b.to_json(), "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
             out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute, self.timings, "bounds_s")
         return out
 
@@ -310,7 +309,7 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
 def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]], gap_rows: list[dict[str, Any]],
                    c: Config, safe: dict[str, Any]) -> str:
     init = ", ".join(f"{v} in [{lo}, {hi}]" for v, (lo, hi) in c.box(c.verify_initial).items())
-    lines = [f"Pendulum: reach sets of theta over {c.steps} steps from {init} ({c.subsets[0]} x {c.subsets[1]} subsets, tight "
+    lines = [assumption_text(c.alpha), "", f"Pendulum: reach sets of theta over {c.steps} steps from {init} ({c.subsets[0]} x {c.subsets[1]} subsets, tight "
              f"model order {c.order}, {c.merge} merging); verdict on the safe box {dict((k, list(v)) for k, v in safe.items())}; "
              f"bound coverage on the test split (95 % Clopper-Pearson); tube coverage: the fraction of {c.test_trajectories} "
              "test trajectories from the verification box inside the tube at every step (a step where the engine lost the set counts as "

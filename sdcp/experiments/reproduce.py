@@ -212,8 +212,11 @@ class Run:
                     b = cal.state("dp", loss, m)
                 except InputError as e:  # too few trajectories for this M
                     return {"kind": "partition", "infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+                if not b.finite:  # no bound is no coverage: no figure, never a success
+                    return {"kind": "partition", "infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None],
+                            "eta": [None if not math.isfinite(e) else float(e) for e in b.eta[:, 0]]}
                 rep = cal.coverage(b)
-                obj = b.to_json() if b.finite else {"kind": "partition", "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta[:, 0]]}
+                obj = b.to_json()
                 obj["coverage"] = float(rep.fraction)
                 obj["coverage_ci"] = [float(x) for x in rep.interval]
                 return obj
@@ -287,9 +290,11 @@ def bound_configuration(cal: Any, m: Method) -> dict[str, Any]:
         except InputError as e:  # too few trajectories for this M: the bound is infinite
             return {"kind": "time" if m.method in ("time", "union") else "region", "infinite": True,
                     "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+    if not b.finite:  # no bound is no coverage: no figure, never a success
+        return {"kind": b.kind, "infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None],
+                "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
     rep = cal.coverage(b)
-    finite = bool(b.finite)
-    obj = b.to_json() if finite else {"kind": b.kind, "infinite": True, "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
+    obj = b.to_json()
     obj["coverage"] = float(rep.fraction)
     obj["coverage_ci"] = [float(x) for x in rep.interval]
     return obj
@@ -341,12 +346,21 @@ def _fmt(x: Any, spec: str = ".4f") -> str:
     return format(x, spec)
 
 
+def assumption_text(alpha: float) -> str:
+    """What every reach set and verdict of a table rests on (stated once, at its head)."""
+    from ..verify.commands import guarantee_text
+
+    return (f"Every reach set below contains the deployment trajectories from its initial set {guarantee_text(alpha)} "
+            "(the paper's guarantee: the perception errors stay within the conformal bounds at every step). "
+            "Coverage columns are measured on held-out test trajectories; '-' is no bound (infinite or null somewhere), never covered.")
+
+
 def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
     """Two paper-style blocks (time per subset, max set size) by method x M, then the full list."""
     ms = sorted({r["M"] for r in rows if r["method"] in ("state", "uniform")})
     labels = list(dict.fromkeys(r["label"] for r in rows if r["method"] in ("state", "uniform")))
     by = {(r["label"], r["M"]): r for r in rows}
-    lines = [f"Max reachable set size over {config.steps} steps (position; hull over {config.subsets} subsets of "
+    lines = [assumption_text(config.alpha), "", f"Max reachable set size over {config.steps} steps (position; hull over {config.subsets} subsets of "
              f"[{config.verify_initial[0]}, {config.verify_initial[1]}]) and average engine time per subset [ms]", ""]
     head = "| method | " + " | ".join(f"M={m} size" for m in ms) + " | " + " | ".join(f"M={m} ms" for m in ms) + " |"
     lines += [head, "|" + "---|" * (1 + 2 * len(ms))]

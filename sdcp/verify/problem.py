@@ -62,7 +62,6 @@ def mountain_car_problem(
     bound = bounds if isinstance(bounds, Bounds) else (Bounds.load(bounds) if isinstance(bounds, (str, os.PathLike)) else Bounds.from_json(bounds))
     if bound.kind != "partition":  # the position region and time checks of the closed loop
         bound = load_bound(bound, steps=steps, unbounded_regions=True)
-    bound.check_use(steps, (lo, hi), ctrl.sha256)
     system = mountain_car_system(semantics, ctrl)
     return system.problem(bound, {"position": (lo, hi), "velocity": (0.0, 0.0)}, subsets, steps,
                           model=model, merge=merge, options=options)
