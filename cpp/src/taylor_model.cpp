@@ -742,6 +742,57 @@ TaylorModel& TaylorModel::merge_symbols(const std::uint32_t* group, const double
   return *this;
 }
 
+TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int order) {
+  // c s_j^p rest integrates to c w (s_j^(p+1) - (-1)^(p+1)) / (p + 1) rest: a term one degree up
+  // and one without s_j. Coefficients as intervals, summed per monomial, then mid + radius.
+  Interval rem = Interval(0.0, 2.0) * w * rem_;
+  thread_local std::vector<std::pair<Monomial, Interval>> out;
+  out.clear();
+  auto add = [&](const Monomial& m, double c) {
+    if (c == 0.0) return;
+    const int p = m.power_of(j);
+    const Interval k = Interval(c) * w / Interval(static_cast<double>(p + 1));
+    if (m.degree + 1 > std::min(order, kMaxOrder)) {
+      rem += Interval(-1.0, 1.0) * k;  // the term one degree up, bounded (|monomial| <= 1)
+    } else {
+      Monomial up = m;
+      up.sym[static_cast<std::size_t>(up.degree++)] = j;
+      std::sort(up.sym.begin(), up.sym.begin() + up.degree);
+      out.emplace_back(up, k);
+    }
+    Monomial rest;
+    for (int i = 0; i < m.degree; ++i)
+      if (m.sym[static_cast<std::size_t>(i)] != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = m.sym[static_cast<std::size_t>(i)];
+    out.emplace_back(rest, p % 2 == 0 ? k : -k);
+  };
+  add(Monomial{}, c0_);
+  for (std::size_t i = 0; i < lin_.size(); ++i) {
+    Monomial m;
+    m.sym[0] = static_cast<std::uint32_t>(i);
+    m.degree = 1;
+    add(m, lin_[i]);
+  }
+  for (const auto& [m, c] : high_) add(m, c);
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  c0_ = 0.0;
+  std::fill(lin_.begin(), lin_.end(), 0.0);
+  high_.clear();
+  for (std::size_t i = 0; i < out.size();) {
+    Interval sum = out[i].second;
+    std::size_t e = i + 1;
+    for (; e < out.size() && out[e].first == out[i].first; ++e) sum += out[e].second;
+    const Monomial& m = out[i].first;
+    const double mid = sum.mid();
+    rem += term_range(1.0, m) * (sum - Interval(mid));
+    if (m.degree == 0) c0_ = mid;
+    else if (m.degree == 1) set_lin(m.sym[0], mid);
+    else high_.append(m, mid);
+    i = e;
+  }
+  rem_ = rem;
+  return *this;
+}
+
 TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
   RoundoffLedger ledger;
   if (j < lin_.size() && lin_[j] != 0.0) {

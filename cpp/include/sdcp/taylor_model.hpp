@@ -200,6 +200,18 @@ class TaylorModel {
   // Renumber symbols: new index = map[old] (every referenced symbol must map to a valid index, and
   // distinct ones to distinct indices).
   TaylorModel& renumber(const std::vector<std::uint32_t>& map);
+  // The antiderivative in symbol j from s_j = -1, for a model over time t = w (1 + s_j) (t in
+  // [0, 2w], w > 0): the result at s_j is the integral over [0, t] of this model (as a function of
+  // t); terms beyond `order` and the rounding go into the remainder, and the remainder I becomes
+  // [0, 2w] I (the integral of a function with values in I over a length in [0, 2w]). Validated
+  // flowpipes' Picard operator (flow.cpp).
+  TaylorModel& integrate(std::uint32_t j, const Interval& w, int order);
+  // The polynomial alone, remainder 0: an approximation, not an enclosure (a Picard iterate).
+  TaylorModel polynomial_part() const {
+    TaylorModel t = *this;
+    t.rem_ = Interval(0.0);
+    return t;
+  }
   // Move the remainder onto a new symbol j (not referenced yet): rem = [c - r, c + r] becomes
   // c + r s_j; a rounding-size remainder stays.
   TaylorModel& symbolize_remainder(std::uint32_t j);

@@ -1,0 +1,57 @@
+// Validated Taylor-model flowpipes of x' = f(x) between control steps (Berz-Makino; Flow*).
+//
+// What:   integrate_flow(ode, values, settings, first_free_symbol) integrates the state variables
+//         `ode.variables` over [0, duration] from their Taylor models in `values`, every other
+//         value held constant (the control over the period, parameters, noise). Per integration
+//         step of length h: the order-k polynomial in the set's symbols and time by Picard
+//         iteration, a remainder guessed and enlarged until the Picard operator maps the Taylor
+//         model into itself, then the set at t = h and the box of the segment over [0, h].
+// Sound:  the remainder is accepted only when P(p + J) is inside p + J, checked in interval
+//         arithmetic over every symbol and t in [0, h] (Schauder: the solution exists on the step
+//         and lies in p + J); the Taylor-model arithmetic rounds outward. A step that does not
+//         validate is halved; after max_halvings the integration stops with status
+//         flow_not_validated (finite-time blow-up, stiffness beyond the step), never a bounded
+//         answer.
+// Source: K. Makino, M. Berz, Verified integration of ODEs (2003-09); X. Chen, E. Abraham,
+//         S. Sankaranarayanan, Taylor model flowpipe construction for non-linear hybrid systems
+//         (RTSS 2012).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "sdcp/expression.hpp"
+#include "sdcp/interval.hpp"
+#include "sdcp/taylor_model.hpp"
+
+namespace sdcp {
+
+struct FlowOde {
+  std::vector<int> variables;  // value indices integrated (state variables)
+  std::vector<Expr> rhs;       // their derivatives, over all values (no network calls)
+};
+
+struct FlowSettings {
+  Interval duration{0.0};   // the real duration, enclosed (a written 0.05 is no double)
+  double step = 0.0;        // fixed step (the last one ends at duration); the first try when adaptive
+  bool adaptive = false;    // shrink or grow the step so each remainder stays within `tolerance`
+  double tolerance = 1e-6;  // adaptive: the widest remainder accepted per integration step
+  int order = 4;            // Taylor order (total degree in the set's symbols and time)
+  int max_halvings = 12;
+};
+
+struct FlowResult {
+  bool ok = false;
+  std::string error;                     // when not ok: what failed, and when
+  std::vector<TaylorModel> end;          // the integrated variables' models at t = duration
+  std::vector<Interval> hull;            // per integrated variable: the box of the whole flowpipe
+  std::vector<std::vector<Interval>> segments;  // per integration step, per variable: its box
+  std::vector<double> times;             // per integration step: its end time
+};
+
+// `first_free_symbol`: a symbol index no value references (the time symbol of each step).
+FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& values, const FlowSettings& settings,
+                          std::uint32_t first_free_symbol);
+
+}  // namespace sdcp

@@ -1,0 +1,180 @@
+// Validated Taylor-model flowpipes (see flow.hpp).
+#include "sdcp/flow.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <optional>
+#include <stdexcept>
+
+namespace sdcp {
+
+namespace {
+
+// One integration step over a length in 2w (an interval: the real length is in it), time
+// t = w (1 + s_tau). Builds the Picard operator's image of the integrated variables' models `x`
+// (over the set's symbols and s_tau), the other values held at `values`.
+class Picard {
+ public:
+  Picard(const FlowOde& ode, const std::vector<TaylorModel>& values, int order, std::uint32_t tau, const Interval& w)
+      : ode_(ode), values_(values), order_(order), tau_(tau), w_(w) {}
+
+  // x0 + integral of f(x) over [0, t], each model truncated to the order. `start`: the models at
+  // t = 0 (with their remainders for the enclosure, without for the polynomial iteration).
+  std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start) const {
+    std::vector<TaylorModel> vals = values_;
+    for (std::size_t i = 0; i < x.size(); ++i) vals[static_cast<std::size_t>(ode_.variables[i])] = x[i];
+    TMEnv env;
+    env.vars = &vals;
+    env.ctx.order = order_;
+    std::vector<TaylorModel> out;
+    out.reserve(x.size());
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      TaylorModel d = evaluate(ode_.rhs[i], env);
+      d.truncate(order_);
+      d.integrate(tau_, w_, order_);
+      d += start[i];
+      d.truncate(order_);
+      out.push_back(std::move(d));
+    }
+    return out;
+  }
+
+ private:
+  const FlowOde& ode_;
+  const std::vector<TaylorModel>& values_;
+  int order_;
+  std::uint32_t tau_;
+  Interval w_;
+};
+
+bool finite(const std::vector<Interval>& v) {
+  for (const Interval& x : v) if (!x.is_finite()) return false;
+  return true;
+}
+
+// range(q_i - p_i): how far the Picard image of p + J is from p (remainders included).
+std::vector<Interval> deviation(const std::vector<TaylorModel>& q, const std::vector<TaylorModel>& p) {
+  std::vector<Interval> r;
+  for (std::size_t i = 0; i < q.size(); ++i) r.push_back((q[i] - p[i]).range());
+  return r;
+}
+
+struct Step {
+  std::vector<TaylorModel> pipe;  // over the set's symbols and s_tau: p + J
+  double remainder_width = 0.0;   // the widest growth of a remainder on this step
+};
+
+// A validated step of length in 2w from the models x0 (the integrated variables), or nothing.
+std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>& x0,
+                                   int order, std::uint32_t tau, const Interval& w) {
+  const Picard P(ode, values, order, tau, w);
+  const std::size_t n = x0.size();
+  std::vector<TaylorModel> start_poly;
+  for (const TaylorModel& t : x0) start_poly.push_back(t.polynomial_part());
+  try {
+    // The polynomial: order + 1 Picard passes fix every term up to the order.
+    std::vector<TaylorModel> p = start_poly;
+    for (int k = 0; k <= order; ++k) {
+      p = P(p, start_poly);
+      for (TaylorModel& t : p) t = t.polynomial_part();
+    }
+    // The remainder: a guess from one pass over p with J = 0, enlarged until P(p + J) is in p + J.
+    std::vector<Interval> r = deviation(P(p, x0), p);
+    if (!finite(r)) return std::nullopt;
+    std::vector<Interval> J(n);
+    for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(2.0 * r[i].mag(), 1e-300));
+    bool inside = false;
+    for (int tries = 0; tries < 16 && !inside; ++tries) {
+      std::vector<TaylorModel> y = p;
+      for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
+      r = deviation(P(y, x0), p);
+      if (!finite(r)) return std::nullopt;
+      inside = true;
+      for (std::size_t i = 0; i < n; ++i) inside = inside && J[i].contains(r[i]);
+      if (!inside)
+        for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::mul_up(2.0, std::max(J[i].mag(), r[i].mag())));
+    }
+    if (!inside) return std::nullopt;
+    // Proved: the solution is in p + J, hence in P(p + J) = p + r; each further pass is an
+    // enclosure too, so the intersection of all is.
+    for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
+    for (int refine = 0; refine < 3; ++refine) {
+      std::vector<TaylorModel> y = p;
+      for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
+      r = deviation(P(y, x0), p);
+      for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
+    }
+    Step s;
+    s.pipe = std::move(p);
+    for (std::size_t i = 0; i < n; ++i) {
+      s.pipe[i].add_to_remainder(J[i]);
+      s.remainder_width = std::max(s.remainder_width, J[i].width() - x0[i].remainder().width());  // this step's own
+    }
+    return s;
+  } catch (const std::domain_error&) {  // a division by a range with 0 in it: not on this step
+    return std::nullopt;
+  }
+}
+
+}  // namespace
+
+FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& values, const FlowSettings& st,
+                          std::uint32_t first_free_symbol) {
+  if (!(st.duration.lo() > 0.0) || !st.duration.is_finite()) throw std::invalid_argument("flow duration must be positive");
+  if (!(st.step > 0.0)) throw std::invalid_argument("flow step must be positive");
+  if (st.order < 1 || st.order > kMaxOrder) throw std::invalid_argument("flow order must be in [1, 8]");
+  FlowResult res;
+  std::vector<TaylorModel> x;
+  for (int v : ode.variables) x.push_back(values.at(static_cast<std::size_t>(v)));
+  res.hull.assign(x.size(), Interval(0.0));
+  for (std::size_t i = 0; i < x.size(); ++i) res.hull[i] = x[i].range();
+  const std::uint32_t tau = first_free_symbol;
+  const double stop = st.duration.hi();  // the last step ends here, its length taken as the real one
+  double t = 0.0, h = std::min(st.step, stop);
+  while (t < stop) {
+    std::optional<Step> s;
+    double tried = h;
+    int halvings = 0;
+    for (;; ++halvings) {
+      double end = std::min(t + tried, stop);
+      if (stop - end < 1e-9 * st.step) end = stop;  // no sliver of a step left by rounding
+      // The real length of [t, end], enclosed (the difference of doubles may round; the last
+      // step ends at the real duration).
+      const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
+      s = validated_step(ode, values, x, st.order, tau, w);
+      if (s && st.adaptive && s->remainder_width > st.tolerance) s.reset();
+      if (s || halvings >= st.max_halvings) break;
+      tried *= 0.5;
+    }
+    if (!s) {
+      char msg[200];
+      std::snprintf(msg, sizeof msg, "no remainder validated at t = %.9g with steps down to %.3g (finite-time blow-up or too stiff for the step)",
+                    t, tried);
+      res.error = msg;
+      return res;
+    }
+    double end = std::min(t + tried, stop);
+    if (stop - end < 1e-9 * st.step) end = stop;
+    std::vector<Interval> seg;
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      seg.push_back(s->pipe[i].range());
+      res.hull[i] = hull(res.hull[i], seg.back());
+      x[i] = s->pipe[i].substitute(tau, 1.0, 0.0);  // at the step's end
+    }
+    if (!finite(seg)) {
+      res.error = "the flowpipe is unbounded at t = " + std::to_string(t);
+      return res;
+    }
+    res.segments.push_back(std::move(seg));
+    res.times.push_back(end);
+    t = end;
+    // Fixed steps go back to the nominal step; adaptive ones grow when the remainder is small.
+    h = st.adaptive && halvings == 0 && s->remainder_width < 0.1 * st.tolerance ? std::min(2.0 * tried, 64.0 * st.step) : st.adaptive ? tried : st.step;
+  }
+  res.end = std::move(x);
+  res.ok = true;
+  return res;
+}
+
+}  // namespace sdcp

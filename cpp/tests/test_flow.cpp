@@ -1,0 +1,188 @@
+// Validated flowpipes (flow.cpp): enclosures of exact solutions and of a long-double reference.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <functional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "sdcp/flow.hpp"
+
+using namespace sdcp;
+
+namespace {
+NameTable names_of(const std::vector<std::string>& vars) {
+  NameTable n;
+  n.variable = [vars](const std::string& s) {
+    for (std::size_t i = 0; i < vars.size(); ++i) if (vars[i] == s) return static_cast<int>(i);
+    return -1;
+  };
+  n.network = [](const std::string&) { return -1; };
+  return n;
+}
+
+FlowOde ode_of(const std::vector<std::string>& vars, const std::vector<std::string>& rhs) {
+  FlowOde o;
+  for (std::size_t i = 0; i < rhs.size(); ++i) {
+    o.variables.push_back(static_cast<int>(i));
+    o.rhs.push_back(parse_expression(rhs[i], names_of(vars)));
+  }
+  return o;
+}
+
+// The initial box as identity models over symbols 0..n-1.
+std::vector<TaylorModel> box_models(const std::vector<Interval>& box) {
+  std::vector<TaylorModel> v;
+  for (std::size_t i = 0; i < box.size(); ++i) v.push_back(TaylorModel::symbol(static_cast<std::uint32_t>(i), box[i].mid(), box[i].width() / 2));
+  return v;
+}
+
+using Field = std::function<std::vector<long double>(const std::vector<long double>&)>;
+// Classical RK4 in long double with a step far below the flowpipe's: a reference whose error is
+// orders of magnitude under the enclosures' widths.
+std::vector<long double> rk4(const Field& f, std::vector<long double> x, long double t, int n) {
+  const long double h = t / n;
+  for (int k = 0; k < n; ++k) {
+    auto k1 = f(x), x2 = x;
+    for (std::size_t i = 0; i < x.size(); ++i) x2[i] = x[i] + h / 2 * k1[i];
+    auto k2 = f(x2), x3 = x;
+    for (std::size_t i = 0; i < x.size(); ++i) x3[i] = x[i] + h / 2 * k2[i];
+    auto k3 = f(x3), x4 = x;
+    for (std::size_t i = 0; i < x.size(); ++i) x4[i] = x[i] + h * k3[i];
+    auto k4 = f(x4);
+    for (std::size_t i = 0; i < x.size(); ++i) x[i] += h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+  }
+  return x;
+}
+
+// Samples of the initial box (corners and random points): every reference point at every
+// integration step's end must be in that step's box, and at the end in the end models evaluated at
+// the sample's symbols.
+int escapes(const FlowOde& ode, const std::vector<Interval>& box, const FlowSettings& st, const Field& f, int samples) {
+  const FlowResult r = integrate_flow(ode, box_models(box), st, static_cast<std::uint32_t>(box.size()));
+  REQUIRE(r.ok);
+  std::mt19937 gen(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int bad = 0;
+  const std::size_t n = box.size();
+  for (int k = 0; k < samples; ++k) {
+    std::vector<double> s(n + 1, 0.0);
+    for (std::size_t i = 0; i < n; ++i) s[i] = k < (1 << n) ? ((k >> i) & 1 ? 1.0 : -1.0) : u(gen);
+    std::vector<long double> x(n);
+    for (std::size_t i = 0; i < n; ++i) x[i] = static_cast<long double>(box[i].mid()) + static_cast<long double>(box[i].width() / 2) * s[i];
+    long double t = 0;
+    for (std::size_t seg = 0; seg < r.times.size(); ++seg) {
+      x = rk4(f, x, static_cast<long double>(r.times[seg]) - t, 200);
+      t = r.times[seg];
+      for (std::size_t i = 0; i < n; ++i) {
+        const Interval b = r.segments[seg][i];
+        if (!(b.lo() - 1e-13 <= x[i] && x[i] <= b.hi() + 1e-13)) ++bad;
+      }
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      const Interval e = r.end[i].eval(s);
+      if (!(e.lo() - 1e-13 <= x[i] && x[i] <= e.hi() + 1e-13)) ++bad;
+    }
+  }
+  return bad;
+}
+}  // namespace
+
+TEST_CASE("integrate: the antiderivative in the time symbol from t = 0") {
+  // t = w (1 + s) with w = 0.5: the integral of 1 is t, of 2t is t^2.
+  TaylorModel one(Interval(1.0));
+  one.integrate(0, Interval(0.5), 4);
+  for (double s : {-1.0, 0.0, 0.3, 1.0}) CHECK(one.eval({s}).contains(0.5 * (1 + s)));
+  TaylorModel two_t = TaylorModel::symbol(0, 1.0, 1.0);  // 2t = 1 + s
+  two_t.integrate(0, Interval(0.5), 4);
+  for (double s : {-1.0, -0.5, 0.75, 1.0}) CHECK(two_t.eval({s}).contains(0.25 * (1 + s) * (1 + s)));
+  // a remainder I integrates to [0, 2w] I
+  TaylorModel r(Interval(-1.0, 1.0));
+  r.integrate(0, Interval(0.5), 4);
+  CHECK(r.range().contains(Interval(-1.0, 1.0)));
+}
+
+TEST_CASE("flow: x' = -x encloses x0 e^-t, tightly") {
+  const FlowOde ode = ode_of({"x"}, {"-x"});
+  FlowSettings st;
+  st.duration = Interval(1.0);
+  st.step = 0.1;
+  st.order = 6;
+  const FlowResult r = integrate_flow(ode, box_models({Interval(0.9, 1.1)}), st, 1);
+  REQUIRE(r.ok);
+  for (double s : {-1.0, -0.5, 0.0, 0.5, 1.0}) CHECK(r.end[0].eval({s, 0.0}).contains(std::exp(-1.0) * (1.0 + 0.1 * s)));
+  CHECK(r.end[0].range().width() < 0.2 * std::exp(-1.0) * (1 + 1e-6));
+  CHECK(r.times.size() == 10);
+  CHECK(r.hull[0].contains(Interval(std::exp(-1.0) * 0.9, 1.1)));
+}
+
+TEST_CASE("flow: the real duration is the written one, not its double") {
+  const FlowOde ode = ode_of({"x"}, {"1"});
+  FlowSettings st;
+  st.duration = decimal_enclosure("0.1");  // no double: the end encloses x0 + 0.1 exactly
+  st.step = 0.03;
+  const FlowResult r = integrate_flow(ode, box_models({Interval(0.0)}), st, 1);
+  REQUIRE(r.ok);
+  CHECK(r.end[0].range().contains(st.duration));
+}
+
+TEST_CASE("flow: sampled solutions of nonlinear ODEs stay in every segment and the end set") {
+  struct Case {
+    const char* name;
+    std::vector<std::string> vars, rhs;
+    std::vector<Interval> box;
+    double duration, step;
+    int order;
+    Field f;
+  };
+  const std::vector<Case> cases = {
+      {"harmonic", {"x", "y"}, {"y", "-x"}, {Interval(0.9, 1.1), Interval(-0.1, 0.1)}, 3.0, 0.1, 6,
+       [](const std::vector<long double>& x) { return std::vector<long double>{x[1], -x[0]}; }},
+      {"van der pol", {"x", "y"}, {"y", "(1 - x^2) * y - x"}, {Interval(1.25, 1.55), Interval(2.35, 2.45)}, 1.0, 0.02, 5,
+       [](const std::vector<long double>& x) { return std::vector<long double>{x[1], (1 - x[0] * x[0]) * x[1] - x[0]}; }},
+      {"brusselator", {"x", "y"}, {"1 + x^2 * y - 2.5 * x", "1.5 * x - x^2 * y"}, {Interval(0.8, 1.0), Interval(0.0, 0.2)}, 1.0, 0.02, 5,
+       [](const std::vector<long double>& x) { return std::vector<long double>{1 + x[0] * x[0] * x[1] - 2.5L * x[0], 1.5L * x[0] - x[0] * x[0] * x[1]}; }},
+      {"lotka-volterra", {"x", "y"}, {"1.5 * x - x * y", "-3 * y + x * y"}, {Interval(4.8, 5.2), Interval(1.8, 2.2)}, 1.0, 0.01, 5,
+       [](const std::vector<long double>& x) { return std::vector<long double>{1.5L * x[0] - x[0] * x[1], -3 * x[1] + x[0] * x[1]}; }},
+      {"pendulum", {"x", "y"}, {"y", "-sin(x)"}, {Interval(0.9, 1.1), Interval(-0.1, 0.1)}, 2.0, 0.05, 5,
+       [](const std::vector<long double>& x) { return std::vector<long double>{x[1], -std::sin(x[0])}; }},
+      {"stiff-ish", {"x", "t"}, {"-50 * (x - cos(t))", "1"}, {Interval(0.9, 1.1), Interval(0.0)}, 0.5, 0.01, 5,
+       [](const std::vector<long double>& x) { return std::vector<long double>{-50 * (x[0] - std::cos(x[1])), 1}; }},
+  };
+  for (const Case& c : cases) {
+    CAPTURE(c.name);
+    FlowSettings st;
+    st.duration = Interval(c.duration);
+    st.step = c.step;
+    st.order = c.order;
+    CHECK(escapes(ode_of(c.vars, c.rhs), c.box, st, c.f, 200) == 0);
+  }
+}
+
+TEST_CASE("flow: a finite-time blow-up is flow_not_validated, never a bounded answer") {
+  const FlowOde ode = ode_of({"x"}, {"x^2"});  // x = 10 / (1 - 10 t): unbounded at t = 0.1
+  FlowSettings st;
+  st.duration = Interval(1.0);
+  st.step = 0.05;
+  st.order = 4;
+  st.max_halvings = 6;
+  const FlowResult r = integrate_flow(ode, box_models({Interval(10.0)}), st, 1);
+  CHECK_FALSE(r.ok);
+  CHECK(r.error.find("no remainder validated") != std::string::npos);
+  if (!r.times.empty()) CHECK(r.times.back() < 0.1);
+}
+
+TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
+  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
+  FlowSettings st;
+  st.duration = Interval(1.0);
+  st.step = 0.1;
+  st.adaptive = true;
+  st.tolerance = 1e-7;
+  st.order = 5;
+  const FlowResult r = integrate_flow(ode, box_models({Interval(1.4, 1.41), Interval(2.4, 2.41)}), st, 2);
+  REQUIRE(r.ok);
+  CHECK(r.times.back() == 1.0);
+  for (std::size_t i = 0; i < 2; ++i) CHECK(r.end[i].remainder().width() < 1e-7 * static_cast<double>(r.times.size()) * 4);
+}
