@@ -118,8 +118,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     c = sub.add_parser("coverage", help="coverage of BOUNDS.json on a trajectory file",
                        description="Fraction of the trajectories within the bound at every step, with its "
-                       "Clopper-Pearson interval, and violation rates per region (or per step). Exit status 1 "
-                       "when the covered fraction is below 1 - alpha.")
+                       "Clopper-Pearson interval, and violation rates per region (or per step). A step where the bound "
+                       "is null (no bound: no data seen there) is not covered. Exit status 1 when the covered fraction "
+                       "is below 1 - alpha.")
     c.add_argument("--bounds", required=True, help="BOUNDS.json")
     c.add_argument("--trajectories", required=True, help="trajectory file (.npz); all of it is used")
     c.add_argument("--confidence", type=level, default=0.95, help="confidence of the interval (default 0.95)")

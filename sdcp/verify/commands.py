@@ -33,7 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="compute reachable sets under perception bounds (C++ Taylor-model engine)",
         description="Reach tubes of the Mountain Car closed loop: the initial set [LO, HI] x {0} split into K "
         "equal position subsets, perception noise within BOUNDS.json (by region, by (position, velocity) box or by time), the controller "
-        "from a Verisig YAML file. Writes REACH.json (per-step hulls, per-subset results, branch counts, timings). "
+        "from a Verisig YAML file. Prints what was proved (the property, and that it holds with probability >= 1 - alpha "
+        "under exchangeability of calibration and deployment trajectories) and writes REACH.json (per-step hulls, per-subset "
+        "results, branch counts, timings, and conditional_on: what the verdict rests on). A bound is refused beyond its data "
+        "(more steps, an initial set outside its data's, another controller). "
         "Exit status: 0 every subset finished (status ok); 2 bad input (nothing written); 3 the engine finished "
         "but some subset did not (left_regions, domain_error, no_bound: the set left the bounded regions or an "
         "operation's domain): REACH.json is still written with each subset's status, and one line names the "
