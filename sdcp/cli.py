@@ -33,10 +33,11 @@ def _number(kind: type, test: Callable[[float], bool], rule: str) -> Callable[[s
     def parse(text: str) -> Any:
         try:
             v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}") from None
-        if not (math.isfinite(v) and test(v)):
-            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
+            ok = math.isfinite(v) and test(v)
+        except (ValueError, OverflowError):  # OverflowError: an integer beyond the doubles (isfinite converts it)
+            ok = False
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text[:40]!r}")
         return v
     parse.__name__ = rule  # argparse names the type in its messages
     return parse
@@ -44,7 +45,19 @@ def _number(kind: type, test: Callable[[float], bool], rule: str) -> Callable[[s
 
 positive_int = _number(int, lambda v: v >= 1, "a positive integer")
 non_negative_int = _number(int, lambda v: v >= 0, "a non-negative integer")
-finite_float = _number(float, lambda v: True, "a finite number")
+def _written_float(text: str) -> float:
+    """float(text), refusing a decimal that its double would change (an initial box or a domain is
+    passed on, and proved, as the double: 0.09999999999999999167 would become 0.1; see io.number)."""
+    from .io import Inexact, decimal_float
+
+    v = decimal_float(text.strip())
+    if isinstance(v, Inexact):
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} has more digits than a double holds (it would be taken as {float(v)!r}, "
+                                         "another number): write it with at most 15 significant digits")
+    return float(v)
+
+
+finite_float = _number(_written_float, lambda v: True, "a finite number")
 positive_float = _number(float, lambda v: v > 0, "a positive number")
 non_negative_float = _number(float, lambda v: v >= 0, "a non-negative number")
 level = _number(float, lambda v: 0 < v < 1, "a number in (0, 1)")
@@ -55,10 +68,14 @@ def named_interval(text: str) -> tuple[str, tuple[float, float]]:
     try:
         name, rest = text.split("=", 1)
         lo, hi = (finite_float(v) for v in rest.split(","))
-    except (ValueError, argparse.ArgumentTypeError):
+    except ValueError:
         raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. velocity=-0.07,0.07), got {text!r}") from None
+    except argparse.ArgumentTypeError as e:  # a number that is not one, or one a double would change
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI (e.g. velocity=-0.07,0.07), got {text!r}: {e}") from None
     if not (name.strip() and lo <= hi):
         raise argparse.ArgumentTypeError(f"expected NAME=LO,HI with LO <= HI, got {text!r}")
+    if not math.isfinite(hi - lo):  # grids divide the width: it overflows to infinity here
+        raise argparse.ArgumentTypeError(f"the width HI - LO of {text!r} is not finite (beyond 1.8e308)")
     return name.strip(), (lo, hi)
 def system_options(args: argparse.Namespace, defaults: dict[str, dict]) -> None:
     """Options whose default depends on `--system` default to None: fill them from `defaults[args.system]`;

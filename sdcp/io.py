@@ -20,6 +20,7 @@ import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Callable, IO
+from decimal import Decimal
 
 import numpy as np
 
@@ -159,10 +160,12 @@ def _no_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
-def parse_json(text: str, what: str = "JSON") -> Any:
-    """Strict JSON: a duplicate key (which would silently win) and NaN/Infinity are refused."""
+def parse_json(text: str, what: str = "JSON", exact: bool = False) -> Any:
+    """Strict JSON: a duplicate key (which would silently win) and NaN/Infinity are refused.
+    exact: a decimal that its double would change comes back as an `Inexact` (see `number`)."""
     try:
-        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
+        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant,
+                          parse_float=decimal_float if exact else None)
     except json.JSONDecodeError as e:
         raise InputError(f"{what}: not valid JSON ({e.msg} at line {e.lineno})") from None
     except ValueError as e:
@@ -171,21 +174,77 @@ def parse_json(text: str, what: str = "JSON") -> Any:
         raise InputError(f"{what}: not valid JSON (nested too deeply)") from None
 
 
-def number(value: Any, what: str) -> float:
-    """A JSON number as a float; a bool, a string or null is refused (json reads true as 1)."""
+class Inexact(float):
+    """A number read from text that is another real than its double's shortest decimal (e.g.
+    0.50000000000000001, read as 0.5): `text` is what was written. Python writes the double back
+    as "0.5", so where the written real matters (edges: `number(..., exact=True)`) it is refused."""
+
+    text: str
+
+    def __new__(cls, text: str) -> "Inexact":
+        self = super().__new__(cls, text)
+        self.text = text
+        return self
+
+
+def decimal_float(text: str) -> float:
+    """`float(text)`, or an `Inexact` when the shortest decimal of that double is another real
+    (what the engine would read after Python writes it: the written real would silently change)."""
+    v = float(text)
+    if not math.isfinite(v) or repr(v) == text:  # the common case: a number Python (or any shortest writer) wrote
+        return v
+    try:
+        same = Decimal(text) == Decimal(repr(v))
+    except ArithmeticError:
+        return v
+    return v if same else Inexact(text)
+
+
+def shown(value: Any) -> str:
+    try:
+        return json.dumps(value)[:40]
+    except (TypeError, ValueError):
+        return repr(value)[:40]
+
+
+def number(value: Any, what: str, exact: bool = False) -> float:
+    """A JSON number as a float; a bool, a string or null is refused (json reads true as 1).
+
+    exact: the number must be the same real as the shortest decimal of its double (any number of
+    at most 15 significant digits is), as Python passes it on: for edges, which the engine reads
+    as the real written. Only numbers read with `parse_json(exact=True)` carry their text."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{what} must be a number, got {json.dumps(value)[:40]}")
-    return float(value)
+        raise InputError(f"{what} must be a number, got {shown(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # a JSON integer beyond the doubles
+        raise InputError(f"{what} must be a number below 1.8e308 in size, got {str(value)[:40]}") from None
+    if exact and (isinstance(value, Inexact) or (isinstance(value, int) and abs(value) > 2**53 and Decimal(repr(v)) != value)):
+        written = value.text if isinstance(value, Inexact) else str(value)
+        raise InputError(f"{what}: {written[:40]} has more digits than a double holds and would be passed on as {v!r}, "
+                         f"another number: write it with at most 15 significant digits, or as {v!r}")
+    return v
 
 
-def number_list(value: Any, what: str, null: bool = False) -> list[float | None]:
+def number_list(value: Any, what: str, null: bool = False, exact: bool = False) -> list[float | None]:
     """A JSON list of numbers (and nulls, if `null`), as floats; anything else raises InputError."""
     if not isinstance(value, list):
-        raise InputError(f"{what} must be a list of numbers, got {json.dumps(value)[:40]}")
-    return [None if (null and v is None) else number(v, f"{what}[{i}]") for i, v in enumerate(value)]
+        raise InputError(f"{what} must be a list of numbers, got {shown(value)}")
+    return [None if (null and v is None) else number(v, f"{what}[{i}]", exact) for i, v in enumerate(value)]
 
 
-def read_json(path: str | os.PathLike[str], what: str = "file") -> Any:
+def interval(value: Any, what: str, exact: bool = False, point: bool = False) -> tuple[float, float]:
+    """A JSON [lo, hi]: exactly two finite numbers, lo < hi (lo <= hi with `point`); else InputError naming `what`."""
+    if not isinstance(value, list) or len(value) != 2:
+        raise InputError(f"{what} must be [lo, hi] (two numbers), got {shown(value)}")
+    lo, hi = number_list(value, what, exact=exact)
+    assert lo is not None and hi is not None
+    if not (math.isfinite(lo) and math.isfinite(hi) and (lo <= hi if point else lo < hi)):
+        raise InputError(f"{what} must be [lo, hi] with lo {'<=' if point else '<'} hi, both finite, got [{lo:g}, {hi:g}]")
+    return lo, hi
+
+
+def read_json(path: str | os.PathLike[str], what: str = "file", exact: bool = False) -> Any:
     """Parse a JSON file strictly (see `parse_json`); a missing, special or malformed file raises InputError naming it."""
     try:
         text = input_file(path, what).read_text(encoding="utf-8")
@@ -193,7 +252,7 @@ def read_json(path: str | os.PathLike[str], what: str = "file") -> Any:
         raise InputError(f"{what} {path}: not UTF-8 text") from None
     except OSError as e:
         raise InputError(f"{what} {path}: cannot be read ({e.strerror})") from None
-    return parse_json(text, f"{what} {path}")
+    return parse_json(text, f"{what} {path}", exact)
 
 
 def read_npz(path: str | os.PathLike[str], what: str = "file") -> dict[str, np.ndarray]:

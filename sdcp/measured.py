@@ -9,6 +9,7 @@ or a number times a name (`2*x`, `x*2`, `0.5 * x - y + 1`). Names are identifier
 
 from __future__ import annotations
 
+import keyword
 import math
 import re
 from dataclasses import dataclass
@@ -41,6 +42,8 @@ class Linear:
 def check_name(name: object, what: str) -> str:
     if not isinstance(name, str) or not NAME.match(name):
         raise InputError(f"{what} must be an identifier ([A-Za-z_][A-Za-z0-9_]*), got {name!r}")
+    if keyword.iskeyword(name):  # expressions are read as Python's: `lambda + 1` is not a sum
+        raise InputError(f"{what}: {name!r} is not a valid variable name (a reserved word of the expression language)")
     return name
 
 

@@ -30,7 +30,7 @@ from .conformal.bounds import Bounds
 from .conformal.boxes import box_index
 from .conformal.regions import region_index
 from .errors import InputError
-from .io import number_list, read_json
+from .io import interval, number_list, read_json, shown
 from .measured import Linear, check_name, parse
 
 FORMAT = "sdcp-system/1"
@@ -86,7 +86,7 @@ class System:
     @staticmethod
     def load(path: str | os.PathLike[str], controller: Any = None) -> "System":
         """Read SYSTEM.json; `controller` (a path or Controller) overrides the file's network."""
-        obj = read_json(path, "system file")
+        obj = read_json(path, "system file", exact=True)
         return System.from_json(obj, base=Path(path).parent, controller=controller, what=f"system file {path}")
 
     @staticmethod
@@ -107,6 +107,11 @@ class System:
                 raise InputError(f"{what}: {where} needs {key!r}")
             return o[key]
 
+        def listed(key: str, value: Any, of: str) -> list:
+            if not isinstance(value, list):  # a string would be iterated as its characters
+                raise InputError(f"{what}: {key!r} must be a list of {of}, got {shown(value)}")
+            return value
+
         variables, domains = [], []
         vs = need(obj, "variables", "the system")
         if not isinstance(vs, list) or not vs:
@@ -115,15 +120,15 @@ class System:
             if not isinstance(v, dict) or set(v) != {"name", "domain"}:
                 raise InputError(f"{what}: variables[{i}] must be {{\"name\": ..., \"domain\": [lo, hi]}}")
             variables.append(check_name(v["name"], f"{what}: variables[{i}].name"))
-            lo, hi = number_list(v["domain"], f"{what}: variables[{i}].domain")
-            if not (len(v["domain"]) == 2 and math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise InputError(f"{what}: variables[{i}].domain must be [lo, hi] with lo < hi, finite")
-            domains.append((lo, hi))
+            domains.append(interval(v["domain"], f"{what}: variables[{i}].domain", exact=True))
         measured = []
-        for i, q in enumerate(need(obj, "measured", "the system") or []):
+        for i, q in enumerate(listed("measured", need(obj, "measured", "the system"), '{"name", "expr"}')):
             if not isinstance(q, dict) or set(q) != {"name", "expr"}:
                 raise InputError(f"{what}: measured[{i}] must be {{\"name\": ..., \"expr\": ...}}")
-            parse(q["expr"], variables)  # a linear expression of the state
+            try:
+                parse(_expression(q["expr"], f"{what}: measured[{i}].expr"), variables)  # a linear expression of the state
+            except InputError as e:
+                raise InputError(f"{what}: measured[{i}].expr: {e}") from None
             measured.append({"name": check_name(q["name"], f"{what}: measured[{i}].name"), "expr": q["expr"]})
         if not measured:
             raise InputError(f"{what}: 'measured' needs at least one perceived quantity")
@@ -139,45 +144,59 @@ class System:
             elif isinstance(net, dict) and set(net) == {"layers"}:
                 from .mountain_car.controller import Layer
 
+                layers = []
+                for li, L in enumerate(listed("controller.network.layers", net["layers"], "layers")):
+                    where = f"{what}: controller.network.layers[{li}]"
+                    if not isinstance(L, dict) or set(L) != {"weights", "biases", "activation"}:
+                        raise InputError(f"{where} must be {{\"weights\": [[...]], \"biases\": [...], \"activation\": NAME}}")
+                    if not isinstance(L["weights"], list) or not isinstance(L["activation"], str):
+                        raise InputError(f"{where}: weights must be a list of rows, activation a name")
+                    # typed: "1.0" or true would otherwise become numbers through numpy
+                    rows = [number_list(r, f"{where}.weights[{r_i}]") for r_i, r in enumerate(L["weights"])]
+                    if len({len(r) for r in rows}) > 1:
+                        raise InputError(f"{where}.weights: every row must have the same length, got {sorted({len(r) for r in rows})}")
+                    layers.append((rows, number_list(L["biases"], f"{where}.biases"), L["activation"]))
                 try:
-                    ctrl = Controller(tuple(Layer(np.asarray(L["weights"], float), np.asarray(L["biases"], float), L["activation"])
-                                            for L in net["layers"]), source="inline")
-                except (KeyError, TypeError, ValueError) as e:
+                    ctrl = Controller(tuple(Layer(np.asarray(w, float), np.asarray(b, float), a) for w, b, a in layers), source="inline")
+                except ValueError as e:
                     raise InputError(f"{what}: controller.network.layers: {e}") from None
             else:
                 raise InputError(f"{what}: controller.network must be a file name or {{\"layers\": [...]}}")
         inputs = need(c, "inputs", "the controller")
         if not isinstance(inputs, list) or not all(isinstance(e, str) for e in inputs):
             raise InputError(f"{what}: controller.inputs must be a list of expressions")
+        for i, e in enumerate(inputs):
+            _expression(e, f"{what}: controller.inputs[{i}]")
         if len(inputs) != ctrl.shape[0] or ctrl.shape[-1] != 1:
             raise InputError(f"{what}: the controller network maps {ctrl.shape[0]} inputs to {ctrl.shape[-1]} outputs, "
                              f"but controller.inputs lists {len(inputs)} (one output is needed)")
         output = check_name(need(c, "output", "the controller"), f"{what}: controller.output")
         sat = c.get("saturation")
         if sat is not None:
-            lo, hi = number_list(sat, f"{what}: controller.saturation")
-            if not (len(sat) == 2 and lo < hi):
-                raise InputError(f"{what}: controller.saturation must be [lo, hi] with lo < hi")
-            sat = (lo, hi)
-        locals_ = tuple(check_name(n, f"{what}: locals") for n in obj.get("locals", []))
+            sat = interval(sat, f"{what}: controller.saturation", exact=True)
+        locals_ = tuple(check_name(n, f"{what}: locals[{i}]") for i, n in enumerate(listed("locals", obj.get("locals", []), "names")))
         items = []
-        for i, it in enumerate(need(obj, "update", "the system")):
+        for i, it in enumerate(listed("update", need(obj, "update", "the system"), "update items")):
             where = f"{what}: update[{i}]"
             if isinstance(it, dict) and set(it) == {"assign", "expr"}:
-                items.append(Item("assign", target=it["assign"], expr=it["expr"]))
+                items.append(Item("assign", target=_expression(it["assign"], f"{where}.assign"), expr=_expression(it["expr"], f"{where}.expr")))
             elif isinstance(it, dict) and set(it) == {"jump"} and isinstance(it["jump"], dict) and set(it["jump"]) <= {"guard", "reset"}:
                 j = it["jump"]
                 if not isinstance(j.get("reset"), dict) or not j["reset"]:
                     raise InputError(f"{where}: a plant jump needs a guard and a reset (the goal is the system's 'goal')")
-                items.append(Item("jump", expr=j.get("guard", ""), resets=tuple(j["reset"].items())))
+                resets = tuple((_expression(v, f"{where}.jump.reset"), _expression(e, f"{where}.jump.reset.{v}")) for v, e in j["reset"].items())
+                items.append(Item("jump", expr=_expression(j.get("guard", ""), f"{where}.jump.guard"), resets=resets))
             else:
                 raise InputError(f"{where}: must be {{\"assign\": NAME, \"expr\": ...}} or {{\"jump\": {{\"guard\": ..., \"reset\": {{...}}}}}}")
         safe = {}
+        if not isinstance(obj.get("safe") if obj.get("safe") is not None else {}, dict):
+            raise InputError(f"{what}: 'safe' must be a box {{variable: [lo, hi], ...}}, got {shown(obj['safe'])}")
+        if obj.get("goal") is not None:
+            _expression(obj["goal"], f"{what}: goal")
         for name, box in (obj.get("safe") or {}).items():
             if name not in variables:
                 raise InputError(f"{what}: safe names {name!r}, which is not a state variable")
-            lo, hi = number_list(box, f"{what}: safe.{name}")
-            safe[name] = (lo, hi)
+            safe[name] = interval(box, f"{what}: safe.{name}", exact=True, point=True)
         system = System(name=str(obj.get("name", "")), variables=tuple(variables), domains=np.array(domains),
                         measured=tuple(measured), controller=ctrl, inputs=tuple(inputs), output=output, saturation=sat,
                         update=tuple(items), locals=locals_, goal=obj.get("goal"), safe=safe,
@@ -192,8 +211,9 @@ class System:
         names = [*self.variables, *self.quantity_names, self.output, *self.locals]
         if len(set(names)) != len(names):
             raise InputError(f"{what}: names must be unique across variables, measured, controller.output and locals")
-        probe = self.problem(Bounds("time", np.zeros(1), 0.05), {v: tuple(d) for v, d in zip(self.variables, self.domains)},
-                             steps=0, check=False)
+        # one time bound per perceived quantity: any number of them is a valid system
+        probe = self.problem([Bounds("time", np.zeros(1), 0.05)] * len(self.measured),
+                             {v: tuple(d) for v, d in zip(self.variables, self.domains)}, steps=0, check=False)
         try:
             _core.verify(json.dumps(probe))
         except ValueError as e:
@@ -500,6 +520,17 @@ def _num(x: float) -> str:
 
 _BIN = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide, ast.Pow: np.power}
 _CMP = {ast.Lt: np.less, ast.LtE: np.less_equal, ast.Gt: np.greater, ast.GtE: np.greater_equal}
+
+
+def _expression(text: Any, where: str) -> str:
+    """An expression of the file: a string of ASCII (the engine's grammar). Checked here so that a
+    character outside it is named whole, not as a byte of the engine's message."""
+    if not isinstance(text, str):
+        raise InputError(f"{where} must be an expression (a string), got {shown(text)}")
+    for i, ch in enumerate(text):
+        if not (" " <= ch <= "~" or ch in "\t\n\r"):
+            raise InputError(f"{where}: the character {ch!r} (U+{ord(ch):04X}, position {i + 1}) is not allowed in an expression")
+    return text
 
 
 def _tree(text: str, what: str) -> ast.expr:

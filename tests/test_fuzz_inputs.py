@@ -202,7 +202,8 @@ def test_fuzz_trajectories_through_calibrate(tmp_path: Path, trajectories: Path,
     before = path.read_bytes()
     out.unlink(missing_ok=True)
     method = data.draw(st.sampled_from(["uniform", "state", "union"]))
-    code, err = _run(["calibrate", "--trajectories", path, "--method", method, "--regions", 2, "--grid-cells", 18,
+    regions = ["--regions", 2] if method != "union" else []  # union takes no --regions (refused, not ignored)
+    code, err = _run(["calibrate", "--trajectories", path, "--method", method, *regions, "--grid-cells", 18,
                       "--out", out], capsys)
     assert path.read_bytes() == before
     if code == 0:

@@ -39,7 +39,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import ClaimWarning, InputError
-from ..io import number, number_list, parse_json, read_bytes, write_json
+from ..io import interval, number, number_list, parse_json, read_bytes, shown, write_json
 from ..measured import check_name
 from .boxes import box_index, validate_partition
 from .regions import region_index, validate_edges
@@ -100,10 +100,12 @@ class Bounds:
             check_name(self.variable, "region bounds variable")
 
     def _check_partition(self) -> None:
-        if not isinstance(self.variables, (list, tuple)) or not self.variables or len(set(self.variables)) != len(self.variables):
+        if not isinstance(self.variables, (list, tuple)) or not self.variables:
             raise InputError(f"partition bounds need distinct variables, got {self.variables!r}")
-        self.variables = tuple(check_name(v, "partition variable") for v in self.variables)
+        self.variables = tuple(check_name(v, "partition variable") for v in self.variables)  # names first: set() needs them hashable
         self.measured = tuple(check_name(q, "measured quantity") for q in self.measured)
+        if len(set(self.variables)) != len(self.variables) or len(set(self.measured)) != len(self.measured):
+            raise InputError(f"partition bounds need distinct variables and measured quantities, got {list(self.variables)} and {list(self.measured)}")
         self.domain, self.boxes = validate_partition(self.domain, self.boxes, len(self.variables))
         b, m = self.boxes.shape[0], len(self.measured)
         if self.eta.ndim == 1 and m == 1:
@@ -238,7 +240,8 @@ class Bounds:
             raise InputError(f"{what}: 'variable' must be a string")
         # null = no bound there (+inf); JSON true/false or "0.1" are not numbers.
         eta = np.array([np.inf if e is None else e for e in number_list(obj["eta"], f"{what}: eta", null=True)], dtype=np.float64)
-        edges = np.array(number_list(obj["edges"], f"{what}: edges"), dtype=np.float64) if kind == "region" else None
+        # exact: the engine reads an edge as the real written; one Python would change is refused
+        edges = np.array(number_list(obj["edges"], f"{what}: edges", exact=True), dtype=np.float64) if kind == "region" else None
         alpha = number(obj["alpha"], f"{what}: alpha")
         _check_records(obj, what)
         # sdcp_version says who wrote the file; a re-saved bound gets the writer's own
@@ -261,15 +264,27 @@ class Bounds:
             raise InputError(f"{what}: partition eta must be one number (or null) per box and measured quantity")
         rows = raw if len(measured) > 1 else [[e] for e in raw]
         # null = no bound there (+inf); JSON true/false or "0.1" are not numbers.
-        eta = np.array([[np.inf if e is None else e for e in number_list(row, f"{what}: eta[{b}]", null=True)]
-                        for b, row in enumerate(rows)], dtype=np.float64)
+        eta = [[np.inf if e is None else e for e in number_list(row, f"{what}: eta[{b}]", null=True)] for b, row in enumerate(rows)]
+        if any(len(row) != len(measured) for row in eta):
+            b = next(b for b, row in enumerate(eta) if len(row) != len(measured))
+            raise InputError(f"{what}: eta[{b}] must have one entry per measured quantity ({len(measured)}), got {len(eta[b])}")
+        eta = np.array(eta, dtype=np.float64).reshape(len(eta), len(measured))
         alpha = number(obj["alpha"], f"{what}: alpha")
         _check_records(obj, what)
+        # typed and exact (the engine reads the edges as the reals written): "-2" or true are not numbers
+        domain = _intervals(obj["domain"], f"{what}: domain")
+        if not isinstance(obj["boxes"], list):
+            raise InputError(f"{what}: boxes must be a list of boxes (each a list of [lo, hi] per variable)")
+        boxes = [_intervals(box, f"{what}: boxes[{b}]") for b, box in enumerate(obj["boxes"])]
+        k = len(obj["variables"])
+        for name, iv in [("domain", domain), *((f"boxes[{b}]", box) for b, box in enumerate(boxes))]:
+            if len(iv) != k:
+                raise InputError(f"{what}: {name} must have one [lo, hi] per variable ({k}), got {len(iv)}")
         info = {k: v for k, v in obj.items()
                 if k not in ("kind", "sdcp_version", "eta", "alpha", "variables", "domain", "boxes", "measured")}
         try:
-            return Bounds("partition", eta, alpha, info=info, variables=tuple(obj["variables"]), domain=obj["domain"],
-                          boxes=obj["boxes"], measured=tuple(measured))
+            return Bounds("partition", eta, alpha, info=info, variables=tuple(obj["variables"]), domain=domain,
+                          boxes=boxes, measured=tuple(measured))
         except InputError as e:
             raise InputError(f"{what}: {e}") from None
 
@@ -285,15 +300,22 @@ class Bounds:
             text = data.decode("utf-8")
         except UnicodeDecodeError:
             raise InputError(f"bounds file {path}: not UTF-8 text") from None
-        b = Bounds.from_json(parse_json(text, f"bounds file {path}"), f"bounds file {path}")
+        b = Bounds.from_json(parse_json(text, f"bounds file {path}", exact=True), f"bounds file {path}")
         b.source, b.sha256 = str(path), hashlib.sha256(data).hexdigest()
         return b
+
+
+def _intervals(value: Any, what: str) -> list[tuple[float, float]]:
+    """A partition domain or box: a list of [lo, hi] (lo < hi, finite), each edge exact (see io.number)."""
+    if not isinstance(value, list):
+        raise InputError(f"{what} must be a list of [lo, hi] per variable, got {str(value)[:40]}")
+    return [interval(iv, f"{what}[{a}]", exact=True) for a, iv in enumerate(value)]
 
 
 def _check_records(obj: dict[str, Any], what: str) -> None:
     """The validity records check_use reads (any kind): typed as calibrate writes them."""
     if "horizon" in obj and not (isinstance(obj["horizon"], int) and not isinstance(obj["horizon"], bool) and obj["horizon"] >= 0):
-        raise InputError(f"{what}: horizon must be a non-negative integer, got {str(obj['horizon'])[:40]}")
+        raise InputError(f"{what}: horizon must be a non-negative integer, got {shown(obj['horizon'])}")
     if obj.get("initial") is not None:
         initial_set(obj["initial"], f"{what}: initial")
     for key in ("controller_sha256", "perception_sha256", "trajectories_sha256"):

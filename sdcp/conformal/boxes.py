@@ -3,8 +3,9 @@
 A partition over k state variables is a domain (k intervals [lo, hi]) and boxes (each k intervals)
 that tile it. Membership rule (the 1-D edge rule on every axis, and what the engine uses): a state x
 is in box b when lo_a < x_a <= hi_a on every axis a, where lo_a equal to the domain's lower edge
-also takes x_a = lo_a. Tiling is checked exactly on the given doubles: every elementary cell of the
-grid formed by all box edges lies in exactly one box (no overlap, no gap).
+also takes x_a = lo_a. Tiling is checked exactly on the given doubles (no overlap, no gap: the signed
+corner counts of the boxes match the domain's at every point, `_check_tiling`). Edges read from a
+file are exact (io.number): equal doubles are then equal written reals, as the engine reads them.
 
 Scores with m measured quantities: the per-step error is max_q e_q / s_q, with one scale s_q per
 quantity (fitted on the region split, `quantity_scales`); a box's score for trajectory j is the max of
@@ -16,6 +17,7 @@ A box that no calibration trajectory visited gets no bound (+inf, null in JSON),
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Sequence
@@ -30,11 +32,8 @@ from .regions import UNVISITED_MODES
 
 def validate_partition(domain: object, boxes: object, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Domain (k, 2) and boxes (B, k, 2) as arrays; InputError unless the boxes tile the domain exactly."""
-    try:
-        dom = np.asarray(domain, dtype=np.float64)
-        bx = np.asarray(boxes, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"partition domain and boxes must be numbers ({e})") from None
+    dom = _numbers(domain, "partition domain")
+    bx = _numbers(boxes, "partition boxes")
     if dom.shape != (k, 2) or not np.isfinite(dom).all() or not (dom[:, 0] < dom[:, 1]).all():
         raise InputError(f"partition domain must be {k} increasing finite intervals [lo, hi], got {dom.tolist()}")
     if bx.ndim != 3 or bx.shape[1:] != (k, 2) or bx.shape[0] == 0:
@@ -45,21 +44,59 @@ def validate_partition(domain: object, boxes: object, k: int) -> tuple[np.ndarra
     if (bx[:, :, 0] < dom[:, 0]).any() or (bx[:, :, 1] > dom[:, 1]).any():
         b = int(np.argmax(((bx[:, :, 0] < dom[:, 0]) | (bx[:, :, 1] > dom[:, 1])).any(axis=1)))
         raise InputError(f"partition box {b} {bx[b].tolist()} leaves the domain {dom.tolist()}")
-    cuts = [np.unique(np.concatenate([bx[:, a, :].ravel(), dom[a]])) for a in range(k)]
-    count = np.zeros(tuple(c.size - 1 for c in cuts), dtype=np.int64)
-    for b in range(bx.shape[0]):
-        idx = tuple(slice(np.searchsorted(cuts[a], bx[b, a, 0]), np.searchsorted(cuts[a], bx[b, a, 1])) for a in range(k))
-        count[idx] += 1
-    if (count > 1).any():
-        cell = np.argwhere(count > 1)[0]
-        where = [float(cuts[a][cell[a]]) for a in range(k)]
-        others = [b for b in range(bx.shape[0]) if all(bx[b, a, 0] <= where[a] < bx[b, a, 1] for a in range(k))]
-        raise InputError(f"partition boxes overlap: boxes {others[0]} and {others[1]} share the cell above {where}")
-    if (count == 0).any():
-        cell = np.argwhere(count == 0)[0]
-        where = [[float(cuts[a][cell[a]]), float(cuts[a][cell[a] + 1])] for a in range(k)]
-        raise InputError(f"partition boxes leave a gap: no box covers {where} ({int((count == 0).sum())} cells uncovered)")
+    _check_tiling(dom, bx)
     return dom, bx
+
+
+def _numbers(value: object, what: str) -> np.ndarray:
+    """An array of numbers as float64; strings and booleans are refused (numpy would turn "-2" into -2.0, true into 1.0)."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{what} must be numbers ({e})") from None
+    if a.dtype.kind not in "iuf":
+        raise InputError(f"{what} must be numbers, got values of type {a.dtype}")
+    return a.astype(np.float64) + 0.0  # + 0.0: -0.0 and 0.0 are one edge
+
+
+def _check_tiling(dom: np.ndarray, bx: np.ndarray) -> None:
+    """No overlap and no gap, i.e. sum_b 1[b] = 1[domain] almost everywhere, tested exactly on the
+    doubles in O(B 2^k log B): a sum of box indicators is that function iff at every point p the
+    signed vertex counts agree, sum over the boxes with a vertex at p of (-1)^(upper edges at p) =
+    the domain's (its mixed difference at p: each axis's jumps cancel, by induction on the axes).
+    No grid of elementary cells (which takes (distinct edges)^k memory)."""
+    B, k = bx.shape[:2]
+    corner = np.array(list(itertools.product((0, 1), repeat=k)), dtype=np.int64)  # (2^k, k): 0 lower, 1 upper edge
+    sign = np.where(corner.sum(axis=1) % 2 == 0, 1, -1)
+    axes = np.arange(k)[None, :]
+    points = np.concatenate([bx[:, axes, corner].reshape(-1, k), dom[axes, corner].reshape(-1, k)])
+    signs = np.concatenate([np.tile(sign, B), -sign])
+    order = np.lexsort(points.T[::-1])
+    p, sg = points[order], signs[order]
+    starts = np.flatnonzero(np.concatenate([[True], (p[1:] != p[:-1]).any(axis=1)]))
+    bad = np.flatnonzero(np.add.reduceat(sg, starts) != 0)
+    if bad.size:
+        _explain(dom, bx, p[starts[bad[0]]], int(bad.size))
+
+
+def _explain(dom: np.ndarray, bx: np.ndarray, p: np.ndarray, count: int) -> None:
+    """The InputError for a vertex p where the counts disagree: some orthant next to p is covered
+    by two boxes (overlap) or by none inside the domain (gap)."""
+    lo, hi = bx[:, :, 0], bx[:, :, 1]
+    where = [float(x) for x in p]
+    for side in itertools.product((1, -1), repeat=p.size):
+        up = np.array(side) > 0
+        holds = np.where(up, (lo <= p) & (p < hi), (lo < p) & (p <= hi)).all(axis=1)
+        inside = bool(np.where(up, (dom[:, 0] <= p) & (p < dom[:, 1]), (dom[:, 0] < p) & (p <= dom[:, 1])).all())
+        towards = "(" + ", ".join("+" if u else "-" for u in up) + ")"
+        who = np.flatnonzero(holds)
+        if who.size > 1:
+            raise InputError(f"partition boxes overlap: boxes {who[0]} and {who[1]} both hold the points next to {where} "
+                             f"on the {towards} side")
+        if inside and who.size == 0:
+            raise InputError(f"partition boxes leave a gap: no box holds the points next to {where} on the {towards} side "
+                             f"({count} corner{'s' if count > 1 else ''} do not match)")
+    raise InputError(f"partition boxes do not tile the domain: their corners at {where} do not match")
 
 
 def box_index(coords: np.ndarray, boxes: np.ndarray, domain: np.ndarray) -> np.ndarray:

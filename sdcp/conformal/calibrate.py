@@ -25,7 +25,7 @@ from .bounds import Bounds, initial_set
 from .coverage import CoverageReport, coverage
 from .problem import LOSS_TITLES, RegionProblem, direct_loss, make_objective
 from .quantile import as_level, required_samples
-from .regions import POSITION_DOMAIN, UNVISITED_MODES, region_visits, regional_bound, uniform_edges
+from .regions import POSITION_DOMAIN, UNVISITED_MODES, check_domain, region_visits, regional_bound, uniform_edges
 from .samples import ErrorSamples, as_samples
 from .search import SEARCHES, run_search
 from .timeseries import time_bound, union_bound, weights_greedy, weights_milp
@@ -147,9 +147,7 @@ class Calibration:
         self.splits = splits if splits is not None else make_splits(self.samples.n, seed, **split_sizes)
         if not isinstance(grid_cells, (int, np.integer)) or grid_cells < 1:
             raise InputError(f"grid_cells must be a positive integer, got {grid_cells!r}")
-        lo, hi = float(domain[0]), float(domain[1])
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise InputError(f"domain must be two increasing finite numbers, got {domain}")
+        lo, hi = check_domain(domain)
         if unvisited not in UNVISITED_MODES:
             raise InputError(f"unvisited must be one of {UNVISITED_MODES}, got {unvisited!r}")
         if not 0 < decay <= 1:
@@ -222,7 +220,7 @@ class Calibration:
         obj = make_objective(self.problem, loss, regions, self.level, decay=self.decay, split_units=units)
         self._check_bound_split(bound_data.n, regions)
         t0 = time.perf_counter()
-        res = run_search(search, obj, self.seed, **(search_options or {}))
+        res = run_search(search, obj, self.seed, settings=search_options)
         seconds = time.perf_counter() - t0
         if not math.isfinite(res.loss):
             raise InputError(f"no partition into M = {regions} regions has finite bounds on the region split; use fewer regions")

@@ -53,12 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--trajectories", required=True, help="trajectory file (.npz, sdcp.data format)")
     p.add_argument("--method", choices=METHODS, default="state", help="bound method (default state)")
-    p.add_argument("--search", choices=SEARCHES, default="dp",
+    p.add_argument("--search", choices=SEARCHES, default=None,
                    help="region search for --method state (default dp: exact on the grid; boxes: dp over guillotine "
                    "partitions, ga, sa over cut trees, uniform product grids)")
     p.add_argument("--loss", choices=LOSSES, default="etdl",
                    help="region loss: el = the paper's EL, el-code = the authors' code variant of EL, etdl = ETDL (default)")
-    p.add_argument("--regions", type=positive_int, default=3, help="number of regions (boxes) M (default 3)")
+    p.add_argument("--regions", type=positive_int, default=None, help="number of regions (boxes) M, for --method state and uniform (default 3)")
     p.add_argument("--over", nargs="+", metavar="VARIABLE",
                    help="state variables the regions partition (default position); two or more give boxes "
                    "(BOUNDS.json kind partition, guillotine search), as do several measured quantities")
@@ -138,7 +138,23 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.set_defaults(func=run_plot)
 
 
+def _method_options(args: argparse.Namespace) -> None:
+    """Refuse the options the method does not use (they would be ignored without a word), then
+    fill in their defaults: --search and --search-option go with state, --regions with state and uniform."""
+    uses = {"--search": ("state",), "--search-option": ("state",), "--regions": ("state", "uniform")}
+    given = {"--search": args.search is not None, "--search-option": bool(args.search_option), "--regions": args.regions is not None}
+    for flag, methods in uses.items():
+        if given[flag] and args.method not in methods:
+            raise InputError(f"{flag} does not apply to --method {args.method} (only to --method {' or '.join(methods)})")
+    keys = [k for k, _ in args.search_option]
+    if len(set(keys)) != len(keys):
+        raise InputError(f"--search-option sets {next(k for k in keys if keys.count(k) > 1)} twice")
+    args.search = args.search or "dp"
+    args.regions = args.regions or 3
+
+
 def run_calibrate(args: argparse.Namespace) -> int:
+    _method_options(args)
     check_paths([("--trajectories", args.trajectories)], [("--out", args.out)])
     traj = load(args.trajectories)
     sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}

@@ -18,7 +18,6 @@ With k = 1 this is the interval DP of `search.py` on the same costs.
 
 from __future__ import annotations
 
-import inspect
 import itertools
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -31,6 +30,7 @@ from .boxes import StateSamples
 from .problem import LOSSES
 from .quantile import rank_table, required_samples
 from .regions import UNVISITED_MODES, region_index
+from .search import check_settings
 
 PARTITION_SEARCHES = ("dp", "ga", "sa", "uniform")
 TABLE_LIMIT = 4_000_000  # boxes in a dense table (x (M+1) x 8 bytes per DP array)
@@ -408,16 +408,12 @@ def search_sa(obj: PartitionObjective, seed: int | None = 0, *, t_start: float =
 PARTITION_SEARCH_FUNCTIONS = {"dp": search_dp, "ga": search_ga, "sa": search_sa, "uniform": search_uniform}
 
 
-def run_partition_search(name: str, obj: PartitionObjective, seed: int | None = 0, **options: Any) -> PartitionResult:
-    """Run a partition search by name; unknown settings or values of the wrong type are InputErrors."""
+def run_partition_search(name: str, obj: PartitionObjective, seed: int | None = 0, settings: dict[str, Any] | None = None,
+                         **options: Any) -> PartitionResult:
+    """Run a partition search by name (settings and options as for `search.run_search`); unknown
+    settings or values of the wrong type are InputErrors."""
     if name not in PARTITION_SEARCH_FUNCTIONS:
         raise InputError(f"partition search must be one of {PARTITION_SEARCHES}, got {name!r}")
-    known = {p.name: p.default for p in inspect.signature(PARTITION_SEARCH_FUNCTIONS[name]).parameters.values()
-             if p.kind is inspect.Parameter.KEYWORD_ONLY}
-    for key, value in options.items():
-        if key not in known:
-            raise InputError(f"search {name} has no setting {key!r} (settings: {', '.join(known) or 'none'})")
-        kind = type(known[key])
-        if isinstance(value, bool) or not (isinstance(value, kind) or (kind is float and isinstance(value, int))):
-            raise InputError(f"search {name} setting {key} must be a {kind.__name__}, got {value!r}")
+    options = {**(settings or {}), **options}
+    check_settings(name, PARTITION_SEARCH_FUNCTIONS[name], options)
     return PARTITION_SEARCH_FUNCTIONS[name](obj, seed, **options)

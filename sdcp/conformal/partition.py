@@ -26,6 +26,7 @@ from .coverage import CoverageReport, coverage
 from .guillotine import PARTITION_SEARCHES, PartitionProblem, make_partition_objective, run_partition_search
 from .problem import LOSS_TITLES
 from .quantile import as_level, required_samples
+from .regions import check_domain
 
 SCORE_RULE = ("one score per trajectory and box: the max over its steps there of max_q e_q / s_q, "
               "s_q = mean error of quantity q on the region split (1 for a single quantity); "
@@ -66,9 +67,7 @@ class PartitionCalibration:
             d = domains.get(v) or trajectories.domain(v)
             if d is None:
                 raise InputError(f"no domain for state variable {v!r}: give one (--domain {v}=LO,HI) or record meta \"domains\" in the file")
-            if not (math.isfinite(d[0]) and math.isfinite(d[1]) and d[0] < d[1]):
-                raise InputError(f"domain of {v} must be two increasing finite numbers, got {d}")
-            dom.append((float(d[0]), float(d[1])))
+            dom.append(check_domain(d, f"domain of {v}"))
         self.domain = np.array(dom)
         self.grids = [np.linspace(lo, hi, c + 1) for (lo, hi), c in zip(dom, cells)]
         self.regions = sorted({int(m) for m in regions})
@@ -106,7 +105,7 @@ class PartitionCalibration:
                              f"got {bound.n}: use fewer boxes or more data")
         obj = make_partition_objective(self.problem, loss, regions, self.level, self.decay)
         t0 = time.perf_counter()
-        res = run_partition_search(search, obj, self.seed, **(search_options or {}))
+        res = run_partition_search(search, obj, self.seed, settings=search_options)
         seconds = time.perf_counter() - t0
         if not math.isfinite(res.loss):
             raise InputError(f"no partition into M = {regions} boxes has finite bounds on the region split; use fewer boxes")

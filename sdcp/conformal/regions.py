@@ -18,6 +18,7 @@ where nothing was observed (the reach set must not enter such a region).
 
 from __future__ import annotations
 
+import math
 import warnings
 from fractions import Fraction
 from typing import Sequence
@@ -43,6 +44,18 @@ def validate_edges(edges: Sequence[float] | np.ndarray, what: str = "edges") -> 
         i = int(np.argmax(np.diff(b) <= 0))
         raise InputError(f"{what} must be strictly increasing: {what}[{i}] = {b[i]} >= {what}[{i + 1}] = {b[i + 1]}")
     return b
+
+
+def check_domain(domain: Sequence[float], what: str = "domain") -> tuple[float, float]:
+    """(lo, hi) of a variable's domain: finite, lo < hi, and a finite width (grids divide hi - lo:
+    [-1e308, 1e308] would overflow into NaN cells), else InputError naming `what`."""
+    try:
+        lo, hi = (float(x) for x in domain)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be two numbers [lo, hi], got {str(domain)[:40]}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and math.isfinite(hi - lo)):
+        raise InputError(f"{what} must be two increasing finite numbers whose width hi - lo is finite, got [{lo:g}, {hi:g}]")
+    return lo, hi
 
 
 def uniform_edges(m: int, domain: tuple[float, float] = POSITION_DOMAIN) -> np.ndarray:

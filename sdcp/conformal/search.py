@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import inspect
 import itertools
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -228,7 +229,7 @@ def search_sa(
     cell = width / g
     metropolis = acceptance == "metropolis"
     while temp >= t_end:
-        step_max = max(1, int(round(move_scale * temp / cell)))
+        step_max = max(1, int(round(min(move_scale * temp / cell, g))))  # a move beyond the grid is repaired anyway; no overflow
         for _ in range(proposals_per_level):
             y = x.copy()
             i = rng.integers(k)
@@ -310,12 +311,13 @@ def search_options(name: str) -> dict[str, Any]:
     return {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
 
 
-def run_search(name: str, obj: Objective, seed: int | None = 0, **options: Any) -> SearchResult:
-    """Run a search by name; unknown settings or values of the wrong type are InputErrors."""
-    if name not in SEARCH_FUNCTIONS:
-        raise InputError(f"search must be one of {SEARCHES}, got {name!r}")
-    known = search_options(name)
+def check_settings(name: str, function: Any, options: dict[str, Any]) -> None:
+    """The --search-option settings of a search (region or box): known names (the search's keyword
+    arguments), values of the default's type, finite numbers; anything else is an InputError."""
+    known = {p.name: p.default for p in inspect.signature(function).parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY}
     for key, value in options.items():
+        if key == "seed":
+            raise InputError(f"search {name}: the seed is not a search setting: give it as --seed (the splits' and the search's)")
         if key not in known:
             raise InputError(f"search {name} has no setting {key!r} (settings: {', '.join(known) or 'none'})")
         default = known[key]
@@ -323,4 +325,15 @@ def run_search(name: str, obj: Objective, seed: int | None = 0, **options: Any) 
         ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
         if not ok or isinstance(value, bool) != isinstance(default, bool):
             raise InputError(f"search {name} setting {key} must be a {kind.__name__}, got {value!r}")
+        if kind is float and not math.isfinite(value):  # Infinity, NaN: the searches' arithmetic overflows
+            raise InputError(f"search {name} setting {key} must be finite, got {value!r}")
+
+
+def run_search(name: str, obj: Objective, seed: int | None = 0, settings: dict[str, Any] | None = None, **options: Any) -> SearchResult:
+    """Run a search by name with `settings` (a user's --search-option, which may name anything:
+    "seed" too) and/or keyword options; unknown settings or values of the wrong type are InputErrors."""
+    if name not in SEARCH_FUNCTIONS:
+        raise InputError(f"search must be one of {SEARCHES}, got {name!r}")
+    options = {**(settings or {}), **options}
+    check_settings(name, SEARCH_FUNCTIONS[name], options)
     return SEARCH_FUNCTIONS[name](obj, seed, **options)

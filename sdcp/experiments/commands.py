@@ -92,8 +92,10 @@ def run_pendulum(args: argparse.Namespace) -> int:
     from .pendulum_study import Config, run_study
 
     given = [f"--{k}" for k in ("controller", "perception", "resolution", "subsets") if getattr(args, k) is not None]
+    if args.motion_blur:  # Mountain Car's speed-dependent blur; the pendulum study has its own exposure
+        given.append("--motion-blur")
     if given:
-        raise InputError(f"{', '.join(given)}: not available with --system pendulum (the study uses the shipped pendulum models)")
+        raise InputError(f"{', '.join(given)}: not available with --system pendulum (Mountain Car's options: the study uses the shipped pendulum models and its own blur)")
     check_outside(args.out, [("the pendulum system", shipped.system_path("pendulum"))])
     overrides: dict = {"seed": args.seed}
     if args.trajectories is not None:

@@ -100,6 +100,9 @@ def _system_problem(args: argparse.Namespace, bounds: Any) -> tuple[dict, str]:
     box = dict(args.box)
     if len(box) != len(args.box):
         raise InputError("--box names a variable twice")
+    names = [name for name, _ in args.split]
+    if len(set(names)) != len(names):  # dict() would keep the last without a word
+        raise InputError(f"--split names {next(n for n in names if names.count(n) > 1)} twice")
     split = dict(args.split) or {system.variables[0]: args.subsets or 1}
     subsets = 1
     for k in split.values():
