@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -412,6 +413,55 @@ void check_reads(const Expr& e, const std::vector<bool>& defined, const Problem&
   }
 }
 
+// {"odes": {var: expr}, "duration": d, "step": h | "adaptive", "tolerance": tol, "order": k}:
+// x' = f(x) over state variables, every other value held (the control over the period).
+void parse_flow(const json& j, const std::string& path, const Scope& scope, const std::vector<bool>& defined, Item& item) {
+  if (!j.is_object()) fail(path, "must be an object with 'odes', 'duration' and 'step'");
+  check_keys(j, path, {"odes", "duration", "step", "tolerance", "order", "max_halvings"});
+  const Problem& p = scope.p;
+  const json& odes = need(j, "odes", path);
+  if (!odes.is_object() || odes.empty()) fail(path + ".odes", "must be an object state variable -> derivative expression");
+  for (const auto& [name, e] : odes.items()) {
+    const std::string ep = path + ".odes." + name;
+    const int v = scope.variable(name);
+    if (v < 0 || v >= static_cast<int>(p.state_size())) fail(ep, "'" + name + "' is not a state variable (only states have derivatives)");
+    Expr ex = parse_expr(e, ep, scope);
+    // The right-hand side is a function of the values: no network (a held control is a value the
+    // update computed before) and no interval constant (a disturbance is a state with derivative 0).
+    std::function<void(const Expr&)> plain = [&](const Expr& x) {
+      if (x.kind == Expr::Kind::call) fail(ep, "no network calls inside an ODE: compute the control before the flow item and hold it");
+      if (x.kind == Expr::Kind::interval) fail(ep, "no interval constants inside an ODE: a bounded disturbance is a state with derivative 0 and an interval initial value");
+      for (const Expr& a : x.args) plain(a);
+    };
+    plain(ex);
+    check_reads(ex, defined, p, ep);
+    item.ode.variables.push_back(v);
+    item.ode.rhs.push_back(std::move(ex));
+  }
+  const Interval duration = enclosed(scope.doc, need(j, "duration", path), path + ".duration");
+  if (!(duration.lo() > 0)) fail(path + ".duration", "must be > 0");
+  item.flow.duration = duration;
+  const json& st = need(j, "step", path);
+  if (st.is_string()) {
+    if (st.get<std::string>() != "adaptive") fail(path + ".step", "must be a number or \"adaptive\"");
+    item.flow.adaptive = true;
+    item.flow.step = duration.hi() / 8;
+    if (!j.contains("tolerance")) fail(path + ".tolerance", "missing (adaptive steps need the widest remainder growth per step)");
+  } else {
+    item.flow.step = number(st, path + ".step");
+    if (!(item.flow.step > 0)) fail(path + ".step", "must be > 0");
+    if (item.flow.step > duration.hi()) fail(path + ".step", "is longer than the duration");
+    if (duration.hi() / item.flow.step > 1e7) fail(path + ".step", "more than 10^7 integration steps per flow");
+  }
+  if (j.contains("tolerance")) {
+    if (!item.flow.adaptive) fail(path + ".tolerance", "applies to \"step\": \"adaptive\" only");
+    item.flow.tolerance = number(j.at("tolerance"), path + ".tolerance");
+    if (!(item.flow.tolerance > 0)) fail(path + ".tolerance", "must be > 0");
+  }
+  if (j.contains("order")) item.flow.order = static_cast<int>(integer(j.at("order"), path + ".order", 1, kMaxOrder));
+  if (j.contains("max_halvings")) item.flow.max_halvings = static_cast<int>(integer(j.at("max_halvings"), path + ".max_halvings", 0, 40));
+}
+
 }  // namespace
 
 std::vector<std::vector<Interval>> Problem::subsets() const {
@@ -550,6 +600,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   }
 
   // Update lists.
+  bool any_flow = false;
   for (auto& mode : p.modes) {
     const std::string MP = P + ".modes." + mode.name;
     const json& mj = modes.at(mode.name);
@@ -622,8 +673,14 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
           if (item.target_mode < 0) fail(JP + ".target", "unknown mode '" + t + "'");
         }
         if (item.resets.empty() && item.target_mode < 0) fail(JP, "a jump needs a reset or a target");
+      } else if (it.is_object() && it.contains("flow")) {
+        check_keys(it, IPth, {"flow"});
+        item.kind = Item::Kind::flow;
+        parse_flow(it.at("flow"), IPth + ".flow", scope, defined, item);
+        for (int v : item.ode.variables) written[static_cast<std::size_t>(v)] = true;
+        any_flow = true;
       } else {
-        fail(IPth, "must be an object with 'assign', 'measure' or 'jump'");
+        fail(IPth, "must be an object with 'assign', 'measure', 'jump' or 'flow'");
       }
       mode.update.push_back(std::move(item));
     }
@@ -640,8 +697,15 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       p.property.mode = mode_index(m);
       if (p.property.mode < 0) fail(PP + ".mode", "unknown mode '" + m + "'");
     } else if (kind == "stay") {
-      check_keys(pr, PP, {"kind", "box"});
+      check_keys(pr, PP, {"kind", "box", "over"});
       p.property.kind = Property::Kind::stay;
+      p.property.over_flowpipe = any_flow;
+      if (pr.contains("over")) {
+        const std::string over = text(pr.at("over"), PP + ".over");
+        if (over != "samples" && over != "flowpipe") fail(PP + ".over", "must be 'samples' or 'flowpipe'");
+        if (over == "flowpipe" && !any_flow) fail(PP + ".over", "'flowpipe' needs a mode with a flow item");
+        p.property.over_flowpipe = over == "flowpipe";
+      }
       p.property.box.assign(p.state_size(), std::nullopt);
       const json& b = need(pr, "box", PP);
       if (!b.is_object()) fail(PP + ".box", "must be an object variable -> [lo, hi]");

@@ -23,6 +23,10 @@ std::string verdict_of(const Problem& p, const SubsetResult& s) {
     for (const BranchBox& b : step)
       for (std::size_t v = 0; v < p.state_size(); ++v)
         if (p.property.box[v] && !p.property.box[v]->contains(b.box[v])) return "unknown";
+  if (p.property.over_flowpipe)  // every state between the samples too
+    for (const auto& pipe : s.flowpipes)
+      for (std::size_t v = 0; v < pipe.size(); ++v)
+        if (p.property.box[v] && !p.property.box[v]->contains(pipe[v])) return "unknown";
   return "proved";
 }
 
@@ -47,6 +51,9 @@ SubsetResult reach_subset(const Problem& problem, const std::vector<Interval>& i
     out.error = e.what();
   } catch (const NoBound& e) {
     out.status = "no_bound";
+    out.error = e.what();
+  } catch (const engine::FlowNotValidated& e) {
+    out.status = "flow_not_validated";
     out.error = e.what();
   } catch (const std::domain_error& e) {
     out.status = "domain_error";

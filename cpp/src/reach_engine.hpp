@@ -26,6 +26,10 @@ struct LeftRegions : std::runtime_error {
 struct NoBound : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+// Thrown when a flow item's remainder does not validate (flow.hpp): no enclosure, the subset stops.
+struct FlowNotValidated : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
 
 // Symbol ids: unique within a branch; siblings that do the same operation get the same id, so a
 // join can line up their coefficients (any alignment is sound, see join()). Layout: step (24 bits),
@@ -88,6 +92,7 @@ class SubsetEngine {
   void route(std::vector<Branch>& bs, std::size_t k, std::size_t i, std::vector<Arrival>& out);
   Fate finish_item(Branch& b, const Arrival& a, std::size_t i);
   bool apply_jump(Branch& b, const Item& it, std::size_t i);
+  void apply_flow(Branch& b, const Item& it, std::size_t i);
   void record(const std::vector<Branch>& bs);
 
   // reach_models.cpp
@@ -134,6 +139,7 @@ class SubsetEngine {
   std::vector<Interval> box_buffer_;     // route(): a measurement's box on the partition's axes
   std::vector<std::size_t> met_buffer_;  // and the boxes it meets
   std::vector<char> keep_;               // finish_step(): the branches that stay
+  std::vector<Interval> flowpipe_;       // the flows of this step, all branches: per state variable
 };
 
 std::string verdict_of(const Problem& p, const SubsetResult& s);

@@ -23,6 +23,7 @@ void SubsetEngine::run(const std::vector<Interval>& initial) {
   record(branches);
   for (step_ = 0; step_ < p_.steps; ++step_) {
     if (cancel_ && cancel_->load()) throw Cancelled();
+    flowpipe_.clear();
     branches = finish_step(step(std::move(branches)));
     record(branches);
   }
@@ -91,7 +92,8 @@ void SubsetEngine::route(std::vector<Branch>& bs, std::size_t k, std::size_t i, 
   b.wrapped = false;
   const int mode = b.mode;
   switch (it.kind) {
-    case Item::Kind::assign: {
+    case Item::Kind::assign:
+    case Item::Kind::flow: {
       out.push_back(Arrival{mode, 0, k});
       return;
     }
@@ -236,6 +238,9 @@ SubsetEngine::Fate SubsetEngine::finish_item(Branch& b, const Arrival& a, std::s
     case Item::Kind::jump:
       if (a.outcome == 0 && apply_jump(b, it, i)) return Fate::done;
       break;
+    case Item::Kind::flow:
+      apply_flow(b, it, i);
+      break;
   }
   return Fate::next;
 }
@@ -256,6 +261,33 @@ bool SubsetEngine::apply_jump(Branch& b, const Item& it, std::size_t i) {
   return it.target_mode >= 0;
 }
 
+// The flow of item i: the integrated variables' models at the flow's end (truncated to the
+// model's order; the tight model turns what that drops into a new symbol), and every state the
+// flow passes through into this step's flowpipe box.
+void SubsetEngine::apply_flow(Branch& b, const Item& it, std::size_t i) {
+  const auto tau = static_cast<std::uint32_t>(b.ids.size());  // no model references it
+  const FlowResult r = integrate_flow(it.ode, b.values, it.flow, tau);
+  if (!r.ok) throw FlowNotValidated("step " + std::to_string(step_) + ": " + it.path + ": " + r.error);
+  const std::size_t n = p_.state_size();
+  std::vector<Interval> pipe(n);
+  for (std::size_t v = 0; v < n; ++v) {
+    const auto box = value_box(b, v);
+    pipe[v] = box ? *box : b.values[v].range();  // held during the flow
+  }
+  for (std::size_t k = 0; k < it.ode.variables.size(); ++k) {
+    const auto v = static_cast<std::size_t>(it.ode.variables[k]);
+    pipe[v] = r.hull[k];
+    TaylorModel m = r.end[k];
+    m.drop_symbol(tau);  // zero terms left by the evaluation at the step's end
+    m.truncate(o_.order);
+    if (tight()) m.symbolize_remainder(b.add_symbol(symbol_id(step_, i, b.seq++)));
+    b.values[v] = std::move(m);
+    b.known[v] = Interval::entire();
+  }
+  if (flowpipe_.empty()) flowpipe_ = std::move(pipe);
+  else for (std::size_t v = 0; v < n; ++v) flowpipe_[v] = hull(flowpipe_[v], pipe[v]);
+}
+
 void SubsetEngine::record(const std::vector<Branch>& bs) {
   std::vector<BranchBox> boxes;
   boxes.reserve(bs.size());
@@ -265,6 +297,7 @@ void SubsetEngine::record(const std::vector<Branch>& bs) {
   }
   out_.max_branches = std::max(out_.max_branches, static_cast<int>(bs.size()));
   out_.steps.push_back(std::move(boxes));
+  out_.flowpipes.push_back(flowpipe_);
 }
 
 }  // namespace sdcp::engine

@@ -34,7 +34,8 @@ std::string result_json(const Problem& p, const ReachResult& r) {
   std::string status = "ok", verdict = p.property.kind == Property::Kind::none ? "none" : "proved";
   int max_branches = 0, cap_hits = 0, wraps = 0;
   std::vector<std::vector<std::optional<std::vector<Interval>>>> hulls;  // [subset][step]
-  std::vector<std::optional<std::vector<Interval>>> hull_all(K);
+  std::vector<std::optional<std::vector<Interval>>> hull_all(K), pipe_all(K);
+  const bool flows = p.has_flow();
   std::vector<bool> complete(K, true);
   std::vector<long long> branch_count(K, 0);
   for (const SubsetResult& s : r.subsets) {
@@ -52,6 +53,7 @@ std::string result_json(const Problem& p, const ReachResult& r) {
       branch_count[k] += static_cast<long long>(s.steps[k].size());
       for (const BranchBox& b : s.steps[k]) join_into(mine[k], b.box);  // none when no branch was kept
       if (mine[k]) join_into(hull_all[k], *mine[k]);
+      if (k < s.flowpipes.size() && !s.flowpipes[k].empty()) join_into(pipe_all[k], s.flowpipes[k]);
     }
   }
   auto put_hull = [](JsonWriter& w, const std::optional<std::vector<Interval>>& h) {
@@ -73,7 +75,12 @@ std::string result_json(const Problem& p, const ReachResult& r) {
   w.key("sdcp_version").string(version).key("shrink_wraps").integer(wraps).key("status").string(status);
   w.key("steps").begin_array();
   for (std::size_t k = 0; k < K; ++k) {
-    w.begin_object().key("branches").integer(branch_count[k]).key("hull");
+    w.begin_object().key("branches").integer(branch_count[k]);
+    if (flows) {
+      w.key("flowpipe");
+      put_hull(w, complete[k] ? pipe_all[k] : std::nullopt);
+    }
+    w.key("hull");
     put_hull(w, complete[k] ? hull_all[k] : std::nullopt);
     w.key("k").integer(static_cast<long long>(k)).end_object();
   }
@@ -100,6 +107,11 @@ std::string result_json(const Problem& p, const ReachResult& r) {
             w.key("mode").string(p.modes[static_cast<std::size_t>(b.mode)].name).end_object();
           }
           w.end_array();
+        }
+        if (flows) {
+          w.key("flowpipe");
+          if (k < s.flowpipes.size() && !s.flowpipes[k].empty()) put_box(w, s.flowpipes[k]);
+          else w.null();
         }
       }
       w.key("hull");

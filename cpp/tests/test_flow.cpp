@@ -186,3 +186,67 @@ TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
   CHECK(r.times.back() == 1.0);
   for (std::size_t i = 0; i < 2; ++i) CHECK(r.end[i].remainder().width() < 1e-7 * static_cast<double>(r.times.size()) * 4);
 }
+
+#include <nlohmann/json.hpp>
+
+#include "sdcp/problem.hpp"
+#include "sdcp/reach.hpp"
+
+namespace {
+std::string flow_problem(const std::string& update, const std::string& property, const std::string& options = "{}") {
+  return R"({"format": "sdcp-problem/1", "variables": ["x", "u"], "initial": {"mode": "m", "box": {"x": [1, 1.1], "u": [0, 0]}},
+    "steps": 5, "modes": {"m": {"update": )" + update + R"(}}, "property": )" + property + R"(, "options": )" + options + "}";
+}
+}  // namespace
+
+TEST_CASE("flow item: a sampled-data loop with the control held over the period") {
+  // u = -x, then x' = u over 0.1: x(k+1) = 0.9 x(k) exactly.
+  const std::string update = R"([{"assign": "u", "expr": "-x"}, {"flow": {"odes": {"x": "u", "u": "0"}, "duration": 0.1, "step": 0.05, "order": 3}}])";
+  for (const char* options : {R"({"model": "tight"})", R"({"model": "verisig"})"}) {
+    CAPTURE(options);
+    const nlohmann::json r = nlohmann::json::parse(verify_json(flow_problem(update, R"({"kind": "stay", "box": {"x": [0.5, 1.2]}})", options), ".", 1));
+    REQUIRE(r["status"] == "ok");
+    CHECK(r["verdict"] == "proved");
+    const auto& last = r["steps"][5];
+    CHECK(last["hull"][0][0].get<double>() <= std::pow(0.9, 5) * 1.0);
+    CHECK(last["hull"][0][1].get<double>() >= std::pow(0.9, 5) * 1.1);
+    CHECK(last["hull"][0][1].get<double>() - last["hull"][0][0].get<double>() < 0.1 * std::pow(0.9, 5) * 1.01);
+    // the flowpipe of the step into sample 1 reaches from x(0) to x(1)
+    CHECK(last["flowpipe"][0][1].get<double>() >= std::pow(0.9, 4) * 1.1);
+    CHECK(r["steps"][0]["flowpipe"].is_null());
+  }
+}
+
+TEST_CASE("flow item: a stay property holds over the flowpipe, not only at the samples") {
+  // x' = 1 over 1, then x = x - 1: every sample is in [1, 1.1], the flow reaches 2.1 in between.
+  const std::string update = R"([{"flow": {"odes": {"x": "1"}, "duration": 1, "step": 0.25}}, {"assign": "x", "expr": "x - 1"}])";
+  const std::string box = R"("box": {"x": [0.9, 1.2]})";
+  auto verdict = [&](const std::string& property) { return nlohmann::json::parse(verify_json(flow_problem(update, property), ".", 1))["verdict"]; };
+  CHECK(verdict("{\"kind\": \"stay\", " + box + "}") == "unknown");  // default: over the flowpipe
+  CHECK(verdict("{\"kind\": \"stay\", " + box + ", \"over\": \"flowpipe\"}") == "unknown");
+  CHECK(verdict("{\"kind\": \"stay\", " + box + ", \"over\": \"samples\"}") == "proved");
+}
+
+TEST_CASE("flow item: hostile settings are one clear error; a blow-up is flow_not_validated") {
+  auto error = [](const std::string& flow) {
+    try {
+      parse_problem(flow_problem("[{\"flow\": " + flow + "}]", "{\"kind\": \"stay\", \"box\": {\"x\": [0, 9]}}"), ".");
+    } catch (const ProblemError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0, "step": 0.1})").find("duration: must be > 0") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": -1, "step": 0.1})").find("must be > 0") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.5})").find("longer than the duration") != std::string::npos);
+  CHECK(error(R"({"odes": {"y": "1"}, "duration": 0.1, "step": 0.05})").find("not a state variable") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "[0, 1]"}, "duration": 0.1, "step": 0.05})").find("no interval constants") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": "adaptive"})").find("tolerance") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 9})").find("order") != std::string::npos);
+  const std::string blowup = R"([{"flow": {"odes": {"x": "x^2"}, "duration": 1, "step": 0.05, "max_halvings": 5}}])";
+  std::string text = flow_problem(blowup, R"({"kind": "stay", "box": {"x": [0, 1e9]}})");
+  text.replace(text.find("[1, 1.1]"), 8, "[10, 10]");
+  const nlohmann::json r = nlohmann::json::parse(verify_json(text, ".", 1));
+  CHECK(r["status"] == "flow_not_validated");
+  CHECK(r["verdict"] == "unknown");
+}

@@ -12,6 +12,7 @@
 
 #include "sdcp/expression.hpp"
 #include "sdcp/interval.hpp"
+#include "sdcp/flow.hpp"
 #include "sdcp/network.hpp"
 
 namespace sdcp {
@@ -51,7 +52,7 @@ struct Guard {
 };
 
 struct Item {
-  enum class Kind { assign, measure, jump };
+  enum class Kind { assign, measure, jump, flow };
   Kind kind = Kind::assign;
   int variable = -1;  // assign / measure: the variable written
   Expr expr;          // assign / measure
@@ -64,6 +65,8 @@ struct Item {
   Guard guard;        // jump
   std::vector<std::pair<int, Expr>> resets;  // jump
   int target_mode = -1;                      // jump: -1 = stay in the mode
+  FlowOde ode;                               // flow: x' = f(x) over the named state variables,
+  FlowSettings flow;                         // every other value held
   std::string path;                          // "problem.modes.run.update[3]" for messages
 };
 
@@ -93,6 +96,9 @@ struct Options {
 struct Property {
   enum class Kind { none, reach, stay };
   Kind kind = Kind::none;
+  // stay: checked at the sampling instants only, or also over every flowpipe (all times; the
+  // default when a mode has a flow item).
+  bool over_flowpipe = false;
   int mode = -1;                               // reach
   std::vector<std::optional<Interval>> box;    // stay: per state variable
 };
@@ -113,6 +119,11 @@ struct Problem {
   std::vector<std::string> input_files;  // files the problem read (network YAML), for callers' checks
 
   std::size_t state_size() const { return variables.size(); }
+  bool has_flow() const {
+    for (const Mode& m : modes)
+      for (const Item& it : m.update) if (it.kind == Item::Kind::flow) return true;
+    return false;
+  }
   std::size_t value_size() const { return variables.size() + locals.size(); }
   // The initial subsets (each a box), in the documented order.
   std::vector<std::vector<Interval>> subsets() const;

@@ -39,6 +39,9 @@ struct SubsetResult {
   int branch_cap_hits = 0;
   int shrink_wraps = 0;
   std::vector<std::vector<BranchBox>> steps;  // steps[k] for k = 0..(last computed)
+  // flowpipes[k]: per state variable, a box of every state the flows of the step into sample k
+  // passed through (all branches; empty when that step has no flow item). Same length as steps.
+  std::vector<std::vector<Interval>> flowpipes;
 };
 
 struct ReachResult {
