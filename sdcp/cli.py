@@ -2,7 +2,8 @@
 
 Exit status: 0 done; 1 a check failed (e.g. `sdcp coverage` below target); 2 bad input
 (sdcp.errors.InputError, missing files, bad values: one line `sdcp: error: ...`, no traceback, nothing
-written); 3 the engine finished but some subset did not (`sdcp verify`: status != ok); 130 interrupted.
+written); 3 the engine finished but some subset did not (`sdcp verify`: status != ok); 130 interrupted;
+141 the reader of the output went away (`sdcp models | head -1`: quietly, as other tools).
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ finite_float = _number(_written_float, lambda v: True, "a finite number")
 positive_float = _number(float, lambda v: v > 0, "a positive number")
 non_negative_float = _number(float, lambda v: v >= 0, "a non-negative number")
 level = _number(float, lambda v: 0 < v < 1, "a number in (0, 1)")
+# a learning rate: above 1 Adam's steps leave float32 (1e300 fails inside torch)
+learning_rate = _number(float, lambda v: 0 < v <= 1, "a number in (0, 1]")
 
 
 def named_interval(text: str) -> tuple[str, tuple[float, float]]:
@@ -128,6 +131,17 @@ def _warning_line(previous: Callable[..., None]) -> Callable[..., None]:
     return show
 
 
+def _stdout_gone() -> None:
+    """Stdout's reader has gone: end quietly, as command-line tools do on EPIPE. Stdout is pointed at
+    /dev/null so that the interpreter's last flush has nowhere to fail ("Exception ignored ...")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass  # stdout is not a file (captured in-process): nothing to redirect
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     if not getattr(warnings.showwarning, "sdcp", False):
@@ -137,7 +151,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not hasattr(args, "func"):
             parser.print_help()
             return 0
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a reader that left (`sdcp models | head -1`) is met here, not at exit
+        return code
+    except BrokenPipeError:
+        _stdout_gone()
+        return 141  # 128 + SIGPIPE: what a shell reports for a tool the closed pipe stopped
     except (ValueError, OSError) as e:  # InputError is a ValueError; bad files are OSErrors
         print("sdcp: error: " + " ".join(str(e).split()), file=sys.stderr)  # one line, whatever the message holds
         return 2

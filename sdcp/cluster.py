@@ -28,8 +28,11 @@ from .errors import InputError
 
 # A task whose worker process died is run again up to this many times (Ray's system failures only).
 WORKER_RETRIES = 3
-# Seconds to wait for a head's port before refusing the address.
+# Seconds to wait for a head's port, and then for its first reply, before refusing the address.
 CONNECT_TIMEOUT_S = 5.0
+# HTTP/2's client connection preface and an empty SETTINGS frame (RFC 9113, 3.4): a gRPC server's
+# first reply to it is its own SETTINGS frame.
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
 # Blocks per worker: enough to even out unequal blocks, few enough that each task is long
 # against Ray's few milliseconds of scheduling (benchmarks/BENCHMARKS.md, "cluster overhead").
 BLOCKS_PER_WORKER = 4
@@ -151,6 +154,14 @@ class RayCluster:
                     ray.init(address=address, logging_level="ERROR", log_to_driver=False, **init)
             except ConnectionError as e:
                 raise InputError(f"--cluster {address}: cannot connect to Ray: {e}") from None
+            except Exception as e:  # Ray raises a bare Exception when its start times out under load
+                what = "start a private Ray" if address == "local" else "connect to Ray"
+                reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+                try:
+                    ray.shutdown()  # the processes a half-done start left behind
+                except Exception:
+                    pass
+                raise InputError(f"--cluster {address}: could not {what}: {reason}") from None
         self._remote: dict[Any, Any] = {}
 
     @property
@@ -214,9 +225,30 @@ def _check_reachable(address: str) -> None:
     if not sep or not port.isdigit():
         return  # auto, local: Ray finds (or starts) the cluster and says when there is none
     try:
-        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        conn = socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S)
     except OSError as e:
         raise InputError(f"--cluster {address}: no Ray head answers there ({e})") from None
+    with conn:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+            return  # a TLS head answers a TLS hello only; Ray's own handshake says the rest
+        # Something accepts the connection; a Ray head (GCS or Ray Client server) is a gRPC server,
+        # which answers HTTP/2's client preface with its SETTINGS frame at once. Anything else (a web
+        # server, a silent listener) would keep ray.init waiting for minutes.
+        try:
+            conn.sendall(_HTTP2_PREFACE)
+            reply = b""
+            while len(reply) < 9:
+                part = conn.recv(9 - len(reply))
+                if not part:
+                    break
+                reply += part
+        except OSError as e:  # socket.timeout included
+            reply = b""
+            why = f"no gRPC reply in {CONNECT_TIMEOUT_S:g} s" if isinstance(e, TimeoutError) else str(e)
+        else:
+            why = "the connection was closed" if len(reply) < 9 else f"its reply {reply[:9]!r} is not gRPC's"
+        if len(reply) < 9 or reply[3] != 0x04:  # byte 3 of a frame header: its type, 4 = SETTINGS
+            raise InputError(f"--cluster {address}: something accepts connections there but is not a Ray head ({why})")
 
 
 def executor(address: str | None, progress: bool = True, jobs: int = 1) -> Local | RayCluster:

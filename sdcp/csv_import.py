@@ -20,11 +20,16 @@ import numpy as np
 from .cli import named_interval
 from .data import TrajectorySet
 from .errors import InputError
+from .io import check_paths, input_file
 from .measured import check_name, parse
+from .resources import check_memory
 
 
 def _number(text: str, where: str) -> float:
     try:
+        # float() also reads other scripts' digits ('\u0661' is 1) and '1_000': a log holds ASCII numbers
+        if not text.isascii() or "_" in text:
+            raise ValueError
         x = float(text)
     except ValueError:
         raise InputError(f"{where}: not a number: {text!r}") from None
@@ -62,8 +67,10 @@ def read_csv(
     wanted = [id_column, step_column, *states, *(e for e, _ in estimates), *controls]
     if len(set(wanted)) != len(wanted):
         raise InputError(f"a column is named twice among {wanted}")
+    input_file(path, "CSV file")  # a FIFO would block forever, a device never end
     try:
-        with open(path, newline="", encoding="utf-8") as f:
+        # utf-8-sig: a byte order mark (spreadsheets write one) is not part of the first column's name
+        with open(path, newline="", encoding="utf-8-sig") as f:
             reader = csv.reader(f)
             header = next(reader, None)
             if header is None:
@@ -72,15 +79,19 @@ def read_csv(
             missing = [c for c in wanted if c not in header]
             if missing:
                 raise InputError(f"{path}: unknown column {missing[0]!r} (header: {', '.join(header)})")
+            twice = [c for c in wanted if header.count(c) > 1]
+            if twice:  # which of the two columns is meant? (index() would take the first silently)
+                raise InputError(f"{path}: column {twice[0]!r} appears {header.count(twice[0])} times in the header")
             col = {c: header.index(c) for c in wanted}
             rows: dict[str, dict[int, list[str]]] = {}
-            for line, row in enumerate(reader, start=2):
+            for row in reader:
+                line = reader.line_num  # the line the row ends on (a quoted cell may hold line breaks)
                 if not row:
                     continue
                 if len(row) != len(header):
                     raise InputError(f"{path} line {line}: {len(row)} fields, the header has {len(header)}")
                 step_text = row[col[step_column]].strip()
-                if not step_text.isdigit():
+                if not (step_text.isascii() and step_text.isdigit()):  # '\u00b2'.isdigit() is True, int() refuses it
                     raise InputError(f"{path} line {line}: step must be a non-negative integer, got {step_text!r}")
                 steps = rows.setdefault(row[col[id_column]].strip(), {})
                 if int(step_text) in steps:
@@ -88,18 +99,27 @@ def read_csv(
                 steps[int(step_text)] = [row[col[c]].strip() for c in wanted[2:]] + [str(line)]
     except UnicodeDecodeError as e:
         raise InputError(f"{path}: not a UTF-8 text file ({e.reason})") from None
+    except csv.Error as e:  # a cell beyond csv's field size limit, a NUL byte ...
+        raise InputError(f"{path} line {reader.line_num}: not readable as CSV ({e})") from None
     if not rows:
         raise InputError(f"{path}: no data rows")
     ids = list(rows)
+    for tid in ids:
+        steps = rows[tid]
+        if max(steps) != len(steps) - 1:  # distinct steps >= 0 are 0..L exactly when the largest is count - 1
+            gap = next(t for t in range(len(steps) + 1) if t not in steps)
+            raise InputError(f"{path}: trajectory {tid!r} misses step {gap} (steps must run 0, 1, 2, ... without gaps)")
     lengths = np.array([len(rows[i]) - 1 for i in ids], dtype=np.int64)
     t1 = int(lengths.max()) + 1
     n, nx, ne, nc = len(ids), len(states), len(estimates), len(controls)
+    # Every trajectory is padded to the longest (the file format is dense): a log of one long and
+    # many short trajectories is small as text and huge as arrays. 8 bytes a cell, and the check's
+    # few temporary masks (data.validate).
+    check_memory(12 * n * t1 * (nx + ne + nc),
+                 f"{path}: {n} trajectories, each padded to the longest ({t1 - 1} steps; {int(lengths.sum()) + n} rows given),")
     x, y, u = np.full((n, t1, nx), np.nan), np.full((n, t1, ne), np.nan), np.full((n, t1 - 1, nc), np.nan)
     for j, tid in enumerate(ids):
         steps = rows[tid]
-        if sorted(steps) != list(range(len(steps))):
-            gap = next(t for t in range(len(steps) + 1) if t not in steps)
-            raise InputError(f"{path}: trajectory {tid!r} misses step {gap} (steps must run 0, 1, 2, ... without gaps)")
         for t, cells in steps.items():
             # the control at the last step is not part of the trajectory (controls hold steps 0..L-1)
             used = nx + ne + (nc if t < lengths[j] else 0)
@@ -149,10 +169,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run_import(args: argparse.Namespace) -> int:
-    import os
-
-    if os.path.abspath(args.out) == os.path.abspath(args.csv):
-        raise InputError("--out must not be the input CSV")
+    check_paths([("--csv", args.csv)], [("--out", args.out)])  # by file, not by spelling: a link to the CSV is the CSV
     domains = dict(args.domain)
     if len(domains) != len(args.domain):
         raise InputError("a --domain variable is given twice")

@@ -46,6 +46,8 @@ class TrajectorySet:
         if not isinstance(self.meta, dict):
             raise InputError(f"meta must be a JSON object, got {type(self.meta).__name__}")
         self.expressions  # checks variables and measured against the arrays
+        for v in self.domains:  # each entry now, not where a command first asks for it
+            self.domain(v)
 
     @property
     def variables(self) -> tuple[str, ...]:
@@ -81,14 +83,23 @@ class TrajectorySet:
     def expressions(self) -> tuple[Linear, ...]:
         return tuple(parse(q["expr"], self.variables) for q in self.measured)
 
+    @property
+    def domains(self) -> dict[str, Any]:
+        """meta "domains" as written ({variable: [lo, hi]}; {} when absent)."""
+        given = self.meta.get("domains", {})
+        if not isinstance(given, dict):
+            raise InputError(f"meta domains must be an object {{variable: [lo, hi]}}, got {json.dumps(given)[:40]}")
+        return given
+
     def domain(self, variable: str) -> tuple[float, float] | None:
         """[lo, hi] of a state variable: meta "domains", Mountain Car's for its files, else None."""
-        given = self.meta.get("domains", {}).get(variable)
+        given = self.domains.get(variable)
         if given is None and "variables" not in self.meta:
             given = MOUNTAIN_CAR_DOMAINS.get(variable)
         if given is None:
             return None
-        if not (isinstance(given, (list, tuple)) and len(given) == 2 and all(isinstance(x, (int, float)) for x in given)
+        if not (isinstance(given, (list, tuple)) and len(given) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in given)  # json reads true as 1
                 and math.isfinite(given[0]) and math.isfinite(given[1]) and given[0] < given[1]):
             raise InputError(f"domain of {variable} must be two increasing finite numbers, got {given!r}")
         return float(given[0]), float(given[1])
@@ -175,7 +186,7 @@ def validate(states: np.ndarray, estimates: np.ndarray, controls: np.ndarray, le
         if bad.any():
             j = int(np.argwhere(mask & ~np.isfinite(arr))[0][0])
             raise InputError(f"{name}: non-finite value inside trajectory {j} (within its length {int(lengths[j])})")
-        if not np.isnan(arr[~mask]).all():
+        if not (np.isnan(arr) | mask).all():  # not arr[~mask]: a copy of the padding (most of a ragged file)
             j = int(np.argwhere(~mask & ~np.isnan(arr))[0][0])
             raise InputError(f"{name}: trajectory {j} has values past its length {int(lengths[j])} (must be NaN)")
 

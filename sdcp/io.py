@@ -6,10 +6,12 @@ never ends); `read_json` is strict (duplicate keys, NaN/Infinity refused); `read
 Writing: `atomic_write` puts a result on disk complete or not at all (temp file + rename), with
 the mode the umask gives; a special file (/dev/null, a FIFO) is written directly, never replaced.
 `check_paths` refuses, before any work, an output that is one of the inputs (or another output).
+`side_output`: where a file written beside an output (a model's card) may go, by the output's rules.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -18,9 +20,9 @@ import tempfile
 import zipfile
 import zlib
 from collections.abc import Iterable
+from decimal import Decimal
 from pathlib import Path
 from typing import Any, Callable, IO
-from decimal import Decimal
 
 import numpy as np
 
@@ -71,8 +73,35 @@ def check_paths(inputs: Iterable[tuple[str, Any]], outputs: Iterable[tuple[str, 
                 raise InputError(f"{k} {p} is the same file as {k2} {p2}: nothing is written over {'an input' if (k2, p2) in ins else 'another output'}")
 
 
+def side_output(out: str | os.PathLike[str], side: str | os.PathLike[str], made_by: str) -> Path | None:
+    """Where to write a file that goes beside the output `out` without being named (a model's JSON
+    card), or None: not written. The user named `out`, not `side`, so:
+    - `out` a device or FIFO (/dev/null): None, the side file goes where the output goes (a card
+      /dev/null.json would be a new regular file in /dev);
+    - an existing `side` is replaced only when it is a card `made_by` wrote (a JSON object whose
+      "command" starts with it), never another file that happens to have that name (a BOUNDS.json
+      beside `--out bounds.npz`); else InputError."""
+    real = os.path.realpath(out)
+    if os.path.exists(real) and not os.path.isfile(real) and not os.path.isdir(real):
+        return None
+    side = Path(side)
+    if not os.path.lexists(side):
+        return side
+    try:
+        doc = read_json(side, "card")
+    except InputError:
+        doc = None
+    if not (isinstance(doc, dict) and isinstance(doc.get("command"), str) and doc["command"].startswith(made_by)):
+        raise InputError(f"{side} exists and is not a card written by `{made_by}`: writing {out} would replace it "
+                         f"with its card; move it or choose another --out")
+    return side
+
+
 def check_outside(folder: str | os.PathLike[str], inputs: Iterable[tuple[str, Any]]) -> None:
-    """Refuse inputs inside an output folder (a run there could write over them)."""
+    """Refuse inputs inside an output folder (a run there could write over them), and a folder
+    path that names something else (a file, a device, a FIFO, a dangling link)."""
+    if os.path.lexists(folder) and not os.path.isdir(folder):
+        raise InputError(f"output folder {folder}: exists and is not a folder")
     root = os.path.realpath(folder)
     for k, p in inputs:
         if p is not None and os.path.realpath(p).startswith(root + os.sep):
@@ -95,8 +124,12 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None
     if real.exists() and not real.is_file():
         if real.is_dir():
             raise InputError(f"output {path}: is a directory")
+        # Written in memory first: a writer that seeks back (zipfile, for .npz) fails on a device or
+        # FIFO, whose tell() means nothing (struct.error on /dev/null).
+        buf = io.BytesIO()
+        write(buf)
         with open(real, "wb") as f:
-            write(f)
+            f.write(buf.getbuffer())
         return path
     real.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent)
@@ -255,6 +288,28 @@ def read_json(path: str | os.PathLike[str], what: str = "file", exact: bool = Fa
     return parse_json(text, f"{what} {path}", exact)
 
 
+def _check_member_size(z: zipfile.ZipFile, info: zipfile.ZipInfo, where: str) -> None:
+    """Refuse a .npy member whose header's shape does not match the bytes it holds: numpy allocates
+    the header's shape first (a lie of 10^13 elements is a MemoryError) and reads a smaller one
+    silently (the rest of the data is dropped)."""
+    if not info.filename.endswith(".npy"):
+        return
+    with z.open(info) as m:
+        version = np.lib.format.read_magic(m)
+        read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+        if read is None:
+            return  # other versions: numpy's own reader checks them
+        shape, _, dtype = read(m)
+        if dtype.hasobject:
+            return  # refused by allow_pickle=False
+        header = m.tell()
+    expected = math.prod(shape) * dtype.itemsize
+    held = info.file_size - header
+    if expected != held:
+        raise InputError(f"{where}: array {info.filename[:-4]!r} says shape {tuple(shape)} of {dtype} "
+                         f"({expected} bytes) but holds {held} bytes")
+
+
 def read_npz(path: str | os.PathLike[str], what: str = "file") -> dict[str, np.ndarray]:
     """All arrays of a .npz file, read now; any damage (empty, truncated, corrupt member, a .npy
     or pickle instead) raises InputError naming the file."""
@@ -264,8 +319,12 @@ def read_npz(path: str | os.PathLike[str], what: str = "file") -> dict[str, np.n
         if not isinstance(f, np.lib.npyio.NpzFile):
             raise InputError(f"{what} {path}: a single .npy array, not a .npz archive")
         with f:
+            for info in f.zip.infolist():
+                _check_member_size(f.zip, info, f"{what} {path}")
             return {k: f[k] for k in f.files}
     except InputError:
         raise
+    except MemoryError:
+        raise InputError(f"{what} {path}: an array is larger than this machine's memory") from None
     except (OSError, ValueError, EOFError, TypeError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as e:
         raise InputError(f"{what} {path}: cannot be read as .npz ({type(e).__name__}: {e})") from None

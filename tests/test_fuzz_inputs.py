@@ -211,3 +211,73 @@ def test_fuzz_trajectories_through_calibrate(tmp_path: Path, trajectories: Path,
     else:
         _one_line_error(code, err)
         assert not out.exists()
+
+
+# -- the CSV importer (issue 29) ----------------------------------------------------------------------
+
+CSV_HEADER = ["trajectory", "step", "x", "v", "yh", "u"]
+CSV_ROWS = [[tid, str(t), f"{0.1 * t + k:.3f}", f"{-0.2 * t:.3f}", f"{0.1 * t + k + 0.01:.3f}", "" if t == length else "0.5"]
+            for k, (tid, length) in enumerate([("a", 3), ("b", 1), ("c", 0)]) for t in range(length + 1)]
+CSV_CELLS = st.sampled_from(["", " ", "nan", "inf", "-inf", "1e400", "1e-400", "-0", "²", "١", "1_0", "0x10", "1,5", '"',
+                             "\x00", "\n", "\ufeff", "-1", "99999999999999999999", "a", "b", "step", "é"]) | st.text(max_size=4)
+
+
+@st.composite
+def mutated_csv(draw: Any) -> bytes:
+    """The valid log after 1-3 random edits (cells, rows, header, BOM, line ends), now and then damaged bytes."""
+    header, rows = list(CSV_HEADER), [list(r) for r in CSV_ROWS]
+    for _ in range(draw(st.integers(1, 3))):
+        op = draw(st.sampled_from(["cell", "drop-row", "double-row", "swap-rows", "header", "double-column", "extra-column"]))
+        if op == "cell" and rows:
+            r, c = draw(st.integers(0, len(rows) - 1)), draw(st.integers(0, len(header) - 1))
+            rows[r][c] = draw(CSV_CELLS)
+        elif op == "drop-row" and rows:
+            del rows[draw(st.integers(0, len(rows) - 1))]
+        elif op == "double-row" and rows:
+            rows.insert(draw(st.integers(0, len(rows))), list(rows[draw(st.integers(0, len(rows) - 1))]))
+        elif op == "swap-rows" and len(rows) > 1:
+            i, j = draw(st.integers(0, len(rows) - 1)), draw(st.integers(0, len(rows) - 1))
+            rows[i], rows[j] = rows[j], rows[i]
+        elif op == "header":
+            header[draw(st.integers(0, len(header) - 1))] = draw(st.sampled_from(CSV_HEADER + ["", " x", "X"]))
+        elif op == "double-column":
+            c = draw(st.integers(0, len(header) - 1))
+            header.append(header[c])
+            for row in rows:
+                row.append(row[c])
+        elif op == "extra-column":
+            header.append("note")
+            for row in rows:
+                row.append(draw(CSV_CELLS))
+    newline = draw(st.sampled_from(["\n", "\r\n", "\r"]))
+    lines = [",".join(header)] + [",".join(r) for r in rows]
+    if draw(st.booleans()):
+        lines.insert(draw(st.integers(1, len(lines))), "")  # an empty line
+    raw = (newline.join(lines) + newline).encode("utf-8")
+    if draw(st.integers(0, 5)) == 1:
+        raw = b"\xef\xbb\xbf" + raw
+    if draw(st.integers(0, 9)) == 7:  # now and then damaged bytes (hypothesis favours 0: not that)
+        b = bytearray(raw)
+        for _ in range(draw(st.integers(1, 4))):
+            b[draw(st.integers(0, len(b) - 1))] = draw(st.integers(0, 255))
+        raw = bytes(b[: draw(st.integers(0, len(b)))])
+    return raw
+
+
+@FUZZ
+@given(raw=mutated_csv(), domain=st.booleans())
+def test_fuzz_csv_through_import_trajectories(tmp_path: Path, capsys: pytest.CaptureFixture[str], raw: bytes, domain: bool) -> None:
+    from sdcp.data import load
+
+    path, out = tmp_path / "log.csv", tmp_path / "t.npz"
+    path.write_bytes(raw)
+    out.unlink(missing_ok=True)
+    args = ["import-trajectories", "--csv", path, "--states", "x", "v", "--estimates", "yh=x", "--controls", "u", "--out", out]
+    code, err = _run(args + (["--domain", "x=-10,10"] if domain else []), capsys)
+    assert path.read_bytes() == raw
+    if code == 0:
+        t = load(out)  # a valid trajectory file, whatever the log held
+        assert t.variables == ("x", "v") and t.n >= 1 and t.meta["trajectory_ids"] and len(t.meta["trajectory_ids"]) == t.n
+    else:
+        _one_line_error(code, err)
+        assert not out.exists()

@@ -23,6 +23,7 @@ from fractions import Fraction
 import numpy as np
 
 from ..errors import InputError
+from ..resources import check_memory
 from .quantile import as_level, rank_table, required_samples
 from .regions import UNVISITED_MODES, check_inside, region_index
 from .samples import ErrorSamples
@@ -264,6 +265,13 @@ def make_objective(
         raise InputError(f"decay (lambda) must lie in (0, 1], got {decay}")
     if split_units < 0:
         raise InputError(f"split_units must be >= 0, got {split_units}")
+    if split_units:
+        g1, qt = problem.cells + 1, int(split_units) * int(m)
+        qmax = qt - int(m) + 1
+        # the cost table of every level (Objective.cost3), the exact search's table over (edge,
+        # units) (search_dp) and the knapsack over one partition's regions (best_split)
+        check_memory(8 * ((qmax + 1) * g1 * g1 + g1 * g1 * (qt + 1) + (qt + 1) * qmax),
+                     f"the tables of an alpha split into {split_units} units per region (--split-units) over {m} regions and {problem.cells} grid cells")
     # Some region always gets a level <= alpha/M (split or not); with unvisited = "zero" every
     # region has N scores, so this decides whether any finite partition exists.
     smallest = level / m

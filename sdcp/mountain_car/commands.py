@@ -11,10 +11,10 @@ import dataclasses
 import time
 from pathlib import Path
 
-from ..cli import finite_float, non_negative_float, non_negative_int, positive_float, positive_int, system_options
+from ..cli import finite_float, learning_rate, non_negative_float, non_negative_int, positive_int, system_options
 from ..cluster import add_argument as add_cluster_argument, executor
 from ..errors import InputError
-from ..io import check_paths, write_json
+from ..io import check_paths, side_output, write_json
 from ..pendulum import commands as pendulum
 from ..resources import check_memory, torch_device
 from .shipped import DEFAULT_RESOLUTION, SYSTEMS
@@ -44,7 +44,8 @@ def _train_controller(args: argparse.Namespace) -> int:
     import torch
 
     out = Path(args.out)
-    check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
+    card_path = side_output(out, out.with_suffix(".json"), "sdcp train-controller")
+    check_paths([], [("--out", out), ("its card", card_path)])
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     ctrl, expert, chk = train_controller(seed=args.seed, epochs=args.epochs)
@@ -71,7 +72,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         "command": f"sdcp train-controller --seed {args.seed} --epochs {args.epochs}",
         "seconds": round(time.perf_counter() - t0, 1),
     }
-    write_json(out.with_suffix(".json"), card)
+    if card_path is not None:
+        write_json(card_path, card)
     print(f"wrote {out}: reward {chk.min_reward:.2f}..{chk.max_reward:.2f}, steps {chk.min_steps}..{chk.max_steps} from [-0.59, -0.40]")
     return 0
 
@@ -81,16 +83,20 @@ def _train_perception(args: argparse.Namespace) -> int:
     if args.system == "pendulum":
         return pendulum.train_perception(args)
     from .perception import Architecture, PerceptionCNN
-    from .train_perception import train_perception, train_where
+    from .train_perception import train_perception, train_where, training_bytes
 
     h, w = args.resolution
     out = Path(args.out or f"perception_{h}x{w}.npz")
-    check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
+    card_path = side_output(out, out.with_suffix(".json"), "sdcp train-perception")
+    check_paths([], [("--out", out), ("its card", card_path)])
+    frames = args.positions * (args.contrasts + 1)
+    check_memory(training_bytes(h * w, frames, Architecture.at(h, w).features, 100, args.batch),
+                 f"--resolution {h} {w} with {frames} training frames (--positions x (--contrasts + 1))")
     cnn, card = train_where(args.cluster, train_perception, PerceptionCNN(Architecture.at(h, w)), args.threads, height=h, width=w,
                             seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr)
     card["command"] = f"sdcp train-perception --resolution {h} {w} --seed {args.seed} --epochs {args.epochs} --positions {args.positions} --contrasts {args.contrasts}"
     card["sha256_weights"] = cnn.sha256()
-    cnn.save(out, card)
+    cnn.save(out, card if card_path is not None else None)
     t = card["test"]
     print(f"wrote {out} ({card['train_seconds']} s): test mean |error| " + ", ".join(f"{k} {v['mean_abs_error']:.4f}" for k, v in t.items()))
     return 0
@@ -196,7 +202,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--contrasts", type=positive_int, default=None, help="Mountain Car: contrast levels equally spaced in [0.1, 2.0] (default 9)")
     p.add_argument("--angles", type=positive_int, default=None, help="pendulum: equally spaced training angles over the turn (default 3600)")
     p.add_argument("--batch", type=positive_int, default=None, help="minibatch size (default 32; pendulum 64)")
-    p.add_argument("--lr", type=positive_float, default=None, help="Adam learning rate (default 1e-3; pendulum 2e-3)")
+    p.add_argument("--lr", type=learning_rate, default=None, help="Adam learning rate (default 1e-3; pendulum 2e-3)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
     p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; pendulum pendulum_perception_HxW.npz; a .json card beside it)")
     add_cluster_argument(p)  # the training as one Ray task, on a GPU when the cluster has one

@@ -245,13 +245,31 @@ def _make_module(arch: Architecture):
     return Net()
 
 
+def weights_resolution(value: Any, path: Any) -> tuple[int, int]:
+    """The `resolution` array of a weights file as (H, W): two positive integers."""
+    r = np.asarray(value)
+    if r.shape != (2,) or r.dtype.kind not in "iu" or (r < 1).any():
+        raise InputError(f"perception weights {path}: resolution must be two positive integers H W, got {str(r.tolist())[:40]}")
+    return int(r[0]), int(r[1])
+
+
+def check_finite(weights: Any, what: str) -> None:
+    """Refuse NaN or infinite weights where they are read: downstream they surface as a NaN estimate
+    that the blur or the renderer is blamed for."""
+    a = np.asarray(weights)
+    if a.dtype.kind not in "fiub":
+        raise InputError(f"{what}: not a real number array (dtype {a.dtype})")
+    if not np.isfinite(a).all():
+        raise InputError(f"{what} holds non-finite values (NaN or infinity: {int((~np.isfinite(a)).sum())} of {a.size})")
+
+
 def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN:
     """Load CNN weights from .npz: ours (with `resolution`) or the authors' (400 x 600, their tensor names)."""
     torch = _torch()
     path = default_perception_path() if path is None else Path(path)
     arrays = read_npz(path, "perception weights")
     if "resolution" in arrays:
-        h, w = (int(v) for v in arrays.pop("resolution"))
+        h, w = weights_resolution(arrays.pop("resolution"), path)
         state = {k.replace("_", ".", 1) if k.startswith(("conv", "fc")) else k: v for k, v in arrays.items()}
     elif set(_NPZ_NAMES) <= set(arrays):
         h, w = 400, 600
@@ -259,6 +277,11 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN
     else:
         raise InputError(f"perception weights {path}: neither our format (with 'resolution') nor the authors' tensor names")
     arch = Architecture.at(h, w)
+    # the largest tensor must fit the resolution before a network of that size is built
+    fc1 = state.get("fc1.weight")
+    if fc1 is None or tuple(fc1.shape) != (100, arch.features):
+        raise InputError(f"perception weights {path}: fc1.weight {'is missing' if fc1 is None else f'has shape {tuple(fc1.shape)}'}, "
+                         f"the {h} x {w} network needs {(100, arch.features)}")
     cnn = PerceptionCNN(arch)
     expected = {k: tuple(v.shape) for k, v in cnn.module.state_dict().items()}
     for k, shape in expected.items():
@@ -266,6 +289,7 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN
             raise InputError(f"perception weights {path}: missing tensor {k}")
         if tuple(state[k].shape) != shape:
             raise InputError(f"perception weights {path}: {k} has shape {tuple(state[k].shape)}, the {h} x {w} network needs {shape}")
+        check_finite(state[k], f"perception weights {path}: tensor {k}")
     cnn.module.load_state_dict({k: torch.from_numpy(np.asarray(state[k], dtype=np.float32)) for k in expected})
     with open(path, "rb") as f:
         cnn.identity = hashlib.sha256(f.read()).hexdigest()

@@ -19,9 +19,17 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from ..errors import InputError
 from .dynamics import MAX_POS, MIN_POS
 from .perception import Architecture, PerceptionCNN, blur_input, contrast, to_input
 from .render import render
+
+
+def training_bytes(pixels: int, frames: int, features: int, hidden: int, batch: int) -> int:
+    """Bytes a training run holds at its peak, roughly: its frames as uint8 and twice as float32 (the
+    per-level inputs and their concatenation), a batch's activations through the layers (forward and
+    backward), and the first linear layer with Adam's state (weights, gradients, two moments)."""
+    return frames * pixels * (1 + 2 * 4) + min(batch, frames) * pixels * 64 + 4 * 4 * features * hidden
 
 
 def training_set(height: int, width: int, positions: int = 100, contrasts: int = 9) -> tuple[np.ndarray, np.ndarray]:
@@ -146,4 +154,7 @@ def train_where(cluster: str | None, train: Callable[..., tuple[PerceptionCNN, d
     arrays, card = ex.map(train_task, [(train, options, threads, not isinstance(ex, Local))], gpu=True,
                           desc="" if cluster is None else "train perception (Ray task)")[0]
     card["ran_on"] = ex.describe()
+    for name, a in arrays.items():  # a step size too large drives the weights to infinity, then NaN
+        if not np.isfinite(a).all():
+            raise InputError(f"training diverged: {name} is not finite; lower --lr (it was {options.get('lr')})")
     return blank.load_arrays(arrays), card

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import check_paths, write_json
+from ..io import check_paths, side_output, write_json
 from ..mountain_car.collect import collect_bytes
 from ..resources import check_memory, torch_device
 
@@ -52,18 +52,22 @@ def collect(args: argparse.Namespace) -> int:
 
 
 def train_perception(args: argparse.Namespace) -> int:
-    from ..mountain_car.train_perception import train_where
+    from ..mountain_car.train_perception import train_where, training_bytes
     from .perception import AngleCNN, Architecture
     from .train_perception import train_perception as train
 
     size = _square(args.resolution)
     out = Path(args.out or f"pendulum_perception_{size}x{size}.npz")
-    check_paths([], [("--out", out), ("its card", out.with_suffix(".json"))])
-    cnn, card = train_where(args.cluster, train, AngleCNN(Architecture(size, size)), args.threads, size=size, seed=args.seed,
+    card_path = side_output(out, out.with_suffix(".json"), "sdcp train-perception")
+    check_paths([], [("--out", out), ("its card", card_path)])
+    arch = Architecture(size, size)
+    check_memory(training_bytes(size * size, args.angles, arch.features, arch.hidden, args.batch),
+                 f"--resolution {size} {size} with --angles {args.angles} training frames")
+    cnn, card = train_where(args.cluster, train, AngleCNN(arch), args.threads, size=size, seed=args.seed,
                             epochs=args.epochs, angles=args.angles, batch=args.batch, lr=args.lr)
     card["command"] = f"sdcp train-perception --system pendulum --resolution {size} {size} --seed {args.seed} --epochs {args.epochs} --angles {args.angles}"
     card["sha256_weights"] = cnn.sha256()
-    cnn.save(out, card)
+    cnn.save(out, card if card_path is not None else None)
     t = card["test"]
     worst = max(r["max"] for r in t["regions_blur"]["rows"])
     print(f"wrote {out} ({card['train_seconds']} s): clean whole-turn mean |error| {t['whole_turn_clean']['mean']:.4f} rad, "
@@ -80,7 +84,8 @@ def train_controller(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     perception = args.perception or default_perception_path()
-    check_paths([("--perception", perception)], [("--out", out), ("its card", out.with_suffix(".json"))])
+    card_path = side_output(out, out.with_suffix(".json"), "sdcp train-controller")
+    check_paths([("--perception", perception)], [("--out", out), ("its card", card_path)])
     cnn = load_perception(perception)
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
@@ -107,6 +112,7 @@ def train_controller(args: argparse.Namespace) -> int:
         "command": f"sdcp train-controller --system pendulum --seed {args.seed} --epochs {args.epochs}",
         "seconds": round(time.perf_counter() - t0, 1),
     }
-    write_json(out.with_suffix(".json"), card)
+    if card_path is not None:
+        write_json(card_path, card)
     print(f"wrote {out} ({card['seconds']} s): " + "; ".join(f"{k}: max |theta| {c.max_theta:.3f}, final {c.max_final_theta:.4f}" for k, c in checks.items()))
     return 0

@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..io import read_npz
 from ..mountain_car import shipped
-from ..mountain_car.perception import PerceptionCNN, to_input
+from ..mountain_car.perception import PerceptionCNN, check_finite, to_input, weights_resolution
 from .render import render
 
 DEFAULT_SIZE = 64
@@ -146,14 +146,20 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> AngleCNN:
     arrays = read_npz(path, "perception weights")
     if str(arrays.get("kind", "")) != KIND or "resolution" not in arrays:
         raise InputError(f"perception weights {path}: not a pendulum angle CNN (needs kind {KIND!r} and resolution)")
-    h, w = (int(v) for v in arrays["resolution"])
-    cnn = AngleCNN(Architecture(h, w))
+    h, w = weights_resolution(arrays["resolution"], path)
+    arch = Architecture(h, w)
+    # the largest tensor must fit the resolution before a network of that size is built
+    fc1 = arrays.get("fc1_weight")
+    if min(arch.feature_shape) >= 1 and (fc1 is None or tuple(fc1.shape) != (arch.hidden, arch.features)):
+        raise InputError(f"perception weights {path}: tensor fc1.weight missing or not of shape {(arch.hidden, arch.features)}")
+    cnn = AngleCNN(arch)
     expected = {k: tuple(v.shape) for k, v in cnn.module.state_dict().items()}
     state = {}
     for k, shape in expected.items():
         a = arrays.get(k.replace(".", "_"))
         if a is None or tuple(a.shape) != shape:
             raise InputError(f"perception weights {path}: tensor {k} missing or not of shape {shape}")
+        check_finite(a, f"perception weights {path}: tensor {k}")
         state[k] = torch.from_numpy(np.asarray(a, dtype=np.float32))
     cnn.module.load_state_dict(state)
     with open(path, "rb") as f:
