@@ -187,7 +187,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=positive_int, default=None, help="full-batch Adam steps (default 3000; pendulum 1500)")
     # Training writes to the current folder, never into the installed package: the shipped model
     # changes only when someone copies the result into the checkout's models/.
-    p.add_argument("--out", default=None, help="output Verisig YAML (default controller.yml; pendulum pendulum_controller.yml; a JSON card is written beside it)")
+    p.add_argument("--out", default=None, help="output Verisig YAML (default controller.yml; pendulum pendulum_controller.yml; a JSON card is written beside it, "
+                   "replacing only an earlier card, none beside a device such as /dev/null)")
     p.add_argument("--perception", default=None, help="pendulum: the CNN the property is checked with (default: the shipped one)")
     p.add_argument("--blur", type=non_negative_float, default=None, help="pendulum: motion-blur exposure in seconds of the blurred property check (default 0.05)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
@@ -204,7 +205,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=positive_int, default=None, help="minibatch size (default 32; pendulum 64)")
     p.add_argument("--lr", type=learning_rate, default=None, help="Adam learning rate (default 1e-3; pendulum 2e-3)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: on a shared 2-core machine 2 threads trained 14x slower)")
-    p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; pendulum pendulum_perception_HxW.npz; a .json card beside it)")
+    p.add_argument("--out", default=None, help="output .npz (default perception_HxW.npz; pendulum pendulum_perception_HxW.npz; a .json card beside it, "
+                   "replacing only an earlier card, none beside a device such as /dev/null)")
     add_cluster_argument(p)  # the training as one Ray task, on a GPU when the cluster has one
     p.set_defaults(func=_train_perception)
 
