@@ -382,6 +382,10 @@ def test_partition_boxes_with_a_gap_no_double_sees_are_refused(tmp_path: Path, c
 @pytest.mark.parametrize("field, text", [
     ("edges[1]", '{"kind": "region", "variable": "x", "edges": [-2, EDGE, 2], "eta": [0.01, 0.02], "alpha": 0.05}'),
     ("domain[0][1]", '{"kind": "partition", "variables": ["x"], "domain": [[-2, EDGE]], "boxes": [[[-2, EDGE]]], "eta": [0.01], "alpha": 0.05}'),
+    # passed on too: a bound the engine would read smaller, a recorded initial set compared with the box
+    ("eta[1]", '{"kind": "region", "variable": "x", "edges": [-2, 0, 2], "eta": [0.01, EDGE], "alpha": 0.05}'),
+    ("eta[0][0]", '{"kind": "partition", "variables": ["x"], "domain": [[-2, 2]], "boxes": [[[-2, 2]]], "eta": [EDGE], "alpha": 0.05}'),
+    ("initial[0]", '{"kind": "time", "eta": [0.01], "alpha": 0.05, "initial": [EDGE, 0.6]}'),
 ])
 def test_bound_edges_that_no_double_holds_are_refused(tmp_path: Path, field: str, text: str) -> None:
     with pytest.raises(InputError, match=re.escape(field)):

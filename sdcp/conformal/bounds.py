@@ -57,7 +57,7 @@ def initial_set(value: Any, what: str) -> dict[str, tuple[float, float]]:
         raise InputError(f"{what} must be [LO, HI] or {{variable: [LO, HI], ...}}, got {str(value)[:40]}")
     out = {}
     for name, iv in items.items():
-        lo_hi = number_list(iv, f"{what} {name}" if items is value else what)
+        lo_hi = number_list(iv, f"{what} {name}" if items is value else what, exact=True)  # compared with a box as the reals written
         if len(lo_hi) != 2 or not (math.isfinite(lo_hi[0]) and lo_hi[0] <= lo_hi[1] and math.isfinite(lo_hi[1])):
             raise InputError(f"{what}{f' {name}' if items is value else ''} must be [LO, HI] with LO <= HI, finite, got {iv}")
         out[str(name)] = (float(lo_hi[0]), float(lo_hi[1]))
@@ -239,7 +239,8 @@ class Bounds:
         if not isinstance(obj.get("variable", "position"), str):
             raise InputError(f"{what}: 'variable' must be a string")
         # null = no bound there (+inf); JSON true/false or "0.1" are not numbers.
-        eta = np.array([np.inf if e is None else e for e in number_list(obj["eta"], f"{what}: eta", null=True)], dtype=np.float64)
+        # exact: passed on to the engine; 0.50000000000000001 would reach it as the smaller 0.5
+        eta = np.array([np.inf if e is None else e for e in number_list(obj["eta"], f"{what}: eta", null=True, exact=True)], dtype=np.float64)
         # exact: the engine reads an edge as the real written; one Python would change is refused
         edges = np.array(number_list(obj["edges"], f"{what}: edges", exact=True), dtype=np.float64) if kind == "region" else None
         alpha = number(obj["alpha"], f"{what}: alpha")
@@ -264,7 +265,7 @@ class Bounds:
             raise InputError(f"{what}: partition eta must be one number (or null) per box and measured quantity")
         rows = raw if len(measured) > 1 else [[e] for e in raw]
         # null = no bound there (+inf); JSON true/false or "0.1" are not numbers.
-        eta = [[np.inf if e is None else e for e in number_list(row, f"{what}: eta[{b}]", null=True)] for b, row in enumerate(rows)]
+        eta = [[np.inf if e is None else e for e in number_list(row, f"{what}: eta[{b}]", null=True, exact=True)] for b, row in enumerate(rows)]
         if any(len(row) != len(measured) for row in eta):
             b = next(b for b, row in enumerate(eta) if len(row) != len(measured))
             raise InputError(f"{what}: eta[{b}] must have one entry per measured quantity ({len(measured)}), got {len(eta[b])}")
