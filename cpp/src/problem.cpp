@@ -462,6 +462,79 @@ void parse_flow(const json& j, const std::string& path, const Scope& scope, cons
   if (j.contains("max_halvings")) item.flow.max_halvings = static_cast<int>(integer(j.at("max_halvings"), path + ".max_halvings", 0, 40));
 }
 
+// The property: reach (a mode, or a box at a time), stay (a box and/or a half-space, in a time
+// window), avoid (never meets a box and/or a half-space). Boxes a proof must stay in are taken
+// inward, boxes it must avoid outward (the real sets written).
+Property parse_property(const json& pr, const std::string& PP, const Scope& scope, bool any_flow) {
+  const Problem& p = scope.p;
+  Property prop;
+  if (!pr.is_object()) fail(PP, "must be an object with a 'kind'");
+  const std::string kind = text(need(pr, "kind", PP), PP + ".kind");
+  if (kind == "reach") {
+    prop.kind = Property::Kind::reach;
+    check_keys(pr, PP, {"kind", "mode", "box", "halfspace", "at"});
+    if (pr.contains("mode")) {
+      if (pr.contains("box") || pr.contains("halfspace") || pr.contains("at")) fail(PP, "a reach property names a mode or a box/half-space with 'at', not both");
+      const std::string m = text(pr.at("mode"), PP + ".mode");
+      for (std::size_t i = 0; i < p.modes.size(); ++i) if (p.modes[i].name == m) prop.mode = static_cast<int>(i);
+      if (prop.mode < 0) fail(PP + ".mode", "unknown mode '" + m + "'");
+      return prop;
+    }
+    if (!pr.contains("box") && !pr.contains("halfspace")) fail(PP, "a reach property needs a 'mode', or a 'box' or 'halfspace' with 'at'");
+    const Interval at = enclosed(scope.doc, need(pr, "at", PP), PP + ".at");
+    if (at.lo() < 0) fail(PP + ".at", "must be >= 0");
+    prop.at = at.mid();
+  } else if (kind == "stay" || kind == "avoid") {
+    prop.kind = kind == "stay" ? Property::Kind::stay : Property::Kind::avoid;
+    check_keys(pr, PP, {"kind", "box", "halfspace", "over", "from", "to"});
+    if (!pr.contains("box") && !pr.contains("halfspace")) fail(PP, "needs a 'box' or a 'halfspace'");
+    prop.over_flowpipe = any_flow;
+    if (pr.contains("over")) {
+      const std::string over = text(pr.at("over"), PP + ".over");
+      if (over != "samples" && over != "flowpipe") fail(PP + ".over", "must be 'samples' or 'flowpipe'");
+      if (over == "flowpipe" && !any_flow) fail(PP + ".over", "'flowpipe' needs a mode with a flow item");
+      prop.over_flowpipe = over == "flowpipe";
+    }
+    // The window is widened to the rounding of its ends (more instants checked, never fewer).
+    if (pr.contains("from")) prop.from = enclosed(scope.doc, pr.at("from"), PP + ".from").lo();
+    if (pr.contains("to")) prop.to = enclosed(scope.doc, pr.at("to"), PP + ".to").hi();
+    if (prop.from < 0 || prop.to < prop.from) fail(PP, "needs 0 <= from <= to");
+  } else {
+    fail(PP + ".kind", "must be 'reach', 'stay' or 'avoid'");
+  }
+  if ((prop.at || pr.contains("from") || pr.contains("to")) && !std::isfinite(p.period))
+    fail(PP, "times need one control period, but the flow items have different durations");
+  const bool outward = prop.kind == Property::Kind::avoid;
+  prop.box.assign(p.state_size(), std::nullopt);
+  if (pr.contains("box")) {
+    const json& b = pr.at("box");
+    if (!b.is_object() || b.empty()) fail(PP + ".box", "must be an object variable -> [lo, hi]");
+    for (const auto& [name, v] : b.items()) {
+      const int i = scope.variable(name);
+      if (i < 0 || i >= static_cast<int>(p.state_size())) fail(PP + ".box." + name, "unknown state variable '" + name + "'");
+      prop.box[static_cast<std::size_t>(i)] = pair(scope.doc, v, PP + ".box." + name, outward);
+    }
+  }
+  if (pr.contains("halfspace")) {
+    const json& h = pr.at("halfspace");
+    const std::string HP = PP + ".halfspace";
+    if (!h.is_object()) fail(HP, "must be {\"coeffs\": {variable: c}, \"rhs\": r} (sum c x <= r)");
+    check_keys(h, HP, {"coeffs", "rhs"});
+    Halfspace hs;
+    hs.coeff.assign(p.state_size(), Interval(0.0));
+    const json& c = need(h, "coeffs", HP);
+    if (!c.is_object() || c.empty()) fail(HP + ".coeffs", "must be an object state variable -> number");
+    for (const auto& [name, v] : c.items()) {
+      const int i = scope.variable(name);
+      if (i < 0 || i >= static_cast<int>(p.state_size())) fail(HP + ".coeffs." + name, "unknown state variable '" + name + "'");
+      hs.coeff[static_cast<std::size_t>(i)] = enclosed(scope.doc, v, HP + ".coeffs." + name);
+    }
+    hs.rhs = enclosed(scope.doc, need(h, "rhs", HP), HP + ".rhs");
+    prop.halfspace = hs;
+  }
+  return prop;
+}
+
 }  // namespace
 
 std::vector<std::vector<Interval>> Problem::subsets() const {
@@ -678,6 +751,9 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
         item.kind = Item::Kind::flow;
         parse_flow(it.at("flow"), IPth + ".flow", scope, defined, item);
         for (int v : item.ode.variables) written[static_cast<std::size_t>(v)] = true;
+        // one control period for the property's times (several different flows: no time scale)
+        if (!any_flow) p.period = item.flow.duration.mid();
+        else if (p.period != item.flow.duration.mid()) p.period = std::nan("");
         any_flow = true;
       } else {
         fail(IPth, "must be an object with 'assign', 'measure', 'jump' or 'flow'");
@@ -687,36 +763,9 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   }
 
   if (j.contains("property")) {
-    const json& pr = j.at("property");
-    const std::string PP = P + ".property";
-    const std::string kind = text(need(pr, "kind", PP), PP + ".kind");
-    if (kind == "reach") {
-      check_keys(pr, PP, {"kind", "mode"});
-      p.property.kind = Property::Kind::reach;
-      const std::string m = text(need(pr, "mode", PP), PP + ".mode");
-      p.property.mode = mode_index(m);
-      if (p.property.mode < 0) fail(PP + ".mode", "unknown mode '" + m + "'");
-    } else if (kind == "stay") {
-      check_keys(pr, PP, {"kind", "box", "over"});
-      p.property.kind = Property::Kind::stay;
-      p.property.over_flowpipe = any_flow;
-      if (pr.contains("over")) {
-        const std::string over = text(pr.at("over"), PP + ".over");
-        if (over != "samples" && over != "flowpipe") fail(PP + ".over", "must be 'samples' or 'flowpipe'");
-        if (over == "flowpipe" && !any_flow) fail(PP + ".over", "'flowpipe' needs a mode with a flow item");
-        p.property.over_flowpipe = over == "flowpipe";
-      }
-      p.property.box.assign(p.state_size(), std::nullopt);
-      const json& b = need(pr, "box", PP);
-      if (!b.is_object()) fail(PP + ".box", "must be an object variable -> [lo, hi]");
-      for (const auto& [name, v] : b.items()) {
-        const int i = scope.variable(name);
-        if (i < 0 || i >= static_cast<int>(p.state_size())) fail(PP + ".box." + name, "unknown state variable '" + name + "'");
-        p.property.box[static_cast<std::size_t>(i)] = pair(*doc, v, PP + ".box." + name, false);
-      }
-    } else {
-      fail(PP + ".kind", "must be 'reach' or 'stay'");
-    }
+    p.property = parse_property(j.at("property"), P + ".property", scope, any_flow);
+    if (p.property.at && *p.property.at > p.steps * p.period * (1 + 1e-9))
+      fail(P + ".property.at", "is after the last step (" + std::to_string(p.steps * p.period) + ")");
   }
 
   Options& o = p.options;

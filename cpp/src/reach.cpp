@@ -1,6 +1,6 @@
 // The reachability engine's entry points: one initial subset (reach_subset), all of them over a
 // thread pool (reach; each subset independent and deterministic, so results do not depend on the
-// thread count), and the verdict of a subset. The engine itself: reach_engine.hpp.
+// thread count). The engine itself: reach_engine.hpp; the verdict: property.cpp.
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -9,28 +9,6 @@
 #include "reach_engine.hpp"
 
 namespace sdcp {
-
-namespace engine {
-
-std::string verdict_of(const Problem& p, const SubsetResult& s) {
-  if (p.property.kind == Property::Kind::none) return "none";
-  if (s.status != "ok") return "unknown";
-  if (p.property.kind == Property::Kind::reach) {
-    for (const BranchBox& b : s.steps.back()) if (b.mode != p.property.mode) return "unknown";
-    return "proved";
-  }
-  for (const auto& step : s.steps)
-    for (const BranchBox& b : step)
-      for (std::size_t v = 0; v < p.state_size(); ++v)
-        if (p.property.box[v] && !p.property.box[v]->contains(b.box[v])) return "unknown";
-  if (p.property.over_flowpipe)  // every state between the samples too
-    for (const auto& pipe : s.flowpipes)
-      for (std::size_t v = 0; v < pipe.size(); ++v)
-        if (p.property.box[v] && !p.property.box[v]->contains(pipe[v])) return "unknown";
-  return "proved";
-}
-
-}  // namespace engine
 
 using engine::LeftRegions;
 using engine::NoBound;

@@ -5,6 +5,7 @@
 //   reach_models.cpp       the tight and verisig models (noise, shrink-wrap, order reduction)
 //   reach_merge.cpp        end of step: merge policies (opp, greedy, join), the branch cap
 //   reach_branch.cpp       boxes of a branch, symbol bookkeeping
+//   property.cpp           a subset's verdict from its boxes and flowpipes
 #pragma once
 
 #include <atomic>

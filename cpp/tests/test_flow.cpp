@@ -250,3 +250,33 @@ TEST_CASE("flow item: hostile settings are one clear error; a blow-up is flow_no
   CHECK(r["status"] == "flow_not_validated");
   CHECK(r["verdict"] == "unknown");
 }
+
+TEST_CASE("properties: time windows, avoid, half-spaces, reach at a time") {
+  // u = -x held, x' = u over 0.1: x(k) = 0.9^k x(0), x(0) in [1, 1.1]; times k 0.1.
+  const std::string update = R"([{"assign": "u", "expr": "-x"}, {"flow": {"odes": {"x": "u", "u": "0"}, "duration": 0.1, "step": 0.05, "order": 3}}])";
+  auto verdict = [&](const std::string& property) {
+    return nlohmann::json::parse(verify_json(flow_problem(update, property), ".", 1))["verdict"].get<std::string>();
+  };
+  // x(0.3..0.5) in [0.59, 0.81]: in [0.55, 0.85] from 0.3 on, not from the start
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.3, "to": 0.5})") == "unknown");  // the flowpipe into 0.3 starts at 0.81 * 1.1
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.3, "to": 0.5, "over": "samples"})") == "proved");
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.9]}, "from": 0.3, "to": 0.5})") == "proved");
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}})") == "unknown");
+  // avoid: x never meets [1.2, 2]; it does meet [1.05, 2] (at t = 0)
+  CHECK(verdict(R"({"kind": "avoid", "box": {"x": [1.2, 2]}})") == "proved");
+  CHECK(verdict(R"({"kind": "avoid", "box": {"x": [1.05, 2]}})") == "unknown");
+  CHECK(verdict(R"({"kind": "avoid", "box": {"x": [1.05, 2]}, "from": 0.2})") == "proved");
+  // half-spaces (sum c x <= rhs): x <= 1.11 always (x(0) <= 1.1), x <= 1 not
+  CHECK(verdict(R"({"kind": "stay", "halfspace": {"coeffs": {"x": 1}, "rhs": 1.11}})") == "proved");
+  CHECK(verdict(R"({"kind": "stay", "halfspace": {"coeffs": {"x": 1}, "rhs": 1.0}})") == "unknown");
+  CHECK(verdict(R"({"kind": "avoid", "halfspace": {"coeffs": {"x": -1}, "rhs": -1.2}})") == "proved");  // x >= 1.2 never
+  // reach at a time: x(0.5) in [0.59, 0.65]; between samples the flowpipe is used
+  CHECK(verdict(R"({"kind": "reach", "box": {"x": [0.59, 0.65]}, "at": 0.5})") == "proved");
+  CHECK(verdict(R"({"kind": "reach", "box": {"x": [0.59, 0.62]}, "at": 0.5})") == "unknown");
+  CHECK(verdict(R"({"kind": "reach", "box": {"x": [0.5, 0.75]}, "at": 0.45})") == "proved");
+  CHECK_THROWS_WITH_AS(parse_problem(flow_problem(update, R"({"kind": "reach", "box": {"x": [0, 1]}, "at": 0.7})"), "."),
+                       doctest::Contains("after the last step"), ProblemError);
+  CHECK_THROWS_WITH_AS(parse_problem(flow_problem(update, R"({"kind": "stay", "box": {"x": [0, 1]}, "from": 0.5, "to": 0.2})"), "."),
+                       doctest::Contains("from <= to"), ProblemError);
+  CHECK_THROWS_AS(parse_problem(flow_problem(update, R"({"kind": "avoid"})"), "."), ProblemError);
+}

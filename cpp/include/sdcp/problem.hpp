@@ -93,14 +93,29 @@ struct Options {
   int threads = 0;
 };
 
+// sum coeff[i] x_i <= rhs over the state variables (coefficients and rhs as written, enclosed).
+struct Halfspace {
+  std::vector<Interval> coeff;  // per state variable (0 where not named)
+  Interval rhs{0.0};
+};
+
+// What the reach sets must show. Times are sample instants k * period (period: the flow items'
+// duration; 1, the step count, when no mode flows); the flowpipe of step k covers
+// [(k - 1) period, k period].
 struct Property {
-  enum class Kind { none, reach, stay };
+  enum class Kind { none, reach, stay, avoid };
   Kind kind = Kind::none;
-  // stay: checked at the sampling instants only, or also over every flowpipe (all times; the
-  // default when a mode has a flow item).
+  int mode = -1;  // reach: every branch in this mode at the last step (when no box is given)
+  // stay / reach: the set lies in the box (per state variable; unconstrained where not named)
+  // and in the half-space; avoid: the set never meets them (box outward, all named variables).
+  std::vector<std::optional<Interval>> box;
+  std::optional<Halfspace> halfspace;
+  // stay / avoid: checked at the sampling instants only, or also over every flowpipe (all times;
+  // the default when a mode has a flow item).
   bool over_flowpipe = false;
-  int mode = -1;                               // reach
-  std::vector<std::optional<Interval>> box;    // stay: per state variable
+  double from = 0.0, to = rounding::kInf;  // stay / avoid: the time window
+  std::optional<double> at;                // reach: the time (a sample instant, else the flowpipe there)
+  std::string text;                        // for messages
 };
 
 struct Problem {
@@ -111,6 +126,7 @@ struct Problem {
   std::vector<int> split_order;        // split variables in the order listed
   int initial_mode = 0;
   int steps = 0;
+  double period = 1.0;  // time per step: the flow items' duration, or 1 (steps) without flows
   std::vector<std::string> network_names;
   std::vector<Network> networks;
   std::vector<Mode> modes;
