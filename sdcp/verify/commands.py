@@ -200,8 +200,17 @@ def property_text(problem: dict) -> str | None:
     prop, steps = problem.get("property"), problem["steps"]
     if not prop:
         return None
-    if prop.get("kind") == "stay":
-        return f"stays in {_box_text(prop['box'])} for {steps} steps"
+    kind = prop.get("kind")
+    where = " and ".join(filter(None, [_box_text(prop["box"]) if prop.get("box") else "",
+                                       _halfspace_text(prop["halfspace"]) if prop.get("halfspace") else ""]))
+    window = (f" from t = {_num(prop.get('from', 0))} to t = {_num(prop['to']) if 'to' in prop else 'the end'}"
+              if "from" in prop or "to" in prop else f" for {steps} steps")
+    if kind == "stay":
+        return f"stays in {where}{window}"
+    if kind == "avoid":
+        return f"never meets {where}{window}"
+    if kind == "reach" and "at" in prop:
+        return f"is in {where} at t = {_num(prop['at'])}"
     mode = prop.get("mode", "goal")
     guards = [j["jump"]["guard"] for m in problem.get("modes", {}).values() for j in m.get("update", [])
               if isinstance(j, dict) and isinstance(j.get("jump"), dict) and j["jump"].get("target") == mode]
@@ -210,6 +219,10 @@ def property_text(problem: dict) -> str | None:
 
 def _box_text(box: dict) -> str:
     return " and ".join(f"{v} in [{_num(lo)}, {_num(hi)}]" for v, (lo, hi) in box.items())
+
+
+def _halfspace_text(h: dict) -> str:
+    return " + ".join(f"{_num(c)} {v}" for v, c in h["coeffs"].items()) + f" <= {_num(h['rhs'])}"
 
 
 def _verdict_text(result: Any, problem: dict, bounds: Any) -> str:
