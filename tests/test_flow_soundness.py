@@ -167,3 +167,23 @@ def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str) -
             inside = any(b["box"][0][0] - tol <= x[j] <= b["box"][0][1] + tol and b["box"][1][0] - tol <= v[j] <= b["box"][1][1] + tol
                          for b in step["branches"])
             assert inside, (k, j, "in no branch box")
+
+
+def test_flowpipes_survive_the_split_into_blocks() -> None:
+    """The cluster layer merges per-block results: the flowpipe boxes (and the verdict over them)
+    must be those of one run over all subsets."""
+    from sdcp.verify.reach import ReachResult, merge_blocks, reach, reach_block
+
+    text = loop_problem("tight", "max", 4)
+    problem = json.loads(text)
+    problem["property"] = {"kind": "stay", "box": {"x": [-1, 2]}}
+    text = json.dumps(problem)
+    whole = reach_block(text, ".", 1, None)
+    merged = merge_blocks([reach_block(text, ".", 1, (0, 2)), reach_block(text, ".", 1, (2, 2))], 0.0, 1)
+    one, two = json.loads(whole["result"]), json.loads(merged["result"])
+    assert [s["flowpipe"] for s in one["steps"]] == [s["flowpipe"] for s in two["steps"]]
+    assert one["verdict"] == two["verdict"] == "proved"
+    result = reach(problem, threads=1)
+    assert isinstance(result, ReachResult)
+    pipe = result.flowpipe
+    assert pipe.shape == (STEPS + 1, 2, 2) and np.isnan(pipe[0]).all() and np.isfinite(pipe[1:]).all()

@@ -88,3 +88,23 @@ def test_no_sampled_trajectory_escapes(make_controller, bounds, model, merge) ->
     lo, hi = result.subset_hulls[..., 0][:, full], result.subset_hulls[..., 1][:, full]  # (K, F, n)
     assert np.all(result.hull[full][..., 0] <= lo.min(axis=0))
     assert np.all(result.hull[full][..., 1] >= hi.max(axis=0))
+
+
+@pytest.mark.parametrize("make_controller", controllers()[:1] + controllers()[2:])
+@pytest.mark.parametrize("bounds", [REGION_BOUND, TIME_BOUND], ids=["region", "time"])
+@pytest.mark.parametrize("merge", ["none", "opp", "greedy", "join", "max"])
+@pytest.mark.parametrize("order", [3])
+def test_no_sampled_trajectory_escapes_at_high_order(make_controller, bounds, merge, order) -> None:
+    """The tight model at order >= 2 keeps the per-step symbols linear (LinearSymbols): the same
+    sampling check at order 3."""
+    ctrl = make_controller()
+    steps, subsets, lo, hi = 90, 4, -0.51, -0.49
+    result = reach(mountain_car_problem(ctrl, bounds, (lo, hi), subsets, steps, model="tight", merge=merge,
+                                        options={"record_branches": True, "order": order}), threads=2)
+    assert result.status == "ok", result.raw.get("status")
+    rng = np.random.default_rng(99)
+    which = rng.integers(0, subsets, size=N_SAMPLES)
+    init = result.subset_hulls[which, 0, 0]
+    p0 = rng.uniform(init[:, 0], init[:, 1])
+    states, _ = replay(ctrl, load_bound(bounds, steps), p0, noise_scales(N_SAMPLES, steps, rng), "simulator")
+    assert_inside_reach_sets(result, which, states, TOL)

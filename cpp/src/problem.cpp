@@ -773,7 +773,7 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
   if (j.contains("options")) {
     const json& oj = j.at("options");
     const std::string OP = P + ".options";
-    check_keys(oj, OP, {"model", "order", "neuron_slope", "max_symbols", "shrink_wrap", "merge", "max_branches", "record_branches", "threads"});
+    check_keys(oj, OP, {"model", "order", "neuron_slope", "max_symbols", "linear_step_symbols", "shrink_wrap", "merge", "max_branches", "record_branches", "threads"});
     if (oj.contains("model")) {
       const std::string m = text(oj.at("model"), OP + ".model");
       if (m == "tight") o.model = Model::tight;
@@ -808,6 +808,10 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       if (!found) fail(OP + ".merge", "must be one of none, opp, greedy, join, max");
     }
     if (oj.contains("max_branches")) o.max_branches = static_cast<int>(integer(oj.at("max_branches"), OP + ".max_branches", 1, 10000000));
+    if (oj.contains("linear_step_symbols")) {
+      if (!oj.at("linear_step_symbols").is_boolean()) fail(OP + ".linear_step_symbols", "must be true or false");
+      o.linear_step_symbols = oj.at("linear_step_symbols").get<bool>();
+    }
     if (oj.contains("record_branches")) {
       if (!oj.at("record_branches").is_boolean()) fail(OP + ".record_branches", "must be true or false");
       o.record_branches = oj.at("record_branches").get<bool>();

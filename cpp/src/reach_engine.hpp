@@ -134,6 +134,7 @@ class SubsetEngine {
   SubsetResult& out_;
   const std::atomic<bool>* cancel_;
   long step_ = -1;
+  std::uint32_t full_order_symbols_ = 0;  // the initial set's symbols (LinearSymbols)
   int next_family_ = 0;
   std::vector<Arrival> at_;  // step()'s buffers, kept between items and steps
   std::vector<Fate> fate_;

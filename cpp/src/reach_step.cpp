@@ -19,6 +19,10 @@ void SubsetEngine::run(const std::vector<Interval>& initial) {
     if (r == 0.0) b.values[i] = TaylorModel(Interval(c));
     else b.values[i] = TaylorModel::symbol(b.add_symbol(i), c, r);
   }
+  // Tight model: the symbols made from here on (per step) stay linear at orders >= 2.
+  full_order_symbols_ = static_cast<std::uint32_t>(b.ids.size());
+  std::optional<LinearSymbols> linear;
+  if (tight() && o_.linear_step_symbols) linear.emplace(full_order_symbols_, UINT32_MAX);
   std::vector<Branch> branches{std::move(b)};
   record(branches);
   for (step_ = 0; step_ < p_.steps; ++step_) {
@@ -266,7 +270,10 @@ bool SubsetEngine::apply_jump(Branch& b, const Item& it, std::size_t i) {
 // flow passes through into this step's flowpipe box.
 void SubsetEngine::apply_flow(Branch& b, const Item& it, std::size_t i) {
   const auto tau = static_cast<std::uint32_t>(b.ids.size());  // no model references it
+  std::optional<LinearSymbols> linear;  // time at full order, like the initial set's symbols
+  if (tight() && o_.linear_step_symbols) linear.emplace(full_order_symbols_, tau);
   const FlowResult r = integrate_flow(it.ode, b.values, it.flow, tau);
+  linear.reset();
   if (!r.ok) throw FlowNotValidated("step " + std::to_string(step_) + ": " + it.path + ": " + r.error);
   const std::size_t n = p_.state_size();
   std::vector<Interval> pipe(n);

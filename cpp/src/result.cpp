@@ -66,6 +66,7 @@ std::string result_json(const Problem& p, const ReachResult& r) {
   w.key("max_branches").integer(max_branches).key("model").string(name_of(o.model)).key("modes").begin_array();
   for (const Mode& m : p.modes) w.string(m.name);
   w.end_array().key("options").begin_object();
+  w.key("linear_step_symbols").boolean(o.linear_step_symbols);
   w.key("max_branches").integer(o.max_branches).key("max_symbols").integer(o.max_symbols);
   w.key("merge").string(name_of(o.merge)).key("model").string(name_of(o.model));
   w.key("neuron_slope").string(o.neuron_slope == NeuronSlope::secant ? "secant" : "min-range");

@@ -322,3 +322,29 @@ TEST_CASE("multiply_into with the second factor's ranges kept is the product wit
     same(s1, s2);
   }
 }
+
+TEST_CASE("LinearSymbols: products keep the chosen symbols linear and stay enclosures") {
+  // a, b over symbols 0, 1 (full order) and 2, 3 (kept linear): the product's degree >= 2 terms
+  // with 2 or 3 go into the remainder; every point value is still inside.
+  TaylorModel a = TaylorModel::symbol(0, 0.5, 0.3) + TaylorModel::symbol(2, 0.0, 0.1) + TaylorModel::symbol(1, 0.1, 0.2);
+  TaylorModel b = multiply(TaylorModel::symbol(0, 1.0, 0.5), TaylorModel::symbol(1, -0.2, 0.4), 4) + TaylorModel::symbol(3, 0.0, 0.05);
+  b.add_to_remainder(Interval(-1e-3, 2e-3));
+  const TaylorModel full = multiply(a, b, 4);
+  TaylorModel mixed;
+  {
+    const LinearSymbols scope(2, 4);
+    mixed = multiply(a, b, 4);
+    CHECK(!mixed.high().empty());
+    for (const auto& [m, c] : mixed.high())
+      for (int i = 0; i < m.degree; ++i) CHECK(m.sym[static_cast<std::size_t>(i)] < 2);
+  }
+  CHECK(multiply(a, b, 4).high().size() == full.high().size());  // the scope ended
+  std::mt19937 gen(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int k = 0; k < 2000; ++k) {
+    const std::vector<double> s{u(gen), u(gen), u(gen), u(gen)};
+    const Interval truth = a.eval(s) * (b.polynomial_part().eval(s) + Interval(k % 2 ? -1e-3 : 2e-3));  // b's remainder at an end
+    CHECK(mixed.eval(s).contains(truth));
+  }
+  CHECK(mixed.range().width() < 4 * full.range().width());
+}

@@ -56,6 +56,16 @@ class ReachResult:
     def max_branches(self) -> int:
         return int(self.raw["max_branches"])
 
+    @property
+    def flowpipe(self) -> np.ndarray | None:
+        """(T+1, n_vars, 2): per step k, a box of every state the flows into sample k passed
+        through (all subsets; NaN at k = 0 and where a step has none); None without a flow item."""
+        steps = self.raw.get("steps") or []
+        if not steps or "flowpipe" not in steps[0]:
+            return None
+        nan = [[np.nan, np.nan]] * len(self.variables)
+        return np.array([s["flowpipe"] if s["flowpipe"] is not None else nan for s in steps], dtype=float)
+
     def index(self, variable: str) -> int:
         if variable not in self.variables:
             raise InputError(f"unknown variable {variable!r}; the result has {self.variables}")
@@ -126,7 +136,12 @@ def merge_blocks(parts: list[dict[str, Any]], time_s: float, threads: int) -> di
         hulls = [r["steps"][k]["hull"] for r in raws]
         hull = None if any(h is None for h in hulls) else [
             [min(h[v][0] for h in hulls), max(h[v][1] for h in hulls)] for v in range(len(hulls[0]))]
-        steps.append({"k": step["k"], "hull": hull, "branches": sum(r["steps"][k]["branches"] for r in raws)})
+        merged = {"k": step["k"], "hull": hull, "branches": sum(r["steps"][k]["branches"] for r in raws)}
+        if "flowpipe" in step:  # a problem with a flow item: the hull of the blocks' flowpipe boxes, the same rule
+            pipes = [r["steps"][k]["flowpipe"] for r in raws]
+            merged["flowpipe"] = None if any(f is None for f in pipes) else [
+                [min(f[v][0] for f in pipes), max(f[v][1] for f in pipes)] for v in range(len(pipes[0]))]
+        steps.append(merged)
     raw["steps"] = steps
     raw["time_s"], raw["threads"] = time_s, threads
     lo = np.minimum.reduce([np.asarray(p["hull"])[..., 0] for p in parts])  # NaN (a failed subset) wins, as in C++

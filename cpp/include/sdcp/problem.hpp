@@ -85,6 +85,9 @@ struct Options {
   int order = 1;
   NeuronSlope neuron_slope = NeuronSlope::min_range;
   int max_symbols = 96;
+  // tight model, order >= 2: the per-step symbols (noise, neurons, linearisation errors) stay
+  // linear; the initial set's symbols and a flow's time get the full order (LinearSymbols)
+  bool linear_step_symbols = true;
   double shrink_wrap_abs = 1e-6;
   double shrink_wrap_rel = 0.01;
   Merge merge = Merge::opp;
