@@ -58,3 +58,19 @@ def test_no_sampled_trajectory_escapes_a_partition_bound(make_controller, model:
     assert_inside_reach_sets(result, which, sim.states)
     # the engine stops a subset exactly where a run may leave the partition's domain or meet no bound
     assert sim.alive[np.isfinite(boxes[:, -1]).all(axis=(1, 2))].all()
+
+
+def test_the_partition_edges_above_are_decimals_no_double_holds() -> None:
+    """The engine reads a written edge as the real number written (json text "-0.55" is -0.55, not
+    its double): the soundness runs above are over partitions whose edges are such decimals."""
+    import json
+    from fractions import Fraction
+
+    from sdcp.mountain_car import load_controller
+
+    problem = mountain_car_problem(load_controller(controller_path()), PARTITION, (-0.51, -0.49), 1, 1)
+    bound = next(it["bound"] for m in problem["modes"].values() for it in m["update"] if "measure" in it)
+    text = json.dumps(bound["boxes"])
+    edges = {e for box in bound["boxes"] for lo_hi in box for e in lo_hi}
+    inexact = [e for e in edges if Fraction(repr(e)) != Fraction(e)]
+    assert len(inexact) >= 5 and all(repr(e) in text for e in inexact)
