@@ -130,6 +130,9 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   res.hull.assign(x.size(), Interval(0.0));
   for (std::size_t i = 0; i < x.size(); ++i) res.hull[i] = x[i].range();
   const std::uint32_t tau = first_free_symbol;
+  std::uint32_t next = tau + 1;  // the next remainder symbol
+  std::optional<LinearSymbols> linear;  // the remainder symbols linear (the engine's scope already does)
+  if (!LinearSymbols::active()) linear.emplace(tau + 1);
   const double stop = st.duration.hi();  // the last step ends here, its length taken as the real one
   double t = 0.0, h = std::min(st.step, stop);
   while (t < stop) {
@@ -161,6 +164,14 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       seg.push_back(s->pipe[i].range());
       res.hull[i] = hull(res.hull[i], seg.back());
       x[i] = s->pipe[i].substitute(tau, 1.0, 0.0);  // at the step's end
+      x[i].drop_symbol(tau);                          // zero terms left by the evaluation
+    }
+    if (st.remainder_symbols) {
+      if (next - tau - 1 + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {
+        for (TaylorModel& m : x) m.drop_symbols_from(tau + 1);
+        next = tau + 1;
+      }
+      for (TaylorModel& m : x) m.symbolize_remainder(next++);
     }
     if (!finite(seg)) {
       res.error = "the flowpipe is unbounded at t = " + std::to_string(t);
@@ -172,6 +183,11 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     // Fixed steps go back to the nominal step; adaptive ones grow when the remainder is small.
     h = st.adaptive && halvings == 0 && s->remainder_width < 0.1 * st.tolerance ? std::min(2.0 * tried, 64.0 * st.step) : st.adaptive ? tried : st.step;
   }
+  // The remainder symbols move down over the time symbol: first_free_symbol, ...
+  std::vector<std::uint32_t> map(next);
+  for (std::uint32_t j = 0; j < next; ++j) map[j] = j < tau ? j : j == tau ? tau : j - 1;
+  for (TaylorModel& m : x) m.renumber(map);
+  res.new_symbols = next - tau - 1;
   res.end = std::move(x);
   res.ok = true;
   return res;

@@ -22,7 +22,7 @@ void SubsetEngine::run(const std::vector<Interval>& initial) {
   // Tight model: the symbols made from here on (per step) stay linear at orders >= 2.
   full_order_symbols_ = static_cast<std::uint32_t>(b.ids.size());
   std::optional<LinearSymbols> linear;
-  if (tight() && o_.linear_step_symbols) linear.emplace(full_order_symbols_, UINT32_MAX);
+  if (tight() && o_.linear_step_symbols) linear.emplace(full_order_symbols_);
   std::vector<Branch> branches{std::move(b)};
   record(branches);
   for (step_ = 0; step_ < p_.steps; ++step_) {
@@ -272,9 +272,12 @@ void SubsetEngine::apply_flow(Branch& b, const Item& it, std::size_t i) {
   const auto tau = static_cast<std::uint32_t>(b.ids.size());  // no model references it
   std::optional<LinearSymbols> linear;  // time at full order, like the initial set's symbols
   if (tight() && o_.linear_step_symbols) linear.emplace(full_order_symbols_, tau);
-  const FlowResult r = integrate_flow(it.ode, b.values, it.flow, tau);
+  FlowSettings settings = it.flow;
+  settings.remainder_symbols = tight();  // the verisig model: the initial set's symbols only
+  const FlowResult r = integrate_flow(it.ode, b.values, settings, tau);
   linear.reset();
   if (!r.ok) throw FlowNotValidated("step " + std::to_string(step_) + ": " + it.path + ": " + r.error);
+  for (std::uint32_t k = 0; k < r.new_symbols; ++k) b.add_symbol(symbol_id(step_, i, b.seq++));  // tau, tau + 1, ...
   const std::size_t n = p_.state_size();
   std::vector<Interval> pipe(n);
   for (std::size_t v = 0; v < n; ++v) {
@@ -285,7 +288,6 @@ void SubsetEngine::apply_flow(Branch& b, const Item& it, std::size_t i) {
     const auto v = static_cast<std::size_t>(it.ode.variables[k]);
     pipe[v] = r.hull[k];
     TaylorModel m = r.end[k];
-    m.drop_symbol(tau);  // zero terms left by the evaluation at the step's end
     m.truncate(o_.order);
     if (tight()) m.symbolize_remainder(b.add_symbol(symbol_id(step_, i, b.seq++)));
     b.values[v] = std::move(m);

@@ -435,58 +435,57 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
 }
 
 namespace {
-thread_local std::uint32_t linear_first = UINT32_MAX, linear_end = UINT32_MAX;  // LinearSymbols
+thread_local std::uint32_t linear_first = UINT32_MAX, linear_full = UINT32_MAX;  // LinearSymbols
 }  // namespace
 
-LinearSymbols::LinearSymbols(std::uint32_t first, std::uint32_t end) : saved_first_(linear_first), saved_end_(linear_end) {
+LinearSymbols::LinearSymbols(std::uint32_t first, std::uint32_t full) : saved_first_(linear_first), saved_full_(linear_full) {
   linear_first = first;
-  linear_end = end;
+  linear_full = full;
 }
 LinearSymbols::~LinearSymbols() {
   linear_first = saved_first_;
-  linear_end = saved_end_;
+  linear_full = saved_full_;
 }
+bool LinearSymbols::active() { return linear_first != UINT32_MAX; }
 
-bool TaylorModel::references(std::uint32_t first, std::uint32_t end) const {
-  for (std::size_t j = first; j < lin_.size() && j < end; ++j) if (lin_[j] != 0.0) return true;
+bool TaylorModel::references(std::uint32_t first, std::uint32_t full) const {
+  for (std::size_t j = first; j < lin_.size(); ++j) if (lin_[j] != 0.0 && j != full) return true;
   for (const auto& [m, c] : high_)
-    for (int i = 0; i < m.degree; ++i)
-      if (m.sym[static_cast<std::size_t>(i)] >= first && m.sym[static_cast<std::size_t>(i)] < end) return true;
+    for (int i = 0; i < m.degree; ++i) {
+      const std::uint32_t x = m.sym[static_cast<std::size_t>(i)];
+      if (x >= first && x != full) return true;
+    }
   return false;
 }
 
-bool TaylorModel::split_symbols(std::uint32_t first, std::uint32_t end, TaylorModel& n) {
+void TaylorModel::split_symbols(std::uint32_t first, std::uint32_t full, TaylorModel& n) {
   n = TaylorModel();
-  bool any = false;
-  for (std::size_t j = first; j < lin_.size() && j < end; ++j)
-    if (lin_[j] != 0.0) {
+  for (std::size_t j = first; j < lin_.size(); ++j)
+    if (lin_[j] != 0.0 && j != full) {
       n.set_lin(static_cast<std::uint32_t>(j), lin_[j]);
       lin_[j] = 0.0;
-      any = true;
     }
   high_.erase_if([&](const HighTerms::Term& t) {
     for (int i = 0; i < t.first.degree; ++i) {
       const std::uint32_t x = t.first.sym[static_cast<std::size_t>(i)];
-      if (x >= first && x < end) {
+      if (x >= first && x != full) {
         n.high_.append(t.first, t.second);  // in order: n's terms stay sorted
-        any = true;
         return true;
       }
     }
     return false;
   });
-  return any;
 }
 
 void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& r, FactorRanges* b_ranges) {
   if (&r == &a || &r == &b) throw std::logic_error("multiply_into: the output is a factor");
   if (order >= 2 && linear_first < std::max(a.symbol_span(), b.symbol_span()) &&
-      (a.references(linear_first, linear_end) || b.references(linear_first, linear_end))) {
+      (a.references(linear_first, linear_full) || b.references(linear_first, linear_full))) {
     // a = aH + aN, b = bH + bN with aN, bN the terms over the linear symbols: ab = aH bH (full
     // order) + c_a bN + c_b aN (exact scalings) + the rest bounded by ranges (c: the constants).
     TaylorModel aH = a, bH = b, aN, bN;
-    aH.split_symbols(linear_first, linear_end, aN);
-    bH.split_symbols(linear_first, linear_end, bN);
+    aH.split_symbols(linear_first, linear_full, aN);
+    bH.split_symbols(linear_first, linear_full, bN);
     {
       multiply_into(aH, bH, order, r, nullptr);  // no linear symbol left: the full product
       const Interval ra = aH.range() - Interval(aH.c0_), rb = bH.range() - Interval(bH.c0_);

@@ -81,7 +81,9 @@ int escapes(const FlowOde& ode, const std::vector<Interval>& box, const FlowSett
       }
     }
     for (std::size_t i = 0; i < n; ++i) {
-      const Interval e = r.end[i].eval(s);
+      TaylorModel at = r.end[i];
+      at.drop_symbols_from(static_cast<std::uint32_t>(n));  // the remainder symbols over [-1, 1]
+      const Interval e = at.eval(s);
       if (!(e.lo() - 1e-13 <= x[i] && x[i] <= e.hi() + 1e-13)) ++bad;
     }
   }
@@ -111,7 +113,9 @@ TEST_CASE("flow: x' = -x encloses x0 e^-t, tightly") {
   st.order = 6;
   const FlowResult r = integrate_flow(ode, box_models({Interval(0.9, 1.1)}), st, 1);
   REQUIRE(r.ok);
-  for (double s : {-1.0, -0.5, 0.0, 0.5, 1.0}) CHECK(r.end[0].eval({s, 0.0}).contains(std::exp(-1.0) * (1.0 + 0.1 * s)));
+  TaylorModel end = r.end[0];
+  end.drop_symbols_from(1);  // the remainder symbols over [-1, 1]
+  for (double s : {-1.0, -0.5, 0.0, 0.5, 1.0}) CHECK(end.eval({s}).contains(std::exp(-1.0) * (1.0 + 0.1 * s)));
   CHECK(r.end[0].range().width() < 0.2 * std::exp(-1.0) * (1 + 1e-6));
   CHECK(r.times.size() == 10);
   CHECK(r.hull[0].contains(Interval(std::exp(-1.0) * 0.9, 1.1)));
@@ -160,6 +164,27 @@ TEST_CASE("flow: sampled solutions of nonlinear ODEs stay in every segment and t
   }
 }
 
+TEST_CASE("flow: remainder symbols keep long horizons tight (the wrapping effect)") {
+  // Van der Pol from a small box over 7 s: as intervals the remainders grow with the flow's
+  // rotation; as linear symbols they are carried through it.
+  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
+  FlowSettings st;
+  st.duration = Interval(7.0);
+  st.step = 0.02;
+  st.order = 5;
+  const std::vector<TaylorModel> x0 = box_models({Interval(1.4, 1.41), Interval(2.4, 2.41)});
+  const FlowResult with = integrate_flow(ode, x0, st, 2);
+  st.remainder_symbols = false;
+  const FlowResult without = integrate_flow(ode, x0, st, 2);
+  REQUIRE(with.ok);
+  REQUIRE(without.ok);
+  CHECK(with.new_symbols > 0);
+  CHECK(without.new_symbols == 0);
+  for (std::size_t i = 0; i < 2; ++i) CHECK(with.end[i].range().width() < 0.1 * without.end[i].range().width());
+  // the remainder symbols are numbered from the first free symbol on, the time symbol gone
+  CHECK(with.end[0].symbol_span() <= 2 + with.new_symbols);
+}
+
 TEST_CASE("flow: a finite-time blow-up is flow_not_validated, never a bounded answer") {
   const FlowOde ode = ode_of({"x"}, {"x^2"});  // x = 10 / (1 - 10 t): unbounded at t = 0.1
   FlowSettings st;
@@ -184,7 +209,11 @@ TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
   const FlowResult r = integrate_flow(ode, box_models({Interval(1.4, 1.41), Interval(2.4, 2.41)}), st, 2);
   REQUIRE(r.ok);
   CHECK(r.times.back() == 1.0);
-  for (std::size_t i = 0; i < 2; ++i) CHECK(r.end[i].remainder().width() < 1e-7 * static_cast<double>(r.times.size()) * 4);
+  for (std::size_t i = 0; i < 2; ++i) {
+    TaylorModel e = r.end[i];
+    e.drop_symbols_from(2);  // the remainders, carried as symbols
+    CHECK(e.remainder().width() < 1e-7 * static_cast<double>(r.times.size()) * 4);
+  }
 }
 
 #include <nlohmann/json.hpp>

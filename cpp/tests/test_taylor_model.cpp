@@ -332,7 +332,7 @@ TEST_CASE("LinearSymbols: products keep the chosen symbols linear and stay enclo
   const TaylorModel full = multiply(a, b, 4);
   TaylorModel mixed;
   {
-    const LinearSymbols scope(2, 4);
+    const LinearSymbols scope(2);
     mixed = multiply(a, b, 4);
     CHECK(!mixed.high().empty());
     for (const auto& [m, c] : mixed.high())

@@ -39,6 +39,11 @@ struct FlowSettings {
   double tolerance = 1e-6;  // adaptive: the widest remainder accepted per integration step
   int order = 4;            // Taylor order (total degree in the set's symbols and time)
   int max_halvings = 12;
+  // Each step's remainder becomes a new symbol of its variable (kept linear: LinearSymbols), so the
+  // next steps carry it through the flow's linear part instead of widening it as an interval (the
+  // wrapping effect); every max_remainder_symbols, they are folded back into the remainders.
+  bool remainder_symbols = true;
+  int max_remainder_symbols = 64;
 };
 
 struct FlowResult {
@@ -48,9 +53,11 @@ struct FlowResult {
   std::vector<Interval> hull;            // per integrated variable: the box of the whole flowpipe
   std::vector<std::vector<Interval>> segments;  // per integration step, per variable: its box
   std::vector<double> times;             // per integration step: its end time
+  std::uint32_t new_symbols = 0;         // the end models' symbols first_free_symbol .. + new_symbols - 1
 };
 
-// `first_free_symbol`: a symbol index no value references (the time symbol of each step).
+// `first_free_symbol`: the first symbol index no value references (each step's time symbol
+// while it runs; the remainder symbols the result keeps are numbered from it).
 FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& values, const FlowSettings& settings,
                           std::uint32_t first_free_symbol);
 

@@ -218,10 +218,10 @@ class TaylorModel {
 
   friend void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out,
                             FactorRanges* b_ranges);
-  // Whether a term references a symbol in [first, end).
-  bool references(std::uint32_t first, std::uint32_t end) const;
-  // Moves the terms over a symbol in [first, end) into `kept_linear` (the rest stays); whether any.
-  bool split_symbols(std::uint32_t first, std::uint32_t end, TaylorModel& kept_linear);
+  // Whether a term references a symbol j >= first with j != full.
+  bool references(std::uint32_t first, std::uint32_t full) const;
+  // Moves the terms over such a symbol into `kept_linear` (the rest stays).
+  void split_symbols(std::uint32_t first, std::uint32_t full, TaylorModel& kept_linear);
 
 // z[i] = b[i] + sum_j w(i, j) x[j] for every row i of w (x.size() == w.cols(), b.size() == w.rows()),
 // into z (resized to w.rows(); the buffers of its models are reused, so a warm caller allocates
@@ -248,20 +248,21 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
 };
 
 // High order where it pays: while a LinearSymbols scope is alive on a thread, products of order
-// >= 2 on that thread keep the symbols in [first, end) linear (a product term of degree >= 2 with
-// one of them goes into the remainder, bounded). The tight model keeps its initial-set symbols
+// >= 2 on that thread keep the symbols from `first` on, but `full` (a flow's time), linear (a
+// product term of degree >= 2 with one of them goes into the remainder, bounded). The tight model keeps its initial-set symbols
 // (and a flow's time) at full order and its many per-step symbols (noise, neurons, linearisation
 // errors) linear, as CORA keeps independent generators linear: the cost of a product grows with
 // the square of the full-order symbols only. Sound for any range: only a truncation choice.
 class LinearSymbols {
  public:
-  LinearSymbols(std::uint32_t first, std::uint32_t end);
+  explicit LinearSymbols(std::uint32_t first, std::uint32_t full = UINT32_MAX);
   ~LinearSymbols();
   LinearSymbols(const LinearSymbols&) = delete;
   LinearSymbols& operator=(const LinearSymbols&) = delete;
+  static bool active();  // whether a scope is alive on this thread
 
  private:
-  std::uint32_t saved_first_, saved_end_;
+  std::uint32_t saved_first_, saved_full_;
 };
 
 inline TaylorModel operator+(TaylorModel a, const TaylorModel& b) { return a += b; }
