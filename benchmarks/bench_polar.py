@@ -316,7 +316,7 @@ def benchmark1(args, tmp: Path, rows: list) -> None:
         u_expr = f"({u_expr} - {off!r})"
     if sc != 1.0:
         u_expr = f"{u_expr} * {sc!r}"
-    for order in args.orders:
+    for order in [o for o in args.orders if o >= 2]:  # a flow item needs order >= 2 (state x time)
         for n in (1, args.subsets_2d):
             p = {"format": "sdcp-problem/1", "variables": ["x0", "x1"], "locals": ["u"],
                  "initial": {"mode": "run", "box": {"x0": list(box[0]), "x1": list(box[1])},

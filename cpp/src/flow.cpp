@@ -123,7 +123,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
                           std::uint32_t first_free_symbol) {
   if (!(st.duration.lo() > 0.0) || !st.duration.is_finite()) throw std::invalid_argument("flow duration must be positive");
   if (!(st.step > 0.0)) throw std::invalid_argument("flow step must be positive");
-  if (st.order < 1 || st.order > kMaxOrder) throw std::invalid_argument("flow order must be in [1, 8]");
+  if (st.order < 2 || st.order > kMaxOrder) throw std::invalid_argument("flow order must be in [2, 8] (order 1 cannot hold state x time)");
   FlowResult res;
   std::vector<TaylorModel> x;
   for (int v : ode.variables) x.push_back(values.at(static_cast<std::size_t>(v)));

@@ -458,7 +458,9 @@ void parse_flow(const json& j, const std::string& path, const Scope& scope, cons
     item.flow.tolerance = number(j.at("tolerance"), path + ".tolerance");
     if (!(item.flow.tolerance > 0)) fail(path + ".tolerance", "must be > 0");
   }
-  if (j.contains("order")) item.flow.order = static_cast<int>(integer(j.at("order"), path + ".order", 1, kMaxOrder));
+  // Order 1 (total degree) cannot hold a product of the state's symbols and time: every step's
+  // dependence on the initial state would go into the remainder (the flowpipe widens and soon fails).
+  if (j.contains("order")) item.flow.order = static_cast<int>(integer(j.at("order"), path + ".order", 2, kMaxOrder));
   if (j.contains("max_halvings")) item.flow.max_halvings = static_cast<int>(integer(j.at("max_halvings"), path + ".max_halvings", 0, 40));
 }
 

@@ -272,6 +272,7 @@ TEST_CASE("flow item: hostile settings are one clear error; a blow-up is flow_no
   CHECK(error(R"({"odes": {"x": "[0, 1]"}, "duration": 0.1, "step": 0.05})").find("no interval constants") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": "adaptive"})").find("tolerance") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 9})").find("order") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 1})").find("must be in [2, 8]") != std::string::npos);
   const std::string blowup = R"([{"flow": {"odes": {"x": "x^2"}, "duration": 1, "step": 0.05, "max_halvings": 5}}])";
   std::string text = flow_problem(blowup, R"({"kind": "stay", "box": {"x": [0, 1e9]}})");
   text.replace(text.find("[1, 1.1]"), 8, "[10, 10]");
