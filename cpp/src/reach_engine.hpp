@@ -54,6 +54,7 @@ struct Branch {
   // it are in depth-first order, the order the merges see whatever order the items ran in.
   std::vector<std::uint32_t> path;
   bool wrapped = false;             // shrink-wrapped since the current item began (its box is its set)
+  std::vector<Interval> flowpipe;   // the flows it went through in this step (per state variable)
 
   std::uint32_t add_symbol(std::uint64_t id) {
     ids.push_back(id);

@@ -62,6 +62,11 @@ Branch SubsetEngine::join(std::vector<Branch>& group) {
   }
   Branch out;
   out.mode = group[0].mode;
+  for (const Branch& b : group)  // the flows of all it joins
+    for (std::size_t v = 0; v < b.flowpipe.size(); ++v) {
+      if (out.flowpipe.empty()) out.flowpipe = b.flowpipe;
+      out.flowpipe[v] = hull(out.flowpipe[v], b.flowpipe[v]);
+    }
   out.ids = shared;
   out.values.assign(p_.value_size(), TaylorModel());
   out.known.assign(p_.value_size(), Interval::entire());

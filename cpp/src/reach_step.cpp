@@ -41,6 +41,7 @@ std::vector<Branch> SubsetEngine::step(std::vector<Branch> bs) {
   std::vector<Branch> done;
   done.reserve(bs.size());
   for (std::size_t k = 0; k < bs.size(); ++k) {
+    bs[k].flowpipe.clear();
     bs[k].family = -1;
     bs[k].path.assign(1, static_cast<std::uint32_t>(k));
   }
@@ -293,8 +294,12 @@ void SubsetEngine::apply_flow(Branch& b, const Item& it, std::size_t i) {
     b.values[v] = std::move(m);
     b.known[v] = Interval::entire();
   }
-  if (flowpipe_.empty()) flowpipe_ = std::move(pipe);
-  else for (std::size_t v = 0; v < n; ++v) flowpipe_[v] = hull(flowpipe_[v], pipe[v]);
+  auto join = [n](std::vector<Interval>& into, const std::vector<Interval>& x) {
+    if (into.empty()) into = x;
+    else for (std::size_t v = 0; v < n; ++v) into[v] = hull(into[v], x[v]);
+  };
+  join(b.flowpipe, pipe);
+  join(flowpipe_, pipe);
 }
 
 void SubsetEngine::record(const std::vector<Branch>& bs) {
@@ -302,7 +307,7 @@ void SubsetEngine::record(const std::vector<Branch>& bs) {
   boxes.reserve(bs.size());
   for (const Branch& b : bs) {
     auto box = box_of(b, p_.state_size());
-    if (box) boxes.push_back(BranchBox{b.mode, std::move(*box)});
+    if (box) boxes.push_back(BranchBox{b.mode, std::move(*box), b.flowpipe});
   }
   out_.max_branches = std::max(out_.max_branches, static_cast<int>(bs.size()));
   out_.steps.push_back(std::move(boxes));

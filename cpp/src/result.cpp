@@ -105,6 +105,11 @@ std::string result_json(const Problem& p, const ReachResult& r) {
           for (const BranchBox& b : s.steps[k]) {
             w.begin_object().key("box");
             put_box(w, b.box);
+            if (flows) {
+              w.key("flowpipe");
+              if (b.flowpipe.empty()) w.null();
+              else put_box(w, b.flowpipe);
+            }
             w.key("mode").string(p.modes[static_cast<std::size_t>(b.mode)].name).end_object();
           }
           w.end_array();

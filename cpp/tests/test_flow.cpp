@@ -243,6 +243,11 @@ TEST_CASE("flow item: a sampled-data loop with the control held over the period"
     // the flowpipe of the step into sample 1 reaches from x(0) to x(1)
     CHECK(last["flowpipe"][0][1].get<double>() >= std::pow(0.9, 4) * 1.1);
     CHECK(r["steps"][0]["flowpipe"].is_null());
+    // per subset and per branch too: the same box here (one subset, one branch)
+    const auto& sub = r["subsets"][0]["steps"][5];
+    CHECK(sub["flowpipe"] == last["flowpipe"]);
+    CHECK(sub["branches"][0]["flowpipe"] == last["flowpipe"]);
+    CHECK(r["subsets"][0]["steps"][0]["branches"][0]["flowpipe"].is_null());
   }
 }
 

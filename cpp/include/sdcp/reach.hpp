@@ -26,6 +26,9 @@ namespace sdcp {
 struct BranchBox {
   int mode = 0;
   std::vector<Interval> box;  // per state variable
+  // The flows this branch went through in the step into this sample (empty: none); a branch a
+  // merge policy dropped is in the subset's flowpipe of the step, not in a branch's.
+  std::vector<Interval> flowpipe;
 };
 
 struct SubsetResult {
