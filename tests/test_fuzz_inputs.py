@@ -11,7 +11,6 @@ under a minute.
 
 from __future__ import annotations
 
-import copy
 import json
 import shutil
 import subprocess
@@ -25,6 +24,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+from fuzzing import mutated_json  # noqa: E402
 from sdcp.cli import main  # noqa: E402
 from sdcp.conformal.synthetic import make_trajectories  # noqa: E402
 from sdcp.errors import InputError  # noqa: E402
@@ -47,46 +47,6 @@ json_values = st.recursive(
 )
 
 
-def _paths(doc: Any, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            out += _paths(v, prefix + (k,))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            out += _paths(v, prefix + (i,))
-    return out
-
-
-@st.composite
-def mutated_json(draw: Any, doc: dict[str, Any]) -> str:
-    """The text of `doc` after 1-3 random edits (value swaps, deletions, additions, doubled keys, cuts)."""
-    doc = copy.deepcopy(doc)
-    doubled = ""
-    for _ in range(draw(st.integers(1, 3))):
-        path = draw(st.sampled_from(_paths(doc)[1:]))
-        parent = doc
-        for key in path[:-1]:
-            parent = parent[key]
-        op = draw(st.sampled_from(["replace", "delete", "add", "double"]))
-        if op == "replace":
-            parent[path[-1]] = draw(json_values)
-        elif op == "delete" and isinstance(parent, dict):
-            del parent[path[-1]]
-        elif op == "add" and isinstance(parent, dict):
-            parent[draw(st.text(max_size=6))] = draw(json_values)
-        elif op == "add" and isinstance(parent, list):
-            parent.append(draw(json_values))
-        elif op == "double" and isinstance(parent, dict) and parent is doc and path[-1] in doc:
-            doubled = f', {json.dumps(path[-1])}: {json.dumps(draw(json_values))}'
-    text = json.dumps(doc)
-    if doubled and text.endswith("}"):
-        text = text[:-1] + doubled + "}"
-    if draw(st.integers(0, 9)) == 7:  # now and then a damaged file (hypothesis favours 0: not that)
-        text = text[: draw(st.integers(0, len(text) - 1))]
-    return text
-
-
 def _problem() -> dict[str, Any]:
     return mountain_car_problem(CONTROLLER, BOUNDS, (-0.51, -0.49), 2, 4)
 
@@ -99,7 +59,7 @@ def _one_line_error(code: int, err: str) -> None:
 
 
 @FUZZ
-@given(text=mutated_json(_problem()))
+@given(text=mutated_json(_problem(), json_values))
 def test_fuzz_problem_through_the_binding(text: str) -> None:
     try:
         doc = json.loads(text)
@@ -115,7 +75,7 @@ def test_fuzz_problem_through_the_binding(text: str) -> None:
 
 @pytest.mark.skipif(VERIFY_BIN is None, reason="sdcp-verify is not on PATH (pip install .)")
 @FUZZ
-@given(text=mutated_json(_problem()))
+@given(text=mutated_json(_problem(), json_values))
 def test_fuzz_problem_through_sdcp_verify(tmp_path: Path, text: str) -> None:
     problem, out = tmp_path / "p.json", tmp_path / "r.json"
     problem.write_text(text)
@@ -143,7 +103,7 @@ def _run(args: list[Any], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]
 
 
 @FUZZ
-@given(text=mutated_json(BOUNDS))
+@given(text=mutated_json(BOUNDS, json_values))
 def test_fuzz_bounds_through_verify_and_coverage(tmp_path: Path, trajectories: Path, capsys: pytest.CaptureFixture[str], text: str) -> None:
     bounds, out = tmp_path / "b.json", tmp_path / "r.json"
     bounds.write_text(text)

@@ -9,7 +9,6 @@ minute.
 
 from __future__ import annotations
 
-import copy
 import json
 from decimal import Decimal
 from pathlib import Path
@@ -22,6 +21,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+from fuzzing import mutated_json  # noqa: E402
 from sdcp.cli import main  # noqa: E402
 from sdcp.conformal.bounds import Bounds  # noqa: E402
 from sdcp.errors import InputError  # noqa: E402
@@ -52,17 +52,6 @@ json_values = st.recursive(
 )
 
 
-def _paths(doc: Any, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            out += _paths(v, prefix + (k,))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            out += _paths(v, prefix + (i,))
-    return out
-
-
 def _text(doc: Any) -> str:
     """JSON text of doc with each Raw value put in as written."""
     raws: list[str] = []
@@ -80,36 +69,6 @@ def _text(doc: Any) -> str:
     text = json.dumps(mark(doc), ensure_ascii=False)
     for i, raw in enumerate(raws):
         text = text.replace(f'"@@raw{i}@@"', raw, 1)
-    return text
-
-
-@st.composite
-def mutated(draw: Any, doc: dict[str, Any]) -> str:
-    doc = copy.deepcopy(doc)
-    doubled = ""
-    for _ in range(draw(st.integers(1, 3))):
-        path = draw(st.sampled_from(_paths(doc)[1:]))
-        parent = doc
-        for key in path[:-1]:
-            parent = parent[key]
-        op = draw(st.sampled_from(["replace", "replace", "delete", "add", "double"]))
-        if op == "replace":
-            parent[path[-1]] = draw(json_values)
-        elif op == "delete" and isinstance(parent, dict):
-            del parent[path[-1]]
-        elif op == "delete" and isinstance(parent, list) and len(parent) > 1:
-            del parent[path[-1]]
-        elif op == "add" and isinstance(parent, dict):
-            parent[draw(st.text(max_size=5))] = draw(json_values)
-        elif op == "add" and isinstance(parent, list):
-            parent.append(draw(json_values))
-        elif op == "double" and parent is doc and path[-1] in doc:
-            doubled = f', {json.dumps(path[-1])}: {_text(draw(json_values))}'
-    text = _text(doc)
-    if doubled:
-        text = text[:-1] + doubled + "}"
-    if draw(st.integers(0, 9)) == 7:
-        text = text[: draw(st.integers(0, len(text) - 1))]
     return text
 
 
@@ -147,7 +106,7 @@ def _verify(tmp_path: Path, system: Path, bounds: Path, capsys: pytest.CaptureFi
 
 
 @FUZZ
-@given(text=mutated(SYSTEM))
+@given(text=mutated_json(SYSTEM, json_values, _text))
 def test_fuzz_system_json_through_load_and_verify(tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str) -> None:
     system, bounds = tmp_path / "s.json", tmp_path / "b.json"
     system.write_text(text, encoding="utf-8")
@@ -177,7 +136,7 @@ def trajectories(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @FUZZ
-@given(text=mutated(PARTITION))
+@given(text=mutated_json(PARTITION, json_values, _text))
 def test_fuzz_partition_bounds_through_verify_system_and_coverage(tmp_path: Path, trajectories: Path,
                                                                   capsys: pytest.CaptureFixture[str], text: str) -> None:
     system, bounds = tmp_path / "s.json", tmp_path / "b.json"
