@@ -19,22 +19,24 @@ class Picard {
   Picard(const FlowOde& ode, const std::vector<TaylorModel>& values, int order, std::uint32_t tau, const Interval& w)
       : ode_(ode), values_(values), order_(order), tau_(tau), w_(w) {}
 
-  // x0 + integral of f(x) over [0, t], each model truncated to the order. `start`: the models at
-  // t = 0 (with their remainders for the enclosure, without for the polynomial iteration).
-  std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start) const {
+  // x0 + integral of f(x) over [0, t], each model truncated to the order (or `order`, when
+  // given). `start`: the models at t = 0 (with their remainders for the enclosure, without for
+  // the polynomial iteration).
+  std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start, int order = 0) const {
+    const int k = order > 0 ? order : order_;
     std::vector<TaylorModel> vals = values_;
     for (std::size_t i = 0; i < x.size(); ++i) vals[static_cast<std::size_t>(ode_.variables[i])] = x[i];
     TMEnv env;
     env.vars = &vals;
-    env.ctx.order = order_;
+    env.ctx.order = k;
     std::vector<TaylorModel> out;
     out.reserve(x.size());
     for (std::size_t i = 0; i < x.size(); ++i) {
       TaylorModel d = evaluate(ode_.rhs[i], env);
-      d.truncate(order_);
-      d.integrate(tau_, w_, order_);
+      d.truncate(k);
+      d.integrate(tau_, w_, k);
       d += start[i];
-      d.truncate(order_);
+      d.truncate(k);
       out.push_back(std::move(d));
     }
     return out;
@@ -73,10 +75,12 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
   std::vector<TaylorModel> start_poly;
   for (const TaylorModel& t : x0) start_poly.push_back(t.polynomial_part());
   try {
-    // The polynomial: order + 1 Picard passes fix every term up to the order.
+    // The polynomial: every term of the integral has a factor t, so a pass over p right up to
+    // degree k - 1 is right up to degree k; pass k needs only degree k (cheaper products), and
+    // `order` passes fix every term up to the order (x0 is right up to degree 0).
     std::vector<TaylorModel> p = start_poly;
-    for (int k = 0; k <= order; ++k) {
-      p = P(p, start_poly);
+    for (int k = 1; k <= order; ++k) {
+      p = P(p, start_poly, k);
       for (TaylorModel& t : p) t = t.polynomial_part();
     }
     // The remainder: a guess from one pass over p with J = 0, enlarged until P(p + J) is in p + J.
