@@ -172,8 +172,27 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     }
     if (st.remainder_symbols) {
       if (next - tau - 1 + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {
-        for (TaylorModel& m : x) m.drop_symbols_from(tau + 1);
+        // Over the budget: the half of the remainder symbols that weigh least (sum of |coefficient|
+        // over the variables) go back into the remainders; the rest are renumbered densely.
+        std::vector<std::pair<double, std::uint32_t>> weight;
+        for (std::uint32_t j = tau + 1; j < next; ++j) {
+          double sum = 0.0;
+          for (const TaylorModel& m : x) sum += std::fabs(m.linear(j));
+          weight.emplace_back(sum, j);
+        }
+        std::sort(weight.begin(), weight.end());
+        std::vector<std::uint32_t> map(next);
+        for (std::uint32_t j = 0; j <= tau; ++j) map[j] = j;
+        const std::size_t drop = weight.size() / 2;
+        for (std::size_t k = 0; k < drop; ++k)
+          for (TaylorModel& m : x) m.drop_symbol(weight[k].second);
+        std::vector<std::uint32_t> kept;
+        for (std::size_t k = drop; k < weight.size(); ++k) kept.push_back(weight[k].second);
+        std::sort(kept.begin(), kept.end());
         next = tau + 1;
+        for (std::uint32_t j : kept) map[j] = next++;
+        for (std::size_t k = 0; k < drop; ++k) map[weight[k].second] = 0;  // no longer referenced
+        for (TaylorModel& m : x) m.renumber(map);
       }
       for (TaylorModel& m : x) m.symbolize_remainder(next++);
     }

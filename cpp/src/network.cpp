@@ -195,6 +195,61 @@ Network Network::from_verisig_yaml(const std::string& text) {
   return Network(std::move(layers));
 }
 
+Network Network::from_polar_text(const std::string& text) {
+  std::istringstream in(text);
+  std::vector<std::string> tokens;
+  for (std::string t; in >> t;) tokens.push_back(t);
+  std::size_t at = 0;
+  auto next = [&](const char* what) -> const std::string& {
+    if (at >= tokens.size()) throw std::invalid_argument(std::string("ends early: expected ") + what + " (token " + std::to_string(at + 1) + ")");
+    return tokens[at++];
+  };
+  auto number = [&](const char* what) {
+    const std::string& t = next(what);
+    try {
+      return parse_number(t, 0);
+    } catch (const std::invalid_argument&) {
+      throw std::invalid_argument(std::string(what) + ": token " + std::to_string(at) + " '" + t + "' is not a finite decimal number");
+    }
+  };
+  auto count = [&](const char* what, double lo, double hi) {
+    const double v = number(what);
+    if (!(v >= lo && v <= hi && std::nearbyint(v) == v))
+      throw std::invalid_argument(std::string(what) + " must be an integer in [" + std::to_string(static_cast<long>(lo)) + ", " +
+                                  std::to_string(static_cast<long>(hi)) + "], got '" + tokens[at - 1] + "'");
+    return static_cast<std::size_t>(v);
+  };
+  const std::size_t inputs = count("the input count", 1, 1e5), outputs = count("the output count", 1, 1e5);
+  const std::size_t hidden = count("the hidden layer count", 0, 1000);
+  std::vector<std::size_t> sizes{inputs};
+  for (std::size_t l = 0; l < hidden; ++l) sizes.push_back(count("a hidden layer size", 1, 1e5));
+  sizes.push_back(outputs);
+  std::vector<Layer> layers(hidden + 1);
+  for (Layer& L : layers) L.activation = activation_from_name(next("an activation"));
+  for (std::size_t l = 0; l < layers.size(); ++l) {
+    Layer& L = layers[l];
+    for (std::size_t r = 0; r < sizes[l + 1]; ++r) {
+      std::vector<double> row;
+      for (std::size_t c = 0; c < sizes[l]; ++c) row.push_back(number("a weight"));
+      L.weights.push_back(std::move(row));
+      L.biases.push_back(number("a bias"));
+    }
+  }
+  const double offset = number("the output offset"), scale = number("the output scale");
+  if (at != tokens.size()) throw std::invalid_argument(std::to_string(tokens.size() - at) + " tokens after the output scale (the counts do not match the weights)");
+  if (offset != 0.0 || scale != 1.0) {
+    Layer post;
+    post.activation = Activation::linear;
+    for (std::size_t r = 0; r < outputs; ++r) {
+      post.weights.emplace_back(outputs, 0.0);
+      post.weights.back()[r] = scale;
+      post.biases.push_back(-offset * scale);
+    }
+    layers.push_back(std::move(post));
+  }
+  return Network(std::move(layers));
+}
+
 Elementary elementary_of(Activation a) {
   switch (a) {
     case Activation::relu: return Elementary::relu;

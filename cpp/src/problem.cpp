@@ -128,14 +128,16 @@ std::string read_file(const std::string& file, const std::string& path) {
 }
 
 Network parse_network(const json& j, const std::string& path, const std::string& base_dir, std::vector<std::string>& files) {
-  check_keys(j, path, {"yaml", "layers"});
-  if (j.contains("yaml") == j.contains("layers")) fail(path, "give exactly one of 'yaml' or 'layers'");
+  check_keys(j, path, {"yaml", "polar", "layers"});
+  if (j.contains("yaml") + j.contains("polar") + j.contains("layers") != 1) fail(path, "give exactly one of 'yaml', 'polar' or 'layers'");
   try {
-    if (j.contains("yaml")) {
-      std::string file = text(j.at("yaml"), path + ".yaml");
+    for (const char* format : {"yaml", "polar"}) {
+      if (!j.contains(format)) continue;
+      std::string file = text(j.at(format), path + "." + format);
       if (!file.empty() && file[0] != '/') file = base_dir + "/" + file;
       files.push_back(file);
-      return Network::from_verisig_yaml(read_file(file, path + ".yaml"));
+      const std::string content = read_file(file, path + "." + format);
+      return format == std::string("yaml") ? Network::from_verisig_yaml(content) : Network::from_polar_text(content);
     }
     const json& ls = j.at("layers");
     if (!ls.is_array() || ls.empty()) fail(path + ".layers", "must be a non-empty list");

@@ -582,3 +582,30 @@ TEST_CASE("a block of subsets is those subsets of the whole run, indexed as in i
   }
   CHECK_THROWS_AS(reach(p, 1, nullptr, 5, 1), ProblemError);
 }
+
+TEST_CASE("POLAR network text: counts, activations, weights then bias per neuron, offset and scale") {
+  // 2 inputs, 1 output, one hidden layer of 2: h = relu(W1 x + b1), y = tanh(W2 h + b2)
+  const std::string text = "2\n1\n1\n2\nReLU\ntanh\n1.0\n-2.0\n0.5\n0.25\n3.0\n-1.0\n1.5\n-0.5\n0.0\n0.0\n1.0\n";
+  const Network n = Network::from_polar_text(text);
+  REQUIRE(n.layers().size() == 2);
+  CHECK(n.layers()[0].weights[0] == std::vector<double>{1.0, -2.0});
+  CHECK(n.layers()[0].biases == std::vector<double>{0.5, -1.0});
+  CHECK(n.layers()[0].weights[1] == std::vector<double>{0.25, 3.0});
+  CHECK(n.layers()[1].weights[0] == std::vector<double>{1.5, -0.5});
+  CHECK(n.layers()[1].biases == std::vector<double>{0.0});
+  CHECK(n.layers()[0].activation == Activation::relu);
+  CHECK(n.layers()[1].activation == Activation::tanh);
+  // offset 2, scale 3: a last linear layer 3 y - 6
+  const Network post = Network::from_polar_text(text.substr(0, text.size() - 8) + "2.0\n3.0\n");
+  REQUIRE(post.layers().size() == 3);
+  CHECK(post.layers()[2].weights[0][0] == 3.0);
+  CHECK(post.layers()[2].biases[0] == -6.0);
+  // wrong counts and bad tokens: one clear error each
+  CHECK_THROWS_WITH_AS(Network::from_polar_text(text + "7\n"), doctest::Contains("tokens after the output scale"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_polar_text(text.substr(0, text.size() - 4)), doctest::Contains("ends early"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_polar_text("2\n1\n1\n2.5\n"), doctest::Contains("hidden layer size must be an integer"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_polar_text("2\n1\n1\n2\nswish\ntanh\n"), doctest::Contains("unknown activation"), std::invalid_argument);
+  std::string bad = text;
+  bad.replace(bad.find("0.25"), 4, "0x1p");
+  CHECK_THROWS_WITH_AS(Network::from_polar_text(bad), doctest::Contains("is not a finite decimal number"), std::invalid_argument);
+}

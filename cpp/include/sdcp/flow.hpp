@@ -41,7 +41,8 @@ struct FlowSettings {
   int max_halvings = 12;
   // Each step's remainder becomes a new symbol of its variable (kept linear: LinearSymbols), so the
   // next steps carry it through the flow's linear part instead of widening it as an interval (the
-  // wrapping effect); every max_remainder_symbols, they are folded back into the remainders.
+  // wrapping effect); beyond max_remainder_symbols, the half that weighs least goes back into
+  // the remainders.
   bool remainder_symbols = true;
   int max_remainder_symbols = 64;
 };

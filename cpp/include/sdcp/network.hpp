@@ -49,6 +49,11 @@ class Network {
   explicit Network(std::vector<Layer> layers);
   // Verisig DNN YAML text (activations / offsets / weights keyed by layer 1..L).
   static Network from_verisig_yaml(const std::string& text);
+  // POLAR's network text (its `nn_*` / `.polar` files): inputs, outputs, the hidden layer count,
+  // each hidden layer's size, one activation per layer (hidden and output), then per layer and
+  // neuron its weights and bias, then the output offset and scale: u = (y - offset) * scale. A
+  // post-processing other than offset 0, scale 1 becomes a last linear layer (scale, -offset scale).
+  static Network from_polar_text(const std::string& text);
 
   std::size_t inputs() const { return layers_.front().weights.front().size(); }
   std::size_t outputs() const { return layers_.back().biases.size(); }
