@@ -117,7 +117,9 @@ def load_onnx(path: str | os.PathLike[str]) -> Controller:
 
 
 def load_any_controller(path: str | os.PathLike[str]) -> Controller:
-    """A controller from Verisig YAML or, by the .onnx suffix, from ONNX."""
+    """A controller from Verisig YAML or, by the suffix, from ONNX (.onnx) or POLAR's text (.polar)."""
     from ..mountain_car import load_controller
+    from .polar import load_polar
 
-    return load_onnx(path) if os.fspath(path).lower().endswith(".onnx") else load_controller(path)
+    suffix = os.fspath(path).lower()
+    return load_onnx(path) if suffix.endswith(".onnx") else load_polar(path) if suffix.endswith(".polar") else load_controller(path)
