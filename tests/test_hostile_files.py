@@ -604,3 +604,34 @@ def test_every_path_hostile(sweep_files: Path, tmp_path: Path, name: str, slot: 
         assert target.is_symlink()
     if kind == "device":
         assert stat.S_ISCHR(os.stat(os.devnull).st_mode) and os.path.lexists(os.devnull + ".json") == devnull_side
+
+
+def test_sdcp_verify_paths_are_hostile_too(tmp_path: Path) -> None:
+    """The standalone verifier: an output that is the input (by a link or itself) is refused, a FIFO
+    or a directory as the problem is refused without hanging, /dev/null takes the result."""
+    import os
+    import shutil
+    import sys
+
+    exe = Path(sys.executable).with_name("sdcp-verify")
+    verify_bin = str(exe) if exe.exists() else shutil.which("sdcp-verify")
+    if verify_bin is None:
+        pytest.skip("sdcp-verify is not installed beside this Python")
+    problem = tmp_path / "p.json"
+    problem.write_text(json.dumps({"format": "sdcp-problem/1", "variables": ["x"], "initial": {"mode": "m", "box": {"x": [0, 1]}},
+                                   "steps": 2, "modes": {"m": {"update": [{"assign": "x", "expr": "x / 2"}]}}}))
+    original = problem.read_bytes()
+    (tmp_path / "link.json").symlink_to(problem)
+    os.mkfifo(tmp_path / "fifo.json")
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([verify_bin, *args], capture_output=True, text=True, timeout=30, cwd=tmp_path)
+
+    for out in ("link.json", "p.json"):
+        r = run("p.json", "-o", out)
+        assert r.returncode == 2 and "is the input" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    for bad in ("fifo.json", "."):
+        r = run(bad, "-o", "out.json")
+        assert r.returncode == 2 and "not a regular file" in r.stderr and not (tmp_path / "out.json").exists()
+    assert run("p.json", "-o", "/dev/null").returncode == 0 and Path("/dev/null").is_char_device()
+    assert problem.read_bytes() == original
