@@ -20,13 +20,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description="Collect trajectories with the shipped models, compute every conformal bound (uniform M = 1..7; "
         "GA/SA/DE/DP x EL/ETDL, M = 2..7; the time-series baseline; the union bound), reach tubes for each, the merge "
         "comparison, the engine-model gap against adversarial lower bounds, and write table.md, table.csv, summary.json "
-        "and PNG figures to --out. An interrupted run resumes from what it finished. --system pendulum runs the study of issue 14 "
-        "on the image-based inverted pendulum (time / union / 1-D theta / 2-D (theta, theta_dot) bounds, order-2 reach sets, "
+        "and PNG figures to --out. An interrupted run resumes from what it finished. --system pendulum runs the pendulum study "
+        "on the image-based inverted pendulum (time / union / 1-D theta / 2-D (theta, theta_dot) bounds, reach sets at "
+        "order 1 with the secant neuron slope, "
         "verdicts on its safe box, merge comparison, gap to sampled lower bounds; --controller, --perception, --resolution "
         "and --subsets are Mountain Car's).",
     )
     p.add_argument("--system", choices=("mountain_car", "pendulum"), default="mountain_car",
-                   help="case study (default mountain_car; pendulum: the study of issue 14, see sdcp/experiments/pendulum_study.py)")
+                   help="case study (default mountain_car; pendulum: the image-based pendulum study, see sdcp/experiments/pendulum_study.py)")
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
     p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
     p.add_argument("--controller", help="controller (Verisig YAML; default: the shipped controller.yml, see `sdcp models`)")

@@ -1,4 +1,4 @@
-"""`sdcp reproduce --system pendulum`: the study of issue 14 on the image-based inverted pendulum.
+"""`sdcp reproduce --system pendulum`: the study on the image-based inverted pendulum.
 
 Stages (each result a file in the output folder, written atomically; a rerun skips what exists):
   1. trajectories.npz       calibration data: N closed-loop runs (motion blur) from the data box
