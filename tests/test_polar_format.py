@@ -60,8 +60,9 @@ def test_offset_and_scale_become_a_last_linear_layer(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("text, message", [
-    (SMALL + "7\n", "tokens after the output scale"),
-    (SMALL[:-4], "ends early"),
+    (SMALL + "7\n", "the counts need 11 more numbers"),
+    (SMALL[:-4], "the counts need 11 more numbers"),
+    ("2\n1\n1\n100000\nReLU\ntanh\n1.0\n", "the counts need 400003 more numbers"),  # huge counts, few numbers: no allocation
     ("2\n1\n1\n2.5\n", "hidden layer size must be an integer"),
     ("2\n1\n1\n2\nswish\ntanh\n", "unknown activation"),
     (SMALL.replace("0.25", "0x1p"), "is not a finite decimal number"),

@@ -116,6 +116,27 @@ std::string Decimal::text() const {
   return (negative ? "-" : "") + digits + "e" + std::to_string(exponent);
 }
 
+Decimal Decimal::times(std::uint64_t k) const {
+  Decimal d;
+  if (k == 0 || digits.empty()) return d;
+  if (k >= (std::uint64_t{1} << 59)) throw std::invalid_argument("Decimal::times: factor too large");
+  d.negative = negative;
+  d.exponent = exponent;
+  std::string out;  // reversed, schoolbook: each digit times k plus the carry
+  std::uint64_t carry = 0;
+  for (auto it = digits.rbegin(); it != digits.rend(); ++it) {
+    const std::uint64_t v = static_cast<std::uint64_t>(*it - '0') * k + carry;  // carry <= k: fits for k < 2^59
+    out += static_cast<char>('0' + static_cast<int>(v % 10));
+    carry = static_cast<std::uint64_t>(v / 10);
+  }
+  for (; carry > 0; carry /= 10) out += static_cast<char>('0' + static_cast<int>(carry % 10));
+  std::size_t zeros = 0;  // trailing zeros of the product move into the exponent
+  while (zeros + 1 < out.size() && out[zeros] == '0') ++zeros;
+  d.exponent += static_cast<long>(zeros);
+  d.digits.assign(out.rbegin(), out.rend() - static_cast<std::ptrdiff_t>(zeros));
+  return d;
+}
+
 int Decimal::compare(const Decimal& a, const Decimal& b) {
   const int sa = a.digits.empty() ? 0 : a.negative ? -1 : 1, sb = b.digits.empty() ? 0 : b.negative ? -1 : 1;
   if (sa != sb) return sa < sb ? -1 : 1;

@@ -226,6 +226,11 @@ Network Network::from_polar_text(const std::string& text) {
   sizes.push_back(outputs);
   std::vector<Layer> layers(hidden + 1);
   for (Layer& L : layers) L.activation = activation_from_name(next("an activation"));
+  double needed = 2;  // offset, scale
+  for (std::size_t l = 0; l + 1 < sizes.size(); ++l) needed += static_cast<double>(sizes[l] + 1) * static_cast<double>(sizes[l + 1]);
+  if (needed != static_cast<double>(tokens.size() - at))  // before any allocation: the counts may be huge
+    throw std::invalid_argument("the counts need " + std::to_string(static_cast<long long>(needed)) + " more numbers (weights, biases, offset, scale), the file has " +
+                                std::to_string(tokens.size() - at));
   for (std::size_t l = 0; l < layers.size(); ++l) {
     Layer& L = layers[l];
     for (std::size_t r = 0; r < sizes[l + 1]; ++r) {
@@ -236,7 +241,6 @@ Network Network::from_polar_text(const std::string& text) {
     }
   }
   const double offset = number("the output offset"), scale = number("the output scale");
-  if (at != tokens.size()) throw std::invalid_argument(std::to_string(tokens.size() - at) + " tokens after the output scale (the counts do not match the weights)");
   if (offset != 0.0 || scale != 1.0) {
     Layer post;
     post.activation = Activation::linear;

@@ -485,9 +485,27 @@ Property parse_property(const json& pr, const std::string& PP, const Scope& scop
       return prop;
     }
     if (!pr.contains("box") && !pr.contains("halfspace")) fail(PP, "a reach property needs a 'mode', or a 'box' or 'halfspace' with 'at'");
-    const Interval at = enclosed(scope.doc, need(pr, "at", PP), PP + ".at");
+    const json& aj = need(pr, "at", PP);
+    const Interval at = enclosed(scope.doc, aj, PP + ".at");
     if (at.lo() < 0) fail(PP + ".at", "must be >= 0");
-    prop.at = at.mid();
+    if (!std::isfinite(p.period)) fail(PP, "times need one control period, but the flow items have different durations");
+    const Decimal period = any_flow ? *p.period_written : *Decimal::read("1");
+    if (period.times(static_cast<std::uint64_t>(p.steps)) < scope.doc.decimal(aj))  // as reals: no set is computed after it
+      fail(PP + ".at", "is after the last step (" + period.times(static_cast<std::uint64_t>(p.steps)).text() + ")");
+    const double k = at.mid() / p.period;
+    const auto nearest = static_cast<std::uint64_t>(std::llround(k));
+    if (period.times(nearest) == scope.doc.decimal(aj)) {
+      prop.at_sample = static_cast<std::size_t>(nearest);  // exactly k periods
+    } else {
+      if (!any_flow) fail(PP + ".at", "without a flow item, times are step counts: an integer");
+      // between samples; near one (rounding could put it on either side), both of its neighbours
+      if (std::fabs(k - static_cast<double>(nearest)) < 1e-6) {
+        if (nearest >= 1) prop.at_flowpipes.push_back(static_cast<std::size_t>(nearest));
+        if (static_cast<long>(nearest) + 1 <= p.steps) prop.at_flowpipes.push_back(static_cast<std::size_t>(nearest) + 1);
+      } else {
+        prop.at_flowpipes.push_back(static_cast<std::size_t>(std::ceil(k)));
+      }
+    }
   } else if (kind == "stay" || kind == "avoid") {
     prop.kind = kind == "stay" ? Property::Kind::stay : Property::Kind::avoid;
     check_keys(pr, PP, {"kind", "box", "halfspace", "over", "from", "to"});
@@ -506,7 +524,7 @@ Property parse_property(const json& pr, const std::string& PP, const Scope& scop
   } else {
     fail(PP + ".kind", "must be 'reach', 'stay' or 'avoid'");
   }
-  if ((prop.at || pr.contains("from") || pr.contains("to")) && !std::isfinite(p.period))
+  if ((pr.contains("from") || pr.contains("to")) && !std::isfinite(p.period))
     fail(PP, "times need one control period, but the flow items have different durations");
   const bool outward = prop.kind == Property::Kind::avoid;
   prop.box.assign(p.state_size(), std::nullopt);
@@ -755,9 +773,15 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
         item.kind = Item::Kind::flow;
         parse_flow(it.at("flow"), IPth + ".flow", scope, defined, item);
         for (int v : item.ode.variables) written[static_cast<std::size_t>(v)] = true;
-        // one control period for the property's times (several different flows: no time scale)
-        if (!any_flow) p.period = item.flow.duration.mid();
-        else if (p.period != item.flow.duration.mid()) p.period = std::nan("");
+        // one control period for the property's times (several different flows, as reals: no time scale)
+        const Decimal d = doc->decimal(it.at("flow").at("duration"));
+        if (!any_flow) {
+          p.period = item.flow.duration.mid();
+          p.period_written = d;
+        } else if (!p.period_written || !(*p.period_written == d)) {
+          p.period = std::nan("");
+          p.period_written.reset();
+        }
         any_flow = true;
       } else {
         fail(IPth, "must be an object with 'assign', 'measure', 'jump' or 'flow'");
@@ -768,8 +792,6 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
 
   if (j.contains("property")) {
     p.property = parse_property(j.at("property"), P + ".property", scope, any_flow);
-    if (p.property.at && *p.property.at > p.steps * p.period * (1 + 1e-9))
-      fail(P + ".property.at", "is after the last step (" + std::to_string(p.steps * p.period) + ")");
   }
 
   Options& o = p.options;

@@ -38,16 +38,15 @@ std::string verdict_of(const Problem& p, const SubsetResult& s) {
       for (const BranchBox& b : s.steps.back()) if (b.mode != pr.mode) return "unknown";
       return "proved";
     }
-    const double k = *pr.at / T;
-    const auto sample = static_cast<std::size_t>(std::llround(k));
-    if (std::fabs(k - std::round(k)) <= 1e-9 * std::max(1.0, k)) {  // a sampling instant
-      if (sample >= s.steps.size() || s.steps[sample].empty()) return "unknown";
-      for (const BranchBox& b : s.steps[sample]) if (!inside(pr, b.box)) return "unknown";
+    if (pr.at_sample) {
+      const std::size_t k = *pr.at_sample;
+      if (k >= s.steps.size() || s.steps[k].empty()) return "unknown";
+      for (const BranchBox& b : s.steps[k]) if (!inside(pr, b.box)) return "unknown";
       return "proved";
     }
-    const auto into = static_cast<std::size_t>(std::ceil(k));  // between samples: the flowpipe there
-    if (into >= s.flowpipes.size() || s.flowpipes[into].empty()) return "unknown";
-    return inside(pr, s.flowpipes[into]) ? "proved" : "unknown";
+    for (std::size_t k : pr.at_flowpipes)  // between samples: every flowpipe that may hold the time
+      if (k >= s.flowpipes.size() || s.flowpipes[k].empty() || !inside(pr, s.flowpipes[k])) return "unknown";
+    return "proved";
   }
   const bool stay = pr.kind == Property::Kind::stay;
   auto holds = [&](const std::vector<Interval>& x) { return stay ? inside(pr, x) : misses(pr, x); };

@@ -315,3 +315,29 @@ TEST_CASE("properties: time windows, avoid, half-spaces, reach at a time") {
                        doctest::Contains("from <= to"), ProblemError);
   CHECK_THROWS_AS(parse_problem(flow_problem(update, R"({"kind": "avoid"})"), "."), ProblemError);
 }
+
+TEST_CASE("properties: a time is a sampling instant only when it is exactly k periods, as reals") {
+  CHECK(Decimal::read("0.1")->times(5) == *Decimal::read("0.5"));
+  CHECK(Decimal::read("0.2")->times(50) == *Decimal::read("10"));
+  CHECK(!(Decimal::read("0.1")->times(3) == *Decimal::read("0.30000000000000004")));
+  CHECK(Decimal::read("-1.25")->times(8) == *Decimal::read("-1e1"));
+  const std::string update = R"([{"assign": "u", "expr": "-x"}, {"flow": {"odes": {"x": "u", "u": "0"}, "duration": 0.1, "step": 0.05, "order": 3}}])";
+  auto prop = [&](const std::string& property) { return parse_problem(flow_problem(update, property), ".").property; };
+  const Property exact = prop(R"({"kind": "reach", "box": {"x": [0.5, 0.75]}, "at": 0.5})");
+  REQUIRE(exact.at_sample);
+  CHECK(*exact.at_sample == 5);
+  // 0.4999999999 is no sampling instant: the flowpipes on both sides of sample 5 (only 5 here: the
+  // last); 0.5000000001 is after the horizon
+  const Property near = prop(R"({"kind": "reach", "box": {"x": [0.5, 0.75]}, "at": 0.4999999999})");
+  CHECK(!near.at_sample);
+  CHECK(near.at_flowpipes == std::vector<std::size_t>{5});
+  CHECK_THROWS_WITH_AS(prop(R"({"kind": "reach", "box": {"x": [0.5, 0.75]}, "at": 0.5000000001})"), doctest::Contains("after the last step"), ProblemError);
+  const Property near3 = prop(R"({"kind": "reach", "box": {"x": [0.5, 0.95]}, "at": 0.30000000000000004})");
+  CHECK(!near3.at_sample);
+  CHECK(near3.at_flowpipes == std::vector<std::size_t>{3, 4});
+  // two flow items whose durations are two reals with one nearest double have no common period
+  const std::string two = R"([{"assign": "u", "expr": "-x"}, {"flow": {"odes": {"x": "u"}, "duration": 0.1, "step": 0.05}},
+                              {"flow": {"odes": {"x": "u"}, "duration": 0.10000000000000000001, "step": 0.05}}])";
+  CHECK_THROWS_WITH_AS(parse_problem(flow_problem(two, R"({"kind": "reach", "box": {"x": [0, 2]}, "at": 0.5})"), "."),
+                       doctest::Contains("one control period"), ProblemError);
+}

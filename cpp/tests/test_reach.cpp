@@ -601,8 +601,9 @@ TEST_CASE("POLAR network text: counts, activations, weights then bias per neuron
   CHECK(post.layers()[2].weights[0][0] == 3.0);
   CHECK(post.layers()[2].biases[0] == -6.0);
   // wrong counts and bad tokens: one clear error each
-  CHECK_THROWS_WITH_AS(Network::from_polar_text(text + "7\n"), doctest::Contains("tokens after the output scale"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(Network::from_polar_text(text.substr(0, text.size() - 4)), doctest::Contains("ends early"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_polar_text(text + "7\n"), doctest::Contains("the counts need 11 more numbers"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_polar_text(text.substr(0, text.size() - 4)), doctest::Contains("the counts need 11 more numbers"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Network::from_polar_text("2\n1\n1\n"), doctest::Contains("ends early"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(Network::from_polar_text("2\n1\n1\n2.5\n"), doctest::Contains("hidden layer size must be an integer"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(Network::from_polar_text("2\n1\n1\n2\nswish\ntanh\n"), doctest::Contains("unknown activation"), std::invalid_argument);
   std::string bad = text;

@@ -61,6 +61,10 @@ def load_polar(path: str | os.PathLike[str]) -> Controller:
         if name.lower() not in _ACTIVATIONS:
             raise InputError(f"POLAR network {path}: unknown activation {name!r} (sigmoid, tanh, ReLU, Affine)")
         acts.append(_ACTIVATIONS[name.lower()])
+    needed = sum(n_in * n_out + n_out for n_in, n_out in zip(sizes[:-1], sizes[1:])) + 2  # + offset, scale
+    if needed != len(tokens) - at:  # before any allocation: the counts may be huge
+        raise InputError(f"POLAR network {path}: the counts need {needed} more numbers (weights, biases, offset, scale), "
+                         f"the file has {len(tokens) - at}")
     layers = []
     for n_in, n_out, act in zip(sizes[:-1], sizes[1:], acts):
         w, b = np.empty((n_out, n_in)), np.empty(n_out)
@@ -69,8 +73,6 @@ def load_polar(path: str | os.PathLike[str]) -> Controller:
             b[r] = number("a bias")
         layers.append(Layer(w, b, act))
     offset, scale = number("the output offset"), number("the output scale")
-    if at != len(tokens):
-        raise InputError(f"POLAR network {path}: {len(tokens) - at} tokens after the output scale (the counts do not match the weights)")
     if offset != 0.0 or scale != 1.0:
         layers.append(Layer(np.eye(outputs) * scale, np.full(outputs, -offset * scale), "linear"))
     return Controller(tuple(layers), source=str(path), sha256=hashlib.sha256(data).hexdigest())

@@ -316,6 +316,7 @@ struct Decimal {
   static std::optional<Decimal> read(const std::string& text);
   static int compare(const Decimal& a, const Decimal& b);  // -1, 0, 1 as the reals compare
   std::string text() const;  // "[-]digits e exponent", which read() and decimal_enclosure() take
+  Decimal times(std::uint64_t k) const;  // k times this, exactly
   bool operator<(const Decimal& o) const { return compare(*this, o) < 0; }
   bool operator==(const Decimal& o) const { return compare(*this, o) == 0; }
 };

@@ -117,7 +117,10 @@ struct Property {
   // the default when a mode has a flow item).
   bool over_flowpipe = false;
   double from = 0.0, to = rounding::kInf;  // stay / avoid: the time window
-  std::optional<double> at;                // reach: the time (a sample instant, else the flowpipe there)
+  // reach at a time: the sample there when the time is exactly k periods (as reals), else the
+  // flowpipes of the steps that may hold it (both neighbours when it is within rounding of a sample)
+  std::optional<std::size_t> at_sample;
+  std::vector<std::size_t> at_flowpipes;
   std::string text;                        // for messages
 };
 
@@ -130,6 +133,7 @@ struct Problem {
   int initial_mode = 0;
   int steps = 0;
   double period = 1.0;  // time per step: the flow items' duration, or 1 (steps) without flows
+  std::optional<Decimal> period_written;  // that duration as written (none: several differ)
   std::vector<std::string> network_names;
   std::vector<Network> networks;
   std::vector<Mode> modes;
