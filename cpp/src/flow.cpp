@@ -17,17 +17,16 @@ namespace {
 class Picard {
  public:
   Picard(const FlowOde& ode, const std::vector<TaylorModel>& values, int order, std::uint32_t tau, const Interval& w)
-      : ode_(ode), values_(values), order_(order), tau_(tau), w_(w) {}
+      : ode_(ode), vals_(values), order_(order), tau_(tau), w_(w) {}
 
   // x0 + integral of f(x) over [0, t], each model truncated to the order (or `order`, when
   // given). `start`: the models at t = 0 (with their remainders for the enclosure, without for
   // the polynomial iteration).
   std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start, int order = 0) const {
     const int k = order > 0 ? order : order_;
-    std::vector<TaylorModel> vals = values_;
-    for (std::size_t i = 0; i < x.size(); ++i) vals[static_cast<std::size_t>(ode_.variables[i])] = x[i];
+    for (std::size_t i = 0; i < x.size(); ++i) vals_[static_cast<std::size_t>(ode_.variables[i])] = x[i];  // the held ones stay
     TMEnv env;
-    env.vars = &vals;
+    env.vars = &vals_;
     env.ctx.order = k;
     std::vector<TaylorModel> out;
     out.reserve(x.size());
@@ -44,7 +43,7 @@ class Picard {
 
  private:
   const FlowOde& ode_;
-  const std::vector<TaylorModel>& values_;
+  mutable std::vector<TaylorModel> vals_;  // the values, the integrated ones replaced per pass (copied once)
   int order_;
   std::uint32_t tau_;
   Interval w_;
