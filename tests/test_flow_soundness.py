@@ -150,6 +150,7 @@ def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str) -
     scale = noise_scales(n, STEPS, rng)
     tol = 1e-12
     taus = np.linspace(0.0, PERIOD, 7)
+    checked = 0
     for k in range(STEPS):
         y = x + scale[:, k] * region_eta(x)
         u = -K1 * y - K2 * v
@@ -159,14 +160,17 @@ def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str) -
         for j in range(n):
             sub = res["subsets"][which[j]]
             step = sub["steps"][k + 1]
-            if step.get("flowpipe") is None:  # the subset stopped (left the regions): no claim
+            if step.get("flowpipe") is None:  # only a subset that stopped (left the regions) makes no claim
+                assert sub["status"] != "ok", (k, j, "an ok subset without a flowpipe")
                 continue
+            checked += 1
             pipe = step["flowpipe"]
             assert pipe[0][0] - tol <= xs[j].min() and xs[j].max() <= pipe[0][1] + tol, (k, j, "x flowpipe")
             assert pipe[1][0] - tol <= vs[j].min() and vs[j].max() <= pipe[1][1] + tol, (k, j, "v flowpipe")
             inside = any(b["box"][0][0] - tol <= x[j] <= b["box"][0][1] + tol and b["box"][1][0] - tol <= v[j] <= b["box"][1][1] + tol
                          for b in step["branches"])
             assert inside, (k, j, "in no branch box")
+    assert checked >= n * STEPS // 2, f"only {checked} of {n * STEPS} states were checked"
 
 
 def test_flowpipes_survive_the_split_into_blocks() -> None:
