@@ -97,7 +97,18 @@ def test_the_arch_comp_networks_read_the_same_in_both(name: str) -> None:
 
 
 @pytest.mark.skipif(not ARCH.exists(), reason="../shared/reference/arch-comp absent")
-def test_a_network_with_several_outputs_is_refused_in_one_line_for_now() -> None:
-    """Controllers have one output today (several outputs are the ARCH-COMP issue's)."""
-    with pytest.raises(InputError, match="must have 1 output"):
-        load_polar(ARCH / "AttitudeControl" / "AttitudeControl_controller.polar")
+def test_a_network_with_several_outputs_gives_all_in_one_pass() -> None:
+    """AttitudeControl's controller has 3 outputs: forward_all gives them; forward (one control) refuses."""
+    c = load_polar(ARCH / "AttitudeControl" / "AttitudeControl_controller.polar")
+    assert c.shape[0] == 6 and c.outputs == 3
+    x = np.random.default_rng(0).uniform(-0.5, 0.5, (5, 6))
+    y = c.forward_all(x)
+    assert y.shape == (5, 3) and np.isfinite(y).all()
+    a = x.T
+    for layer in c.layers:  # the formula by hand, column by column
+        z = layer.weights @ a + layer.biases[:, None]
+        a = {"sigmoid": lambda v: 1 / (1 + np.exp(-v)), "tanh": np.tanh, "relu": lambda v: np.maximum(v, 0),
+             "linear": lambda v: v}[layer.activation](z)
+    np.testing.assert_allclose(y, a.T, rtol=1e-12, atol=1e-12)
+    with pytest.raises(InputError, match="3 outputs where one is needed"):
+        c.forward(x)

@@ -57,8 +57,8 @@ class Layer:
 
 @dataclass(frozen=True)
 class Controller:
-    """u = h(inputs): a feed-forward network with one output (Mountain Car: h(p_hat, v));
-    `source`/`sha256` identify the file it came from."""
+    """u = h(inputs): a feed-forward network (Mountain Car: one output, h(p_hat, v); an ARCH-COMP
+    controller may have several: `forward_all`); `source`/`sha256` identify the file it came from."""
 
     layers: tuple[Layer, ...]
     source: str = ""
@@ -85,8 +85,6 @@ class Controller:
             if not (np.isfinite(w).all() and np.isfinite(b).all()):
                 raise InputError(f"controller layer {i}: non-finite weight or offset")
             fixed.append(Layer(w, b, act))
-        if fixed[-1].weights.shape[0] != 1:
-            raise InputError(f"controller: the last layer must have 1 output (the force), got {fixed[-1].weights.shape[0]}")
         object.__setattr__(self, "layers", tuple(fixed))
         if not self.sha256:
             object.__setattr__(self, "sha256", hashlib.sha256(to_yaml(self).encode()).hexdigest())
@@ -95,14 +93,24 @@ class Controller:
     def shape(self) -> tuple[int, ...]:
         return (self.layers[0].weights.shape[1], *(l.weights.shape[0] for l in self.layers))
 
+    @property
+    def outputs(self) -> int:
+        return int(self.layers[-1].weights.shape[0])
+
     def forward(self, x: np.ndarray) -> np.ndarray:
-        """x (N, k) raw inputs (Mountain Car: [p_hat, v]) -> u (N,), numpy float64."""
+        """x (N, k) raw inputs (Mountain Car: [p_hat, v]) -> u (N,), numpy float64; one-output networks."""
+        if self.outputs != 1:  # a silent first output would be a wrong control
+            raise InputError(f"controller {self.source or ''}: the network has {self.outputs} outputs where one is needed")
+        return self.forward_all(x)[:, 0]
+
+    def forward_all(self, x: np.ndarray) -> np.ndarray:
+        """x (N, k) raw inputs -> (N, outputs): every output of one pass, numpy float64."""
         a = np.asarray(x, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != self.shape[0]:
             raise InputError(f"controller input must have shape (N, {self.shape[0]}), got {a.shape}")
         for layer in self.layers:
             a = _NUMPY_ACT[layer.activation](a @ layer.weights.T + layer.biases)
-        return a[:, 0]
+        return a
 
     def __call__(self, p_hat: Any, v: Any) -> np.ndarray:
         """u = h(p_hat, v) for arrays that broadcast; the result has their broadcast shape."""
