@@ -69,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
     for inst, system in zip(instances, systems):
         system.initial_box(inst.initial)
         system.steps_for(inst.horizon)
+        for name in inst.plot:
+            if name != "time":
+                system.index(name)
     out = Path(args.out)
     rows: list[dict[str, Any]] = []
     unsound = []
