@@ -66,3 +66,44 @@ def test_onnx_corrupt_file(tmp_path) -> None:
     path.write_bytes(b"not a protobuf at all")
     with pytest.raises(InputError, match="junk.onnx"):
         load_onnx(path)
+
+
+def test_save_onnx_reads_back_bit_for_bit_and_runs_the_same(tmp_path) -> None:
+    """Export and re-read: the same doubles, the same outputs; onnx's own reference evaluator agrees."""
+    from onnx.reference import ReferenceEvaluator
+
+    from sdcp.verify.onnx import save_onnx
+
+    rng = np.random.default_rng(4)
+    nets = [_controller(3),
+            Controller((Layer(rng.normal(size=(8, 6)), rng.normal(size=8), "relu"),  # three outputs, a linear last layer
+                        Layer(rng.normal(size=(3, 8)), rng.normal(size=3), "linear")))]
+    for i, ctrl in enumerate(nets):
+        path = save_onnx(ctrl, tmp_path / f"n{i}.onnx")
+        back = load_onnx(path)
+        assert [l.activation for l in back.layers] == [l.activation for l in ctrl.layers]
+        for a, b in zip(back.layers, ctrl.layers):
+            np.testing.assert_array_equal(a.weights, b.weights)
+            np.testing.assert_array_equal(a.biases, b.biases)
+        x = rng.uniform(-2, 2, (50, ctrl.shape[0]))
+        np.testing.assert_array_equal(back.forward_all(x), ctrl.forward_all(x))
+        (y,) = ReferenceEvaluator(str(path)).run(None, {"x": x})
+        np.testing.assert_allclose(y, ctrl.forward_all(x), rtol=1e-13, atol=1e-13)
+
+
+def test_the_arch_comp_networks_go_to_onnx_and_back_unchanged(tmp_path) -> None:
+    from pathlib import Path
+
+    from sdcp.verify.onnx import save_onnx
+    from sdcp.verify.polar import load_polar
+
+    arch = Path(__file__).resolve().parents[2] / "shared" / "reference" / "arch-comp"
+    files = sorted(arch.glob("*/*.polar"))
+    if not files:
+        pytest.skip("../shared/reference/arch-comp absent")
+    rng = np.random.default_rng(5)
+    for f in files:
+        ctrl = load_polar(f)
+        back = load_any_controller(save_onnx(ctrl, tmp_path / (f.stem + ".onnx")))
+        x = rng.uniform(-1, 1, (100, ctrl.shape[0]))
+        np.testing.assert_array_equal(back.forward_all(x), ctrl.forward_all(x), err_msg=f.name)

@@ -4,7 +4,9 @@ What: `load_onnx(path)` reads a chain of Gemm (or MatMul + Add) nodes with Sigmo
 activations between them, the form `torch.onnx.export` gives for an nn.Sequential of Linear layers.
 Inputs: an .onnx file with one input and one output. Outputs: a Controller (weights out x in,
 float64). Anything else (convolutions, branches, unknown operators) raises InputError naming the
-node. Needs the `onnx` package (`pip install onnx`).
+node. `save_onnx(controller, path)` writes any Controller (several outputs too) as that chain in
+float64 (Gemm with transB = 1, then the activation), so reading it back gives the same weights bit
+for bit and the same outputs. Needs the `onnx` package (`pip install onnx`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..io import input_file
+from ..io import atomic_write, input_file
 from ..mountain_car import Controller, Layer
 
 _ACTIVATIONS = {"Sigmoid": "sigmoid", "Tanh": "tanh", "Relu": "relu", "Identity": "linear"}
@@ -114,6 +116,31 @@ def load_onnx(path: str | os.PathLike[str]) -> Controller:
     if current != graph.output[0].name:
         raise InputError(f"ONNX file {path}: the chain does not end at the graph output {graph.output[0].name!r}")
     return Controller(tuple(layers), source=os.fspath(path))
+
+
+def save_onnx(ctrl: Controller, path: str | os.PathLike[str]) -> Any:
+    """Write `ctrl` as ONNX (opset 13, float64, a batch dimension "N"), atomically; returns the path."""
+    try:
+        import onnx
+        from onnx import TensorProto, helper, numpy_helper
+    except ImportError:
+        raise InputError("writing ONNX networks needs the onnx package: please install onnx (pip install onnx)") from None
+    names = {v: k for k, v in _ACTIVATIONS.items()}
+    nodes, inits, cur = [], [], "x"
+    for i, layer in enumerate(ctrl.layers):
+        inits += [numpy_helper.from_array(np.ascontiguousarray(layer.weights, dtype=np.float64), f"W{i}"),
+                  numpy_helper.from_array(np.ascontiguousarray(layer.biases, dtype=np.float64), f"b{i}")]
+        nodes.append(helper.make_node("Gemm", [cur, f"W{i}", f"b{i}"], [f"z{i}"], transB=1, name=f"layer{i}"))
+        cur = f"z{i}"
+        if layer.activation != "linear":
+            nodes.append(helper.make_node(names[layer.activation], [cur], [f"a{i}"], name=f"{layer.activation}{i}"))
+            cur = f"a{i}"
+    graph = helper.make_graph(nodes, "controller", [helper.make_tensor_value_info("x", TensorProto.DOUBLE, ["N", ctrl.shape[0]])],
+                              [helper.make_tensor_value_info(cur, TensorProto.DOUBLE, ["N", ctrl.outputs])], inits)
+    model = helper.make_model(graph, producer_name="sdcp", opset_imports=[helper.make_opsetid("", 13)])
+    onnx.checker.check_model(model)
+    data = model.SerializeToString()
+    return atomic_write(path, lambda f: f.write(data))
 
 
 def load_any_controller(path: str | os.PathLike[str]) -> Controller:
