@@ -26,6 +26,7 @@ _COMMAND_MODULES = (
     "sdcp.conformal.commands",
     "sdcp.verify.commands",
     "sdcp.experiments.commands",
+    "sdcp.plot",
     "sdcp.arch.commands",
 )
 

@@ -12,6 +12,24 @@ from ..io import check_outside
 from ..resources import check_memory
 from .reproduce import Config, reproduce
 
+# `--draws` alone: enough draws that a 1 % paired difference shows (the ratio's sd over draws is ~1-2 %)
+DEFAULT_DRAWS = 20
+QUICK_DRAWS = 5
+
+
+def time_line(t: dict) -> str:
+    """What the run cost, each figure saying what it sums."""
+    return (f"compute {t['total_compute_s']:.0f} s (the stages' units of work added up, each worker's time counted, "
+            f"earlier invocations in this folder included; summary.json's timings per stage); wall time of this invocation "
+            f"{t['this_invocation_s']:.0f} s")
+
+
+def draws(args: argparse.Namespace) -> int:
+    """--draws K; --draws alone: the default K (fewer with --quick)."""
+    if args.draws == -1:  # argparse passes `const` unconverted
+        return QUICK_DRAWS if args.quick else DEFAULT_DRAWS
+    return int(args.draws)
+
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
@@ -40,6 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--motion-blur", type=non_negative_float, default=0.0, metavar="K",
                    help="collect with speed-dependent blur d = 0.005 + K |v| and add a section: best 1-D partitions on position "
                    "against 2-D (position, velocity) partitions with the same M, and the figure partition_pv.png (default 0: none)")
+    p.add_argument("--draws", type=positive_int, nargs="?", const=-1, default=0, metavar="K",
+                   help="then re-draw the calibration/test split K times (the trajectories stay; split seeds SEED..SEED+K-1, "
+                   "the first is the table's), recompute every bound and reach set on each, and add a section: per method "
+                   "the mean and sd of the max set size and of the test coverage, and paired with the time-based baseline "
+                   f"the mean ratio, its 95 %% interval and in how many draws it was smaller (ties where the interval holds 1); "
+                   f"each draw is one unit of work (--jobs, --cluster); K defaults to {DEFAULT_DRAWS} (--quick: {QUICK_DRAWS})")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_cluster_argument(p)
     p.set_defaults(func=run)
@@ -79,12 +103,10 @@ def run(args: argparse.Namespace) -> int:
     subsets = max(config.subsets, config.tube_subsets)
     check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (config.steps + 1), f"{subsets} subsets x {config.steps + 1} steps")
     ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
-    summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex)
+    summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex, draws=draws(args))
     with open(f"{args.out}/table.md", encoding="utf-8") as f:
         print(f.read())
-    t = summary["timings"]
-    print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ (table.md, table.csv, summary.json, "
-          f"{', '.join(summary['figures'].values())})")
+    print(time_line(summary["timings"]) + f"; outputs in {args.out}/ (table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
     return 0
 
 
@@ -104,10 +126,9 @@ def run_pendulum(args: argparse.Namespace) -> int:
             raise InputError("--trajectories must be at least 100 for --system pendulum")
         overrides["n_trajectories"] = args.trajectories
     config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
-    summary = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
+    summary = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex, draws=draws(args))
     with open(f"{args.out}/table.md", encoding="utf-8") as f:
         print(f.read())
-    t = summary["timings"]
-    print(f"compute time {t['total_compute_s']:.0f} s in all (this invocation {t['this_invocation_s']:.0f} s); outputs in {args.out}/ "
-          f"(table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
+    print(time_line(summary["timings"]) + f"; outputs in {args.out}/ (table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
     return 0

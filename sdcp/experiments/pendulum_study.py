@@ -31,6 +31,8 @@ from ..io import read_json, write_json, write_text
 from .reproduce import _cached, _fmt, assumption_text
 
 VARIABLES = ("theta", "theta_dot")
+DRAWS_WHAT = ("per method the max theta set size (tight model from the verification box; a lost set is no size) and the "
+              "bound's test coverage")
 
 
 @dataclass(frozen=True)
@@ -136,57 +138,20 @@ class Study:
 
     # -- stage 2 ----------------------------------------------------------------------------------
     def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
-        from ..conformal import Calibration
-        from ..conformal.partition import PartitionCalibration
-
         c = self.config
-        # One seed, one set of splits for all: the two calibrations split the same way. Both record
-        # what their bounds are valid for (horizon, initial box, controller), checked when verified.
-        line = Calibration(trajs, alpha=c.alpha, seed=c.seed, variable="theta", domain=c.domains[0])
-        plane = PartitionCalibration(trajs, VARIABLES, regions=c.box_regions, alpha=c.alpha, seed=c.seed,
-                                     domains=dict(zip(VARIABLES, c.domains)))
-        out = {}
-        for m in methods(c):
-            def compute(m: Method = m) -> dict[str, Any]:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    try:
-                        if m.kind == "boxes":
-                            b, cal = plane.state("dp", "etdl", m.regions), plane
-                        else:
-                            b = line.state("dp", "etdl", m.regions, allow_infinite=True) if m.kind == "theta" else \
-                                line.run(m.kind, allow_infinite=True)
-                            b.variable, cal = "theta", line
-                    except InputError as e:  # too few trajectories for this M: no bound
-                        return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-                if not b.finite:  # no bound is no coverage: no figure, never a success
-                    return {"infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
-                rep = cal.coverage(b)
-                return {**b.to_json(), "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
-            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", compute, self.timings, "bounds_s")
-        return out
+        line, plane = calibrations(c, trajs, c.seed)
+        return {m.name: _cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: bound_of(line, plane, m), self.timings, "bounds_s")
+                for m in methods(c)}
 
     # -- stages 3-5 -------------------------------------------------------------------------------
     def reach(self, name: str, bound: dict[str, Any], *, folder: str = "reach", model: str = "tight",
               merge: str | None = None, max_branches: int | None = None) -> dict[str, Any] | None:
         if bound.get("infinite"):
             return None
-        from ..verify.reach import reach
-
-        c = self.config
 
         def compute() -> dict[str, Any]:
-            options: dict[str, Any] = {"record_branches": False}
-            if model == "tight":
-                options.update(order=c.order, neuron_slope=c.neuron_slope)
-            if max_branches is not None:
-                options["max_branches"] = max_branches
-            problem = self.system.problem(bound, c.box(c.verify_initial), dict(zip(VARIABLES, c.subsets)), c.steps,
-                                          model=model, merge=merge or c.merge, options=options)
-            r = reach(problem, threads=self.jobs)
-            return {"name": name, "model": model, "merge": merge or c.merge, "status": r.status, "verdict": r.verdict,
-                    "max_set_size": r.max_set_size("theta"), "steps_reached": steps_reached(r.hull), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
-                    "max_branches": r.max_branches, "branch_cap_hits": r.raw.get("branch_cap_hits", 0), "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+            return {"name": name, **reach_summary(self.system, self.config, bound, model=model, merge=merge,
+                                                  max_branches=max_branches, threads=self.jobs)}
         return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
 
     def lower(self, name: str, bound: dict[str, Any]) -> dict[str, Any]:
@@ -198,6 +163,79 @@ class Study:
             lb = sampled_lower_bound(self.system, bound, c.box(c.verify_initial), c.steps, samples=c.lower_samples, seed=c.seed)
             return {"max_set_size": lb.max_set_size("theta"), "runs": lb.runs, "theta": np.stack([lb.lo[:, 0], lb.hi[:, 0]], axis=1).tolist()}
         return _cached(self.out / "lower" / f"{name}.json", compute, self.timings, "lower_s")
+
+
+def calibrations(c: Config, trajs: TrajectorySet, seed: int) -> tuple[Any, Any]:
+    """The 1-D (theta) and 2-D (theta, theta_dot) calibrations of one split seed. One seed, one set
+    of splits for both; both record what their bounds are valid for (horizon, initial box,
+    controller), checked when verified."""
+    from ..conformal import Calibration
+    from ..conformal.partition import PartitionCalibration
+
+    line = Calibration(trajs, alpha=c.alpha, seed=seed, variable="theta", domain=c.domains[0])
+    plane = PartitionCalibration(trajs, VARIABLES, regions=c.box_regions, alpha=c.alpha, seed=seed,
+                                 domains=dict(zip(VARIABLES, c.domains)))
+    return line, plane
+
+
+def bound_of(line: Any, plane: Any, m: Method) -> dict[str, Any]:
+    """One bound of the table (stage 2, and each re-drawn calibration) with its test coverage."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            if m.kind == "boxes":
+                b, cal = plane.state("dp", "etdl", m.regions), plane
+            else:
+                b = line.state("dp", "etdl", m.regions, allow_infinite=True) if m.kind == "theta" else \
+                    line.run(m.kind, allow_infinite=True)
+                b.variable, cal = "theta", line
+        except InputError as e:  # too few trajectories for this M: no bound
+            return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+    if not b.finite:  # no bound is no coverage: no figure, never a success
+        return {"infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
+    rep = cal.coverage(b)
+    return {**b.to_json(), "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
+
+
+def reach_summary(system: Any, c: Config, bound: dict[str, Any], *, model: str = "tight", merge: str | None = None,
+                  max_branches: int | None = None, threads: int = 0) -> dict[str, Any]:
+    """One bound's theta reach set from the verification box, with the verdict on the safe box."""
+    from ..verify.reach import reach
+
+    options: dict[str, Any] = {"record_branches": False}
+    if model == "tight":
+        options.update(order=c.order, neuron_slope=c.neuron_slope)
+    if max_branches is not None:
+        options["max_branches"] = max_branches
+    problem = system.problem(bound, c.box(c.verify_initial), dict(zip(VARIABLES, c.subsets)), c.steps,
+                             model=model, merge=merge or c.merge, options=options)
+    r = reach(problem, threads=threads)
+    return {"model": model, "merge": merge or c.merge, "status": r.status, "verdict": r.verdict,
+            "max_set_size": r.max_set_size("theta"), "steps_reached": steps_reached(r.hull), "avg_time_s": r.avg_time_per_subset(),
+            "time_s": r.time_s, "max_branches": r.max_branches, "branch_cap_hits": r.raw.get("branch_cap_hits", 0),
+            "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+
+
+def pendulum_draw(shared: tuple[Config, TrajectorySet, TrajectorySet, int], seed: int) -> dict[str, Any]:
+    """One re-drawn calibration (a unit of `--draws`): every bound of the table on the splits of
+    `seed` and its reach set; per method the max theta set size, the test coverage, the verdict and
+    the tube coverage of the test runs from the verification box."""
+    from ..mountain_car import shipped
+    from ..system import System
+    from ..verify.sampled import tube_coverage
+
+    c, trajs, tests, threads = shared
+    system = System.load(shipped.system_path("pendulum"))
+    line, plane = calibrations(c, trajs, seed)
+    out = {}
+    for m in methods(c):
+        b = bound_of(line, plane, m)
+        r = None if b.get("infinite") else reach_summary(system, c, b, threads=threads)
+        size = None if r is None or r["max_set_size"] is None or not np.isfinite(r["max_set_size"]) else float(r["max_set_size"])
+        out[m.name] = {"max_set_size": size, "coverage": b["coverage"], "status": "no bound" if r is None else r["status"],
+                       "verdict": "unknown" if r is None else r["verdict"],
+                       "tube_coverage": None if r is None else tube_coverage(hull_array(r["hull"]), tests.states, tests.lengths)}
+    return {"seed": int(seed), "methods": out}
 
 
 def steps_reached(hull: np.ndarray) -> int:
@@ -229,8 +267,10 @@ def hull_array(stored: list[Any], n: int = len(VARIABLES)) -> np.ndarray:
 
 
 def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = True,
-              log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run (or resume) every stage; returns summary.json's content."""
+              log: Callable[[str], None] = print, executor: Any = None, draws: int = 0) -> dict[str, Any]:
+    """Run (or resume) every stage; returns summary.json's content. draws > 0: then the table's bounds
+    and reach sets over that many re-drawn calibrations, one unit of work each on `executor`
+    (None: this machine, `jobs` processes)."""
     from ..verify.sampled import tube_coverage
 
     t_start = time.perf_counter()
@@ -289,15 +329,38 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     t0 = time.perf_counter()
     figures = _figures(study, trajs, tests, bounds, best, rows, tubes)
     study.timings["figures_s"] = time.perf_counter() - t0
+    from ..conformal import make_splits
+    from . import draws as redraw
+    from .reproduce import region_coverage
+
+    split_test = trajs.subset(make_splits(trajs.n, c.seed).test)  # the calibrations' test split (same seed)
+    regions = {r["name"]: region_coverage(bounds[r["name"]], split_test) for r in rows}
+    draw_stats, draw_seeds = [], []
+    if draws:
+        from ..cluster import Local
+
+        ex = executor or Local(progress, jobs)
+        draw_seeds = redraw.seeds(c.seed, draws)
+        log(f"[draws] {draws} re-drawn calibrations (split seeds {draw_seeds[0]}..{draw_seeds[-1]}): {len(methods(c))} bounds and reach sets each")
+        threads = 1 if not isinstance(ex, Local) or ex.workers > 1 else jobs  # a pool runs several draws at once
+        objs = redraw.run_draws(study.out, ex, pendulum_draw, (c, trajs, tests, threads), draw_seeds, study.timings)
+        draw_stats = redraw.summarise(objs, [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows])
     summary = {
         "system": "pendulum", "sdcp_version": __version__,
         "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},
         "safe": {k: list(v) for k, v in study.system.safe.items()},
         "rows": rows, "best": {k: v["name"] if v else None for k, v in best.items()}, "merge": merge_rows, "gap": gap_rows,
-        "figures": figures, "config": c.to_json(), "left_out": c.left_out(),
+        "figures": figures, "region_coverage": regions,
+        **({"draws": {"seeds": draw_seeds, "methods": draw_stats}} if draws else {}),
+        "config": c.to_json(), "left_out": c.left_out(),
         "timings": {**study.timings, "this_invocation_s": time.perf_counter() - t_start, "total_compute_s": sum(study.timings.values())},
     }
-    write_text(study.out / "table.md", table_markdown(rows, merge_rows, gap_rows, c, study.system.safe))
+    from .reproduce import opening_text, region_markdown
+
+    text = (opening_text(c.alpha, "Pendulum") + table_markdown(rows, merge_rows, gap_rows, c, study.system.safe)
+            + region_markdown(rows, bounds, regions)
+            + (redraw.markdown(draw_stats, draw_seeds, DRAWS_WHAT) if draws else ""))
+    write_text(study.out / "table.md", text)
     write_text(study.out / "table.csv", table_csv(rows))
     write_json(study.out / "summary.json", summary)
     return summary
@@ -354,11 +417,18 @@ def table_csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def tube_label(row: dict[str, Any]) -> str:
+    """A table row as a figure's legend names it."""
+    short = {"time": "time-based baseline", "union": "union bound", "theta": "1-D regions on theta",
+             "boxes": "2-D boxes on (theta, theta_dot)"}[row["kind"]]
+    return f"{short}, M={row['M']}" if row["M"] else short
+
+
 def _figures(study: Study, trajs: TrajectorySet, tests: TrajectorySet, bounds: dict[str, dict[str, Any]],
              best: dict[str, dict[str, Any] | None], rows: list[dict[str, Any]], hulls: dict[str, list[Any]]) -> dict[str, str]:
     from ..conformal import Bounds
-    from ..pendulum.figures import plot_error_plane, plot_partition
-    from .figures import plot_tubes, tube_array
+    from ..pendulum.figures import plot_error_plane
+    from .figures import plot_partition, plot_tubes, tube_array
 
     out, c = study.out, study.config
     figs = {"error_plane": "error_plane.png"}
@@ -366,12 +436,15 @@ def _figures(study: Study, trajs: TrajectorySet, tests: TrajectorySet, bounds: d
     if best["boxes"] is not None:
         b = best["boxes"]
         figs["partition"] = "partition.png"
-        plot_partition(Bounds.from_json(bounds[b["name"]]), out / figs["partition"], trajs=trajs,
-                       title=f"best 2-D partition (M = {b['M']}, max theta set size {b['max_set_size']:.4f}), eta per box")
+        plot_partition(Bounds.from_json(bounds[b["name"]]), trajs, out / figs["partition"], seed=c.seed, max_trajectories=100,
+                       units={"theta": "rad", "theta_dot": "rad/s", "eta": "rad"}, what="calibration trajectories (theta, theta_dot)",
+                       title=f"best 2-D partition (DP + ETDL, M = {b['M']}; max theta set size {b['max_set_size']:.4f}): eta per box")
     picks = (best["boxes"], best["theta"], next(r for r in rows if r["kind"] == "time"))
-    tubes = {r["name"]: tube_array(hulls[r["name"]]) for r in picks if r is not None and r["name"] in hulls}
+    tubes = {tube_label(r): tube_array(hulls[r["name"]]) for r in picks if r is not None and r["name"] in hulls}
     if tubes:
         figs["reach_tubes"] = "reach_tubes.png"
+        lo, hi = study.system.safe["theta"]
         plot_tubes(tubes, tests, out / figs["reach_tubes"], seed=c.seed, ylabel="theta [rad]", ylim=c.domains[0],
-                   title=f"theta reach tubes from the verification box, {tests.n} test trajectories on top")
+                   lines={f"safe: {lo:g} <= theta <= {hi:g}": (lo, hi)},
+                   title=f"theta reach tubes from the verification box, {tests.n} test trajectories underneath")
     return figs

@@ -244,20 +244,12 @@ class Run:
         """Reach summary for one bound (None for an infinite bound); the tube hull is kept per step."""
         if bounds.get("infinite"):
             return None
-        from ..verify.problem import mountain_car_problem
-        from ..verify.reach import reach
-
-        c = self.config
 
         def compute() -> dict[str, Any]:
-            problem = mountain_car_problem(self.controller_path(), bounds, initial or c.verify_initial, subsets or c.subsets,
-                                           c.steps, model=model, merge=merge or c.merge, options={"record_branches": False})
-            r = reach(problem, threads=self.jobs, executor=self.executor)
+            obj = reach_summary(self.config, self.controller_path(), bounds, initial=initial, subsets=subsets, merge=merge,
+                                model=model, threads=self.jobs, executor=self.executor)
             self.ran_on[folder] = self.executor.describe()  # type: ignore[union-attr]
-            return {"name": name, "model": r.raw.get("model", model), "merge": merge or c.merge, "status": r.status,
-                    "max_set_size": r.max_set_size(), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
-                    "max_branches": r.max_branches, "subsets": subsets or c.subsets,
-                    "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+            return {"name": name, **obj}
         return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
 
     def _bar(self, items: list[Any], desc: str) -> Any:
@@ -266,6 +258,46 @@ class Run:
         from tqdm import tqdm
 
         return tqdm(items, desc=desc, unit="cfg", leave=False)
+
+
+def reach_summary(config: Config, controller: str, bounds: dict[str, Any], *, initial: tuple[float, float] | None = None,
+                  subsets: int | None = None, merge: str | None = None, model: str = "tight", threads: int = 0,
+                  executor: Local | RayCluster | None = None) -> dict[str, Any]:
+    """One bound's reach set (stage 3, and each re-drawn calibration): status, max set size, times, hull per step."""
+    from ..verify.problem import mountain_car_problem
+    from ..verify.reach import reach
+
+    c = config
+    problem = mountain_car_problem(controller, bounds, initial or c.verify_initial, subsets or c.subsets,
+                                   c.steps, model=model, merge=merge or c.merge, options={"record_branches": False})
+    r = reach(problem, threads=threads, executor=executor)
+    return {"model": r.raw.get("model", model), "merge": merge or c.merge, "status": r.status,
+            "max_set_size": r.max_set_size(), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
+            "max_branches": r.max_branches, "subsets": subsets or c.subsets,
+            "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+
+
+def mountain_car_draw(shared: tuple[Config, str, TrajectorySet, int], seed: int) -> dict[str, Any]:
+    """One re-drawn calibration (a unit of `--draws`): the splits of `seed`, every bound of the table
+    on them and its reach set from the verification set; per method the max set size, the test
+    coverage and the tube coverage of that draw's test trajectories."""
+    from ..conformal import Calibration
+
+    config, controller, trajs, threads = shared
+    cal = Calibration(trajs, alpha=config.alpha, seed=seed)
+    test = trajs.subset(cal.splits.test)
+    methods = {}
+    for m in config.methods():
+        b = bound_configuration(cal, m)
+        r = None if b.get("infinite") else reach_summary(config, controller, b, threads=threads)
+        size = None if r is None or not math.isfinite(r["max_set_size"]) else r["max_set_size"]
+        methods[m.name] = {"max_set_size": size, "coverage": b["coverage"], "status": "no bound" if r is None else r["status"],
+                           "tube_coverage": _finite_or_none(tube_coverage(r["hull"], test, config.verify_initial)[0]) if r else None}
+    return {"seed": int(seed), "methods": methods}
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
 
 
 def timed(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
@@ -346,6 +378,17 @@ def _fmt(x: Any, spec: str = ".4f") -> str:
     return format(x, spec)
 
 
+def opening_text(alpha: float, study: str) -> str:
+    """table.md's first paragraph: what the tables show and what every figure in them assumes."""
+    return (f"{study}: what these tables show. Each bound (a method of calibrating the perception error, and M its number of "
+            "regions) is calibrated on trajectories, its reach set is proved by the engine, and its size is compared with the "
+            "time-based baseline's; each bound's test coverage is measured on held-out trajectories. The guarantee rests on "
+            "exchangeability of calibration and deployment trajectories (the same distribution, in any order), and it is "
+            f"marginal over the calibration draw: the coverage >= {1 - float(alpha):g} holds on average over calibration sets, "
+            "not for each one, so one draw's coverage scatters around it and a small difference between two methods on one "
+            "draw may not survive another (the re-drawn calibrations, where run with --draws, say which do).\n\n")
+
+
 def assumption_text(alpha: float) -> str:
     """What every reach set and verdict of a table rests on (stated once, at its head)."""
     from ..verify.commands import guarantee_text
@@ -404,8 +447,9 @@ def table_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print,
-              executor: Local | RayCluster | None = None) -> dict[str, Any]:
-    """Run (or resume) every stage, on `executor` (None: this machine); returns summary.json's content."""
+              executor: Local | RayCluster | None = None, draws: int = 0) -> dict[str, Any]:
+    """Run (or resume) every stage, on `executor` (None: this machine); returns summary.json's content.
+    draws > 0: then the table's bounds and reach sets over that many re-drawn calibrations (sdcp.experiments.draws)."""
     t_start = time.perf_counter()
     run = Run(config, Path(out), jobs, progress, executor)
     c = config
@@ -442,12 +486,14 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     log("[5/5] gap: the Verisig-faithful model and adversarial lower bounds for the baseline and the best bounds per M")
     gap_rows = _gap_rows(run, rows, bounds)
 
-    figures = _figures(run, trajs, test, bounds, best, baseline)
+    figures = _figures(run, trajs, test, bounds, best, baseline, rows)
     blur_rows: list[dict[str, Any]] = []
     if c.motion_blur:
         log(f"[motion blur] K = {c.motion_blur}: the best 1-D partitions on position against 2-D (position, velocity) partitions, same M")
         blur_rows = _motion_blur_rows(run, trajs, test, rows, gap_rows)
         figures.update(_partition_figure(run, test, blur_rows))
+    regions = {r["name"]: region_coverage(bounds[r["name"]], test) for r in rows}
+    draw_stats, draw_seeds = _draws(run, trajs, rows, draws, log)
     summary = {
         "sdcp_version": __version__,
         "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},  # paths and sha256 (`sdcp models`)
@@ -460,6 +506,8 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         "gap": gap_rows,
         "figures": figures,
         **({"motion_blur": {"K": c.motion_blur, "rows": blur_rows}} if c.motion_blur else {}),
+        "region_coverage": regions,
+        **({"draws": {"seeds": draw_seeds, "methods": draw_stats}} if draws else {}),
         "config": c.to_json(),
         "left_out": c.left_out(),
         "ran_on": {stage: run.ran_on.get(stage, "an earlier invocation (resumed)")
@@ -467,11 +515,84 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         "timings": {**run.timings, "this_invocation_s": time.perf_counter() - t_start,
                     "total_compute_s": sum(run.timings.values())},
     }
-    text = table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows) + _motion_blur_markdown(blur_rows, c)
+    from . import draws as redraw, paper
+
+    text = (opening_text(c.alpha, "Mountain Car") + table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows)
+            + _motion_blur_markdown(blur_rows, c) + region_markdown(rows, bounds, regions)
+            + (paper.markdown(rows, gap_rows) if paper.comparable(c.steps, c.verify_initial) else "")
+            + (redraw.markdown(draw_stats, draw_seeds, DRAWS_WHAT) if draws else ""))
     write_text(run.out / "table.md", text)
     write_text(run.out / "table.csv", table_csv(rows))
     write_json(run.out / "summary.json", summary)
     return summary
+
+
+DRAWS_WHAT = "per method the max set size (tight model, the verification set in its subsets) and the bound's test coverage"
+
+
+def draw_rows(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    """The table's rows as (name, label) for the draws section; a caller may add its own."""
+    return [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows]
+
+
+def _draws(run: Run, trajs: TrajectorySet, rows: list[dict[str, Any]], k: int,
+           log: Callable[[str], None]) -> tuple[list[dict[str, Any]], list[int]]:
+    """The table over k re-drawn calibrations (one unit of work per draw); ([], []) for k = 0."""
+    if not k:
+        return [], []
+    from . import draws as redraw
+
+    c = run.config
+    ex = run.executor
+    seeds = redraw.seeds(c.seed, k)
+    log(f"[draws] {k} re-drawn calibrations (split seeds {seeds[0]}..{seeds[-1]}): {len(c.methods())} bounds and reach sets each")
+    # several draws at once in a pool: one engine thread each; one at a time here: all of them
+    threads = 1 if not isinstance(ex, Local) or ex.workers > 1 else run.jobs
+    objs = redraw.run_draws(run.out, ex, mountain_car_draw, (c, run.controller_path(), trajs, threads), seeds, run.timings)
+    run.ran_on["draws"] = ex.describe()  # type: ignore[union-attr]
+    return redraw.summarise(objs, draw_rows(rows)), seeds
+
+
+def region_coverage(bound: dict[str, Any], test: TrajectorySet) -> list[dict[str, Any]] | None:
+    """Per region (or box) of a finite state-dependent bound: how many test trajectories visit it and
+    the fraction of those whose error stays within its eta at every visit (None for time bounds)."""
+    if bound.get("infinite") or bound.get("kind") not in ("region", "partition"):
+        return None
+    from ..conformal import Bounds
+    from ..conformal.coverage import coverage
+
+    b = Bounds.from_json(bound)
+    rep = coverage(b, test).to_dict()
+    where = ([[float(b.edges[i]), float(b.edges[i + 1])] for i in range(b.regions)] if b.kind == "region"
+             else [np.asarray(box).tolist() for box in b.boxes])
+    return [{"where": w, "visitors": int(v), "coverage": None if v == 0 else 1.0 - float(r)}
+            for w, v, r in zip(where, rep["visit_count"], rep["violation_rate_among_visitors"])]
+
+
+def region_markdown(rows: list[dict[str, Any]], bounds: dict[str, dict[str, Any]], regions: dict[str, Any]) -> str:
+    """Per-region test coverage beside the marginal one, for every state-dependent row."""
+    lines = []
+    for r in rows:
+        per = regions.get(r["name"])
+        if not per:
+            continue
+        cells = "; ".join(f"{_where(p['where'])} {_fmt(p['coverage'], '.3f')} ({p['visitors']})" for p in per)
+        low = min((p["coverage"] for p in per if p["coverage"] is not None), default=None)
+        lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['coverage'])} | {_fmt(low, '.3f')} | {cells} |")
+    if not lines:
+        return ""
+    return "\n".join(["", "Per-region test coverage: the bounds are marginal (over all trajectories, all regions together); "
+                      "per region, the fraction of the test trajectories that visit it (how many: in brackets) whose error "
+                      "stays within that region's bound at every visit - where a bound is loose (near 1) or tight.", "",
+                      "| bounds | M | marginal coverage | lowest region | per region: coverage (visitors) |", "|---|---|---|---|---|"]
+                     + lines) + "\n"
+
+
+def _where(w: list[Any]) -> str:
+    """A region [lo, hi] or a box [[lo, hi], ...] in few characters."""
+    if w and isinstance(w[0], list):
+        return " x ".join(f"[{a:.3g}, {b:.3g}]" for a, b in w) + ":"
+    return f"[{w[0]:.3g}, {w[1]:.3g}]:"
 
 
 def _merge_markdown(rows: list[dict[str, Any]]) -> str:
@@ -592,14 +713,15 @@ def _partition_figure(run: Run, test: TrajectorySet, rows: list[dict[str, Any]])
 
 
 def _figures(run: Run, trajs: TrajectorySet, test: TrajectorySet, bounds: dict[str, dict[str, Any]],
-             best: dict[str, Any] | None, baseline: dict[str, Any]) -> dict[str, str]:
+             best: dict[str, Any] | None, baseline: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, str]:
     """The report's PNGs; returns name -> file name (relative to the output folder)."""
     from ..conformal import Bounds
     from ..conformal.figure import plot_bounds_along_trajectory
     from ..mountain_car.figures import plot_perception_errors
-    from .figures import plot_tubes, tube_array
+    from .figures import plot_widths, tube_array, width
 
     c, out = run.config, run.out
+    union = next((r for r in rows if r["method"] == "union"), None)
     figs: dict[str, str] = {}
     plot_perception_errors(trajs, out / "perception_errors.png")
     figs["perception_errors"] = "perception_errors.png"
@@ -610,16 +732,36 @@ def _figures(run: Run, trajs: TrajectorySet, test: TrajectorySet, bounds: dict[s
         plot_bounds_along_trajectory(test, index, [Bounds.from_json(bounds[m3[0]]), Bounds.from_json(bounds["time"])],
                                      [f"{best['label']} M=3", "time-based baseline"], out / "bounds_m3.png")
         figs["bounds_m3"] = "bounds_m3.png"
-    tubes = {}
+    full: dict[str, np.ndarray] = {}
     for label, r in (("best: " + best["label"] + f" M={best['M']}" if best else "", best), ("time-based baseline", baseline)):
         if r is None or bounds[r["name"]].get("infinite"):
             continue
         res = run.reach(r["name"], bounds[r["name"]], folder="tubes", initial=c.tube_initial, subsets=c.tube_subsets)
-        tubes[label] = tube_array(res["hull"])
-    if tubes:
+        full[label] = width(tube_array(res["hull"]))
+    if full:
         start = test.states[:, 0, 0]
         inside = test.subset(np.flatnonzero((start >= c.tube_initial[0]) & (start <= c.tube_initial[1])))
-        plot_tubes(tubes, inside, out / "reach_tubes.png", seed=c.seed,
-                   title=f"Reach tubes from [{c.tube_initial[0]}, {c.tube_initial[1]}] ({c.tube_subsets} subsets), test trajectories on top")
+        observed = {f"spread of {inside.n} test trajectories": observed_width(inside)} if inside.n else {}
+        # the table's sets (the verification set) with their adversarial lower bounds, where stage 5 computed them
+        picks = [(r, lab) for r, lab in ((baseline, "time-based baseline"), (union, "union bound"),
+                                         (best, f"best: {best['label']} M={best['M']}" if best else "")) if r and r["max_set_size"] is not None]
+        table = {lab: width(tube_array(run.reach(r["name"], bounds[r["name"]])["hull"])) for r, lab in picks}
+        lower = {}
+        for r, lab in picks:
+            path = out / "lower" / f"{r['name']}.json"
+            if path.exists():
+                lower[f"lower bound of {lab}"] = width(np.array(read_json(path)["lower"], dtype=np.float64))
+        plot_widths([(f"from [{c.tube_initial[0]}, {c.tube_initial[1]}] ({c.tube_subsets} subsets)", full, observed),
+                     (f"from [{c.verify_initial[0]}, {c.verify_initial[1]}] ({c.subsets} subsets: the table's)", table, lower)],
+                    out / "reach_tubes.png",
+                    title="Width of the position reach set against the step (tight model; dashed: adversarial lower bound / observed spread)")
         figs["reach_tubes"] = "reach_tubes.png"
     return figs
+
+
+def observed_width(trajs: TrajectorySet) -> np.ndarray:
+    """Per step, the spread (max - min) of the trajectories' positions there (NaN where none is valid)."""
+    p = np.where(trajs.valid, trajs.states[:, :, 0], np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a step no trajectory reaches
+        return np.nanmax(p, axis=0) - np.nanmin(p, axis=0)

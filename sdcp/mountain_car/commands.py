@@ -238,5 +238,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("perception-figure", help="plot perception error against position and time (paper fig. 2a) and print per-region quantiles")
     p.add_argument("trajectories", help="trajectory file (.npz) from sdcp collect")
     p.add_argument("--out", required=True, help="output PNG")
-    p.add_argument("--max-trajectories", type=positive_int, default=500, help="trajectories drawn (default 500)")
+    p.add_argument("--max-trajectories", type=positive_int, default=500, help="trajectories whose steps make the quantile bands (default 500)")
     p.set_defaults(func=_figure)
