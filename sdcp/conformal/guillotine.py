@@ -211,26 +211,35 @@ def search_dp(obj: PartitionObjective, seed: int | None = None, *, leaves: str =
     f[1] = cost
     back = np.zeros((3, m_max + 1) + cost.shape, dtype=np.int16)  # axis, cut line, m_1
     evaluations = 0
+    # all m = 2..M at once: row m - 2 pairs m_1 = 1..M-1 with m - m_1, padded with +inf where m_1 >= m
+    # (argmin keeps the first minimum, and a padded +inf never ties a finite sum: the same choice as m by m)
+    m1 = np.arange(1, max(m_max, 2))
+    rest = np.arange(2, m_max + 1)[:, None] - m1[None, :]
+    pad = rest < 1
+    rest = np.where(pad, 1, rest)
     for w in itertools.product(*(range(1, c + 1) for c in g)):
         here = tuple(v for a in range(k) for v in (slice(0, g[a] - w[a] + 1), w[a] - 1))
+        at = (slice(2, None),) + here
         for a in range(k):
             for c in range(1, w[a]):
+                if m_max < 2:
+                    break
                 left = list(here)
                 right = list(here)
                 left[2 * a + 1] = c - 1
                 right[2 * a] = slice(c, c + g[a] - w[a] + 1)
                 right[2 * a + 1] = w[a] - c - 1
                 fl, fr = f[(slice(None),) + tuple(left)], f[(slice(None),) + tuple(right)]
-                for m in range(2, m_max + 1):
-                    s = fl[1:m] + fr[m - 1:0:-1]  # m_1 = 1 .. m - 1
-                    j = np.argmin(s, axis=0)
-                    val = np.take_along_axis(s, j[None], axis=0)[0]
-                    cur = f[(m,) + here]
-                    better = val < cur
-                    f[(m,) + here] = np.where(better, val, cur)
-                    for i, v in enumerate((a, c, j + 1)):
-                        back[(i, m) + here] = np.where(better, v, back[(i, m) + here])
-                    evaluations += s.size
+                s = fl[m1] + fr[rest]  # (M - 1, M - 1, boxes of this shape)
+                s[pad] = np.inf
+                j = np.argmin(s, axis=1)
+                val = np.take_along_axis(s, j[:, None], axis=1)[:, 0]
+                cur = f[at]
+                better = val < cur
+                f[at] = np.where(better, val, cur)
+                for i, v in enumerate((a, c, j + 1)):
+                    back[(i,) + at] = np.where(better, v, back[(i,) + at])
+                evaluations += s[0].size // (m_max - 1) * (m_max * (m_max - 1) // 2)
     boxes: list[GridBox] = []
 
     def unfold(l: tuple[int, ...], w: tuple[int, ...], m: int) -> None:
