@@ -1,6 +1,8 @@
 // Expression parser and evaluators.
 #include "sdcp/expression.hpp"
 
+#include <algorithm>
+
 #include <cctype>
 #include <cstdlib>
 #include <utility>
@@ -19,12 +21,21 @@ namespace {
 
 class Parser {
  public:
-  Parser(const std::string& text, const NameTable& names) : s_(text), names_(names) {}
+  Parser(const std::string& text, const NameTable& names, bool all_outputs)
+      : s_(text), names_(names), all_outputs_(all_outputs) {}
 
   Expr parse() {
     Expr e = sum();
     skip();
     if (pos_ != s_.size()) fail("unexpected '" + std::string(1, s_[pos_]) + "'");
+    // A call of a network with several outputs and no index is all of them: only as the whole
+    // right-hand side of an assignment of every output.
+    const bool whole = e.kind == Expr::Kind::call && e.output < 0 && e.outputs != 1;
+    if (!all_outputs_calls_.empty() && !(all_outputs_ && whole && all_outputs_calls_.size() == 1)) {
+      const std::string& n = all_outputs_calls_.front();
+      fail("network '" + n + "' has several outputs: take one with " + n + "[k](...) (k from 0), or assign all at once "
+           "({\"assign\": [names], \"expr\": \"" + n + "(...)\"})");
+    }
     return e;
   }
 
@@ -175,6 +186,19 @@ class Parser {
       while (pos_ < s_.size() && (std::isalnum(static_cast<unsigned char>(s_[pos_])) || s_[pos_] == '_')) ++pos_;
       const std::string name = s_.substr(start, pos_ - start);
       skip();
+      // net[k](...): the k-th output (0-based) of a network with several outputs
+      int output = -1;
+      if (pos_ < s_.size() && s_[pos_] == '[' && names_.network && names_.network(name) >= 0) {
+        ++pos_;
+        skip();
+        const std::size_t k0 = pos_;
+        while (pos_ < s_.size() && std::isdigit(static_cast<unsigned char>(s_[pos_]))) ++pos_;
+        if (k0 == pos_ || pos_ - k0 > 6) fail("expected an output index in " + name + "[k]");
+        output = std::atoi(s_.substr(k0, pos_ - k0).c_str());
+        if (!eat(']')) fail("expected ']' after the output index of " + name);
+        skip();
+        if (pos_ >= s_.size() || s_[pos_] != '(') fail("expected '(' after " + name + "[" + std::to_string(output) + "]");
+      }
       if (pos_ < s_.size() && s_[pos_] == '(') {
         ++pos_;
         std::vector<Expr> args;
@@ -198,10 +222,16 @@ class Parser {
         const std::size_t want = names_.network_inputs(net);
         if (args.size() != want)
           fail("network '" + name + "' takes " + std::to_string(want) + " arguments, got " + std::to_string(args.size()));
+        const std::size_t outs = names_.network_outputs ? names_.network_outputs(net) : 1;
+        if (output >= 0 && static_cast<std::size_t>(output) >= outs)
+          fail("network '" + name + "' has " + std::to_string(outs) + " output(s): index " + std::to_string(output) + " is out of range");
         Expr e;
         e.kind = Expr::Kind::call;
         e.args = std::move(args);
         e.index = net;
+        e.output = output;
+        e.outputs = outs;
+        if (output < 0 && outs != 1) all_outputs_calls_.push_back(name);
         return e;
       }
       const int var = names_.variable ? names_.variable(name) : -1;
@@ -219,6 +249,8 @@ class Parser {
 
   const std::string& s_;
   const NameTable& names_;
+  bool all_outputs_ = false;
+  std::vector<std::string> all_outputs_calls_;  // names of calls that take every output
   std::size_t pos_ = 0;
   int depth_ = 0;
 };
@@ -231,7 +263,9 @@ const Interval& nonzero(const Interval& divisor) {
 
 }  // namespace
 
-Expr parse_expression(const std::string& text, const NameTable& names) { return Parser(text, names).parse(); }
+Expr parse_expression(const std::string& text, const NameTable& names, bool all_outputs) {
+  return Parser(text, names, all_outputs).parse();
+}
 
 TaylorModel evaluate(const Expr& e, const TMEnv& env) {
   using K = Expr::Kind;
@@ -301,11 +335,9 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
       return r;
     }
     case K::call: {
-      std::vector<TaylorModel> in;
-      in.reserve(e.args.size());
-      for (std::size_t i = 0; i < e.args.size(); ++i) in.push_back(arg(i));
+      if (e.output < 0 && e.outputs != 1) throw std::logic_error("a network with several outputs called for one value");
       const std::uint32_t first = env.symbol_count ? env.symbol_count() : 0;
-      TaylorModel out = env.networks->at(static_cast<std::size_t>(e.index)).propagate(in, env.ctx).front();
+      TaylorModel out = std::move(evaluate_outputs(e, env).at(static_cast<std::size_t>(std::max(e.output, 0))));
       if (env.symbol_count && env.symbol_count() > first) {
         out.drop_symbols_from(first);
         env.release_symbols_from(first);
@@ -315,6 +347,21 @@ TaylorModel evaluate(const Expr& e, const TMEnv& env) {
     }
   }
   throw std::logic_error("unknown expression kind");
+}
+
+std::vector<TaylorModel> evaluate_outputs(const Expr& e, const TMEnv& env) {
+  if (e.kind != Expr::Kind::call) throw std::logic_error("evaluate_outputs: not a network call");
+  std::vector<TaylorModel> in;
+  in.reserve(e.args.size());
+  for (const Expr& a : e.args) in.push_back(evaluate(a, env));
+  return env.networks->at(static_cast<std::size_t>(e.index)).propagate(in, env.ctx);
+}
+
+std::vector<Interval> evaluate_outputs(const Expr& e, const std::vector<Interval>& vars, const std::vector<Network>& networks) {
+  if (e.kind != Expr::Kind::call) throw std::logic_error("evaluate_outputs: not a network call");
+  std::vector<Interval> in;
+  for (const Expr& a : e.args) in.push_back(evaluate(a, vars, networks));
+  return networks.at(static_cast<std::size_t>(e.index)).propagate(in);
 }
 
 Interval evaluate(const Expr& e, const std::vector<Interval>& vars, const std::vector<Network>& networks) {
@@ -339,9 +386,8 @@ Interval evaluate(const Expr& e, const std::vector<Interval>& vars, const std::v
     case K::pow: return pow(arg(0), e.exponent);
     case K::func: return apply(e.func, arg(0));
     case K::call: {
-      std::vector<Interval> in;
-      for (std::size_t i = 0; i < e.args.size(); ++i) in.push_back(arg(i));
-      return networks.at(static_cast<std::size_t>(e.index)).propagate(in).front();
+      if (e.output < 0 && e.outputs != 1) throw std::logic_error("a network with several outputs called for one value");
+      return evaluate_outputs(e, vars, networks).at(static_cast<std::size_t>(std::max(e.output, 0)));
     }
   }
   throw std::logic_error("unknown expression kind");

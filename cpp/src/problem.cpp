@@ -181,14 +181,15 @@ struct Scope {
       return -1;
     };
     t.network_inputs = [this](int i) { return p.networks[static_cast<std::size_t>(i)].inputs(); };
+    t.network_outputs = [this](int i) { return p.networks[static_cast<std::size_t>(i)].outputs(); };
     return t;
   }
   int variable(const std::string& n) const { return names().variable(n); }
 };
 
-Expr parse_expr(const json& j, const std::string& path, const Scope& scope) {
+Expr parse_expr(const json& j, const std::string& path, const Scope& scope, bool all_outputs = false) {
   try {
-    return parse_expression(text(j, path), scope.names());
+    return parse_expression(text(j, path), scope.names(), all_outputs);
   } catch (const ExpressionError& e) {
     fail(path, e.what());
   }
@@ -626,7 +627,6 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       check_name(name, path);
       if (!seen.insert(name).second) fail(path, "name '" + name + "' is already used");
       Network net = parse_network(nj, path, base_dir, p.input_files);
-      if (net.outputs() != 1) fail(path, "must have one output, has " + std::to_string(net.outputs()));
       p.network_names.push_back(name);
       p.networks.push_back(std::move(net));
     }
@@ -720,11 +720,30 @@ Problem parse_problem(const std::string& json_text, const std::string& base_dir)
       if (it.is_object() && it.contains("assign")) {
         check_keys(it, IPth, {"assign", "expr"});
         item.kind = Item::Kind::assign;
-        item.variable = target(it.at("assign"), IPth + ".assign");
-        if (item.variable < static_cast<int>(p.state_size())) written[static_cast<std::size_t>(item.variable)] = true;
-        item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope);
+        const json& as = it.at("assign");
+        if (as.is_array()) {  // every output of one network call: ["u1", "u2"] = net(...)
+          if (as.empty()) fail(IPth + ".assign", "must name at least one variable");
+          for (std::size_t t = 0; t < as.size(); ++t) {
+            const int v = target(as[t], IPth + ".assign[" + std::to_string(t) + "]");
+            for (int w : item.targets) if (w == v) fail(IPth + ".assign", "names '" + text(as[t], IPth) + "' twice");
+            item.targets.push_back(v);
+          }
+          item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope, true);
+          if (item.expr.kind != Expr::Kind::call || item.expr.output >= 0)
+            fail(IPth + ".expr", "an assignment of several variables takes one network call without an index, net(...)");
+          if (item.expr.outputs != item.targets.size())
+            fail(IPth + ".assign", "names " + std::to_string(item.targets.size()) + " variable(s), the network has " +
+                                       std::to_string(item.expr.outputs) + " output(s)");
+        } else {
+          item.targets = {target(as, IPth + ".assign")};
+          item.expr = parse_expr(need(it, "expr", IPth), IPth + ".expr", scope);
+        }
+        item.variable = item.targets.front();
         check_reads(item.expr, defined, p, IPth + ".expr");
-        defined[static_cast<std::size_t>(item.variable)] = true;
+        for (int v : item.targets) {
+          if (v < static_cast<int>(p.state_size())) written[static_cast<std::size_t>(v)] = true;
+          defined[static_cast<std::size_t>(v)] = true;
+        }
       } else if (it.is_object() && it.contains("measure")) {
         check_keys(it, IPth, {"measure", "expr", "bound"});
         item.kind = Item::Kind::measure;

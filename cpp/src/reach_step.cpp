@@ -228,6 +228,15 @@ SubsetEngine::Fate SubsetEngine::finish_item(Branch& b, const Arrival& a, std::s
   const auto var = static_cast<std::size_t>(it.variable);
   switch (it.kind) {
     case Item::Kind::assign:
+      if (it.targets.size() > 1) {
+        std::vector<TaylorModel> out = evaluate_outputs(it.expr, env(b, i));
+        for (std::size_t t = 0; t < it.targets.size(); ++t) {
+          const auto v = static_cast<std::size_t>(it.targets[t]);
+          b.values[v] = std::move(out[t]);
+          b.known[v] = Interval::entire();
+        }
+        break;
+      }
       b.values[var] = evaluate(it.expr, env(b, i));
       b.known[var] = Interval::entire();
       break;

@@ -1,5 +1,6 @@
 // The expression language of problem files: + - * / ^integer, unary minus, parentheses, numbers,
-// interval constants [a, b], variables, cos sin exp tanh sigmoid relu, and network calls.
+// interval constants [a, b], variables, cos sin exp tanh sigmoid relu, and network calls
+// (net(a, b) for a one-output network, net[k](a, b) for output k of several).
 //
 // What:   parse(text, names) -> Expr (names resolved to indices); evaluation on Taylor models (the
 //         engine) and on intervals (rigorous point/box evaluation, used by tests and samplers);
@@ -31,6 +32,8 @@ struct Expr {
   Kind kind = Kind::literal;
   Interval value{0.0};  // literal / interval
   int index = -1;       // variable or network index
+  int output = -1;      // call: the output taken (net[k](...)); -1: the network's only output, or all
+  std::size_t outputs = 1;  // call: the network's output count
   int exponent = 0;     // pow
   Elementary func = Elementary::exp;
   std::vector<Expr> args;
@@ -42,9 +45,12 @@ struct NameTable {
   std::function<int(const std::string&)> variable;  // -1 when unknown
   std::function<int(const std::string&)> network;   // -1 when unknown
   std::function<std::size_t(int)> network_inputs;
+  std::function<std::size_t(int)> network_outputs;  // unset: every network has one output
 };
 
-Expr parse_expression(const std::string& text, const NameTable& names);
+// all_outputs: the text may be one call of a network with several outputs, no index (every output,
+// for an assignment of all of them); elsewhere such a call is an error.
+Expr parse_expression(const std::string& text, const NameTable& names, bool all_outputs = false);
 
 // Values of the variables a Taylor-model evaluation reads; `defined[i]` false means "not assigned
 // yet in this step" (reading it throws std::logic_error, which the problem checker rules out).
@@ -58,6 +64,10 @@ struct TMEnv {
   std::function<void(std::uint32_t)> release_symbols_from;
 };
 TaylorModel evaluate(const Expr& e, const TMEnv& env);
+// Every output of a network call from one propagation (an assignment of all outputs at once; the
+// symbols made inside stay, shared by the outputs).
+std::vector<TaylorModel> evaluate_outputs(const Expr& call, const TMEnv& env);
+std::vector<Interval> evaluate_outputs(const Expr& call, const std::vector<Interval>& vars, const std::vector<Network>& networks);
 
 Interval evaluate(const Expr& e, const std::vector<Interval>& vars, const std::vector<Network>& networks);
 

@@ -54,7 +54,8 @@ struct Guard {
 struct Item {
   enum class Kind { assign, measure, jump, flow };
   Kind kind = Kind::assign;
-  int variable = -1;  // assign / measure: the variable written
+  int variable = -1;  // assign / measure: the variable written (assign: the first of targets)
+  std::vector<int> targets;  // assign: the variables written (several: every output of one network call)
   Expr expr;          // assign / measure
   Bound bound;        // measure
   // measure, per bound axis: at step 0 the variable still holds its initial value here (initial
