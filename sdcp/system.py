@@ -49,7 +49,7 @@ _KEYS = {"format", "name", "description", "variables", "disturbances", "measured
          "goal", "safe", "property"}
 # solve_ivp's tolerances per state component: the float64 reference of a run, far below any flowpipe width
 RTOL, ATOL = 1e-10, 1e-12
-_BATCH = 1024  # state components integrated as one solve_ivp system (see _integrate)
+_BATCH = 4096  # state components per solve_ivp system (see _integrate; benchmarks/bench_simulate.py)
 
 
 @dataclass(frozen=True)
