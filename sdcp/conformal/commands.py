@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import _number, level, named_interval, non_negative_float, non_negative_int, positive_float, positive_int
+from ..cli import _number, finite_float, level, named_interval, non_negative_float, non_negative_int, positive_float, positive_int
 from ..cluster import add_argument as add_cluster_argument, executor
 from ..data import load
 from ..errors import InputError
@@ -25,6 +25,8 @@ from .samples import as_samples
 from .problem import LOSSES
 from .regions import UNVISITED_MODES
 from .search import SEARCHES
+from .select import ENGINE_SEARCHES, METRICS
+from ..system import MERGES
 
 
 def _option(text: str) -> tuple[str, Any]:
@@ -53,11 +55,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--trajectories", required=True, help="trajectory file (.npz, sdcp.data format)")
     p.add_argument("--method", choices=METHODS, default="state", help="bound method (default state)")
-    p.add_argument("--search", choices=SEARCHES, default=None,
+    p.add_argument("--search", choices=SEARCHES, default=None, nargs="+",
                    help="region search for --method state (default dp: exact on the grid; boxes: dp over guillotine "
-                   "partitions, ga, sa over cut trees, uniform product grids)")
-    p.add_argument("--loss", choices=LOSSES, default="etdl",
-                   help="region loss: el = the paper's EL, el-code = the authors' code variant of EL, etdl = ETDL (default)")
+                   "partitions, ga, sa over cut trees, uniform product grids); with --select reach one or more (default all)")
+    p.add_argument("--loss", choices=LOSSES, default=None, nargs="+",
+                   help="region loss: el = the paper's EL, el-code = the authors' code variant of EL, etdl = ETDL (default); "
+                   "with --select reach one or more (default el etdl)")
     p.add_argument("--regions", type=positive_int, default=None, help="number of regions (boxes) M, for --method state and uniform (default 3)")
     p.add_argument("--over", nargs="+", metavar="VARIABLE",
                    help="state variables the regions partition (default position); two or more give boxes "
@@ -87,6 +90,40 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--split-units", type=positive_int, default=4, help="optimized split: alpha in units of alpha/(units*M) (default 4)")
     s.add_argument("--search-option", type=_option, action="append", default=[], metavar="KEY=VALUE",
                    help="search setting, e.g. generations=300 (GA), cooling=0.9 (SA), maxiter=500 (DE); repeatable")
+    r = p.add_argument_group(
+        "selection by reach (--select reach; docs/bounds-format.md)",
+        "Choose the partition by the reach set it gives in the verification it is for: every candidate (the axes of --over "
+        "together and each alone, the searches and losses given or all, M in --regions-range) gets its boxes and eta from the "
+        "region-search split alone and a reach run on --select-subsets subsets; the best by --metric is then calibrated on the "
+        "bound split as without selection (the choice never sees the bound or test split: Proposition 2 holds unchanged).")
+    r.add_argument("--select", choices=("loss", "reach"), default="loss",
+                   help="how the partition is chosen: loss (default: the one configuration given) or reach")
+    r.add_argument("--regions-range", nargs=2, type=positive_int, metavar=("LO", "HI"), help="candidates M = LO..HI (default 2 8)")
+    r.add_argument("--initial", nargs=2, type=finite_float, metavar=("LO", "HI"),
+                   help="Mountain Car: the verification's initial position interval, velocity 0 (default -0.51 -0.49)")
+    r.add_argument("--steps", type=positive_int, help="the verification's horizon T (default: the data's)")
+    r.add_argument("--controller", help="Mountain Car: the controller the bound is for (default: the shipped one; with --system its own)")
+    r.add_argument("--system", help="SYSTEM.json of the closed loop (any system); its initial set from --box")
+    r.add_argument("--box", action="append", type=named_interval, default=[], metavar="NAME=LO,HI",
+                   help="with --system: the verification's initial interval of each state variable")
+    r.add_argument("--metric", choices=METRICS, default="max-set-size",
+                   help="what the reach set is judged by: max-set-size (default: the widest hull of --metric-variable over the "
+                   "steps), final-width (its width at the last step), margin (least distance to the system's safe box, larger is "
+                   "better); a run that loses its set earlier is worse whatever its metric")
+    r.add_argument("--metric-variable", metavar="VARIABLE", help="state variable of the metric (default: the first, e.g. position)")
+    r.add_argument("--select-subsets", type=positive_int, default=4,
+                   help="equal parts of the initial set (along its first variable) each candidate's reach run takes (default 4)")
+    r.add_argument("--select-budget", type=non_negative_float, default=0.0, metavar="SECONDS",
+                   help="also search cut trees with the engine in the loop (GA or SA, fitness = the metric, seeded with the "
+                   "loss-based optima) for this many seconds (default 0: the candidates only)")
+    r.add_argument("--select-search", choices=ENGINE_SEARCHES, default="ga", help="the engine-in-the-loop search (default ga)")
+    r.add_argument("--merge", choices=MERGES, help="engine merge policy of the reach runs (default: the engine's)")
+    r.add_argument("--order", type=positive_int, help="Taylor order of the reach runs (default: the engine's)")
+    r.add_argument("--neuron-slope", choices=("min-range", "secant"), help="order-1 neuron enclosures of the reach runs")
+    r.add_argument("--jobs", type=non_negative_int, default=1, help="processes for the reach runs on this machine "
+                   "(default 1: in this process, the engine on all cores; 0 = all cores; the output is the same)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_cluster_argument(p)
     t = p.add_argument_group("time method")
     t.add_argument("--weights", choices=("greedy", "milp"), default="greedy", help="weights that make the bound (default greedy)")
     t.add_argument("--milp-time-limit", type=non_negative_float, default=30.0,
@@ -138,9 +175,25 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.set_defaults(func=run_plot)
 
 
+SELECT_ONLY = ("regions_range", "initial", "steps", "controller", "system", "box", "metric_variable", "merge", "order",
+               "neuron_slope", "cluster")
+
+
 def _method_options(args: argparse.Namespace) -> None:
     """Refuse the options the method does not use (they would be ignored without a word), then
     fill in their defaults: --search and --search-option go with state, --regions with state and uniform."""
+    if args.select == "reach":
+        return _select_options(args)
+    given = [f"--{k.replace('_', '-')}" for k in SELECT_ONLY if getattr(args, k) not in (None, [])]
+    given += [f"--{k.replace('_', '-')}" for k, default in (("metric", "max-set-size"), ("select_subsets", 4), ("select_budget", 0.0),
+                                                              ("select_search", "ga"), ("jobs", 1)) if getattr(args, k) != default]
+    if given:
+        raise InputError(f"{given[0]} goes with --select reach (the partition chosen by its reach set)")
+    for flag in ("search", "loss"):
+        if getattr(args, flag) is not None and len(getattr(args, flag)) > 1:
+            raise InputError(f"--{flag} takes one value (several go with --select reach)")
+        setattr(args, flag, getattr(args, flag)[0] if getattr(args, flag) else None)
+    args.loss = args.loss or "etdl"
     uses = {"--search": ("state",), "--search-option": ("state",), "--regions": ("state", "uniform")}
     given = {"--search": args.search is not None, "--search-option": bool(args.search_option), "--regions": args.regions is not None}
     for flag, methods in uses.items():
@@ -153,8 +206,29 @@ def _method_options(args: argparse.Namespace) -> None:
     args.regions = args.regions or 3
 
 
+def _select_options(args: argparse.Namespace) -> None:
+    if args.method != "state":
+        raise InputError(f"--select reach chooses among state partitions: it goes with --method state, not {args.method}")
+    if args.regions is not None:
+        raise InputError("--select reach takes its candidates' M from --regions-range LO HI, not --regions")
+    if args.alpha_split != "bonferroni":
+        raise InputError("--select reach: only --alpha-split bonferroni (alpha/M per region or box)")
+    lo, hi = args.regions_range or (2, 8)
+    if lo > hi:
+        raise InputError(f"--regions-range {lo} {hi}: LO must be at most HI")
+    args.regions_range = (lo, hi)
+    if args.system is None and args.box:
+        raise InputError("--box goes with --system (Mountain Car takes --initial)")
+    if args.system is not None and args.initial is not None:
+        raise InputError("--initial goes with Mountain Car (no --system): with --system give --box NAME=LO,HI per state variable")
+    if args.search_option and (args.search is None or len(args.search) > 1):
+        raise InputError("--search-option applies to one search: give one --search with it")
+
+
 def run_calibrate(args: argparse.Namespace) -> int:
     _method_options(args)
+    if args.select == "reach":
+        return _calibrate_by_reach(args)
     check_paths([("--trajectories", args.trajectories)], [("--out", args.out)])
     traj = load(args.trajectories)
     sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound", "n_weights", "n_time_bound") if getattr(args, k) is not None}
@@ -242,6 +316,67 @@ def _calibrate_partition(args: argparse.Namespace, traj: Any, over: list[str], d
            f"eta in [{np.nanmin(np.where(np.isinf(bounds.eta), np.nan, bounds.eta)):.5g}, "
            f"{np.nanmax(np.where(np.isinf(bounds.eta), np.nan, bounds.eta)):.5g}], {info['unbounded_boxes']} boxes without a bound")
     print(msg + _coverage_text(info))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.6g}"
+
+
+def _calibrate_by_reach(args: argparse.Namespace) -> int:
+    """--select reach: the verification setting, the candidates, the selection, then the calibration."""
+    from ..mountain_car import default_controller_path
+    from ..system import System
+    from .select import Selection, Setting
+
+    check_paths([("--trajectories", args.trajectories), ("--system", args.system), ("--controller", args.controller)],
+                [("--out", args.out)])
+    traj = load(args.trajectories)
+    over = args.over or (["position"] if "position" in traj.variables else None)
+    if over is None:
+        raise InputError(f"the trajectories have no position: name the state variables to partition with --over "
+                         f"(variables: {', '.join(traj.variables)})")
+    for v in over:
+        traj.state(v)
+    if len(set(over)) != len(over):
+        raise InputError(f"--over names {next(v for v in over if over.count(v) > 1)} twice")
+    domains = dict(args.domain)
+    if set(domains) - set(over):
+        raise InputError(f"--domain names {sorted(set(domains) - set(over))[0]!r}, which is not among --over {over}")
+    steps = args.steps if args.steps is not None else traj.horizon
+    options = {k: v for k, v in (("order", args.order), ("neuron_slope", args.neuron_slope)) if v is not None}
+    engine = dict(metric=args.metric, variable=args.metric_variable or "", merge=args.merge, options=options)
+    if args.system is None:
+        setting = Setting.mountain_car(args.controller or str(default_controller_path()), tuple(args.initial or (-0.51, -0.49)),
+                                       steps, args.select_subsets, **engine)
+    else:
+        box = dict(args.box)
+        if len(box) != len(args.box):
+            raise InputError("--box names a variable twice")
+        system = System.load(args.system, controller=args.controller)
+        setting = Setting(system, box, {system.variables[0]: args.select_subsets}, steps, system_file=args.system, **engine)
+    sizes = {k: getattr(args, k) for k in ("n_test", "n_region", "n_bound") if getattr(args, k) is not None}
+    ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
+    lo, hi = args.regions_range
+    sel = Selection(traj, setting, over, regions=range(lo, hi + 1), searches=args.search, losses=args.loss or ("el", "etdl"),
+                    alpha=args.alpha, seed=args.seed, grid_cells=args.grid_cells, domains=domains, unvisited=args.unvisited,
+                    decay=args.decay, search_options=dict(args.search_option), executor=ex, progress=not args.no_progress, **sizes)
+    choice = sel.select(args.select_budget, args.select_search)
+    bounds = sel.calibrate(choice)
+    bounds.info["selection"]["ran_on"] = ex.describe()
+    if not bounds.finite:
+        print(f"sdcp: warning: {bounds.unbounded()}: a reach set that enters such a region ends its subset (status no_bound)",
+              file=sys.stderr)
+    _record_file(bounds, args.trajectories)
+    bounds.save(args.out)
+    s = bounds.info["selection"]
+    ranked = sorted((c for c in s["candidates"] if c["value"] is not None), key=lambda c: (-c["steps_reached"], c["value"] * (-1 if args.metric == "margin" else 1)))
+    print(f"selected by reach ({args.metric} of {setting.variable}, {setting.steps} steps, {args.select_subsets} subsets, eta of the "
+          f"region split): {s['chosen']} {_fmt(s['chosen_value'])} ({s['chosen_steps_reached']} steps reached) among "
+          f"{len(s['candidates'])} candidates in {s['seconds']:.1f} s; next: "
+          + ", ".join(f"{c['name']} {c['value']:.6g}" for c in ranked[1:4] if c["name"] != s["chosen"]))
+    print(f"calibrated on the bound split: {bounds.kind} M={bounds.regions}" + _coverage_text(bounds.info))
     print(f"wrote {args.out}")
     return 0
 

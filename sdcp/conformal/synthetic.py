@@ -53,3 +53,20 @@ def make_trajectories(n: int, horizon: int = 90, seed: int = 0, rho: float = 0.7
         z = rho * z + np.sqrt(1 - rho**2) * rng.normal(size=n)
     return TrajectorySet(states, estimates, controls, lengths, {"source": "sdcp.conformal.synthetic", "seed": seed, "rho": rho,
                                                                    "motion_blur": motion_blur})
+
+
+def velocity_noise_trajectories(n: int, steps: int = 90, *, controller: str | None = None, seed: int = 0, base: float = 0.002,
+                                gain: float = 0.3, initial: tuple[float, float] = (-0.55, -0.45)) -> TrajectorySet:
+    """The Mountain Car closed loop (shipped SYSTEM.json, `controller` or the shipped one) whose
+    perception error grows with the speed: e_t ~ N(0, (base + gain |v_t|)^2), independent per step
+    (a motion-blurred camera). p0 ~ U(initial), v0 = 0, seeded; the meta records the initial set and
+    the controller, so its bounds are checked against them when used."""
+    from ..mountain_car.shipped import system_path
+    from ..system import System
+
+    system = System.load(system_path("mountain_car"), controller=controller)
+    rng = np.random.default_rng([0x7E10, int(seed)])
+    x0 = np.stack([rng.uniform(initial[0], initial[1], n), np.zeros(n)], axis=1)
+    sim = system.simulate(x0, steps, lambda x, k: rng.normal(0.0, 1.0, (x.shape[0], 1)) * (base + gain * np.abs(x[:, 1:2])))
+    return system.trajectories(sim, {"initial": [float(initial[0]), float(initial[1])], "seed": int(seed),
+                                     "noise": f"N(0, ({base} + {gain} |v|)^2) per step"})
