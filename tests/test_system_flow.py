@@ -286,3 +286,22 @@ def test_a_network_whose_outputs_the_system_does_not_name_is_refused() -> None:
                            "outputs": [{"name": "u"}]})
     with pytest.raises(InputError, match="maps 4 inputs to 2 outputs, but controller.inputs lists 4 and controller.outputs 1"):
         System.from_json(obj)
+
+
+def test_sdcp_verify_runs_a_perceived_sampled_data_loop(tmp_path: Path, capsys) -> None:
+    """The sdcp setting through the command line: a region bound on y = x + w, the horizon from the property."""
+    from sdcp.cli import main
+
+    system = tmp_path / "di.system.json"
+    system.write_text(json.dumps(loop(measured=[{"name": "y", "expr": "x"}], controller={**loop()["controller"], "inputs": ["y", "v"]})))
+    bounds = tmp_path / "bounds.json"
+    bounds.write_text(json.dumps({"kind": "region", "variable": "x", "edges": [-3, 0, 0.5, 3], "eta": [0.02, 0.05, 0.03], "alpha": 0.1}))
+    out = tmp_path / "reach.json"
+    rc = main(["verify", "--system", str(system), "--bounds", str(bounds), "--box", "x=0.9,1.0", "--box", "v=-0.1,0",
+               "--threads", "2", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    result = json.loads(out.read_text())
+    assert result["steps_count"] == 10 and result["verdict"] == "proved"  # to = 2.0 over period 0.2
+    assert all(s["flowpipe"] is not None for s in result["steps"][1:])
+    assert "proved" in text and "x in [-2.5, 2.5]" in text

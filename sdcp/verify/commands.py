@@ -47,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--initial", nargs=2, type=finite_float, metavar=("LO", "HI"), help="Mountain Car: initial position interval, inside [-1.2, 0.6] with LO <= HI (default -0.51 -0.49; with --system give --box)")
     p.add_argument("--subsets", type=positive_int, help="number of equal initial subsets K (default 200; with --system: K equal parts of "
                    "the first state variable, default 1, or --split)")
-    p.add_argument("--steps", type=non_negative_int, default=90, help="horizon T, at most the calibration data's (default 90)")
+    p.add_argument("--steps", type=non_negative_int, help="horizon T, at most the calibration data's (default 90; with --system "
+                   "the property's last time over the control period where it names one)")
     p.add_argument("--out", required=True, help="REACH.json to write")
     p.add_argument("--merge", choices=MERGES, help="branch merge policy (default: max for the tight model, greedy for verisig; opp there is tighter and keeps ~30x the branches)")
     p.add_argument("--model", choices=MODELS, default="tight", help="engine model (default tight; verisig = the paper's setting)")
@@ -103,6 +104,8 @@ def _system_problem(args: argparse.Namespace, bounds: Any) -> tuple[dict, str]:
     names = [name for name, _ in args.split]
     if len(set(names)) != len(names):  # dict() would keep the last without a word
         raise InputError(f"--split names {next(n for n in names if names.count(n) > 1)} twice")
+    if args.steps is None:  # a sampled-data property names its horizon in time (reach at, stay to)
+        args.steps = system.steps_for() if {"at", "to"} & set(system.property or {}) else 90
     split = dict(args.split) or {system.variables[0]: args.subsets or 1}
     subsets = 1
     for k in split.values():
@@ -135,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     args.initial = args.initial or (-0.51, -0.49)
     args.subsets = args.subsets or 200
     args.semantics = args.semantics or "simulator"
+    args.steps = 90 if args.steps is None else args.steps
     controller = args.controller or str(default_controller_path())
     check_paths([("--controller", controller), ("--bounds", args.bounds)], [("--out", args.out), ("--problem-out", args.problem_out)])
     check_memory(REACH_BYTES_PER_SUBSET_STEP * args.subsets * (args.steps + 1), f"--subsets {args.subsets} x {args.steps + 1} steps")
