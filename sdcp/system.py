@@ -660,6 +660,8 @@ class System:
 
         if not sim.alive.all():
             raise InputError(f"{int((~sim.alive).sum())} runs met a state without a bound; they cannot be trajectories")
+        if sim.controls.ndim != 2:
+            raise InputError(f"a TrajectorySet holds one control per step; {self.name or 'the system'} has {sim.controls.shape[2]}")
         steps = sim.controls.shape[1]
         lengths = np.where(sim.goal_step >= 0, sim.goal_step, steps).astype(np.int64)
         t = np.arange(steps + 1)[None, :]
@@ -700,7 +702,7 @@ class Simulation:
         pr = sys_.property
         if pr is None:
             if sys_.safe:
-                pr = {"kind": "stay", "box": sys_.safe, "over": "samples"}
+                pr = {"kind": "stay", "box": sys_.safe}  # as the engine: flowpipes too where the plant flows
             elif sys_.goal:
                 pr = {"kind": "reach", "mode": "goal"}
             else:
@@ -857,7 +859,7 @@ def _property(pr: Any, variables: Sequence[str], what: str) -> dict[str, Any]:
     """A problem-format property over the state variables, its numbers the reals written (the
     engine's parser checks it again with the whole problem)."""
     where = f"{what}: property"
-    if not isinstance(pr, dict) or pr.get("kind") not in _PROPERTY_KEYS:
+    if not isinstance(pr, dict) or not isinstance(pr.get("kind"), str) or pr["kind"] not in _PROPERTY_KEYS:
         raise InputError(f"{where} must be an object with a 'kind': reach, stay or avoid")
     extra = sorted(set(pr) - _PROPERTY_KEYS[pr["kind"]])
     if extra:

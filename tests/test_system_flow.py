@@ -189,6 +189,9 @@ def test_violations_find_the_runs_that_break_each_property_kind() -> None:
         assert sim.violations().tolist() == expect, prop
     s = System.from_json({**base, "property": {"kind": "stay", "box": {"x": [-1, 1.05]}}})
     assert s.simulate(x0, 6).violations(margin=0.17).tolist() == [False, False, True]  # by 0.15 and 0.2
+    s = System.from_json({**base, "property": None, "safe": {"x": [-1.1, 1.19]}})  # the safe box: flowpipes too, as the engine
+    assert s.simulate(x0, 5, substeps=4).violations().tolist() == [False, False, False]  # to t = 1.0 only
+    assert s.simulate(x0, 6, substeps=4).violations().tolist() == [True, False, True]
 
 
 def test_the_arch_tora_instance_verifies_and_holds_its_runs() -> None:
@@ -305,3 +308,34 @@ def test_sdcp_verify_runs_a_perceived_sampled_data_loop(tmp_path: Path, capsys) 
     assert result["steps_count"] == 10 and result["verdict"] == "proved"  # to = 2.0 over period 0.2
     assert all(s["flowpipe"] is not None for s in result["steps"][1:])
     assert "proved" in text and "x in [-2.5, 2.5]" in text
+
+
+def test_fuzz_flow_system_json_is_a_system_or_one_clear_error(tmp_path: Path) -> None:
+    """Mutated sampled-data SYSTEM.json (outputs, disturbance, flow, property): it loads, builds a
+    problem and simulates, or is one InputError line; never another exception."""
+    pytest.importorskip("hypothesis")
+    from hypothesis import HealthCheck, given, settings
+
+    from fuzzing import mutated_json
+    from test_fuzz_system import _text, json_values
+
+    doc = loop(disturbances=[{"name": "w", "range": [-0.01, 0.01]}], flow={"odes": {"x": "v", "v": "u + w"}, "period": 0.2, "step": 0.1},
+               property={"kind": "avoid", "box": {"x": [2, 3]}, "halfspace": {"coeffs": {"x": 1, "v": 1}, "rhs": 4}, "from": 0.2, "to": 0.4})
+
+    @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(text=mutated_json(doc, json_values, _text))
+    def check(text: str) -> None:
+        path = tmp_path / "s.json"
+        path.write_text(text, encoding="utf-8")
+        try:
+            s = System.load(path)
+            init = {v: [float(lo), float(lo) + 0.1 * (hi - lo)] for v, (lo, hi) in zip(s.variables, s.domains)}
+            s.problem(None if not s.measured else Bounds("time", np.full(3, 0.01), 0.1), init, steps=2)
+            sim = s.simulate(s.sample_initial(init, 4), 2, None if not s.measured else np.zeros((4, 3, len(s.measured))),
+                             substeps=bool(s.flow))
+            if s.property is not None or s.safe or s.goal:
+                sim.violations()
+        except InputError as e:
+            assert str(e) and "\n" not in str(e).strip()
+
+    check()
