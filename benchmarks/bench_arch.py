@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -31,6 +32,7 @@ from _machine import machine  # noqa: E402
 from sdcp.arch import reach  # noqa: E402
 from sdcp.arch.published import best, published  # noqa: E402
 from sdcp.arch.suite import default_suite, load_suite  # noqa: E402
+from sdcp.errors import InputError  # noqa: E402
 
 # POLAR ARCH-COMP22 programs: folder, binary, arguments, the instance it corresponds to
 POLAR = [("TORA-Hetero", "TORA_Hetero", [], "TORA/relutanh (ARCH-COMP22 nn_6_relu_tanh)"),
@@ -42,7 +44,12 @@ POLAR = [("TORA-Hetero", "TORA_Hetero", [], "TORA/relutanh (ARCH-COMP22 nn_6_rel
 def sdcp_rows(networks: Path, repeat: int, threads: int) -> list[str]:
     rows = []
     for inst in load_suite(default_suite()):
-        system = inst.load(networks)
+        try:
+            system = inst.load(networks)
+        except InputError as e:  # e.g. an engine build without multi-output networks
+            rows.append(f"| {inst.key} | not run: {e} | - | - | - | - | - |")
+            print(rows[-1], flush=True)
+            continue
         runs = [reach.analyse(system, inst.initial, inst.horizon, inst.split, threads=threads) for _ in range(1 + repeat)]
         cold, warm = runs[0], min(runs[1:], key=lambda a: a.time_s)
         pub = best(inst.benchmark, inst.instance)
@@ -61,6 +68,7 @@ def polar_rows(folder: Path) -> list[str]:
         exe = folder / sub / binary
         if not (exe.is_file() and os.access(exe, os.X_OK)):
             rows.append(f"| {what} | not built ({exe}) | - | - |")
+            print(rows[-1], flush=True)
             continue
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
@@ -68,7 +76,10 @@ def polar_rows(folder: Path) -> list[str]:
         wall = time.perf_counter() - t
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
-        tail = " ".join((p.stdout + p.stderr).split()[-12:])
+        text = re.sub(r"\x1b\[[0-9;]*m", "", p.stdout + p.stderr).replace("\r", "\n")
+        said = [line.strip() for line in text.splitlines()  # its verdict and own timer, not the progress bar
+                if re.search(r"target|safe|unsafe|unknown|verified|time cost", line, re.I) and "%" not in line]
+        tail = "; ".join(said[-3:]) or " ".join(text.split()[-12:])
         rows.append(f"| {what} | rc {p.returncode}: {tail[:160]} | {wall:.2f} | {cpu:.2f} |")
         print(rows[-1], flush=True)
     return rows
