@@ -17,6 +17,13 @@ from sdcp.conformal.synthetic import velocity_noise_trajectories
 from sdcp.errors import InputError
 
 STEPS = 30
+GRID = 10  # candidate edges per axis: coarse, so that a selection takes a second or two
+
+
+@pytest.fixture(scope="module")
+def selected(trajs, setting):
+    sel = small(trajs, setting)
+    return sel, sel.select()
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +37,7 @@ def setting():
 
 
 def small(trajs, setting, **kw):
-    opts = dict(regions=(2, 3), searches=["dp"], losses=["el", "etdl"], seed=1, grid_cells=None)
+    opts = dict(regions=(2, 3), searches=["dp"], losses=["el", "etdl"], seed=1, grid_cells=GRID)
     opts.update(kw)
     return Selection(trajs, setting, ["position", "velocity"], **opts)
 
@@ -67,32 +74,30 @@ def test_encode_is_the_inverse_of_decode(g, m):
 
 
 # ---------------------------------------------------------------- the selection
-def test_candidates_and_the_choice(trajs, setting):
-    sel = small(trajs, setting)
+def test_candidates_and_the_choice(selected):
+    sel, choice = selected
     names = [c.name for c in sel.candidates()]
     assert len(names) == 3 * 2 * 2 and "dp-el-M2@position+velocity" in names and "dp-etdl-M3@velocity" in names
-    choice = sel.select()
     scored = [e for e in choice.candidates if e.score is not None]
     assert choice.chosen.key == min(e.key for e in scored)
     assert sel.evaluations == len({(e.candidate.over, tuple(sorted(e.grid_boxes))) for e in scored})  # cached per partition
 
 
-def test_loss_based_choice_is_calibrated_as_calibrate_does(trajs, setting):
+def test_loss_based_choice_is_calibrated_as_calibrate_does(trajs, selected):
     """Whichever candidate is chosen, its bound is the one `sdcp calibrate` makes with that configuration."""
     from sdcp.conformal.select import Choice
 
-    sel = small(trajs, setting)
-    choice = sel.select()
+    sel, choice = selected
     for e in [x for x in choice.candidates if x.score is not None]:
         b = sel.calibrate(Choice(e, choice.candidates, None, 0.0))
         c = e.candidate
         if len(c.over) == 1:
-            ref = Calibration(trajs, seed=1, variable=c.over[0], domain=trajs.domain(c.over[0])).state("dp", c.loss, c.regions)
+            ref = Calibration(trajs, seed=1, variable=c.over[0], domain=trajs.domain(c.over[0]), grid_cells=GRID).state("dp", c.loss, c.regions)
             edges = b.edges if b.kind == "region" else np.append(b.boxes[:, 0, 0], b.boxes[-1, 0, 1])
             assert (b.kind == "region") == (c.over == ("position",))  # Mountain Car takes velocity regions as a partition
             np.testing.assert_array_equal(ref.edges, edges)
         else:
-            ref = PartitionCalibration(trajs, list(c.over), regions=(c.regions,), seed=1).state("dp", c.loss, c.regions)
+            ref = PartitionCalibration(trajs, list(c.over), regions=(c.regions,), seed=1, grid_cells=GRID).state("dp", c.loss, c.regions)
             np.testing.assert_array_equal(ref.boxes, b.boxes)
         np.testing.assert_array_equal(np.ravel(ref.eta), np.ravel(b.eta))
         assert b.info["coverage"]["fraction"] == ref.info["coverage"]["fraction"]
@@ -102,11 +107,10 @@ def test_loss_based_choice_is_calibrated_as_calibrate_does(trajs, setting):
         json.dumps(b.to_json())  # BOUNDS.json holds it
 
 
-def test_the_choice_never_reads_the_bound_or_test_split(trajs, setting):
+def test_the_choice_never_reads_the_bound_or_test_split(selected, setting):
     """Proposition 2's premise: given the region split, the partition is fixed. Errors of every
     trajectory outside the region split scaled by 5: the same candidates, values and choice."""
-    sel = small(trajs, setting)
-    a = sel.select()
+    sel, a = selected
     other = velocity_noise_trajectories(800, STEPS, seed=3)
     outside = np.setdiff1d(np.arange(other.n), sel.splits.region)
     other.estimates[outside] = other.states[outside, :, 0] + 5 * (other.estimates[outside] - other.states[outside, :, 0])
@@ -165,7 +169,7 @@ def test_cli_selects_and_writes(capsys, traj_file, tmp_path):
     out = tmp_path / "b.json"
     code, text, err = _cli(capsys, ["calibrate", "--trajectories", str(traj_file), "--select", "reach", "--over", "position", "velocity",
                                     "--regions-range", "2", "3", "--search", "dp", "--steps", str(STEPS), "--select-subsets", "2",
-                                    "--seed", "1", "--no-progress", "--out", str(out)])
+                                    "--grid-cells", str(GRID), "--seed", "1", "--no-progress", "--out", str(out)])
     assert code == 0, err
     assert "selected by reach" in text and "test coverage" in text
     b = Bounds.load(out)
@@ -185,7 +189,7 @@ def test_cli_selects_and_writes(capsys, traj_file, tmp_path):
 def test_cli_bad_selection_is_one_line(capsys, traj_file, tmp_path, extra, message):
     out = tmp_path / "b.json"
     argv = ["calibrate", "--trajectories", str(traj_file), "--select", "reach", "--search", "dp", "--regions-range", "2", "2",
-            "--no-progress", "--out", str(out)]
+            "--over", "position", "--grid-cells", str(GRID), "--no-progress", "--out", str(out)]
     for flag in ("--regions-range", "--method"):  # a later value wins in argparse: drop the default one
         if flag in extra and flag in argv:
             i = argv.index(flag)
@@ -216,7 +220,7 @@ def test_validity_of_selection_by_reach_over_200_redraws():
         warnings.simplefilter("ignore")
         for seed in tqdm(range(1000, 1000 + redraws), desc="re-draws"):
             sel = Selection(trajs, setting, ["position", "velocity"], regions=(2, 3, 4), searches=["dp"], losses=["el", "etdl"],
-                            alpha=alpha, seed=seed, grid_cells=None)
+                            alpha=alpha, seed=seed, grid_cells=12)
             b = sel.calibrate(sel.select())
             cov.append(b.info["coverage"]["fraction"])  # on this draw's test split
             chosen.append(b.info["selection"]["chosen"])
