@@ -3,7 +3,9 @@
 Stages (each result is a file in the output folder, written atomically; a rerun skips what exists):
   1. trajectories.npz     collect N trajectories (blur, initial set, horizon) with the shipped models
   2. bounds/NAME.json     conformal bounds for every method (uniform M; search x loss x M; the
-                          time-series baseline; the union bound), with test coverage
+                          time-series baseline; the union bound), with test coverage; per M also
+                          select-reach-MM.json, the partition selected by its reach set (DP x losses
+                          over position, velocity and both; sdcp.conformal.select)
   3. reach/NAME.json      reach tubes from the verification initial set in K subsets (engine)
   4. merge/POLICY.json    the merge comparison for the best state-based method
   5. lower/NAME.json      adversarial lower bounds and the Verisig-faithful model for baseline and best
@@ -49,6 +51,8 @@ class Method:
 
     @property
     def name(self) -> str:
+        if self.method == "select":  # the partition chosen by its reach set among DP x losses x axes, this M
+            return f"select-reach-M{self.regions}"
         if self.method == "state":
             return f"{self.search}-{self.loss}-M{self.regions}"
         if self.method == "uniform":
@@ -59,6 +63,8 @@ class Method:
     def label(self) -> str:
         if self.method == "state":
             return f"{self.search.upper()} + {self.loss.upper()}"
+        if self.method == "select":
+            return "Selected by reach"
         return {"uniform": "Uniform", "time": "Time-based baseline", "union": "Union bound"}[self.method]
 
 
@@ -332,6 +338,30 @@ def bound_configuration(cal: Any, m: Method) -> dict[str, Any]:
     return obj
 
 
+def selected_configuration(shared: tuple[Config, str, TrajectorySet], m: int) -> dict[str, Any]:
+    """The "selected by reach" bound of M (stage 2): among DP x the losses over position, velocity and
+    both, the partition whose reach set (eta of the region split, 4 subsets) is smallest, calibrated on
+    the bound split (sdcp.conformal.select); its BOUNDS.json object with the test coverage."""
+    from ..conformal.select import Selection, Setting
+
+    c, controller, trajs = shared
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            setting = Setting.mountain_car(controller, c.verify_initial, c.steps, subsets=4)
+            sel = Selection(trajs, setting, ["position", "velocity"], regions=(m,), searches=["dp"], losses=c.losses,
+                            alpha=c.alpha, seed=c.seed)
+            b = sel.calibrate(sel.select())
+        except InputError as e:  # too few trajectories for this M
+            return {"kind": "region", "infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+    if not b.finite:
+        return {"kind": b.kind, "infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
+    obj = b.to_json()
+    obj["coverage"] = float(b.info["coverage"]["fraction"])
+    obj["coverage_ci"] = [float(x) for x in b.info["coverage"]["interval"]]
+    return obj
+
+
 def lower_bound_search(config: Config, controller: str, bounds: dict[str, Any]) -> dict[str, Any]:
     """One adversarial lower-bound search (stage 5) from the verification initial set."""
     from ..verify.lower_bound import lower_bound
@@ -400,8 +430,8 @@ def assumption_text(alpha: float) -> str:
 
 def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
     """Two paper-style blocks (time per subset, max set size) by method x M, then the full list."""
-    ms = sorted({r["M"] for r in rows if r["method"] in ("state", "uniform")})
-    labels = list(dict.fromkeys(r["label"] for r in rows if r["method"] in ("state", "uniform")))
+    ms = sorted({r["M"] for r in rows if r["method"] in ("state", "uniform", "select")})
+    labels = list(dict.fromkeys(r["label"] for r in rows if r["method"] in ("state", "uniform", "select")))
     by = {(r["label"], r["M"]): r for r in rows}
     lines = [assumption_text(config.alpha), "", f"Max reachable set size over {config.steps} steps (position; hull over {config.subsets} subsets of "
              f"[{config.verify_initial[0]}, {config.verify_initial[1]}]) and average engine time per subset [ms]", ""]
@@ -469,6 +499,12 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         reach[m.name] = run.reach(m.name, bounds[m.name])
         hull = reach[m.name]["hull"] if reach[m.name] else None
         rows.append(_row(m, bounds[m.name], reach[m.name], tube_coverage(hull, test, c.verify_initial) if hull else (float("nan"), 0)))
+    chosen = [Method("select", "dp", "", m) for m in c.search_regions]  # beside the loss-based rows, one per M
+    for m, b in zip(chosen, run._fan_out("bounds", [run.out / "bounds" / f"{m.name}.json" for m in chosen], selected_configuration,
+                                         [(m.regions,) for m in chosen], shared=(c, run.controller_path(), trajs))):
+        bounds[m.name], reach[m.name] = b, run.reach(m.name, b)
+        hull = reach[m.name]["hull"] if reach[m.name] else None
+        rows.append(_row(m, b, reach[m.name], tube_coverage(hull, test, c.verify_initial) if hull else (float("nan"), 0)))
 
     state_rows = [r for r in rows if r["method"] == "state" and r["max_set_size"] is not None]
     best = min(state_rows or [r for r in rows if r["method"] == "uniform" and r["max_set_size"] is not None],
@@ -493,14 +529,14 @@ def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         blur_rows = _motion_blur_rows(run, trajs, test, rows, gap_rows)
         figures.update(_partition_figure(run, test, blur_rows))
     regions = {r["name"]: region_coverage(bounds[r["name"]], test) for r in rows}
-    draw_stats, draw_seeds = _draws(run, trajs, rows, draws, log)
+    draw_stats, draw_seeds = _draws(run, trajs, [r for r in rows if r["method"] != "select"], draws, log)
     summary = {
         "sdcp_version": __version__,
         "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},  # paths and sha256 (`sdcp models`)
         "baseline": {k: baseline[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches")},
         "union": next({k: r[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage")} for r in rows if r["method"] == "union"),
         "methods": [{k: r[k] for k in ("search", "loss", "M", "max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches", "label", "name")}
-                    for r in rows if r["method"] in ("state", "uniform")],
+                    for r in rows if r["method"] in ("state", "uniform", "select")],
         "best": best["name"] if best else None,
         "merge": merge_rows,
         "gap": gap_rows,
@@ -612,6 +648,7 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
         cands = [r for r in rows if r["method"] == "state" and r["M"] == m and r["max_set_size"] is not None]
         if cands:
             picks.append(min(cands, key=lambda r: r["max_set_size"]))
+    picks += [r for r in rows if r["method"] == "select" and r["max_set_size"] is not None]
     lowers = run._fan_out("lower", [run.out / "lower" / f"{r['name']}.json" for r in picks], lower_bound_search,
                           [(run.controller_path(), bounds[r["name"]]) for r in picks], shared=c)
     out = []
