@@ -97,7 +97,35 @@ class Method:
     @property
     def label(self) -> str:
         return {"time": "Time-based baseline", "union": "Union bound", "theta": "1-D regions on theta (DP + ETDL)",
-                "boxes": "2-D boxes on (theta, theta_dot) (DP + ETDL)"}[self.kind]
+                "boxes": "2-D boxes on (theta, theta_dot) (DP + ETDL)",
+                "select": "Selected by reach (DP x EL, ETDL over theta, theta_dot, both)"}[self.kind]
+
+
+def select_methods(c: Config) -> list[Method]:
+    """The partitions selected by their reach set, one per M (beside the table's; not re-drawn)."""
+    return [Method("select", m) for m in c.box_regions]
+
+
+def selected_bound(system: Any, c: Config, trajs: TrajectorySet, m: int) -> dict[str, Any]:
+    """Among DP x EL, ETDL over theta, theta_dot and both with M boxes, the one whose reach set from the
+    verification box (eta of the region split) is smallest, calibrated on the bound split
+    (sdcp.conformal.select), with its test coverage."""
+    from ..conformal.select import Selection, Setting
+
+    setting = Setting(system, {v: tuple(iv) for v, iv in c.box(c.verify_initial).items()}, dict(zip(VARIABLES, c.subsets)), c.steps,
+                      variable="theta", merge=c.merge, options={"order": c.order, "neuron_slope": c.neuron_slope})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            sel = Selection(trajs, setting, VARIABLES, regions=(m,), searches=["dp"], losses=("el", "etdl"), alpha=c.alpha,
+                            seed=c.seed, domains=dict(zip(VARIABLES, c.domains)))
+            b = sel.calibrate(sel.select())
+        except InputError as e:
+            return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
+    if not b.finite:
+        return {"infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
+    cov = b.info["coverage"]
+    return {**b.to_json(), "coverage": float(cov["fraction"]), "coverage_ci": [float(x) for x in cov["interval"]]}
 
 
 def methods(c: Config) -> list[Method]:
@@ -140,8 +168,12 @@ class Study:
     def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
         c = self.config
         line, plane = calibrations(c, trajs, c.seed)
-        return {m.name: _cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: bound_of(line, plane, m), self.timings, "bounds_s")
-                for m in methods(c)}
+        out = {m.name: _cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: bound_of(line, plane, m), self.timings, "bounds_s")
+               for m in methods(c)}
+        for m in select_methods(c):
+            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: selected_bound(self.system, c, trajs, m.regions),
+                                  self.timings, "bounds_s")
+        return out
 
     # -- stages 3-5 -------------------------------------------------------------------------------
     def reach(self, name: str, bound: dict[str, Any], *, folder: str = "reach", model: str = "tight",
@@ -155,12 +187,13 @@ class Study:
         return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
 
     def lower(self, name: str, bound: dict[str, Any]) -> dict[str, Any]:
-        from ..verify.sampled import sampled_lower_bound
+        from ..verify.adversarial import system_lower_bound
 
         c = self.config
 
         def compute() -> dict[str, Any]:
-            lb = sampled_lower_bound(self.system, bound, c.box(c.verify_initial), c.steps, samples=c.lower_samples, seed=c.seed)
+            lb = system_lower_bound(self.system, bound, c.box(c.verify_initial), c.steps, subsets=dict(zip(VARIABLES, c.subsets)),
+                                    targets=("theta",), samples=c.lower_samples, seed=c.seed)
             return {"max_set_size": lb.max_set_size("theta"), "runs": lb.runs, "theta": np.stack([lb.lo[:, 0], lb.hi[:, 0]], axis=1).tolist()}
         return _cached(self.out / "lower" / f"{name}.json", compute, self.timings, "lower_s")
 
@@ -286,7 +319,7 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     bounds = study.bounds(trajs)
     log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order}, {c.neuron_slope} neuron slope)")
     rows, tubes = [], {}
-    for m in methods(c):
+    for m in methods(c) + select_methods(c):
         b, r = bounds[m.name], study.reach(m.name, bounds[m.name])
         if r is not None:
             tubes[m.name] = r["hull"]
@@ -314,7 +347,7 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
 
     log("[5/5] gap: sampled lower bounds and the Verisig-faithful model for the baseline, the union bound, the best 1-D bound and every 2-D bound")
     gap_rows = []
-    picks = [r for r in reached if r["kind"] in ("time", "union", "boxes")] + ([best["theta"]] if best["theta"] else [])
+    picks = [r for r in reached if r["kind"] in ("time", "union", "boxes", "select")] + ([best["theta"]] if best["theta"] else [])
     for r in picks:
         lb = study.lower(r["name"], bounds[r["name"]])
         lower = lb["max_set_size"]
@@ -344,7 +377,8 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
         log(f"[draws] {draws} re-drawn calibrations (split seeds {draw_seeds[0]}..{draw_seeds[-1]}): {len(methods(c))} bounds and reach sets each")
         threads = 1 if not isinstance(ex, Local) or ex.workers > 1 else jobs  # a pool runs several draws at once
         objs = redraw.run_draws(study.out, ex, pendulum_draw, (c, trajs, tests, threads), draw_seeds, study.timings)
-        draw_stats = redraw.summarise(objs, [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows])
+        draw_stats = redraw.summarise(objs, [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows
+                                             if r["kind"] != "select"])
     summary = {
         "system": "pendulum", "sdcp_version": __version__,
         "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},
