@@ -230,3 +230,13 @@ def test_validity_of_selection_by_reach_over_200_redraws():
           f"{ {n: chosen.count(n) for n in sorted(set(chosen))} }")
     assert mean + 1.96 * se >= 1 - alpha
     assert mean >= 1 - alpha - 0.01
+
+
+@pytest.mark.slow  # spawning the workers takes a minute on a loaded 2-core machine
+def test_reach_runs_in_worker_processes_give_the_same_choice(trajs, setting):
+    from sdcp.cluster import Local
+
+    here = small(trajs, setting, regions=(2,), losses=["el"])
+    pool = small(trajs, setting, regions=(2,), losses=["el"], executor=Local(progress=False, jobs=2))
+    a, b = here.select(), pool.select()
+    assert [e.to_json() for e in a.candidates] == [e.to_json() for e in b.candidates]
