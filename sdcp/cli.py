@@ -27,6 +27,7 @@ _COMMAND_MODULES = (
     "sdcp.verify.commands",
     "sdcp.experiments.commands",
     "sdcp.plot",
+    "sdcp.example",
     "sdcp.arch.commands",
 )
 

@@ -1,11 +1,10 @@
 """docs/bring-your-own.md is a test: every ```python and ```bash block runs, in order, in an empty
-folder holding the example's SYSTEM.json (a closed loop that is not Mountain Car)."""
+folder (a closed loop that is not Mountain Car); its first block writes the shipped SYSTEM.json."""
 
 from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -14,8 +13,7 @@ DOC = ROOT / "docs" / "bring-your-own.md"
 
 
 def test_the_worked_example_runs(tmp_path: Path, monkeypatch) -> None:
-    shutil.copy(ROOT / "examples" / "byo" / "double_integrator.system.json", tmp_path)
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # the doc's first block writes the example's files (`sdcp example byo .`)
     blocks = re.findall(r"```(python|bash)\n(.*?)```", DOC.read_text(), flags=re.S)
     assert len(blocks) >= 4
     for lang, code in blocks:
@@ -25,4 +23,16 @@ def test_the_worked_example_runs(tmp_path: Path, monkeypatch) -> None:
             for line in code.strip().splitlines():
                 r = subprocess.run(line, shell=True, capture_output=True, text=True, env=os.environ.copy())
                 assert r.returncode == 0, f"{line}\n{r.stdout}\n{r.stderr}"
-    assert {"TRAJ.npz", "regions.json", "boxes.json", "reach_regions.json", "reach_boxes.json"} <= {p.name for p in tmp_path.iterdir()}
+    assert {"double_integrator.system.json", "TRAJ.npz", "regions.json", "boxes.json", "reach_regions.json",
+            "reach_boxes.json"} <= {p.name for p in tmp_path.iterdir()}
+    assert (tmp_path / "double_integrator.system.json").read_bytes() == (ROOT / "examples" / "byo" / "double_integrator.system.json").read_bytes()
+
+
+def test_example_is_never_written_over(tmp_path: Path) -> None:
+    from sdcp.cli import main
+
+    target = tmp_path / "double_integrator.system.json"
+    target.write_text("mine")
+    assert main(["example", "byo", str(tmp_path)]) == 2
+    assert target.read_text() == "mine"
+    assert main(["example", "byo", str(tmp_path / "new" / "dir")]) == 0 and (tmp_path / "new" / "dir" / target.name).is_file()

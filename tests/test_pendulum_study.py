@@ -16,15 +16,21 @@ from sdcp.experiments.pendulum_study import Config, hull_array
 from sdcp.mountain_car import shipped
 from sdcp.system import System, noise_patterns
 from sdcp.verify.reach import reach
+from figures import captured, find
 from soundness import assert_inside_reach_sets
 
 N_SAMPLES = 10_000
 
 
+FIGURES: list = []  # what the study's figures drew (tests/figures.py)
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("pendulum_study") / "run"
-    assert main(["reproduce", "--system", "pendulum", "--quick", "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+    with captured() as seen:
+        assert main(["reproduce", "--system", "pendulum", "--quick", "--out", str(out), "--jobs", "2", "--no-progress", "--draws", "2"]) == 0
+    FIGURES[:] = seen
     return out
 
 
@@ -73,6 +79,36 @@ def test_rerun_resumes_and_another_config_is_refused(run_dir: Path, capsys: pyte
     assert main(["reproduce", "--system", "pendulum", "--quick", "--seed", "3", "--out", str(run_dir), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("sdcp: error:") and "another configuration" in err and err.count("\n") == 1
+
+
+def test_draws_and_region_coverage(run_dir: Path) -> None:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["draws"]["seeds"] == [0, 1]
+    draw0 = json.loads((run_dir / "draws" / "seed-0.json").read_text())["methods"]
+    for r in summary["rows"]:  # draw 0 is the table's own split
+        size = r["max_set_size"]
+        want = None if size is None or not np.isfinite(size) else pytest.approx(size, rel=1e-12)
+        assert draw0[r["name"]]["max_set_size"] == want and draw0[r["name"]]["coverage"] == r["coverage"], r["name"]
+    assert {s["name"] for s in summary["draws"]["methods"]} == {r["name"] for r in summary["rows"]}
+    boxes = [v for k, v in summary["region_coverage"].items() if k.startswith("boxes") and v]
+    assert boxes and all(len(p["where"]) == 2 and p["visitors"] >= 0 for v in boxes for p in v)
+    table = (run_dir / "table.md").read_text()
+    assert "Over 2 re-drawn calibrations" in table and "Per-region test coverage" in table and "exchangeability" in table.split("\n")[0]
+
+
+def test_figures_axes_and_legends(run_dir: Path) -> None:
+    tubes = find(FIGURES, "step k", "theta [rad]")[0]["legend"]
+    assert "safe: -0.3 <= theta <= 0.3" in tubes and any(t.startswith("time-based baseline (max width") for t in tubes)
+    assert any(t.startswith("2-D boxes on (theta, theta_dot), M=") for t in tubes)
+    assert not any(t.startswith(("boxes-M", "theta-M")) for t in tubes)  # no internal ids
+    (part,) = [f for f in FIGURES if f[0]["title"].startswith("best 2-D partition")]
+    assert (part[0]["xlabel"], part[0]["ylabel"]) == ("theta [rad]", "theta_dot [rad/s]")
+    assert part[0]["legend"] == ["100 calibration trajectories (theta, theta_dot)"]
+    assert part[1]["ylabel"] == "eta: the box's perception error bound [rad]"
+    plane = [f for f in FIGURES if f[0]["xlabel"] == "theta [rad]" and f[0]["title"].startswith("mean perception error")]
+    assert plane and plane[0][1]["ylabel"] == "mean |theta_hat - theta| [rad]"
+    for name in ("reach_tubes.png", "partition.png", "error_plane.png"):
+        assert (run_dir / name).stat().st_size > 10_000
 
 
 def test_mountain_car_only_options_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -34,16 +34,17 @@ def plot_tubes(tubes: dict[str, np.ndarray], trajs: TrajectorySet, path: str | o
     steps = min(trajs.states.shape[1], max(len(t) for t in tubes.values()))
     for j in idx:
         ax.plot(np.arange(steps), trajs.states[j, :steps, variable], color="0.6", lw=0.3, alpha=0.5, zorder=1)
-    for (label, tube), color in zip(tubes.items(), COLORS):
+    # a line style per tube too: two tubes that coincide stay visible (one dashed over the other)
+    for (label, tube), color, ls in zip(tubes.items(), COLORS, ("-", "--", ":", "-.", "-")):
         k = np.arange(len(tube))
-        ax.fill_between(k, tube[:, 0], tube[:, 1], color=color, alpha=0.15, lw=0, zorder=2)
-        ax.plot(k, tube[:, 0], color=color, lw=1.2, zorder=3, label=f"{label} (max width {np.nanmax(tube[:, 1] - tube[:, 0]):.3f})")
-        ax.plot(k, tube[:, 1], color=color, lw=1.2, zorder=3)
+        ax.fill_between(k, tube[:, 0], tube[:, 1], color=color, alpha=0.12, lw=0, zorder=2)
+        ax.plot(k, tube[:, 0], color=color, lw=1.6, ls=ls, zorder=3, label=f"{label} (max width {np.nanmax(tube[:, 1] - tube[:, 0]):.3f})")
+        ax.plot(k, tube[:, 1], color=color, lw=1.6, ls=ls, zorder=3)
     ax.plot([], [], color="0.6", lw=0.5, label=f"{len(idx)} test trajectories")
     for label, levels in (lines or {}).items():
         for y in levels:
-            ax.axhline(y, color="black", ls="--", lw=1, zorder=4)
-        ax.plot([], [], color="black", ls="--", lw=1, label=label)
+            ax.axhline(y, color="black", ls="-.", lw=1.2, zorder=4)
+        ax.plot([], [], color="black", ls="-.", lw=1.2, label=label)
     ax.set_xlabel("step k")
     ax.set_ylabel(ylabel)
     if ylim is not None:  # a tube the engine lost can reach any size before it stops
