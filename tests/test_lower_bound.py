@@ -1,4 +1,5 @@
-"""Adversarial lower bounds: every witness is a real trajectory, and the search finds known extremes."""
+"""Mountain Car's adversarial lower bound (a System user of sdcp.verify.adversarial): every witness is a
+real trajectory, the search finds known extremes, and the figures are not below today's (before.json)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,27 @@ import pytest
 
 from sdcp.errors import InputError
 from sdcp.mountain_car import Controller, Layer, dynamics, load_controller
-from sdcp.verify.lower_bound import (
-    _Best,
-    _search_gradient,
-    _search_patterns,
-    _torch_closed_loop,
-    _torch_threads,
-    check_witness,
-    eta_numpy,
-    eta_torch,
-    load_bound,
-    lower_bound,
-)
+from sdcp.verify.adversarial.noise import eta_numpy as eta_state
+from sdcp.verify.adversarial.noise import eta_torch as eta_state_torch
+from sdcp.verify.adversarial.search import Best, Model, gradient_unit, pattern_unit, torch_threads
+from sdcp.verify.lower_bound import VARIABLES, check_witness, load_bound, lower_bound, mountain_car_system
+
+DATA = Path(__file__).resolve().parent / "data" / "lower_bound"
+BEFORE = json.loads((DATA / "before.json").read_text())  # today's figures, measured before the one lower bound
+
+
+def eta_numpy(bound, p, v, k):
+    return eta_state(bound, np.stack(np.broadcast_arrays(np.asarray(p, float), np.asarray(v, float)), axis=-1), k, VARIABLES)
+
+
+def eta_torch(bound, p, v, k):
+    import torch
+
+    return eta_state_torch(bound, torch.stack([p, v], dim=-1), k, VARIABLES)
+
+
+def mc_model(ctrl, bound, semantics="simulator"):
+    return Model(mountain_car_system(ctrl, semantics), [bound], [0])
 
 VERISIG = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "verisig" / "sig16x16.yml"
 SEVEN_REGIONS = {
@@ -255,29 +265,22 @@ def test_verisig_constant_bound_target(verisig):
 
 def test_gradient_search_recovers_the_pattern_optimum(verisig):
     """From random extremes only (~0.063), 12 projected-gradient iterations reach the switch patterns' 0.0856."""
-    import torch
-
-    bound = load_bound(constant_time_bound(0.02), 90)
-    best = _Best(90)
+    model = mc_model(verisig, load_bound(constant_time_bound(0.02), 90))
+    best = Best([0], 90, 2, 1)
     rng = np.random.default_rng(0)
     starts = np.linspace(-0.51, -0.49, 5)
-    with torch.no_grad(), _torch_threads(1):
-        scales = torch.from_numpy(rng.choice([-1.0, 1.0], size=(starts.size * 16, 90)))
-        p0 = torch.from_numpy(np.repeat(starts, 16))
-        pos, applied = _torch_closed_loop(verisig, bound, p0, scales, None, 90, "simulator")
-    best.update(p0.numpy(), pos.numpy(), applied.numpy())
-    random_only = best.max_set_size
-    assert random_only < 0.075
-    with _torch_threads(1):
-        _search_gradient(verisig, bound, (-0.51, -0.49), 90, "simulator", 12, best, False)
-    assert best.max_set_size >= 0.085
+    x0 = np.column_stack([np.repeat(starts, 16), np.zeros(80)])
+    with torch_threads(1):
+        states, applied = model.roll(x0, rng.choice([-1.0, 1.0], size=(80, 90, 1)), None, 90)
+    best.update(x0, states, applied)
+    assert best.max_set_size < 0.075
+    box = np.array([[-0.51, -0.49], [0.0, 0.0]])
+    assert gradient_unit(model, box, 90, 12, best, 1).max_set_size >= 0.085
 
 
 def test_verisig_region_bound(verisig):
-    bound = load_bound(SEVEN_REGIONS, 90)
-    best = _Best(90)
-    with _torch_threads(1):
-        _search_patterns(verisig, bound, np.array([-0.51, -0.49]), 90, "simulator", 0, np.random.default_rng(0), best, False)
+    model = mc_model(verisig, load_bound(SEVEN_REGIONS, 90))
+    best = pattern_unit(model, np.array([[-0.51, 0.0], [-0.49, 0.0]]), 90, [1], 0, 0, 0, 1)
     lb = lower_bound(verisig, SEVEN_REGIONS, initial=(-0.51, -0.49), subsets=1, steps=90, budget=0, random_patterns=16)
     assert lb.max_set_size >= best.max_set_size - 1e-12
     assert_real(lb, verisig, SEVEN_REGIONS)
@@ -340,3 +343,25 @@ def test_partition_witnesses_inside_the_engine_reach_set():
         h = hull[:, result.index(name)]
         assert np.all(h[None, :, 0] <= lb.states[:, :, axis]) and np.all(lb.states[:, :, axis] <= h[None, :, 1]), name
     assert lb.max_set_size <= result.max_set_size() and lb.max_set_size > 0.5 * result.max_set_size()
+
+
+def _before(lb_settings: dict, name: str) -> float:
+    return BEFORE["mountain_car"][lb_settings][name]
+
+
+@pytest.mark.parametrize("name", ["mc-dp-etdl-M2", "mc-time"])
+def test_reproduce_gap_figures_not_worse_than_before(name):
+    """The lower bounds of tests/test_reproduce.py's quick run (its bounds, reproduce's call): at least today's."""
+    lb = lower_bound(load_controller(), str(DATA / f"{name}.json"), initial=(-0.51, -0.49), subsets=3, steps=30, seed=0)
+    assert lb.replayed_ok
+    assert lb.max_set_size >= _before("reproduce_quick", name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("subsets", [20, 200])
+@pytest.mark.parametrize("name, bounds", [("time0.02", constant_time_bound(0.02)), ("seven_regions", SEVEN_REGIONS)])
+def test_full_gap_figures_not_worse_than_before(name, bounds, subsets):
+    """The full run's settings (K 200, T 90, budget 100) and the quick run's K: at least today's figures."""
+    lb = lower_bound(load_controller(), bounds, initial=(-0.51, -0.49), subsets=subsets, steps=90, seed=0)
+    assert lb.replayed_ok
+    assert lb.max_set_size >= _before(f"K{subsets}_T90", name)
