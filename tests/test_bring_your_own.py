@@ -3,10 +3,11 @@ folder (a closed loop that is not Mountain Car); its first block writes the ship
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 from pathlib import Path
+
+from conftest import command_env
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "bring-your-own.md"
@@ -21,7 +22,7 @@ def test_the_worked_example_runs(tmp_path: Path, monkeypatch) -> None:
             exec(compile(code, str(DOC), "exec"), {"__name__": "__doc_example__"})
         else:
             for line in code.strip().splitlines():
-                r = subprocess.run(line, shell=True, capture_output=True, text=True, env=os.environ.copy())
+                r = subprocess.run(line, shell=True, capture_output=True, text=True, env=command_env())
                 assert r.returncode == 0, f"{line}\n{r.stdout}\n{r.stderr}"
     assert {"double_integrator.system.json", "TRAJ.npz", "regions.json", "boxes.json", "reach_regions.json",
             "reach_boxes.json"} <= {p.name for p in tmp_path.iterdir()}

@@ -4,7 +4,6 @@ traceback. Also `sdcp verify` and `sdcp-verify` end to end on a small problem.""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,11 +11,12 @@ from pathlib import Path
 import pytest
 
 from sdcp.cli import build_parser, main
+from conftest import command
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER = ROOT / "models" / "controller.yml"
 SDCP = [sys.executable, "-m", "sdcp"]
-VERIFY_BIN = shutil.which("sdcp-verify")
+VERIFY_BIN = command("sdcp-verify")
 
 
 def run(args: list[str], cwd: Path | None = None) -> subprocess.CompletedProcess[str]:

@@ -22,9 +22,10 @@ import pytest
 
 from sdcp import _core
 from sdcp.mountain_car.shipped import controller_path
+from conftest import command
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-VERIFY = shutil.which("sdcp-verify")
+VERIFY = command("sdcp-verify")
 needs_binary = pytest.mark.skipif(VERIFY is None, reason="sdcp-verify is not on PATH (pip install the package)")
 
 OPP_COUNTEREXAMPLE = {

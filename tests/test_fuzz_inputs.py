@@ -12,7 +12,6 @@ under a minute.
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -30,10 +29,11 @@ from sdcp.conformal.synthetic import make_trajectories  # noqa: E402
 from sdcp.errors import InputError  # noqa: E402
 from sdcp.verify.problem import mountain_car_problem  # noqa: E402
 from sdcp.verify.reach import ReachResult, reach  # noqa: E402
+from conftest import command
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER = ROOT / "models" / "controller.yml"
-VERIFY_BIN = shutil.which("sdcp-verify")
+VERIFY_BIN = command("sdcp-verify")
 BOUNDS = {"kind": "region", "variable": "position", "edges": [-1.2, -0.5, 0.6], "eta": [0.01, 0.02], "alpha": 0.05,
           "horizon": 8, "initial": [-0.55, -0.45]}
 FUZZ = settings(max_examples=60, deadline=None, derandomize=True,

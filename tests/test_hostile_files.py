@@ -33,6 +33,7 @@ from sdcp.csv_import import read_csv
 from sdcp.data import load
 from sdcp.errors import InputError
 from sdcp.io import read_npz, side_output, write_json
+from conftest import command
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
@@ -610,11 +611,8 @@ def test_sdcp_verify_paths_are_hostile_too(tmp_path: Path) -> None:
     """The standalone verifier: an output that is the input (by a link or itself) is refused, a FIFO
     or a directory as the problem is refused without hanging, /dev/null takes the result."""
     import os
-    import shutil
-    import sys
 
-    exe = Path(sys.executable).with_name("sdcp-verify")
-    verify_bin = str(exe) if exe.exists() else shutil.which("sdcp-verify")
+    verify_bin = command("sdcp-verify")
     if verify_bin is None:
         pytest.skip("sdcp-verify is not installed beside this Python")
     problem = tmp_path / "p.json"

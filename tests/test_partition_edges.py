@@ -7,18 +7,16 @@ round the decimals to doubles first, hiding the case)."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
-import sys
 from fractions import Fraction
 from pathlib import Path
 
 import pytest
 
 from sdcp import _core
+from conftest import command
 
-BIN = Path(sys.executable).with_name("sdcp-verify")
-VERIFY_BIN = str(BIN) if BIN.exists() else shutil.which("sdcp-verify")
+VERIFY_BIN = command("sdcp-verify")
 
 
 def problem(initial: str, bound: str, variables: str = '["x"]', extra_box: str = "", assign: str = "y") -> str:

@@ -4,7 +4,6 @@ a continuous-time plant (flowpipes), the property box and trajectories drawn; ba
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -14,9 +13,10 @@ import pytest
 from figures import captured
 from sdcp.cli import main
 from sdcp.data import TrajectorySet
+from conftest import command
 
 ROOT = Path(__file__).resolve().parents[1]
-SDCP_VERIFY = shutil.which("sdcp-verify")
+SDCP_VERIFY = command("sdcp-verify")
 
 
 def engine(problem: dict, tmp: Path, name: str) -> Path:
