@@ -86,7 +86,12 @@ else()
 endif()
 
 if(SDCP_BUILD_TESTS)
-  find_package(doctest REQUIRED)  # Debian: doctest-dev
+  find_package(doctest QUIET)
+  if(NOT TARGET doctest::doctest)
+    message(FATAL_ERROR "doctest (the C++ unit tests' framework) not found: install the package doctest-dev "
+                        "(apt-get install doctest-dev; Homebrew, conda-forge and vcpkg call it doctest; PyPI has no C++ doctest), "
+                        "or pass -Ddoctest_DIR=DIR, or configure without -DSDCP_BUILD_TESTS=ON")
+  endif()
   enable_testing()
   file(GLOB SDCP_TEST_SOURCES CONFIGURE_DEPENDS cpp/tests/*.cpp)
   add_executable(sdcp_tests ${SDCP_TEST_SOURCES})
