@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from sdcp.mountain_car import dynamics, load_controller
-from sdcp.verify.lower_bound import eta_numpy, load_bound, lower_bound
+from sdcp.verify.adversarial.noise import eta_numpy
+from sdcp.verify.lower_bound import VARIABLES, load_bound, lower_bound
 
 VERISIG = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "verisig" / "sig16x16.yml"
 
@@ -64,7 +65,8 @@ def main() -> int:
             v = np.zeros_like(p)
             size = p.max() - p.min()
             for k in range(args.steps):
-                p, v = dynamics.step(p, v, ctrl(p + scale[:, k] * eta_numpy(bound, p, v, k), v), args.semantics)
+                e = eta_numpy(bound, np.stack([p, v], axis=-1), k, VARIABLES)
+                p, v = dynamics.step(p, v, ctrl(p + scale[:, k] * e, v), args.semantics)
                 size = max(size, p.max() - p.min())
             print(f"| {name} noise, {args.random} trajectories, same problem | max set size {size:.5f} | {machine} | "
                   f"`{cmd}` | {date} |")
