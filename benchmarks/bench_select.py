@@ -92,8 +92,9 @@ def main() -> int:
     from sdcp.cluster import Local
 
     t0 = time.perf_counter()
+    domains = {"theta": (-0.5, 0.5), "theta_dot": (-1.0, 1.0)} if a.system == "pendulum" else {}  # the pendulum study's
     sel = Selection(trajs, sel_setting, over, regions=range(2, 9), searches=["dp"], losses=["el", "etdl"], seed=a.seed,
-                    executor=Local(progress=False, jobs=a.jobs))
+                    domains=domains, executor=Local(progress=False, jobs=a.jobs))
     choice = sel.select(budget_s=a.budget)
     chosen = sel.calibrate(choice)
     wall = time.perf_counter() - t0
@@ -106,6 +107,8 @@ def main() -> int:
         b = chosen if e is choice.chosen else sel.calibrate(Choice(e, choice.candidates, None, 0.0))
         rows.append((e.candidate.name, e.score, full_value(full, b), ""))
     time_bound = Calibration(trajs, seed=a.seed, variable=None).time()
+    if a.system == "pendulum":
+        time_bound.variable = "theta"
     tb = full_value(full, time_bound)
     print("\n| candidate | selection value (region-split eta, few subsets) | full verification value | steps reached |")
     print("|---|---|---|---|")
