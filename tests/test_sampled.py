@@ -34,6 +34,7 @@ def test_lower_bound_inside_the_reach_sets_and_close_to_them() -> None:
     assert result.status == "ok"
     lb = system_lower_bound(system, BOXES, initial, 60, subsets={"x": 2, "v": 1}, budget=10, random_patterns=4)
     assert lb.replayed_ok and lb.settings["closed_loop"] == "torch"
+    assert lb.max_replay_deviation < 1e-12  # the torch loop is the simulator's loop
     assert (lb.lo >= result.hull[..., 0] - 1e-12).all() and (lb.hi <= result.hull[..., 1] + 1e-12).all()
     assert (lb.states >= result.hull[None, ..., 0] - 1e-12).all() and (lb.states <= result.hull[None, ..., 1] + 1e-12).all()
     gap = result.max_set_size("x") / lb.max_set_size("x")
@@ -59,6 +60,21 @@ def test_witnesses_replay_and_a_fake_is_refused() -> None:
     assert "outside" in check_witness(model, box, outside)
     again = system_lower_bound(system, BOXES, initial, 20, budget=3, random_patterns=2, samples=40, seed=3)
     np.testing.assert_array_equal(again.hi, lb.hi)  # seeded
+
+
+def test_a_flow_runs_through_the_simulator_with_finite_differences() -> None:
+    """Torch cannot follow scipy's integrator: the same search through System.simulate, gradient by finite differences."""
+    obj = json.loads(BYO.read_text())
+    del obj["update"]
+    obj["flow"] = {"odes": {"x": "v", "v": "u"}, "period": 0.1, "step": 0.1, "order": 3}
+    system = System.from_json(obj)
+    initial = {"x": (0.9, 1.1), "v": (-0.1, 0.1)}
+    bound = {"kind": "time", "eta": [0.03] * 11, "alpha": 0.05}
+    lb = system_lower_bound(system, bound, initial, 10, budget=3, random_patterns=2)
+    assert lb.replayed_ok and lb.settings["closed_loop"].startswith("float64 simulator, finite differences")
+    assert lb.stages["gradient"] >= lb.stages["patterns"] > 0.2
+    model, box = Model(system, [system._bounds_per_quantity(bound)[0]], [0, 1]), np.array([initial["x"], initial["v"]])
+    assert all(check_witness(model, box, lb.witness(i)) is None for i in range(lb.initial.shape[0]))
 
 
 def test_bad_arguments() -> None:
