@@ -86,6 +86,8 @@ def test_bad_arguments() -> None:
             system_lower_bound(system, BOXES, initial, 5, **kwargs)
     with pytest.raises(InputError, match="initial"):
         system_lower_bound(system, BOXES, {"x": (0.9, 1.1)}, 5)
+    with pytest.raises(InputError, match="'position', which is not a state variable"):
+        system_lower_bound(system, {"kind": "region", "variable": "position", "edges": [-2, 2], "eta": [0.1], "alpha": 0.05}, initial, 5)
 
 
 @pytest.mark.parametrize("name", ["pendulum-theta-M2"] + [pytest.param(n, marks=pytest.mark.slow) for n in
