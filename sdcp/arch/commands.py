@@ -48,6 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--max-depth", type=non_negative_int, default=8, help="deepest bisection of the initial set (default 8)")
     p.add_argument("--no-warm", action="store_true", help="skip the second (warm) run of each analysis")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("--perception", action="store_true",
+                   help="also run the suite's perception settings (its 'perception' list: a perceived state under synthetic "
+                        "state-dependent sensor noise; the time baseline, 1-D and 2-D partition bounds, each calibrated and verified): "
+                        "the section 'Perception on an ARCH plant' of table.md and summary.json")
     p.set_defaults(func=run)
 
 
@@ -64,8 +68,15 @@ def run(args: argparse.Namespace) -> int:
     if not networks.is_dir():
         raise InputError(f"--networks {networks}: not a folder")
     instances = select(load_suite(suite), args.benchmark)
+    settings = _perception_settings(suite, load_suite(suite), instances) if args.perception else []
     check_outside(args.out, [("--suite", suite), ("--networks", networks), *(("system file", i.system_path) for i in instances)])
     systems = [i.load(networks) for i in instances]  # every file and network read before any work
+    if settings:
+        from .perception import perceived_system
+
+        keyed = {i.key: i for i in instances}
+        for s in settings:
+            perceived_system(keyed[s.instance], networks, s)
     for inst, system in zip(instances, systems):
         system.initial_box(inst.initial)
         system.steps_for(inst.horizon)
@@ -82,10 +93,22 @@ def run(args: argparse.Namespace) -> int:
         rows.append(row)
         if row.get("check") and row["check"]["escapes"]:
             unsound.append(f"{inst.key}: {row['check']['escapes']} states outside their flowpipe ({row['check']['where']})")
-    write_outputs(out, rows, args, suite, networks)
+    sections = []
+    if settings:
+        from .perception import run_setting
+
+        sections = [run_setting(s, keyed[s.instance], networks, args) for s in settings]
+        for sec in sections:
+            for r in sec["rows"]:
+                if r.get("check") and r["check"]["escapes"]:
+                    unsound.append(f"perception {sec['instance']} {r['name']}: {r['check']['escapes']} states outside their flowpipe "
+                                   f"({r['check']['where']})")
+    write_outputs(out, rows, args, suite, networks, sections)
     for r in rows:
         print(f"{r['benchmark']}/{r['instance']}: {r['verdict']}" + (f" in {r['time_s']['cold']:.3g} s" if r.get("time_s") else "")
               + (f" ({r['reason']})" if r.get("reason") else ""))
+    for sec in sections:
+        print(f"perception {sec['instance']}: " + ", ".join(f"{r['name']} {r['verdict']}" for r in sec["rows"]))
     print(f"wrote {out / 'table.md'} and {out / 'summary.json'}")
     if unsound:
         import sys
@@ -183,16 +206,37 @@ def table(rows: list[dict[str, Any]], source: str) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, suite: Path, networks: Path) -> None:
+def _perception_settings(suite: Path, every: list[Any], chosen: list[Any]) -> list[Any]:
+    """The suite's perception settings of the chosen instances (every named instance must exist)."""
+    from .perception import load_settings
+
+    settings = load_settings(suite)
+    known = {i.key for i in every}
+    for s in settings:
+        if s.instance not in known:
+            raise InputError(f"suite file {suite}: perception names instance {s.instance!r}, which the suite does not list")
+    if not settings:
+        raise InputError(f"--perception: suite file {suite} has no 'perception' settings")
+    keys = {i.key for i in chosen}
+    return [s for s in settings if s.instance in keys]
+
+
+def write_outputs(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, suite: Path, networks: Path,
+                  perception: list[dict[str, Any]] | None = None) -> None:
     from .. import __version__
     from ..io import write_json, write_text
     from .published import published
 
     pub = published()
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "table.md", table(rows, pub["source"]))
+    text = table(rows, pub["source"])
+    if perception:
+        from .perception import markdown
+
+        text += "\n" + markdown(perception)
+    write_text(out / "table.md", text)
     write_json(out / "summary.json", {
         "format": "sdcp-arch-summary/1", "sdcp_version": __version__, "date": datetime.date.today().isoformat(),
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
         "suite": str(suite), "networks": str(networks), "seed": args.seed, "samples": args.samples,
-        "instances": rows, "published": pub})
+        "instances": rows, "published": pub, **({"perception": perception} if perception else {})})

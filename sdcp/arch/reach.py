@@ -79,7 +79,9 @@ def _why(system: Any, leaf: dict[str, Any]) -> str:
 
 
 def analyse(system: Any, initial: dict[str, tuple[float, float]], horizon: float, split: dict[str, int] | None = None, *,
-            threads: int = 0, budget_s: float = 300.0, max_depth: int = 10, options: dict[str, Any] | None = None) -> Analysis:
+            threads: int = 0, budget_s: float = 300.0, max_depth: int = 10, options: dict[str, Any] | None = None,
+            bounds: Any = None) -> Analysis:
+    """bounds: the perception bounds of a system that perceives (System.problem's; None for one that reads the true state)."""
     start, cpu = time.perf_counter(), time.process_time()
     steps = system.steps_for(horizon)
     box0 = system.initial_box(initial)
@@ -89,7 +91,7 @@ def analyse(system: Any, initial: dict[str, tuple[float, float]], horizon: float
     problems, deepest, failed, resolved = 0, 0, None, {}
     while pending:
         box, parts, depth = pending.pop(0)
-        problem = system.problem(None, box, subsets=parts, steps=steps, options=options)
+        problem = system.problem(bounds, box, subsets=parts, steps=steps, options=options)
         result = json.loads(_core.verify(json.dumps(problem), ".", threads))
         problems += 1
         resolved = result["options"]
