@@ -10,7 +10,7 @@ Data (one of):
   --system pendulum   with --trajectories F from `sdcp collect --system pendulum`: the pendulum study's setting
 
 Selection: M = 2..8, EL and ETDL, DP, the axes together (2-D) and each alone (1-D), 4 subsets (pendulum
-2 x 2), metric max set size of the first variable; optionally --budget S of engine-in-the-loop GA.
+2 x 2), metric (--metric) max set size of the first variable; optionally --budget S of engine-in-the-loop GA.
 Then every candidate, and the time baseline, is calibrated on the bound split and run on the full
 verification (Mountain Car: 20 subsets of [-0.51, -0.49], 90 steps). "Scatter" is the standard
 deviation over candidates of (full-verification value - selection value): how far the selection's
@@ -42,7 +42,7 @@ from sdcp.verify.reach import reach  # noqa: E402
 VERISIG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "verisig" / "sig16x16.yml"
 
 
-def settings(system: str, controller: str | None, steps: int) -> tuple[Setting, Setting]:
+def settings(system: str, controller: str | None, steps: int, metric: str) -> tuple[Setting, Setting]:
     """(selection setting, full verification setting)."""
     if system == "pendulum":
         from sdcp.mountain_car.shipped import system_path
@@ -51,11 +51,11 @@ def settings(system: str, controller: str | None, steps: int) -> tuple[Setting, 
         path = str(system_path("pendulum"))
         sysm = System.load(path)
         box = {"theta": (-0.05, 0.05), "theta_dot": (-0.05, 0.05)}
-        opts = dict(merge="max", options={"order": 1, "neuron_slope": "secant"}, system_file=path)
+        opts = dict(merge="max", options={"order": 1, "neuron_slope": "secant"}, system_file=path, metric=metric)
         split = {"theta": 2, "theta_dot": 2}
         return Setting(sysm, box, split, steps, **opts), Setting(sysm, box, split, steps, **opts)
-    return (Setting.mountain_car(controller, (-0.51, -0.49), steps, subsets=4),
-            Setting.mountain_car(controller, (-0.51, -0.49), steps, subsets=20))
+    return (Setting.mountain_car(controller, (-0.51, -0.49), steps, subsets=4, metric=metric),
+            Setting.mountain_car(controller, (-0.51, -0.49), steps, subsets=20, metric=metric))
 
 
 def full_value(setting: Setting, bounds) -> dict:
@@ -74,6 +74,7 @@ def main() -> int:
     ap.add_argument("--budget", type=float, default=0.0, help="engine-in-the-loop GA seconds (default 0)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--metric", choices=("max-set-size", "final-width", "margin"), default="max-set-size")
     a = ap.parse_args()
     controller = None
     if a.trajectories:
@@ -87,8 +88,8 @@ def main() -> int:
                 f"({time.perf_counter() - t0:.1f} s to simulate)")
     steps = min(a.steps, trajs.horizon)
     over = list(trajs.variables[:2])
-    sel_setting, full = settings(a.system, controller, steps)
-    print(f"# {machine()}\n# data: {what}; axes {over}; M 2..8, el + etdl, dp; budget {a.budget} s")
+    sel_setting, full = settings(a.system, controller, steps, a.metric)
+    print(f"# {machine()}\n# data: {what}; axes {over}; M 2..8, el + etdl, dp; budget {a.budget} s; metric {a.metric}")
     from sdcp.cluster import Local
 
     t0 = time.perf_counter()
@@ -121,7 +122,7 @@ def main() -> int:
     print(f"| time baseline | - | {tb['value']:.4f} | {tb['steps_reached']} |")
     got = [(n, s, f) for n, s, f, _ in rows if s is not None]
     loss_based = [(n, s, f) for n, s, f in got if not n.startswith("engine")]
-    best = min(loss_based, key=lambda r: tuple(r[2]["key"]))
+    best = min(loss_based, key=lambda r: tuple(r[2]["key"]))  # by the full verification: the best a user could have had
     sel_full = next(f for n, s, f in got if n == choice.chosen.candidate.name)
     d = np.array([f["value"] - s["value"] for _, s, f in got if np.isfinite(f["value"]) and np.isfinite(s["value"])])
     scatter = float(d.std(ddof=1)) if d.size > 1 else float("nan")
