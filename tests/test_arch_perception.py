@@ -1,0 +1,153 @@
+"""Perception on an ARCH plant (`sdcp arch --perception`, sdcp/arch/perception.py): the suite's
+perception setting (TORA, x1 perceived under noise growing with |x2|) on a small calibration set -
+the section written with each method's verdict and set size, coverage on held-out runs >= 1 - alpha
+within sampling error, and the flowpipes holding closed-loop runs under the calibrated bound at its
+extremes (and not holding runs under a bound 20 times larger: the check can fail). The networks come
+from ../shared/reference/arch-comp (not the project's): the tests that need them skip without it."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdcp.arch import check, perception
+from sdcp.arch.suite import default_suite, load_suite
+from sdcp.cli import main
+from sdcp.conformal import Bounds
+from sdcp.errors import InputError
+
+ARCH = Path(__file__).resolve().parents[2] / "shared" / "reference" / "arch-comp"
+need_nets = pytest.mark.skipif(not ARCH.exists(), reason="../shared/reference/arch-comp absent (the ARCH-COMP networks)")
+SUITE = default_suite()
+
+
+@pytest.fixture(scope="module")
+def networks(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("networks")
+    for f in ARCH.glob("*/*.polar"):
+        (d / f.name).symlink_to(f)
+    return d
+
+
+def small_suite(folder: Path, **overrides) -> Path:
+    """The shipped suite with its perception setting made small (systems by absolute path)."""
+    obj = json.loads(SUITE.read_text())
+    for inst in obj["instances"]:
+        inst["system"] = str(SUITE.parent / inst["system"])
+    obj["perception"][0].update({"trajectories": 400, "regions": [2], "check_samples": 100, **overrides})
+    path = folder / "suite.json"
+    path.write_text(json.dumps(obj))
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(networks, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("perception")
+    suite = small_suite(folder)
+    out = folder / "out"
+    setting = perception.load_settings(suite)[0]
+    assert main(["arch", "--networks", str(networks), "--suite", str(suite), "--benchmark", setting.instance, "--perception",
+                 "--out", str(out), "--samples", "20", "--no-warm", "--no-figures", "--threads", "1"]) == 0
+    return setting, suite, out, json.loads((out / "summary.json").read_text())
+
+
+@need_nets
+def test_section_written_with_each_methods_verdict_and_set_size(run):
+    setting, _, out, summary = run
+    sec = summary["perception"][0]
+    assert sec["instance"] == setting.instance and sec["perceive"] == {"x1": "x1_hat"} and sec["trajectories"] == 400
+    names = [r["name"] for r in sec["rows"]]
+    assert names == ["time", "line-M2", "plane-M2"]
+    table = (out / "table.md").read_text()
+    assert f"## Perception on an ARCH plant: {setting.instance}" in table
+    for r in sec["rows"]:
+        assert r["verdict"] in ("verified", "unknown")
+        assert r["max_set_size"] is not None and 0 < r["max_set_size"] < math.inf
+        assert f"| {r['label']} | {r['M'] or '-'} |" in table and f"**{r['verdict']}**" in table
+    # the noise is small enough for the engine on every bound here (the measured run: BENCHMARKS.md)
+    assert {r["verdict"] for r in sec["rows"]} == {"verified"}
+    assert sec["comparison"]["baseline"] == "time" and sec["comparison"]["size_ratio"] > 0
+
+
+@need_nets
+def test_coverage_on_held_out_runs_within_sampling_error(run):
+    """Each bound's test coverage >= 1 - alpha less 3 standard errors of one draw: the test split's
+    and the calibration's (the guarantee is marginal over calibration draws)."""
+    setting, _, _, summary = run
+    a = setting.alpha
+    for r in summary["perception"][0]["rows"]:
+        bound = r["bound"]
+        n_cal = bound["splits"]["time_bound" if r["kind"] == "time" else "bound"]
+        n_test = r["test_trajectories"]
+        se = math.sqrt(a * (1 - a) * (1 / n_test + 1 / n_cal))
+        assert r["coverage"] >= 1 - a - 3 * se, (r["name"], r["coverage"], se)
+
+
+@need_nets
+def test_flowpipes_hold_runs_under_the_bound_at_its_extremes(run, networks):
+    setting, suite, _, summary = run
+    inst = {i.key: i for i in load_suite(suite)}[setting.instance]
+    system = perception.perceived_system(inst, networks, setting)
+    for r in summary["perception"][0]["rows"]:
+        c = r["check"]
+        assert c["runs"] == setting.check_samples and c["escapes"] == 0 and c["stopped"] == 0 and c["violating"] == 0, (r["name"], c)
+    # the same check fails where the runs' noise is 20 times the bound the flowpipes were made for
+    from sdcp.arch import reach
+
+    b = Bounds.from_json(summary["perception"][0]["rows"][0]["bound"])
+    a = reach.analyse(system, inst.initial, inst.horizon, inst.split, bounds=b, threads=1, budget_s=30, max_depth=0)
+    assert a.verdict == "verified"
+    big = Bounds.from_json(summary["perception"][0]["rows"][0]["bound"])
+    big.eta = big.eta * 20
+    steps = system.steps_for(inst.horizon)
+    x0 = system.sample_initial(inst.initial, 40, 5)
+    sim = system.simulate(x0, steps, bounds=big, scale=np.ones((40, steps + 1, 1)), substeps=True)
+    assert check.check(a.leaves, x0, sim.states, sim.substates, system.variables).escapes > 0
+
+
+@need_nets
+def test_noise_is_state_dependent_and_seeded(networks, tmp_path):
+    suite = small_suite(tmp_path, trajectories=60)
+    setting = perception.load_settings(suite)[0]
+    inst = {i.key: i for i in load_suite(suite)}[setting.instance]
+    system = perception.perceived_system(inst, networks, setting)
+    steps = system.steps_for(inst.horizon)
+    one, two = (perception.calibration_data(system, setting, inst.initial, steps) for _ in range(2))
+    assert np.array_equal(one.estimates, two.estimates)
+    e = one.errors  # |w|
+    x2 = np.abs(one.states[:, :, system.index("x2")])
+    # |w| / sigma(x) is |N(0, 1)| (mean sqrt(2 / pi)) wherever the state is, while |w| follows |x2|
+    sigma = setting.noise.base + dict(setting.noise.abs)["x2"] * x2
+    assert np.mean((e / sigma)[x2 > 0.6]) == pytest.approx(math.sqrt(2 / math.pi), abs=0.1)
+    assert np.mean((e / sigma)[x2 < 0.1]) == pytest.approx(math.sqrt(2 / math.pi), abs=0.15)
+    assert np.mean(e[x2 > 0.6]) > 4 * np.mean(e[x2 < 0.1])
+
+
+@need_nets
+def test_bad_perception_settings_are_one_line(networks, tmp_path, capsys):
+    out = tmp_path / "out"
+    cases = [({"perceive": {"x9": "x9_hat"}}, "'x9' is not a state variable"),
+             ({"noise": {"distribution": "laplace", "base": 0.1}}, "noise must be"),
+             ({"noise": {"distribution": "gaussian", "base": -0.1}}, "must be finite, >= 0"),
+             ({"instance": "TORA/nope"}, "perception names instance 'TORA/nope'"),
+             ({"domains": {"x1": [-1, 1]}}, "domains needs 'x2'"),
+             ({"initial": {**{v: list(b) for v, b in load_suite(SUITE)[0].initial.items()}, "x1": [-0.76, -0.75]}},
+              "must contain the instance's initial set")]
+    for change, message in cases:
+        suite = small_suite(tmp_path, **change)
+        assert main(["arch", "--networks", str(networks), "--suite", str(suite), "--benchmark", "TORA/sigmoid", "--perception",
+                     "--out", str(out), "--no-figures"]) == 2, change
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (change, err)
+    assert not out.exists()
+
+
+def test_settings_read_without_networks():
+    s = perception.load_settings(SUITE)
+    assert s and all(x.instance in {i.key for i in load_suite(SUITE)} for x in s)
+    with pytest.raises(InputError, match="trajectories must be an integer >= 20"):
+        perception._setting({**json.loads(SUITE.read_text())["perception"][0], "trajectories": 3}, "p")
