@@ -114,6 +114,22 @@ def goal_guards(problem: Any, name: str) -> dict[str, list[tuple[str, float]]]:
     return out
 
 
+# A property's or goal's line widens the view up to this many times the sets' own span; beyond, it
+# is named in the legend as beyond the view (the sets would shrink to a speck).
+MAX_WIDEN = 3.0
+
+
+def widened(lim: tuple[float, float], levels: list[float]) -> tuple[float, float]:
+    """The view `lim` widened to the finite `levels` (with a margin) when that stays within MAX_WIDEN x its span."""
+    lo, hi = lim
+    finite = [float(x) for x in levels if np.isfinite(x)]
+    if not finite:
+        return lo, hi
+    a, b = min(lo, *finite), max(hi, *finite)
+    pad = 0.04 * (b - a)
+    return (a - pad, b + pad) if b - a <= MAX_WIDEN * (hi - lo) else (lo, hi)
+
+
 def _property_text(prop: dict[str, Any] | None) -> str:
     if not prop:
         return "no property"
@@ -172,7 +188,8 @@ def plot_reach(reach: Reach, path: str | os.PathLike[str], *, vars_: tuple[str, 
             ax.plot([], [], color="0.3", lw=0.5, label=f"{len(traj_idx)} trajectories {traj_from}")
             labels.append(f"{len(traj_idx)} trajectories")
         ax.autoscale_view()
-        view = ax.get_ylim()  # kept: a line far away would shrink the tube to a line
+        levels = list(prop_box.get(v, [])) + [val for _, val in (goal or {}).get(v, [])]
+        view = widened(ax.get_ylim(), levels)  # a line far away would shrink the tube to a line: left out of the view
 
         def away(val: float) -> str:
             return "" if view[0] <= val <= view[1] else " (beyond this view)"
@@ -217,8 +234,9 @@ def plot_reach(reach: Reach, path: str | os.PathLike[str], *, vars_: tuple[str, 
             ax.plot([], [], color="0.3", lw=0.5, label=f"{len(traj_idx)} trajectories {traj_from}")
             labels.append(f"{len(traj_idx)} trajectories")
         ax.autoscale_view()
-        view = (ax.get_xlim(), ax.get_ylim())
         va, vb = names
+        view = tuple(widened(lim, list(prop_box.get(v, [])) + [val for _, val in (goal or {}).get(v, [])])
+                     for lim, v in ((ax.get_xlim(), va), (ax.get_ylim(), vb)))
         if va in prop_box or vb in prop_box:
             x0, x1 = prop_box.get(va, [-np.inf, np.inf])
             y0, y1 = prop_box.get(vb, [-np.inf, np.inf])
@@ -273,9 +291,9 @@ def run(args: argparse.Namespace) -> int:
     from .io import check_paths
 
     out = Path(args.out)
+    check_paths([("REACH.json", args.reach), ("--trajectories", args.trajectories), ("--problem", args.problem)], [("--out", args.out)])
     if out.suffix.lower() != ".png":
         raise InputError(f"--out {args.out}: the figure is a PNG (name it FIG.png)")
-    check_paths([("REACH.json", args.reach), ("--trajectories", args.trajectories), ("--problem", args.problem)], [("--out", args.out)])
     reach = Reach(read_json(args.reach), args.reach)
     if reach.variables and len(reach.variables) < 2 and args.vars:
         raise InputError(f"--vars: the result has one variable ({reach.variables[0]}), no phase plane")

@@ -78,7 +78,7 @@ def test_flowpipes_and_property_box_and_trajectories(tmp_path: Path) -> None:
                      "--out", str(tmp_path / "f.png")]) == 0
     x, v, phase, _ = seen[0]
     assert x["legend"][:3] == ["reach tube (hull per step)", "flowpipe per step", "5 trajectories from the initial set"]
-    assert x["legend"][3] == "property box x in [-1, 1] (beyond this view)" and len(v["legend"]) == 3
+    assert x["legend"][3] == "property box x in [-1, 1]" and len(v["legend"]) == 3  # near enough: the view widened to it
     assert phase["legend"][1:] == ["flowpipe boxes", "5 trajectories from the initial set", "property: stays in x in [-1, 1] for 10 steps"]
 
 

@@ -134,6 +134,8 @@ def test_draws_are_paired_with_the_baseline(run_dir: Path) -> None:
     draws = [json.loads((run_dir / "draws" / f"seed-{s}.json").read_text()) for s in range(DRAWS)]
     main = {m["name"]: m["max_set_size"] for m in summary["methods"]} | {"time": summary["baseline"]["max_set_size"]}
     for name, size in main.items():  # draw 0 is the table's own split: the same bound, the same reach set
+        if name not in draws[0]["methods"]:  # a row that is not a bound of the configuration (a selection among them)
+            continue
         assert draws[0]["methods"][name]["max_set_size"] == (None if size is None else pytest.approx(size, rel=1e-12)), name
     base = np.array([d["methods"]["time"]["max_set_size"] for d in draws])
     assert len(set(base.tolist())) > 1  # the splits were re-drawn: the baseline's set changes
