@@ -619,7 +619,10 @@ def region_markdown(rows: list[dict[str, Any]], bounds: dict[str, dict[str, Any]
         return ""
     return "\n".join(["", "Per-region test coverage: the bounds are marginal (over all trajectories, all regions together); "
                       "per region, the fraction of the test trajectories that visit it (how many: in brackets) whose error "
-                      "stays within that region's bound at every visit - where a bound is loose (near 1) or tight.", "",
+                      "stays within that region's bound at every visit - where a bound is loose (near 1) or tight. The paper's "
+                      "Proposition 2 bounds each region's violations over all trajectories by its level (the levels sum to "
+                      "alpha), so each region covers more than the marginal does; among its visitors alone the rate may be "
+                      "higher.", "",
                       "| bounds | M | marginal coverage | lowest region | per region: coverage (visitors) |", "|---|---|---|---|---|"]
                      + lines) + "\n"
 
