@@ -143,6 +143,8 @@ def test_bad_perception_settings_are_one_line(networks, tmp_path, capsys):
                      "--out", str(out), "--no-figures"]) == 2, change
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, (change, err)
+    assert main(["arch", "--networks", str(networks), "--benchmark", "ACC", "--perception", "--out", str(out)]) == 2
+    assert "no perception setting for the chosen instances" in capsys.readouterr().err
     assert not out.exists()
 
 

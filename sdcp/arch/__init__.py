@@ -6,5 +6,6 @@ falsify.py    falsification by simulation: a run that breaks the property is a w
 reach.py      the engine's analysis with bisection of the initial set where a first try is unknown
 check.py      soundness: simulated runs inside the flowpipe boxes at every integration sub-step
 figure.py     a PNG per instance: flowpipe boxes, runs and the specification's sets
+perception.py the perception settings (--perception): a perceived state under state-dependent noise, bounds calibrated and verified
 commands.py   the `sdcp arch` command: table.md, summary.json, witnesses, figures
 """

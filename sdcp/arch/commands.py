@@ -218,7 +218,11 @@ def _perception_settings(suite: Path, every: list[Any], chosen: list[Any]) -> li
     if not settings:
         raise InputError(f"--perception: suite file {suite} has no 'perception' settings")
     keys = {i.key for i in chosen}
-    return [s for s in settings if s.instance in keys]
+    picked = [s for s in settings if s.instance in keys]
+    if not picked:
+        raise InputError(f"--perception: no perception setting for the chosen instances (the suite has them for "
+                         f"{', '.join(sorted({s.instance for s in settings}))})")
+    return picked
 
 
 def write_outputs(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, suite: Path, networks: Path,
