@@ -240,3 +240,38 @@ def test_reach_runs_in_worker_processes_give_the_same_choice(trajs, setting):
     pool = small(trajs, setting, regions=(2,), losses=["el"], executor=Local(progress=False, jobs=2))
     a, b = here.select(), pool.select()
     assert [e.to_json() for e in a.candidates] == [e.to_json() for e in b.candidates]
+
+
+@pytest.fixture(scope="module")
+def pendulum_file(tmp_path_factory):
+    """A pendulum data set from its SYSTEM.json (angle noise growing with the angular speed)."""
+    from sdcp.mountain_car.shipped import system_path
+    from sdcp.system import System
+
+    system = System.load(system_path("pendulum"))
+    rng = np.random.default_rng(5)
+    x0 = np.stack([rng.uniform(-0.2, 0.2, 600), rng.uniform(-0.3, 0.3, 600)], axis=1)
+    sim = system.simulate(x0, 20, lambda x, k: rng.normal(0, 1, (x.shape[0], 1)) * (0.002 + 0.01 * np.abs(x[:, 1:2])))
+    path = tmp_path_factory.mktemp("pend") / "p.npz"
+    system.trajectories(sim, {"initial": {"theta": [-0.2, 0.2], "theta_dot": [-0.3, 0.3]}}).save(path)
+    return path, system_path("pendulum")
+
+
+def test_cli_any_system_by_its_safe_box_margin(capsys, pendulum_file, tmp_path):
+    data, system = pendulum_file
+    out = tmp_path / "b.json"
+    code, text, err = _cli(capsys, ["calibrate", "--trajectories", str(data), "--select", "reach", "--system", str(system),
+                                    "--box", "theta=-0.05,0.05", "--box", "theta_dot=-0.05,0.05", "--over", "theta", "theta_dot",
+                                    "--domain", "theta=-0.5,0.5", "--domain", "theta_dot=-1,1", "--metric", "margin",
+                                    "--order", "1", "--neuron-slope", "secant", "--regions-range", "2", "3", "--search", "dp",
+                                    "--grid-cells", str(GRID), "--select-subsets", "2", "--no-progress", "--out", str(out)])
+    assert code == 0, err
+    s = json.loads(out.read_text())["selection"]
+    assert s["setting"]["metric"] == "margin" and s["setting"]["options"] == {"order": 1, "neuron_slope": "secant"}
+    values = [c["value"] for c in s["candidates"] if c["value"] is not None and c["steps_reached"] == 21]
+    assert values and s["chosen_value"] == max(values)  # the largest margin to the safe box wins
+    # a box outside the data's initial set is one line, nothing written
+    code, _, err = _cli(capsys, ["calibrate", "--trajectories", str(data), "--select", "reach", "--system", str(system),
+                                 "--box", "theta=0.25,0.3", "--box", "theta_dot=0,0", "--over", "theta", "--no-progress",
+                                 "--out", str(tmp_path / "c.json")])
+    assert code == 2 and "nothing about the initial set" in err and not (tmp_path / "c.json").exists()

@@ -398,9 +398,11 @@ class Selection:
         """GA or SA over cut trees with the reach metric as fitness, for the (axes, M) of the best
         candidates (up to 3 distinct), seeded with every loss-based optimum of that (axes, M); the
         budget is split evenly between them."""
+        from tqdm import tqdm
+
         pairs = list(dict.fromkeys((e.candidate.over, e.candidate.regions) for e in sorted(scored, key=lambda e: e.key)))[:3]
         out, runs = [], []
-        for i, (axes, m) in enumerate(pairs):
+        for i, (axes, m) in enumerate(tqdm(pairs, desc="engine search", unit="run", leave=False, disable=not self.progress)):
             seeds = [e for e in scored if e.candidate.over == axes and e.candidate.regions == m]
             deadline = time.perf_counter() + budget_s / len(pairs)
             search = CutTreeSearch(self, axes, m, seeds, np.random.default_rng([0x5E1C, self.seed, i]))
