@@ -252,6 +252,7 @@ def test_verify_on_ray_matches_local(ray_cluster: Any, bounds_file: Path, tmp_pa
     assert differences(tmp_path / "local", tmp_path / "ray") == []
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_reproduce_quick_on_ray_matches_local(ray_cluster: Any, local_reproduce: Path, tmp_path: Path) -> None:
     assert sdcp(REPRODUCE + ["--out", tmp_path / "run", "--cluster", "local"]) == 0
     assert differences(local_reproduce, tmp_path / "run") == []

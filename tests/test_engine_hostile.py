@@ -179,6 +179,7 @@ def test_sigint_stops_sdcp_verify_quickly_with_no_output(tmp_path: Path) -> None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["slow.json"]
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_sigint_stops_the_binding_quickly(tmp_path: Path) -> None:
     code = ("import sys, pathlib, threading, time; from sdcp import _core\n"
             "p = pathlib.Path(sys.argv[1])\n"

@@ -88,7 +88,8 @@ def escapes_of(name: str, model: str, n_random: int, inner_times: int = 5, digit
     return bad
 
 
-@pytest.mark.parametrize("name", list(ODES))
+# one ODE in the default run, every one with -m slow (a long sweep)
+@pytest.mark.parametrize("name", [n if n == "van der pol" else pytest.param(n, marks=pytest.mark.slow) for n in ODES])
 def test_no_high_precision_solution_escapes_the_flowpipe(name: str) -> None:
     assert escapes_of(name, "tight", n_random=1) == 0, f"{name}: escapes"
 

@@ -116,6 +116,7 @@ def test_side_output_rules(tmp_path: Path) -> None:
     assert side_output(tmp_path / "out.npz", tmp_path / "out.json", "sdcp train-perception") is None
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 @pytest.mark.parametrize("system", ["mountain_car", "pendulum"])
 def test_train_perception_never_replaces_another_file_with_its_card(work: Path, system: str,
                                                                     capsys: pytest.CaptureFixture[str]) -> None:
@@ -139,6 +140,7 @@ def test_train_perception_never_replaces_another_file_with_its_card(work: Path, 
         assert json.loads((work / "cnn.json").read_text())["command"].startswith("sdcp train-perception")
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 @pytest.mark.parametrize("system", ["mountain_car", "pendulum"])
 def test_train_controller_card_is_checked_before_training(work: Path, system: str) -> None:
     (work / "c.json").write_text('{"kind": "region"}')
@@ -252,6 +254,7 @@ def test_ray_start_that_times_out_is_one_line(work: Path, monkeypatch: pytest.Mo
 # -- tracebacks -> one line ------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_npz_outputs_to_dev_null_are_written_in_place(work: Path) -> None:
     p = run([*IMPORT, "--csv", "log.csv", "--out", os.devnull], work)
     assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr

@@ -304,6 +304,7 @@ def _run_property(cases_per_op: int) -> int:
     return total
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_property_soundness_104k_cases():
     total = _run_property(CASES_PER_OP)
     assert total >= 100_000
@@ -312,6 +313,7 @@ def test_property_soundness_104k_cases():
 FAST = ("exp", "tanh", "sigmoid", "sin", "cos")  # fast enclosures (elementary_fast.cpp); reference_* the series
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_fast_elementary_soundness_108k_cases():
     """The fast exp, tanh, sigmoid (the engine's hot path) against mpmath, 36,000 cases each, half
     thin and half wide intervals (monotone range through the endpoints plus interior samples)."""
@@ -343,6 +345,7 @@ def _sincos_edges(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> N
     lo[sel], hi[sel] = -width[which == 5], -0.0
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_fast_sincos_soundness_100k_cases():
     """The fast sin and cos against mpmath, 50,000 cases each: half thin, half wide intervals
     (thin and huge arguments, near multiples of pi/2, subnormals, the fast range's ends), a quarter
@@ -379,6 +382,7 @@ def test_fast_sincos_within_4_ulps_each_side():
     assert worst <= 4.0, worst
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 def test_reference_elementary_soundness():
     """The reference_* enclosures the fast ones are compared with, 4,000 cases each."""
     rng = np.random.default_rng(SEED + 2)

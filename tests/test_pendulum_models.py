@@ -41,6 +41,7 @@ def test_cnn_errors_depend_on_the_angular_velocity(models):
     assert fast > 3 * still  # the smear grows with |theta_dot|
 
 
+@pytest.mark.slow  # a long sweep / full-size run: python -m pytest -m slow (README, Tests)
 @pytest.mark.parametrize("exposure", [0.0, EXPOSURE])
 def test_controller_property(models, exposure):
     ctrl, cnn = models

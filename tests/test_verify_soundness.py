@@ -64,7 +64,9 @@ def noise_scales(n: int, steps: int, rng: np.random.Generator) -> np.ndarray:
 
 @pytest.mark.parametrize("make_controller", controllers())
 @pytest.mark.parametrize("bounds", [REGION_BOUND, TIME_BOUND], ids=["region", "time"])
-@pytest.mark.parametrize("model, merge", [(m, p) for m in ("tight", "verisig") for p in ("none", "opp", "greedy", "join", "max")])
+# the tight model without merging and with the default merge in the default run; the rest with -m slow (a long sweep)
+@pytest.mark.parametrize("model, merge", [(m, p) if (m, p) in {("tight", "none"), ("tight", "max")} else pytest.param(m, p, marks=pytest.mark.slow)
+                                          for m in ("tight", "verisig") for p in ("none", "opp", "greedy", "join", "max")])
 def test_no_sampled_trajectory_escapes(make_controller, bounds, model, merge) -> None:
     ctrl = make_controller()
     steps, subsets, lo, hi = 90, 4, -0.51, -0.49
