@@ -74,12 +74,9 @@ def test_published_verdict_and_flowpipes_hold_sampled_runs(key, networks):
     if a.verdict == "verified":  # the parts cover the initial set: every run is checked
         assert c.runs == 100
     assert c.runs > 0 and c.escapes == 0, c
-    if key == "InvertedPendulum/single":
-        # Known engine limit (reported): the window [0.5, 1] also checks the flowpipe of [0.45, 0.5],
-        # where true runs have theta > 1 (1.019 at t = 0.45) although only its end t = 0.5 is in the window.
-        assert a.verdict == "unknown" and "step 10 flowpipe (t in [0.45, 0.5])" in a.reason
-    else:
-        assert a.verdict == "verified", a.reason
+    # every instance verifies (the single pendulum's window [0.5, 1] starts at sample 10: the
+    # flowpipe of [0.45, 0.5], where true runs have theta up to 1.019, meets it only there)
+    assert a.verdict == "verified", a.reason
 
 
 @need_nets

@@ -67,8 +67,11 @@ struct Step {
 };
 
 // A validated step of length in 2w from the models x0 (the integrated variables), or nothing.
+// `guess`: per variable, a first guess of the step's own remainder growth (the previous step's, of
+// the same length), which saves the pass that makes one; any guess is safe, as only a remainder
+// the Picard operator maps into itself is accepted.
 std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>& x0,
-                                   int order, std::uint32_t tau, const Interval& w) {
+                                   int order, std::uint32_t tau, const Interval& w, const std::vector<double>* guess) {
   const Picard P(ode, values, order, tau, w);
   const std::size_t n = x0.size();
   std::vector<TaylorModel> start_poly;
@@ -82,11 +85,16 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
       p = P(p, start_poly, k);
       for (TaylorModel& t : p) t = t.polynomial_part();
     }
-    // The remainder: a guess from one pass over p with J = 0, enlarged until P(p + J) is in p + J.
-    std::vector<Interval> r = deviation(P(p, x0), p);
-    if (!finite(r)) return std::nullopt;
-    std::vector<Interval> J(n);
-    for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(2.0 * r[i].mag(), 1e-300));
+    // The remainder: a guess (given, or from one pass over p with J = 0), enlarged until
+    // P(p + J) is in p + J.
+    std::vector<Interval> r(n), J(n);
+    if (guess) {
+      for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(x0[i].remainder().mag(), (*guess)[i]));
+    } else {
+      r = deviation(P(p, x0), p);
+      if (!finite(r)) return std::nullopt;
+      for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(2.0 * r[i].mag(), 1e-300));
+    }
     bool inside = false;
     for (int tries = 0; tries < 16 && !inside; ++tries) {
       std::vector<TaylorModel> y = p;
@@ -100,13 +108,20 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     }
     if (!inside) return std::nullopt;
     // Proved: the solution is in p + J, hence in P(p + J) = p + r; each further pass is an
-    // enclosure too, so the intersection of all is.
+    // enclosure too, so the intersection of all is. One pass gets nearly all of it (Van der Pol,
+    // Lotka-Volterra: widths within 0.1 % of three passes); another only while J still halves.
     for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
     for (int refine = 0; refine < 3; ++refine) {
       std::vector<TaylorModel> y = p;
       for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
       r = deviation(P(y, x0), p);
-      for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
+      bool halved = false;
+      for (std::size_t i = 0; i < n; ++i) {
+        const Interval next = intersect(J[i], r[i]);
+        halved = halved || next.width() < 0.5 * J[i].width();
+        J[i] = next;
+      }
+      if (!halved) break;
     }
     Step s;
     s.pipe = std::move(p);
@@ -138,6 +153,8 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   if (!LinearSymbols::active()) linear.emplace(tau + 1);
   const double stop = st.duration.hi();  // the last step ends here, its length taken as the real one
   double t = 0.0, h = std::min(st.step, stop);
+  std::vector<double> growth(x.size(), 0.0);  // the last step's own remainder growth, doubled
+  double growth_for = -1.0;                   // ... on a step of this length (-1: none)
   while (t < stop) {
     std::optional<Step> s;
     double tried = h;
@@ -148,7 +165,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       // The real length of [t, end], enclosed (the difference of doubles may round; the last
       // step ends at the real duration).
       const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
-      s = validated_step(ode, values, x, st.order, tau, w);
+      s = validated_step(ode, values, x, st.order, tau, w, tried == growth_for ? &growth : nullptr);
       if (s && st.adaptive && s->remainder_width > st.tolerance) s.reset();
       if (s || halvings >= st.max_halvings) break;
       tried *= 0.5;
@@ -162,6 +179,9 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     }
     double end = std::min(t + tried, stop);
     if (stop - end < 1e-9 * st.step) end = stop;
+    for (std::size_t i = 0; i < x.size(); ++i)
+      growth[i] = rounding::add_up(2.0 * std::max(0.0, s->pipe[i].remainder().mag() - x[i].remainder().mag()), 1e-300);
+    growth_for = tried;
     std::vector<Interval> seg;
     for (std::size_t i = 0; i < x.size(); ++i) {
       seg.push_back(s->pipe[i].range());

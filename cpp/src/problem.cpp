@@ -522,6 +522,39 @@ Property parse_property(const json& pr, const std::string& PP, const Scope& scop
     if (pr.contains("from")) prop.from = enclosed(scope.doc, pr.at("from"), PP + ".from").lo();
     if (pr.contains("to")) prop.to = enclosed(scope.doc, pr.at("to"), PP + ".to").hi();
     if (prop.from < 0 || prop.to < prop.from) fail(PP, "needs 0 <= from <= to");
+    // A window end that is exactly a sample (as reals): the flowpipe that only touches the window
+    // there meets it at that sample alone, which the sample's own check covers.
+    // Only where the sample is the flow's end (start): no item after (before) a flow writes a state.
+    bool ends_at_sample = true, starts_at_sample = true;
+    for (const Mode& m : p.modes) {
+      std::size_t flow_at = m.update.size();
+      for (std::size_t i = 0; i < m.update.size(); ++i) if (m.update[i].kind == Item::Kind::flow) flow_at = std::min(flow_at, i);
+      if (flow_at == m.update.size()) continue;
+      for (std::size_t i = 0; i < m.update.size(); ++i) {
+        const Item& it = m.update[i];
+        bool writes = false;
+        if (it.kind == Item::Kind::assign) for (int v : it.targets) writes = writes || v < static_cast<int>(p.state_size());
+        if (it.kind == Item::Kind::measure) writes = it.variable < static_cast<int>(p.state_size());
+        if (it.kind == Item::Kind::jump) for (const auto& r : it.resets) writes = writes || r.first < static_cast<int>(p.state_size());
+        if (it.kind == Item::Kind::flow && i > flow_at) writes = true;  // a second flow: the first one's end is no sample
+        if (writes && i < flow_at) starts_at_sample = false;
+        if (writes && i > flow_at) ends_at_sample = false;
+      }
+    }
+    if (std::isfinite(p.period) && any_flow) {
+      const Decimal period = *p.period_written;
+      auto sample_at = [&](const char* key) -> std::optional<std::size_t> {
+        if (!pr.contains(key)) return std::nullopt;
+        const Decimal d = scope.doc.decimal(pr.at(key));
+        const double k = enclosed(scope.doc, pr.at(key), PP + "." + key).mid() / p.period;
+        if (!(k >= 0.0 && k < 1e15)) return std::nullopt;
+        const auto nearest = static_cast<std::uint64_t>(std::llround(k));
+        if (period.times(nearest) == d) return static_cast<std::size_t>(nearest);
+        return std::nullopt;
+      };
+      if (ends_at_sample) prop.from_sample = sample_at("from");
+      if (starts_at_sample) prop.to_sample = sample_at("to");
+    }
   } else {
     fail(PP + ".kind", "must be 'reach', 'stay' or 'avoid'");
   }

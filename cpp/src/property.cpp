@@ -54,8 +54,11 @@ std::string verdict_of(const Problem& p, const SubsetResult& s) {
     const double t = static_cast<double>(k) * T;
     if (t >= pr.from - slack && t <= pr.to + slack)
       for (const BranchBox& b : s.steps[k]) if (!holds(b.box)) return "unknown";
-    // the flowpipe into sample k covers [(k - 1) T, k T]
-    if (pr.over_flowpipe && k >= 1 && k < s.flowpipes.size() && !s.flowpipes[k].empty() && t - T <= pr.to + slack && t >= pr.from - slack)
+    // the flowpipe into sample k covers [(k - 1) T, k T]; one that meets the window only at a
+    // sample that is an end of it (exactly, as reals) is that sample's set there, checked above
+    const bool touches_only = (pr.from_sample && *pr.from_sample == k) || (pr.to_sample && *pr.to_sample + 1 == k);
+    if (pr.over_flowpipe && k >= 1 && k < s.flowpipes.size() && !s.flowpipes[k].empty() && t - T <= pr.to + slack &&
+        t >= pr.from - slack && !touches_only)
       if (!holds(s.flowpipes[k])) return "unknown";
   }
   return "proved";

@@ -363,7 +363,7 @@ TaylorModel& TaylorModel::axpy(double w, const TaylorModel& o) {
   d += p;
   const double mags = p.abs().sum() + d.abs().sum();
   ledger.add_sum(inflate_sum(mags, 2 * n), 2 * n);
-  for (const auto& [m, c] : o.high_) fma_into(high_[m], c);
+  high_.merge(o.high_.begin(), o.high_.end(), fma_into);
   rem_ += Interval(w) * o.rem_ + Interval::symmetric(ledger.bound());
   return *this;
 }
@@ -806,24 +806,34 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
   // c s_j^p rest integrates to c w (s_j^(p+1) - (-1)^(p+1)) / (p + 1) rest: a term one degree up
   // and one without s_j. Coefficients as intervals, summed per monomial, then mid + radius.
   Interval rem = Interval(0.0, 2.0) * w * rem_;
-  thread_local std::vector<std::pair<Monomial, Interval>> out;
-  out.clear();
+  // The terms one degree up come in the input's order, which is sorted while s_j is the last
+  // symbol of each; the terms without s_j are sorted apart, then both merged.
+  thread_local std::vector<std::pair<Monomial, Interval>> out, ups, rests;
+  ups.clear();
+  rests.clear();
+  bool ups_sorted = true;
+  std::array<Interval, kMaxOrder + 1> wp;  // w / (p + 1), for the powers p of s_j
+  for (std::size_t p = 0; p < wp.size(); ++p) wp[p] = w / Interval(static_cast<double>(p + 1));
+  const int top = std::min(order, kMaxOrder);
   auto add = [&](const Monomial& m, double c) {
     if (c == 0.0) return;
     const int p = m.power_of(j);
-    const Interval k = Interval(c) * w / Interval(static_cast<double>(p + 1));
-    if (m.degree + 1 > std::min(order, kMaxOrder)) {
+    const Interval k = Interval(c) * wp[static_cast<std::size_t>(p)];
+    if (m.degree + 1 > top) {
       rem += Interval(-1.0, 1.0) * k;  // the term one degree up, bounded (|monomial| <= 1)
     } else {
       Monomial up = m;
       up.sym[static_cast<std::size_t>(up.degree++)] = j;
-      std::sort(up.sym.begin(), up.sym.begin() + up.degree);
-      out.emplace_back(up, k);
+      if (up.degree > 1 && up.sym[static_cast<std::size_t>(up.degree - 2)] > j) {  // s_j is usually the last symbol
+        std::sort(up.sym.begin(), up.sym.begin() + up.degree);
+        ups_sorted = false;
+      }
+      ups.emplace_back(up, k);
     }
     Monomial rest;
     for (int i = 0; i < m.degree; ++i)
       if (m.sym[static_cast<std::size_t>(i)] != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = m.sym[static_cast<std::size_t>(i)];
-    out.emplace_back(rest, p % 2 == 0 ? k : -k);
+    rests.emplace_back(rest, p % 2 == 0 ? k : -k);
   };
   add(Monomial{}, c0_);
   for (std::size_t i = 0; i < lin_.size(); ++i) {
@@ -833,7 +843,11 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     add(m, lin_[i]);
   }
   for (const auto& [m, c] : high_) add(m, c);
-  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  const auto by_monomial = [](const auto& a, const auto& b) { return a.first < b.first; };
+  if (!ups_sorted) std::sort(ups.begin(), ups.end(), by_monomial);
+  std::sort(rests.begin(), rests.end(), by_monomial);
+  out.resize(ups.size() + rests.size());
+  std::merge(ups.begin(), ups.end(), rests.begin(), rests.end(), out.begin(), by_monomial);
   c0_ = 0.0;
   std::fill(lin_.begin(), lin_.end(), 0.0);
   high_.clear();
@@ -896,16 +910,24 @@ TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
     }
   }
   high_ = std::move(kept);
-  for (const auto& [term, c] : expanded) {
+  // Stable: a monomial's parts are added in the order they were made.
+  std::stable_sort(expanded.begin(), expanded.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+  auto first_high = expanded.begin();
+  for (; first_high != expanded.end() && first_high->first.degree < 2; ++first_high) {
+    const Monomial& term = first_high->first;
     double* dst;
     if (term.degree == 0) dst = &c0_;
-    else if (term.degree == 1) {
+    else {
       if (term.sym[0] >= lin_.size()) lin_.resize(term.sym[0] + 1, 0.0);
       dst = &lin_[term.sym[0]];
-    } else dst = &high_[term];
-    *dst += c;
+    }
+    *dst += first_high->second;
     ledger.add(*dst);
   }
+  high_.merge(first_high, expanded.end(), [&](double& dst, double c) {
+    dst += c;
+    ledger.add(dst);
+  });
   rem_ += Interval::symmetric(ledger.bound());
   return *this;
 }

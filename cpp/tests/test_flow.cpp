@@ -293,7 +293,10 @@ TEST_CASE("properties: time windows, avoid, half-spaces, reach at a time") {
     return nlohmann::json::parse(verify_json(flow_problem(update, property), ".", 1))["verdict"].get<std::string>();
   };
   // x(0.3..0.5) in [0.59, 0.81]: in [0.55, 0.85] from 0.3 on, not from the start
-  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.3, "to": 0.5})") == "unknown");  // the flowpipe into 0.3 starts at 0.81 * 1.1
+  // from 0.3 = 3 periods exactly: the flowpipe into sample 3 meets the window only at sample 3
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.3, "to": 0.5})") == "proved");
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.29, "to": 0.5})") == "unknown");  // that flowpipe starts at 0.81 * 1.1
+  CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.30000000000000001, "to": 0.5})") == "unknown");  // not 3 periods as reals
   CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}, "from": 0.3, "to": 0.5, "over": "samples"})") == "proved");
   CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.9]}, "from": 0.3, "to": 0.5})") == "proved");
   CHECK(verdict(R"({"kind": "stay", "box": {"x": [0.55, 0.85]}})") == "unknown");
@@ -314,6 +317,27 @@ TEST_CASE("properties: time windows, avoid, half-spaces, reach at a time") {
   CHECK_THROWS_WITH_AS(parse_problem(flow_problem(update, R"({"kind": "stay", "box": {"x": [0, 1]}, "from": 0.5, "to": 0.2})"), "."),
                        doctest::Contains("from <= to"), ProblemError);
   CHECK_THROWS_AS(parse_problem(flow_problem(update, R"({"kind": "avoid"})"), "."), ProblemError);
+}
+
+TEST_CASE("properties: a window that starts or ends at a sample skips the flowpipe that only touches it, when the sample is the flow's end") {
+  auto verdict = [&](const std::string& update, const std::string& property) {
+    return nlohmann::json::parse(verify_json(flow_problem(update, property), ".", 1))["verdict"].get<std::string>();
+  };
+  // x' = 1: x(t) = x0 + t, x0 in [1, 1.1]; for t >= 1, x >= 2
+  const std::string grow = R"([{"flow": {"odes": {"x": "1"}, "duration": 1, "step": 0.5}}])";
+  CHECK(verdict(grow, R"({"kind": "stay", "box": {"x": [1.5, 10]}, "from": 1})") == "proved");
+  CHECK(verdict(grow, R"({"kind": "stay", "box": {"x": [1.5, 10]}, "from": 0.99})") == "unknown");
+  CHECK(verdict(grow, R"({"kind": "stay", "box": {"x": [0.5, 2.2]}, "to": 1})") == "proved");  // not the flowpipe of [1, 2]
+  CHECK(verdict(grow, R"({"kind": "stay", "box": {"x": [0.5, 2.2]}, "to": 1.01})") == "unknown");
+  // x' = 0, then x = x + 1 after the flow: at t = 1 the flow ends at x0 (then the jump), so the
+  // sample (x0 + 1) is not the flow's end and the flowpipe into it stays checked
+  const std::string jump_after = R"([{"flow": {"odes": {"x": "0"}, "duration": 1, "step": 0.5}}, {"assign": "x", "expr": "x + 1"}])";
+  CHECK(verdict(jump_after, R"({"kind": "stay", "box": {"x": [1.5, 10]}, "from": 1})") == "unknown");
+  CHECK(verdict(jump_after, R"({"kind": "stay", "box": {"x": [1.5, 10]}, "from": 1, "over": "samples"})") == "proved");
+  // a jump before the flow: the flow's start is not the sample, the flowpipe after `to` stays
+  const std::string jump_before = R"([{"assign": "x", "expr": "x + 1"}, {"flow": {"odes": {"x": "0"}, "duration": 1, "step": 0.5}}])";
+  CHECK(verdict(jump_before, R"({"kind": "stay", "box": {"x": [0.5, 2.15]}, "to": 1})") == "unknown");
+  CHECK(verdict(jump_before, R"({"kind": "stay", "box": {"x": [0.5, 2.15]}, "to": 1, "over": "samples"})") == "proved");
 }
 
 TEST_CASE("properties: a time is a sampling instant only when it is exactly k periods, as reals") {

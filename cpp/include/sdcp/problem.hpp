@@ -118,6 +118,9 @@ struct Property {
   // the default when a mode has a flow item).
   bool over_flowpipe = false;
   double from = 0.0, to = rounding::kInf;  // stay / avoid: the time window
+  // stay / avoid: the sample k with k periods == from (to) exactly as reals, when there is one; the
+  // flowpipe into sample k (out of sample k) then meets the window only at that sample
+  std::optional<std::size_t> from_sample, to_sample;
   // reach at a time: the sample there when the time is exactly k periods (as reals), else the
   // flowpipes of the steps that may hold it (both neighbours when it is within rounding of a sample)
   std::optional<std::size_t> at_sample;

@@ -89,6 +89,28 @@ class HighTerms {
   }
   // Sorts terms appended in any order with distinct monomials.
   void sort();
+  // For each term (m, c) of the sorted range [first, last) in order: add(coefficient of m here,
+  // inserted as 0 when absent, c). One linear merge instead of a search and an insertion per
+  // term; a monomial repeated in the range is added to in the range's order.
+  template <class It, class Add>
+  void merge(It first, It last, Add&& add) {
+    thread_local Terms out;
+    out.clear();
+    out.reserve(terms_.size() + static_cast<std::size_t>(last - first));
+    auto a = terms_.begin();
+    for (It b = first; b != last; ++b) {
+      while (a != terms_.end() && a->first < b->first) out.push_back(*a++);
+      if (!out.empty() && out.back().first == b->first) {
+        add(out.back().second, b->second);
+        continue;
+      }
+      if (a != terms_.end() && a->first == b->first) out.push_back(*a++);
+      else out.emplace_back(b->first, 0.0);
+      add(out.back().second, b->second);
+    }
+    while (a != terms_.end()) out.push_back(*a++);
+    terms_.swap(out);
+  }
   void clear() { terms_.clear(); }
   void reserve(std::size_t n) { terms_.reserve(n); }
   bool empty() const { return terms_.empty(); }
