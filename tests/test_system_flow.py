@@ -310,6 +310,30 @@ def test_sdcp_verify_runs_a_perceived_sampled_data_loop(tmp_path: Path, capsys) 
     assert "proved" in text and "x in [-2.5, 2.5]" in text
 
 
+def test_sdcp_verify_runs_a_true_state_loop_without_bounds(tmp_path: Path, capsys) -> None:
+    """The ARCH setting through the command line: no measured quantity, no --bounds; the guarantee
+    is for every initial state (no probability); a perceiving system without --bounds is refused."""
+    from sdcp.cli import main
+
+    system = tmp_path / "di.system.json"
+    system.write_text(json.dumps(loop()))
+    out = tmp_path / "reach.json"
+    rc = main(["verify", "--system", str(system), "--box", "x=0.9,1.0", "--box", "v=-0.1,0", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    result = json.loads(out.read_text())
+    assert result["verdict"] == "proved" and result["conditional_on"]["bounds"] is None
+    assert result["conditional_on"]["probability"] == 1.0 and result["conditional_on"]["alpha"] is None
+    assert "for every initial state in the box" in text and "probability" not in text
+    perceived = tmp_path / "p.system.json"
+    perceived.write_text(json.dumps(loop(measured=[{"name": "y", "expr": "x"}], controller={**loop()["controller"], "inputs": ["y", "v"]})))
+    out2 = tmp_path / "reach2.json"
+    assert main(["verify", "--system", str(perceived), "--box", "x=0.9,1.0", "--box", "v=-0.1,0", "--out", str(out2)]) == 2
+    assert "--bounds is required" in capsys.readouterr().err and not out2.exists()
+    assert main(["verify", "--out", str(out2)]) == 2  # Mountain Car perceives its position
+    assert "--bounds is required" in capsys.readouterr().err and not out2.exists()
+
+
 def test_fuzz_flow_system_json_is_a_system_or_one_clear_error(tmp_path: Path) -> None:
     """Mutated sampled-data SYSTEM.json (outputs, disturbance, flow, property): it loads, builds a
     problem and simulates, or is one InputError line; never another exception."""

@@ -43,7 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "first failing subset and why.",
     )
     p.add_argument("--controller", help="controller network: Verisig DNN YAML, or ONNX (.onnx) (default: the shipped controller.yml, see `sdcp models`)")
-    p.add_argument("--bounds", required=True, help="BOUNDS.json from `sdcp calibrate` (region or time kind, or a partition over position and velocity)")
+    p.add_argument("--bounds", help="BOUNDS.json from `sdcp calibrate` (region or time kind, or a partition over position and velocity); "
+                   "required unless --system names a system without measured quantities (its controller reads the true state)")
     p.add_argument("--initial", nargs=2, type=finite_float, metavar=("LO", "HI"), help="Mountain Car: initial position interval, inside [-1.2, 0.6] with LO <= HI (default -0.51 -0.49; with --system give --box)")
     p.add_argument("--subsets", type=positive_int, help="number of equal initial subsets K (default 200; with --system: K equal parts of "
                    "the first state variable, default 1, or --split)")
@@ -129,7 +130,12 @@ def run(args: argparse.Namespace) -> int:
     if args.system:
         check_paths([("--system", args.system), ("--controller", args.controller), ("--bounds", args.bounds)],
                     [("--out", args.out), ("--problem-out", args.problem_out)])
-        bounds = Bounds.load(args.bounds)
+        bounds = Bounds.load(args.bounds) if args.bounds else None
+        if bounds is None:
+            from ..system import System
+
+            if System.load(args.system, controller=args.controller).measured:
+                raise InputError("--bounds is required: the system perceives its state (it has measured quantities)")
         with _claims() as claims:
             problem, controller_sha = _system_problem(args, bounds)
         return _run_problem(args, problem, None, bounds, args.system, controller_sha, claims)
@@ -139,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
     args.subsets = args.subsets or 200
     args.semantics = args.semantics or "simulator"
     args.steps = 90 if args.steps is None else args.steps
+    if not args.bounds:
+        raise InputError("--bounds is required for Mountain Car (its controller reads the perceived position)")
     controller = args.controller or str(default_controller_path())
     check_paths([("--controller", controller), ("--bounds", args.bounds)], [("--out", args.out), ("--problem-out", args.problem_out)])
     check_memory(REACH_BYTES_PER_SUBSET_STEP * args.subsets * (args.steps + 1), f"--subsets {args.subsets} x {args.steps + 1} steps")
@@ -181,8 +189,9 @@ def conditional_on(problem: dict, bounds: Any, system_file: str, controller_sha2
     bytes --problem-out writes), the controller's sha256, the property, sdcp's version, and what
     rests on the user's word alone (`claims`: the bound's missing records)."""
     return {
-        "guarantee": guarantee_text(bounds.alpha), "alpha": float(bounds.alpha), "probability": 1 - float(bounds.alpha),
-        "bounds": bounds.provenance(),
+        "guarantee": guarantee_text(_alpha(bounds)), "alpha": None if bounds is None else float(bounds.alpha),
+        "probability": 1.0 if bounds is None else 1 - float(bounds.alpha),
+        "bounds": None if bounds is None else bounds.provenance(),
         "system": {"file": str(system_file), "sha256": hashlib.sha256(read_bytes(system_file, "system file")).hexdigest()},
         "problem_sha256": hashlib.sha256((json_text(problem) + "\n").encode("utf-8")).hexdigest(),
         "controller_sha256": controller_sha256,
@@ -193,10 +202,18 @@ def conditional_on(problem: dict, bounds: Any, system_file: str, controller_sha2
     }
 
 
-def guarantee_text(alpha: float) -> str:
-    """The paper's guarantee, in words: what a proof under conformal bounds at level alpha means."""
-    return (f"with probability >= {1 - float(alpha):g} (1 - alpha, alpha = {float(alpha):g}) over the calibration data, "
+def guarantee_text(alpha: float | None) -> str:
+    """The paper's guarantee, in words: what a proof under conformal bounds at level alpha means
+    (None, no bounds: the controller reads the true state, and the proof holds for every initial state)."""
+    if alpha is None:
+        return "for every initial state in the box (no perception bounds: the controller reads the true state)"
+    alpha = float(alpha)
+    return (f"with probability >= {1 - alpha:g} (1 - alpha, alpha = {alpha:g}) over the calibration data, "
             "under exchangeability of calibration and deployment trajectories")
+
+
+def _alpha(bounds: Any) -> float | None:
+    return None if bounds is None else float(bounds.alpha)
 
 
 def property_text(problem: dict) -> str | None:
@@ -235,9 +252,9 @@ def _verdict_text(result: Any, problem: dict, bounds: Any) -> str:
     prop = property_text(problem)
     if prop is None:
         return (f"no property to prove (no safe box or goal): {start}, the reach sets hold the closed loop for "
-                f"{problem['steps']} steps {guarantee_text(bounds.alpha)}")
+                f"{problem['steps']} steps {guarantee_text(_alpha(bounds))}")
     if result.verdict == "proved":
-        return f"proved: {start}, the closed loop {prop}, {guarantee_text(bounds.alpha)}"
+        return f"proved: {start}, the closed loop {prop}, {guarantee_text(_alpha(bounds))}"
     return f"not proved: {start}, the reach sets do not show that the closed loop {prop}"
 
 
