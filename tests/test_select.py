@@ -185,6 +185,8 @@ def test_cli_selects_and_writes(capsys, traj_file, tmp_path):
     (["--regions-range", "4", "2"], "LO must be at most HI"),
     (["--method", "time"], "goes with --method state"),
     (["--box", "position=-0.5,-0.4"], "--box goes with --system"),
+    (["--n-weights", "10"], "time baseline's splits"),
+    (["--search-option", "generations=3", "--search", "dp", "ga"], "one --search"),
 ])
 def test_cli_bad_selection_is_one_line(capsys, traj_file, tmp_path, extra, message):
     out = tmp_path / "b.json"

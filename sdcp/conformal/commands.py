@@ -221,6 +221,9 @@ def _select_options(args: argparse.Namespace) -> None:
         raise InputError("--box goes with --system (Mountain Car takes --initial)")
     if args.system is not None and args.initial is not None:
         raise InputError("--initial goes with Mountain Car (no --system): with --system give --box NAME=LO,HI per state variable")
+    for k in ("n_weights", "n_time_bound"):
+        if getattr(args, k) is not None:
+            raise InputError(f"--{k.replace('_', '-')} sizes the time baseline's splits: --select reach uses the region, bound and test splits")
     if args.search_option and (args.search is None or len(args.search) > 1):
         raise InputError("--search-option applies to one search: give one --search with it")
 
