@@ -277,3 +277,10 @@ def test_cli_any_system_by_its_safe_box_margin(capsys, pendulum_file, tmp_path):
                                  "--box", "theta=0.25,0.3", "--box", "theta_dot=0,0", "--over", "theta", "--no-progress",
                                  "--out", str(tmp_path / "c.json")])
     assert code == 2 and "nothing about the initial set" in err and not (tmp_path / "c.json").exists()
+
+
+def test_a_search_for_regions_only_skips_the_boxes(trajs, setting):
+    sel = small(trajs, setting, searches=["de", "dp"])
+    names = [c.name for c in sel.candidates()]
+    assert "de-el-M2@position" in names and "de-el-M2@velocity" in names
+    assert not any(n.startswith("de-") and "+" in n for n in names) and "dp-el-M2@position+velocity" in names

@@ -272,16 +272,15 @@ class Selection:
                                     unvisited=unvisited, decay=decay, splits=self.splits)
 
     def searches_for(self, axes: tuple[str, ...]) -> tuple[str, ...]:
+        """The searches given (default all) that apply to these axes (de: regions only)."""
         known = SEARCHES if self._single_region(axes) else PARTITION_SEARCHES
-        if self.searches is None:
-            return known
-        bad = [s for s in self.searches if s not in known]
-        if bad:
-            raise InputError(f"search {bad[0]!r} does not apply to {'regions' if len(axes) == 1 else 'boxes'} over "
-                             f"{', '.join(axes)} (searches: {', '.join(known)})")
-        return self.searches
+        return known if self.searches is None else tuple(s for s in self.searches if s in known)
 
     def candidates(self) -> list[Candidate]:
+        for s in self.searches or ():
+            if not any(s in self.searches_for(axes) for axes in self.calibrations):
+                raise InputError(f"search {s!r} applies to none of the candidates' axes (regions: {', '.join(SEARCHES)}; "
+                                 f"boxes: {', '.join(PARTITION_SEARCHES)})")
         out = []
         for axes in self.calibrations:
             for search in self.searches_for(axes):
