@@ -233,7 +233,7 @@ def test_reach_tubes_figure_is_widths_with_lower_bounds_and_a_zoom(run_dir: Path
 def test_perception_errors_figure_is_quantile_bands(run_dir: Path) -> None:
     fig = find(FIGURES, "position p", "perception error |p_hat - p|")
     assert [a["xlabel"] for a in fig] == ["position p", "time step k"]
-    assert fig[0]["legend"] == ["99 % - max", "90 - 99 %", "50 - 90 %", "0 - 50 %", "median"]
+    assert fig[0]["legend"] == ["99 % - max", "90 - 99 %", "median - 90 %", "min - median", "median"]
     assert (run_dir / "perception_errors.png").stat().st_size > 10_000
 
 

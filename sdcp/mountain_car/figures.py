@@ -27,7 +27,7 @@ def region_error_table(trajs: TrajectorySet, edges=(-1.2, -0.9, -0.6, -0.45, -0.
 
 
 # Nested bands, widest first: (lower quantile, upper quantile, legend label, shade of blue)
-BANDS = ((0.99, 1.0, "99 % - max", 0.15), (0.9, 0.99, "90 - 99 %", 0.3), (0.5, 0.9, "50 - 90 %", 0.5), (0.0, 0.5, "0 - 50 %", 0.75))
+BANDS = ((0.99, 1.0, "99 % - max", 0.15), (0.9, 0.99, "90 - 99 %", 0.3), (0.5, 0.9, "median - 90 %", 0.5), (0.0, 0.5, "min - median", 0.75))
 
 
 def quantile_bands(x: np.ndarray, err: np.ndarray, edges: np.ndarray) -> dict[str, np.ndarray]:
