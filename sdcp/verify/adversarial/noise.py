@@ -49,12 +49,10 @@ def eta_torch(bound: Bounds, x: Any, k: int, variables: Sequence[str], column: i
         eta = torch.as_tensor(_finite(bound.eta), dtype=x.dtype)
         idx = torch.clamp(torch.searchsorted(edges, p.contiguous(), right=False), 1, len(bound.eta)) - 1  # edges[i-1] < p <= edges[i]
         return torch.where((p >= edges[0]) & (p <= edges[-1]), eta[idx], torch.zeros_like(p))
-    c = xd[..., [list(variables).index(v) for v in bound.variables]]
+    c = xd[..., [list(variables).index(v) for v in bound.variables]].unsqueeze(-2)  # (..., 1, k) against (M, k)
     lo, hi = (torch.as_tensor(bound.boxes[:, :, i], dtype=x.dtype) for i in (0, 1))
     floor = torch.as_tensor(bound.domain[:, 0], dtype=x.dtype)
-    values = _finite(bound.eta[:, column])
-    e = torch.zeros(c.shape[:-1], dtype=x.dtype)
-    for b in range(lo.shape[0]):  # box_index's rule, box by box (a later box wins, as there)
-        inside = ((c > lo[b]) | ((c == lo[b]) & (lo[b] == floor))) & (c <= hi[b])
-        e = torch.where(inside.all(dim=-1), float(values[b]), e)
-    return e
+    values = torch.as_tensor(_finite(bound.eta[:, column]), dtype=x.dtype)
+    inside = (((c > lo) | ((c == lo) & (lo == floor))) & (c <= hi)).all(dim=-1)  # box_index's rule, all boxes at once
+    last = inside.shape[-1] - 1 - torch.argmax(inside.flip(-1).to(torch.int8), dim=-1)  # a later box wins, as there
+    return torch.where(inside.any(dim=-1), values[last], torch.zeros((), dtype=x.dtype))
