@@ -70,13 +70,14 @@ def main() -> int:
     ap.add_argument("--n", type=int, default=4000)
     ap.add_argument("--steps", type=int, default=90)
     ap.add_argument("--trajectories")
+    ap.add_argument("--controller", help="with --trajectories: the controller the data were collected with (default the shipped one)")
     ap.add_argument("--system", choices=("mountain_car", "pendulum"), default="mountain_car")
     ap.add_argument("--budget", type=float, default=0.0, help="engine-in-the-loop GA seconds (default 0)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--metric", choices=("max-set-size", "final-width", "margin"), default="max-set-size")
     a = ap.parse_args()
-    controller = None
+    controller = a.controller
     if a.trajectories:
         trajs = load(a.trajectories)
         what = a.trajectories
