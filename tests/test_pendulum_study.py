@@ -39,7 +39,7 @@ def test_quick_study_writes_every_output(run_dir: Path) -> None:
         assert (run_dir / name).stat().st_size > 0, name
     summary = json.loads((run_dir / "summary.json").read_text())
     kinds = {r["kind"] for r in summary["rows"]}
-    assert kinds == {"time", "union", "theta", "boxes"}
+    assert kinds == {"time", "union", "theta", "boxes", "select"}  # select: the partition chosen by its reach set
     assert summary["safe"] == {"theta": [-0.3, 0.3]}
     for r in summary["rows"]:
         assert r["verdict"] in ("proved", "unknown")
