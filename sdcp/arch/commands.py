@@ -36,8 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--networks", required=True, help="folder with the controller networks the SYSTEM.json files name (.polar, ...)")
     p.add_argument("--out", required=True, help="output folder (created; table.md, summary.json, figures/, witnesses/)")
-    p.add_argument("--benchmark", action="append", default=[], metavar="NAME",
-                   help="run only this benchmark (e.g. TORA) or instance (TORA/sigmoid); repeatable (default: all)")
+    p.add_argument("--benchmark", action="extend", nargs="+", default=[], metavar="NAME",
+                   help="run only this benchmark (e.g. TORA) or instance (TORA/sigmoid); several names or repeated (default: all)")
     p.add_argument("--suite", help="suite manifest (default: the checkout's examples/arch/suite.json)")
     p.add_argument("--samples", type=positive_int, default=1000, help="runs simulated for falsification per instance (default 1000)")
     p.add_argument("--check-samples", type=non_negative_int, default=0, metavar="N",
