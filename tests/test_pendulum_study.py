@@ -85,11 +85,12 @@ def test_draws_and_region_coverage(run_dir: Path) -> None:
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["draws"]["seeds"] == [0, 1]
     draw0 = json.loads((run_dir / "draws" / "seed-0.json").read_text())["methods"]
-    for r in summary["rows"]:  # draw 0 is the table's own split
+    drawn = [r for r in summary["rows"] if r["kind"] != "select"]  # the selected-by-reach rows are not re-drawn
+    for r in drawn:  # draw 0 is the table's own split
         size = r["max_set_size"]
         want = None if size is None or not np.isfinite(size) else pytest.approx(size, rel=1e-12)
         assert draw0[r["name"]]["max_set_size"] == want and draw0[r["name"]]["coverage"] == r["coverage"], r["name"]
-    assert {s["name"] for s in summary["draws"]["methods"]} == {r["name"] for r in summary["rows"]}
+    assert {s["name"] for s in summary["draws"]["methods"]} == {r["name"] for r in drawn}
     boxes = [v for k, v in summary["region_coverage"].items() if k.startswith("boxes") and v]
     assert boxes and all(len(p["where"]) == 2 and p["visitors"] >= 0 for v in boxes for p in v)
     table = (run_dir / "table.md").read_text()
