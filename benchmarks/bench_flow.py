@@ -42,7 +42,7 @@ from _machine import machine
 @dataclass
 class Setting:
     T: float
-    step: float | str  # a number, or "adaptive" (Flow*: 0.002 - 0.1; sdcp: tolerance 1e-4)
+    step: float | str  # a number, or "adaptive" (both: steps in [0.002, 0.1]; Flow*: remainder estimate 1e-4; sdcp: tolerance 1e-4)
     order: int
     note: str = ""
     flowstar: bool = True  # False: an extra sdcp-only row (Flow* runs the same only with --both-extra)
@@ -140,7 +140,7 @@ int main() {
 
 def sdcp_problem(b: Bench, s: Setting) -> str:
     flow = {"odes": dict(zip(b.variables, b.odes)), "duration": s.T, "order": s.order,
-            **({"step": "adaptive", "tolerance": 1e-4} if s.step == "adaptive" else {"step": s.step})}
+            **({"step": "adaptive", "tolerance": 1e-4, "min_step": 0.002, "max_step": 0.1} if s.step == "adaptive" else {"step": s.step})}
     return json.dumps({"format": "sdcp-problem/1", "variables": b.variables,
                        "initial": {"mode": "m", "box": dict(zip(b.variables, b.box))}, "steps": 1,
                        "modes": {"m": {"update": [{"flow": flow}]}}, "options": {"model": "tight", "threads": 1}})

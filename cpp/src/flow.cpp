@@ -166,8 +166,9 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       // step ends at the real duration).
       const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
       s = validated_step(ode, values, x, st.order, tau, w, tried == growth_for ? &growth : nullptr);
-      if (s && st.adaptive && s->remainder_width > st.tolerance) s.reset();
-      if (s || halvings >= st.max_halvings) break;
+      const bool can_halve = halvings < st.max_halvings && 0.5 * tried >= st.min_step;
+      if (s && st.adaptive && s->remainder_width > st.tolerance && can_halve) s.reset();
+      if (s || !can_halve) break;
       tried *= 0.5;
     }
     if (!s) {
@@ -223,7 +224,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     res.times.push_back(end);
     t = end;
     // Fixed steps go back to the nominal step; adaptive ones grow when the remainder is small.
-    h = st.adaptive && halvings == 0 && s->remainder_width < 0.1 * st.tolerance ? std::min(2.0 * tried, 64.0 * st.step) : st.adaptive ? tried : st.step;
+    h = st.adaptive && halvings == 0 && s->remainder_width < 0.1 * st.tolerance ? std::min({2.0 * tried, 64.0 * st.step, st.max_step}) : st.adaptive ? tried : st.step;
   }
   // The remainder symbols move down over the time symbol: first_free_symbol, ...
   std::vector<std::uint32_t> map(next);

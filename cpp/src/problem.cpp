@@ -420,7 +420,7 @@ void check_reads(const Expr& e, const std::vector<bool>& defined, const Problem&
 // x' = f(x) over state variables, every other value held (the control over the period).
 void parse_flow(const json& j, const std::string& path, const Scope& scope, const std::vector<bool>& defined, Item& item) {
   if (!j.is_object()) fail(path, "must be an object with 'odes', 'duration' and 'step'");
-  check_keys(j, path, {"odes", "duration", "step", "tolerance", "order", "max_halvings"});
+  check_keys(j, path, {"odes", "duration", "step", "tolerance", "min_step", "max_step", "order", "max_halvings"});
   const Problem& p = scope.p;
   const json& odes = need(j, "odes", path);
   if (!odes.is_object() || odes.empty()) fail(path + ".odes", "must be an object state variable -> derivative expression");
@@ -450,7 +450,20 @@ void parse_flow(const json& j, const std::string& path, const Scope& scope, cons
     item.flow.adaptive = true;
     item.flow.step = duration.hi() / 8;
     if (!j.contains("tolerance")) fail(path + ".tolerance", "missing (adaptive steps need the widest remainder growth per step)");
+    // the step stays in [min_step, max_step] (Flow*'s adaptive range); at min_step a validated
+    // step is taken even when its remainder exceeds the tolerance (it is sound, only wider)
+    if (j.contains("max_step")) {
+      item.flow.step = number(j.at("max_step"), path + ".max_step");
+      if (!(item.flow.step > 0) || item.flow.step > duration.hi()) fail(path + ".max_step", "must be > 0 and at most the duration");
+    }
+    item.flow.max_step = item.flow.step;
+    if (j.contains("min_step")) {
+      item.flow.min_step = number(j.at("min_step"), path + ".min_step");
+      if (!(item.flow.min_step > 0) || item.flow.min_step > item.flow.step) fail(path + ".min_step", "must be > 0 and at most max_step");
+    }
   } else {
+    for (const char* k : {"min_step", "max_step"})
+      if (j.contains(k)) fail(path + "." + k, "applies to \"step\": \"adaptive\" only");
     item.flow.step = number(st, path + ".step");
     if (!(item.flow.step > 0)) fail(path + ".step", "must be > 0");
     if (item.flow.step > duration.hi()) fail(path + ".step", "is longer than the duration");

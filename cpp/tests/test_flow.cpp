@@ -214,6 +214,20 @@ TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
     e.drop_symbols_from(2);  // the remainders, carried as symbols
     CHECK(e.remainder().width() < 1e-7 * static_cast<double>(r.times.size()) * 4);
   }
+  // steps in [min_step, max_step]: never longer than max_step, never halved below min_step (there
+  // a validated step is taken although its remainder is over the tolerance)
+  st.min_step = 0.05;
+  st.max_step = 0.1;
+  st.tolerance = 1e-12;
+  const FlowResult b = integrate_flow(ode, box_models({Interval(1.4, 1.41), Interval(2.4, 2.41)}), st, 2);
+  REQUIRE(b.ok);
+  CHECK(b.times.back() == 1.0);
+  double t = 0.0;
+  for (double e : b.times) {
+    CHECK(e - t <= 0.1 + 1e-15);
+    CHECK(e - t >= 0.05 - 1e-15);
+    t = e;
+  }
 }
 
 #include <nlohmann/json.hpp>
@@ -276,6 +290,10 @@ TEST_CASE("flow item: hostile settings are one clear error; a blow-up is flow_no
   CHECK(error(R"({"odes": {"y": "1"}, "duration": 0.1, "step": 0.05})").find("not a state variable") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "[0, 1]"}, "duration": 0.1, "step": 0.05})").find("no interval constants") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": "adaptive"})").find("tolerance") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": "adaptive", "tolerance": 1e-6, "max_step": 0.2})").find("max_step") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": "adaptive", "tolerance": 1e-6, "max_step": 0.01, "min_step": 0.02})").find("min_step") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": "adaptive", "tolerance": 1e-6, "min_step": 0})").find("min_step") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "min_step": 0.01})").find("adaptive") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 9})").find("order") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 1})").find("must be in [2, 8]") != std::string::npos);
   const std::string blowup = R"([{"flow": {"odes": {"x": "x^2"}, "duration": 1, "step": 0.05, "max_halvings": 5}}])";

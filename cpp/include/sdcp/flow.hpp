@@ -37,6 +37,8 @@ struct FlowSettings {
   double step = 0.0;        // fixed step (the last one ends at duration); the first try when adaptive
   bool adaptive = false;    // shrink or grow the step so each remainder stays within `tolerance`
   double tolerance = 1e-6;  // adaptive: the widest remainder accepted per integration step
+  double min_step = 0.0;    // adaptive: no halving below it (a validated step there is taken)
+  double max_step = rounding::kInf;  // adaptive: no growth above it
   int order = 4;            // Taylor order (total degree in the set's symbols and time)
   int max_halvings = 12;
   // Each step's remainder becomes a new symbol of its variable (kept linear: LinearSymbols), so the
