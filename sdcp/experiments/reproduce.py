@@ -661,11 +661,13 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
         # branches on region bounds; the merge comparison above shows the policies' effect).
         verisig = run.reach(name, bounds[name], folder="verisig", model="verisig", merge="greedy")
         lb_size = lower["max_set_size"]
+        # a set the Verisig-faithful model lost is stored as null: an infinite size, not a missing one
+        loose = None if not verisig else float("inf") if verisig["max_set_size"] is None else verisig["max_set_size"]
         out.append({"name": name, "label": r["label"], "M": r["M"], "tight": r["max_set_size"],
-                    "verisig": verisig["max_set_size"] if verisig else None,
+                    "verisig": loose,
                     "verisig_avg_time_s": verisig["avg_time_s"] if verisig else None, "lower_bound": lb_size,
                     "gap_tight": r["max_set_size"] / lb_size if lb_size > 0 else None,
-                    "gap_verisig": verisig["max_set_size"] / lb_size if verisig and lb_size > 0 else None})
+                    "gap_verisig": loose / lb_size if loose is not None and lb_size > 0 else None})
     return out
 
 
