@@ -2,7 +2,7 @@
 
 The ARCH-COMP TORA loop (scenario 2, sigmoid network from ../shared/reference/arch-comp, 10
 periods of 0.5 s, states recorded at the 0.05 s integration steps). For each batch size (state
-components per solve_ivp system, `sdcp.system._BATCH`) the wall time of 10^4 runs; the largest
+components per solve_ivp system, `sdcp.system.simulate._BATCH`) the wall time of 10^4 runs; the largest
 difference of the final states from (a) the run at the default batch and (b) 50 runs each solved
 alone by solve_ivp at rtol 1e-13, atol 1e-14.
 
@@ -24,7 +24,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).parent))
 from _machine import machine  # noqa: E402
 
-import sdcp.system as S  # noqa: E402
+import sdcp.system.simulate as S  # noqa: E402
 
 NET = Path(__file__).resolve().parents[2] / "shared" / "reference" / "arch-comp" / "TORA" / "TORA_sigmoid_controller.polar"
 INIT = {"x1": [-0.77, -0.75], "x2": [-0.45, -0.43], "x3": [0.51, 0.54], "x4": [-0.3, -0.28]}

@@ -310,6 +310,19 @@ def test_sdcp_verify_runs_a_perceived_sampled_data_loop(tmp_path: Path, capsys) 
     assert "proved" in text and "x in [-2.5, 2.5]" in text
 
 
+def test_adaptive_flow_steps_reach_the_engine_and_bad_ranges_are_refused() -> None:
+    """flow.min_step / max_step (adaptive only) go to the problem's flow item as written."""
+    flow = {"odes": {"x": "v", "v": "u"}, "period": 0.2, "step": "adaptive", "tolerance": 1e-6, "min_step": 0.01, "max_step": 0.1}
+    system = System.from_json(loop(flow=flow))
+    item = [i for i in system.problem(None, {"x": (0.9, 1.0), "v": (-0.1, 0.0)}, 1, 2)["modes"]["run"]["update"] if "flow" in i][0]
+    assert item["flow"]["min_step"] == 0.01 and item["flow"]["max_step"] == 0.1
+    for bad, text in [({"min_step": 0.2, "max_step": 0.1}, "at most max_step"), ({"max_step": 0.3}, "max_step must be a number in"),
+                      ({"step": 0.05, "tolerance": None, "min_step": 0.01}, "adaptive")]:
+        f = {k: v for k, v in {**flow, **bad}.items() if v is not None}
+        with pytest.raises(InputError, match=text):
+            System.from_json(loop(flow=f))
+
+
 def test_sdcp_verify_runs_a_true_state_loop_without_bounds(tmp_path: Path, capsys) -> None:
     """The ARCH setting through the command line: no measured quantity, no --bounds; the guarantee
     is for every initial state (no probability); a perceiving system without --bounds is refused."""
