@@ -16,7 +16,10 @@ verification (Mountain Car: 20 subsets of [-0.51, -0.49], 90 steps). "Scatter" i
 deviation over candidates of (full-verification value - selection value): how far the selection's
 cheap estimate (eta of the region split, few subsets) is from what is finally proved.
 
-    python benchmarks/bench_select.py [--n 4000] [--budget 0] [--trajectories F [--system pendulum]]
+With --baseline the time-series baseline is a candidate too (scored on the region split, calibrated on the
+bound split when chosen), as `sdcp calibrate --select reach` has it unless --select-partitions-only.
+
+    python benchmarks/bench_select.py [--n 4000] [--budget 0] [--baseline] [--trajectories F [--system pendulum]]
 """
 
 from __future__ import annotations
@@ -76,6 +79,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--metric", choices=("max-set-size", "final-width", "margin"), default="max-set-size")
+    ap.add_argument("--baseline", action="store_true", help="the time-series baseline a candidate too (as `sdcp calibrate --select reach` has it)")
     a = ap.parse_args()
     controller = a.controller
     if a.trajectories:
@@ -96,7 +100,7 @@ def main() -> int:
     t0 = time.perf_counter()
     domains = {"theta": (-0.5, 0.5), "theta_dot": (-1.0, 1.0)} if a.system == "pendulum" else {}  # the pendulum study's
     sel = Selection(trajs, sel_setting, over, regions=range(2, 9), searches=["dp"], losses=["el", "etdl"], seed=a.seed,
-                    domains=domains, executor=Local(progress=False, jobs=a.jobs))
+                    domains=domains, executor=Local(progress=False, jobs=a.jobs), baseline=a.baseline)
     choice = sel.select(budget_s=a.budget)
     chosen = sel.calibrate(choice)
     wall = time.perf_counter() - t0
@@ -122,7 +126,7 @@ def main() -> int:
             print(f"| {name}{mark} | {s['value']:.4f} | {f['value']:.4f} | {f['steps_reached']} |")
     print(f"| time baseline | - | {tb['value']:.4f} | {tb['steps_reached']} |")
     got = [(n, s, f) for n, s, f, _ in rows if s is not None]
-    loss_based = [(n, s, f) for n, s, f in got if not n.startswith("engine")]
+    loss_based = [(n, s, f) for n, s, f in got if not n.startswith("engine") and n != "time-series baseline"]
     best = min(loss_based, key=lambda r: tuple(r[2]["key"]))  # by the full verification: the best a user could have had
     sel_full = next(f for n, s, f in got if n == choice.chosen.candidate.name)
     d = np.array([f["value"] - s["value"] for _, s, f in got if np.isfinite(f["value"]) and np.isfinite(s["value"])])

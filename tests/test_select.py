@@ -234,6 +234,28 @@ def test_validity_of_selection_by_reach_over_200_redraws():
     assert mean >= 1 - alpha - 0.01
 
 
+@pytest.mark.slow
+def test_validity_of_the_baseline_as_selected_over_200_redraws():
+    """The baseline's calibration when it is chosen (the region split's weights, C on the bound
+    split): mean test coverage over 200 re-drawn splits >= 1 - alpha. With the choice independent
+    of the bound split (the fast test above), this is the selected baseline's guarantee."""
+    alpha, redraws = 0.05, 200
+    trajs = velocity_noise_trajectories(1200, 20, seed=11)
+    setting = Setting.mountain_car(None, (-0.51, -0.49), 20, subsets=2)
+    cov = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for seed in range(2000, 2000 + redraws):
+            sel = Selection(trajs, setting, ["position"], regions=(2,), searches=["dp"], losses=["el"], alpha=alpha, seed=seed,
+                            grid_cells=12, baseline=True)
+            cov.append(sel._calibrate_baseline().info["coverage"]["fraction"])
+    cov = np.array(cov)
+    mean, se = cov.mean(), cov.std(ddof=1) / math.sqrt(redraws)
+    print(f"baseline as selected: mean coverage {mean:.4f} (s.e. {se:.4f}, min {cov.min():.4f}) over {redraws} re-draws")
+    assert mean + 1.96 * se >= 1 - alpha
+    assert mean >= 1 - alpha - 0.01
+
+
 @pytest.mark.slow  # spawning the workers takes a minute on a loaded 2-core machine
 def test_reach_runs_in_worker_processes_give_the_same_choice(trajs, setting):
     from sdcp.cluster import Local
@@ -284,3 +306,42 @@ def test_a_search_for_regions_only_skips_the_boxes(trajs, setting):
     names = [c.name for c in sel.candidates()]
     assert "de-el-M2@position" in names and "de-el-M2@velocity" in names
     assert not any(n.startswith("de-") and "+" in n for n in names) and "dp-el-M2@position+velocity" in names
+
+
+# ---------------------------------------------------------------- the time-series baseline as a candidate
+def test_the_baseline_is_a_candidate_scored_on_the_region_split_and_calibrated_on_the_bound_split(trajs, setting):
+    """With baseline=True the time-series bound competes by its reach set: its score uses the
+    region split only (weights and C), and when chosen its C comes from the bound split alone with
+    the region split's weights - the bound split never enters the choice."""
+    from sdcp.conformal.timeseries import time_bound, weights_greedy
+
+    sel = small(trajs, setting, baseline=True)
+    choice = sel.select()
+    names = [e.candidate.name for e in choice.candidates]
+    assert names[-1] == "time-series baseline" and names.count("time-series baseline") == 1
+    base = choice.candidates[-1]
+    assert base.score is not None and math.isfinite(base.score["value"])
+    best_partition = min((e for e in choice.candidates[:-1] if e.score is not None), key=lambda e: e.key)
+    assert choice.chosen is (base if base.key < best_partition.key else best_partition)
+    # the baseline calibrated by hand on the bound split
+    choice.chosen = base
+    b = sel.calibrate(choice)
+    level = sel._any_calibration.level
+    weights = weights_greedy(sel._any_calibration.part("region").errors, level).weights
+    eta, _ = time_bound(sel._any_calibration.part("bound").errors, weights, level, warn=False)
+    assert b.kind == "time" and np.array_equal(b.eta, eta)
+    assert b.info["selection"]["chosen"] == "time-series baseline" and b.info["selection"]["baseline"]
+    assert "coverage" in b.info
+    # the bound split never enters the choice: errors scaled there leave every score as it was
+    import dataclasses
+
+    bound = sel.splits.bound
+    est = trajs.estimates.copy()
+    est[bound] = trajs.states[bound][..., 0] + 5 * (est[bound] - trajs.states[bound][..., 0])
+    c2 = small(dataclasses.replace(trajs, estimates=est), setting, baseline=True).select()
+    assert [e.score for e in c2.candidates] == [e.score for e in choice.candidates]
+
+
+def test_without_baseline_no_time_candidate_and_reproduce_rows_stay_partitions(selected):
+    sel, choice = selected
+    assert all(e.candidate.search != "time" for e in choice.candidates)

@@ -117,6 +117,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="also search cut trees with the engine in the loop (GA or SA, fitness = the metric, seeded with the "
                    "loss-based optima) for this many seconds (default 0: the candidates only)")
     r.add_argument("--select-search", choices=ENGINE_SEARCHES, default="ga", help="the engine-in-the-loop search (default ga)")
+    r.add_argument("--select-partitions-only", action="store_true",
+                   help="leave out the time-series baseline, which is otherwise a candidate too (one measured quantity): "
+                   "chosen when it proves more, and then calibrated on the bound split alone")
     r.add_argument("--merge", choices=MERGES, help="engine merge policy of the reach runs (default: the engine's)")
     r.add_argument("--order", type=positive_int, help="Taylor order of the reach runs (default: the engine's)")
     r.add_argument("--neuron-slope", choices=("min-range", "secant"), help="order-1 neuron enclosures of the reach runs")
@@ -186,7 +189,8 @@ def _method_options(args: argparse.Namespace) -> None:
         return _select_options(args)
     given = [f"--{k.replace('_', '-')}" for k in SELECT_ONLY if getattr(args, k) not in (None, [])]
     given += [f"--{k.replace('_', '-')}" for k, default in (("metric", "max-set-size"), ("select_subsets", 4), ("select_budget", 0.0),
-                                                              ("select_search", "ga"), ("jobs", 1)) if getattr(args, k) != default]
+                                                              ("select_search", "ga"), ("jobs", 1), ("select_partitions_only", False))
+              if getattr(args, k) != default]
     if given:
         raise InputError(f"{given[0]} goes with --select reach (the partition chosen by its reach set)")
     for flag in ("search", "loss"):
@@ -364,7 +368,8 @@ def _calibrate_by_reach(args: argparse.Namespace) -> int:
     lo, hi = args.regions_range
     sel = Selection(traj, setting, over, regions=range(lo, hi + 1), searches=args.search, losses=args.loss or ("el", "etdl"),
                     alpha=args.alpha, seed=args.seed, grid_cells=args.grid_cells, domains=domains, unvisited=args.unvisited,
-                    decay=args.decay, search_options=dict(args.search_option), executor=ex, progress=not args.no_progress, **sizes)
+                    decay=args.decay, search_options=dict(args.search_option), executor=ex, progress=not args.no_progress,
+                    baseline=not args.select_partitions_only, **sizes)
     choice = sel.select(args.select_budget, args.select_search)
     bounds = sel.calibrate(choice)
     bounds.info["selection"]["ran_on"] = ex.describe()

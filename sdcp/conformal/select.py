@@ -42,7 +42,7 @@ from .boxes import partition_bound
 from .calibrate import Calibration, UNVISITED_TEXT, data_record, make_splits
 from .guillotine import PARTITION_SEARCHES, GridBox, decode, make_partition_objective, run_partition_search
 from .partition import SCORE_RULE, PartitionCalibration
-from .problem import LOSS_TITLES, LOSSES, make_objective
+from .problem import LOSSES, make_objective
 from .quantile import required_samples
 from .regions import region_visits, regional_bound
 from .search import SEARCHES, run_search
@@ -165,7 +165,14 @@ class Candidate:
 
     @property
     def name(self) -> str:
+        if self.search == "time":
+            return "time-series baseline"
         return f"{self.search}-{self.loss}-M{self.regions}@{'+'.join(self.over)}"
+
+
+# The time-series baseline as a candidate (Selection(baseline=True)): no partition, eta per step.
+# Its weights play the part of a partition's boxes (fitted on the region split), its C that of eta.
+BASELINE = Candidate((), "time", "-", 0)
 
 
 @dataclass
@@ -215,7 +222,8 @@ class Selection:
                  losses: Sequence[str] = ("el", "etdl"), alpha: float = 0.05, seed: int = 0,
                  grid_cells: int | None = None, domains: dict[str, tuple[float, float]] | None = None,
                  unvisited: str = "zero", decay: float = 0.9, search_options: dict[str, Any] | None = None,
-                 executor: Local | RayCluster | None = None, progress: bool = False, **split_sizes: int | None) -> None:
+                 executor: Local | RayCluster | None = None, progress: bool = False, baseline: bool = False,
+                 **split_sizes: int | None) -> None:
         if not isinstance(trajectories, TrajectorySet):
             raise InputError("selection by reach needs a trajectory file (states and estimates)")
         self.trajectories, self.setting = trajectories, setting
@@ -231,6 +239,7 @@ class Selection:
         self.search_options = dict(search_options or {})
         self.executor = executor or Local(progress=False)
         self.progress = progress
+        self.baseline = bool(baseline) and len(trajectories.measured) == 1  # a time bound is one quantity's
         self._check_setting()
         self.splits = make_splits(trajectories.n, seed, **split_sizes)
         domains = dict(domains or {})
@@ -239,6 +248,7 @@ class Selection:
             self.calibrations[axes] = self._calibration(axes, grid_cells, domains, unvisited, decay)
         self.record = data_record(trajectories.meta, trajectories.horizon)
         self._cache: dict[tuple, dict[str, Any]] = {}
+        self._weights: np.ndarray | None = None  # the baseline's, from the region split
         self.evaluations = 0
 
     # ------------------------------------------------------------------ setup
@@ -286,11 +296,17 @@ class Selection:
             for search in self.searches_for(axes):
                 losses = ("etdl",) if search == "uniform" else self.losses  # the uniform partition does not depend on the loss
                 out += [Candidate(axes, search, loss, m) for loss in losses for m in self.regions]
-        return out
+        return out + [BASELINE] * self.baseline  # last: a tie keeps the partition
 
     # ------------------------------------------------------------------ one candidate on the region split
     def search(self, c: Candidate) -> Evaluated:
-        """The candidate's partition from the loss search on the region split (None: no finite one)."""
+        """The candidate's partition from the loss search on the region split (None: no finite one);
+        the baseline's eta per step, likewise from the region split alone."""
+        if c.search == "time":
+            eta, _ = self._time_bound(self._any_calibration.part("region").errors)  # C on the region split too, as a partition's eta
+            if not np.isfinite(eta).any():
+                return Evaluated(c, None, None, math.inf, None, "the time-series baseline has no finite bound on the region split")
+            return Evaluated(c, eta, None, math.nan, None)
         cal = self.calibrations[c.over]
         try:
             if isinstance(cal, Calibration):
@@ -314,9 +330,29 @@ class Selection:
     def _options(self, search: str, known: Sequence[str]) -> dict[str, Any]:
         return self.search_options if search in known and self.searches is not None and len(self.searches) == 1 else {}
 
+    @property
+    def _any_calibration(self) -> Calibration:
+        """A 1-D calibration (one exists whenever the baseline is on: one quantity, each axis alone):
+        its splits and samples are every candidate's."""
+        return next(c for c in self.calibrations.values() if isinstance(c, Calibration))
+
+    def _time_bound(self, c_errors: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """The time-series baseline (Cleaveland et al.): weights a_t fitted on the region split
+        (the structure, as a partition's boxes), C the conformal bound of max_t a_t r_t on `c_errors`."""
+        from .timeseries import time_bound, weights_greedy
+
+        cal = self._any_calibration
+        if self._weights is None:
+            self._weights = weights_greedy(cal.part("region").errors, cal.level).weights
+        eta, c = time_bound(c_errors, self._weights, cal.level, warn=False)
+        return eta, {"weights": self._weights, "C": c, "weights_data": "region split", "C_trajectories": len(c_errors)}
+
     def region_bound(self, axes: tuple[str, ...], partition: Any) -> Bounds:
         """eta of a partition estimated on the region-search split alone (alpha/M per region or box):
-        what the selection runs the engine under. Never written: the bound split makes the real one."""
+        what the selection runs the engine under. Never written: the bound split makes the real one.
+        No axes: the baseline's eta per step (`partition` holds it)."""
+        if not axes:
+            return Bounds("time", np.asarray(partition, dtype=np.float64), self.alpha, info={"method": "time", **self.record})
         cal = self.calibrations[axes]
         info = {"method": "state", **self.record}
         if isinstance(cal, Calibration):
@@ -376,7 +412,8 @@ class Selection:
         t0 = time.perf_counter()
         found = [self.search(c) for c in tqdm(self.candidates(), desc="candidates", unit="cand", leave=False, disable=not self.progress)]
         ok = [e for e in found if e.partition is not None]
-        scores = self.evaluate([(e.candidate.over, e.partition, _key(e.candidate.over, e.grid_boxes)) for e in ok])
+        scores = self.evaluate([(e.candidate.over, e.partition, ("time",) if e.candidate.search == "time" else _key(e.candidate.over, e.grid_boxes))
+                                for e in ok])
         for e, s in zip(ok, scores):
             e.score = s
             if s is None:
@@ -399,7 +436,8 @@ class Selection:
         budget is split evenly between them."""
         from tqdm import tqdm
 
-        pairs = list(dict.fromkeys((e.candidate.over, e.candidate.regions) for e in sorted(scored, key=lambda e: e.key)))[:3]
+        pairs = list(dict.fromkeys((e.candidate.over, e.candidate.regions) for e in sorted(scored, key=lambda e: e.key)
+                                   if e.candidate.search != "time"))[:3]
         out, runs = [], []
         for i, (axes, m) in enumerate(tqdm(pairs, desc="engine search", unit="run", leave=False, disable=not self.progress)):
             seeds = [e for e in scored if e.candidate.over == axes and e.candidate.regions == m]
@@ -415,8 +453,11 @@ class Selection:
         """The chosen partition calibrated on the bound split as `sdcp calibrate` does (a loss-based
         candidate: the same call, so the same bound), with the selection recorded in info."""
         e = choice.chosen
-        c, cal = e.candidate, self.calibrations[e.candidate.over]
-        if not c.search.startswith("engine-"):
+        c = e.candidate
+        cal = self.calibrations.get(c.over)  # none for the baseline
+        if c.search == "time":
+            b = self._calibrate_baseline()
+        elif not c.search.startswith("engine-"):
             if isinstance(cal, Calibration):
                 b = cal.state(c.search, c.loss, c.regions, search_options=self._options(c.search, SEARCHES))
             else:
@@ -430,9 +471,26 @@ class Selection:
             "by": "reach", "data": "region split only (boxes, eta and reach runs); the bound split makes eta",
             "setting": self.setting.describe(), "chosen": c.name, "chosen_value": e.score["value"] if math.isfinite(e.score["value"]) else None,
             "chosen_steps_reached": e.score["steps_reached"], "over": list(self.calibrations)[0], "regions": self.regions,
-            "losses": list(self.losses), "candidates": [x.to_json() for x in choice.candidates],
+            "losses": list(self.losses), "baseline": self.baseline, "candidates": [x.to_json() for x in choice.candidates],
             "engine_search": choice.engine_search, "evaluations": self.evaluations, "seconds": choice.seconds,
         }
+        return b
+
+    def _calibrate_baseline(self) -> Bounds:
+        """The baseline chosen: its weights from the region split, C on the bound split alone (not on
+        the time splits of `sdcp calibrate --method time`, which overlap the region split the choice
+        read), so the choice and the weights are independent of the data C comes from."""
+        cal = self._any_calibration
+        eta, parts = self._time_bound(cal.part("bound").errors)
+        info: dict[str, Any] = {"method": "time", "seed": self.seed, "splits": self.splits.sizes(), "n_trajectories": self.trajectories.n,
+                                "weights_solver": "greedy", "bound_data": "bound split (C); the weights and the choice read the "
+                                "region split", "trajectories_needed": required_samples(cal.level), **parts,
+                                **self.record}
+        b = Bounds("time", eta, self.alpha, info=info)
+        if not np.isfinite(b.eta).any():
+            raise InputError(f"{b.unbounded()}; the engine cannot verify with it, so it is not written")
+        if self.splits.test.size:
+            b.info["coverage"] = cal.coverage(b).to_dict()
         return b
 
     def _calibrate_fixed(self, c: Candidate, partition: Any) -> Bounds:
