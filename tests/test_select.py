@@ -180,7 +180,7 @@ def test_cli_selects_and_writes(capsys, traj_file, tmp_path):
 @pytest.mark.parametrize("extra,message", [
     (["--steps", "99"], "nothing about step 99"),
     (["--initial", "0.1", "0.2"], "nothing about the initial set"),
-    (["--regions-range", "70", "90"], "no candidate partition has a finite bound"),
+    (["--regions-range", "70", "90", "--select-partitions-only"], "no candidate partition has a finite bound"),
     (["--regions", "3"], "--regions-range"),
     (["--regions-range", "4", "2"], "LO must be at most HI"),
     (["--method", "time"], "goes with --method state"),
