@@ -189,6 +189,7 @@ def local_reproduce(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow  # a quick reproduce run first (local_reproduce): python -m pytest -m slow
 def test_validity_is_the_same_in_one_process_and_in_a_pool(local_reproduce: Path, tmp_path: Path) -> None:
     args = ["validity", "--trajectories", local_reproduce / "trajectories.npz", "--method", "dp-etdl-M2", "time",
             "--redraws", "25", "--no-progress"]
@@ -198,6 +199,7 @@ def test_validity_is_the_same_in_one_process_and_in_a_pool(local_reproduce: Path
     assert differences(tmp_path / "1", tmp_path / "2") == []
 
 
+@pytest.mark.slow  # a quick reproduce run first (local_reproduce): python -m pytest -m slow
 def test_interrupted_reproduce_with_a_pool_keeps_complete_files_and_resumes(local_reproduce: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     jobs2 = [a if a != "1" else "2" for a in REPRODUCE]
@@ -260,6 +262,7 @@ def test_reproduce_quick_on_ray_matches_local(ray_cluster: Any, local_reproduce:
     assert ran_on["bounds"] == {"where": "ray", "address": "local", "workers": 2, "gpus": 0}
 
 
+@pytest.mark.slow  # a quick reproduce run first (local_reproduce): python -m pytest -m slow
 def test_validity_on_ray_matches_local(ray_cluster: Any, local_reproduce: Path, tmp_path: Path) -> None:
     args = ["validity", "--trajectories", local_reproduce / "trajectories.npz", "--method", "dp-etdl-M2", "uniform-M2",
             "time", "--redraws", "25", "--no-progress"]  # 3 blocks of re-draws, the last one short
@@ -322,6 +325,7 @@ def _complete_files(folder: Path) -> list[Path]:
     return files
 
 
+@pytest.mark.slow  # a quick reproduce run first (local_reproduce): python -m pytest -m slow
 def test_interrupted_reproduce_keeps_complete_stage_files_and_resumes(ray_cluster: Any, local_reproduce: Path,
                                                                       tmp_path: Path) -> None:
     out = tmp_path / "run"
