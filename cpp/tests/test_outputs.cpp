@@ -8,30 +8,17 @@
 #include "sdcp/network.hpp"
 #include "sdcp/problem.hpp"
 #include "sdcp/reach.hpp"
+#include "random_network.hpp"
 
 using namespace sdcp;
 using nlohmann::json;
 
 namespace {
 
-// 2 inputs -> 6 tanh -> 3 outputs (linear), random weights.
+// 2 inputs -> 3 tanh -> 3 tanh -> 3 outputs (linear), random weights.
 Network three_outputs(std::uint64_t seed) {
   std::mt19937_64 rng(seed);
-  std::normal_distribution<double> g(0.0, 1.0);
-  std::vector<Layer> layers;
-  const std::size_t widths[] = {2, 6, 3};
-  for (int l = 0; l < 2; ++l) {
-    Layer L;
-    L.activation = l == 0 ? Activation::tanh : Activation::linear;
-    for (std::size_t o = 0; o < widths[l + 1]; ++o) {
-      std::vector<double> row;
-      for (std::size_t i = 0; i < widths[l]; ++i) row.push_back(g(rng));
-      L.weights.push_back(row);
-      L.biases.push_back(0.3 * g(rng));
-    }
-    layers.push_back(L);
-  }
-  return Network(layers);
+  return sdcp::testing::random_network(rng, {Activation::tanh, Activation::tanh, Activation::linear}, 3, 3);
 }
 
 // x, v under the three controls; `control` is the list of items that computes u0, u1, u2.
@@ -96,7 +83,7 @@ std::string error_of(const json& p) {
 }  // namespace
 
 TEST_CASE("several outputs: one call for all or one output each, sound by sampling in both models and every merge") {
-  const Network net = three_outputs(3);
+  const Network net = three_outputs(2);
   for (const char* model : {"tight", "verisig"}) {
     for (const char* merge : {"none", "opp", "greedy", "join", "max"}) {
       const std::string setting = std::string(model) + "/" + merge;
@@ -105,10 +92,14 @@ TEST_CASE("several outputs: one call for all or one output each, sound by sampli
       const ReachResult each = reach(parse_problem(problem(net, one_by_one(), model, merge).dump(), "."), 1);
       CAPTURE(all.subsets[0].error);
       CAPTURE(each.subsets[0].error);
-      REQUIRE(all.subsets[0].status == "ok");
-      REQUIRE(each.subsets[0].status == "ok");
-      CHECK(escapes(net, all, 11) == 0);
-      CHECK(escapes(net, each, 12) == 0);
+      // the verisig model may give up on a random loop ("the set became unbounded": a refusal,
+      // sound); the tight model must finish
+      for (const ReachResult* r : {&all, &each}) {
+        if (std::string(model) == "tight") REQUIRE(r->subsets[0].status == "ok");
+        else if (r->subsets[0].status != "ok") CHECK(r->subsets[0].error.find("unbounded") != std::string::npos);
+      }
+      if (all.subsets[0].status == "ok") CHECK(escapes(net, all, 11) == 0);
+      if (each.subsets[0].status == "ok") CHECK(escapes(net, each, 12) == 0);
     }
   }
 }

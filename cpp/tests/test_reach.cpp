@@ -12,31 +12,13 @@
 #include "sdcp/network.hpp"
 #include "sdcp/problem.hpp"
 #include "sdcp/reach.hpp"
+#include "random_network.hpp"
 
 using namespace sdcp;
 using nlohmann::json;
+using sdcp::testing::random_network;
 
 namespace {
-Network random_network(std::mt19937_64& rng,
-                       std::array<Activation, 3> acts = {Activation::sigmoid, Activation::relu, Activation::tanh},
-                       std::size_t outputs = 1) {
-  std::normal_distribution<double> g(0.0, 1.0);
-  std::vector<Layer> layers;
-  const std::size_t widths[] = {2, 8, 8, outputs};
-  for (int l = 0; l < 3; ++l) {
-    Layer L;
-    L.activation = acts[l];
-    for (std::size_t o = 0; o < widths[l + 1]; ++o) {
-      std::vector<double> row;
-      for (std::size_t i = 0; i < widths[l]; ++i) row.push_back(g(rng));
-      L.weights.push_back(row);
-      L.biases.push_back(0.3 * g(rng));
-    }
-    layers.push_back(L);
-  }
-  return Network(layers);
-}
-
 // A small Mountain-Car-like problem with an inline network (no reference files needed).
 json small_problem(const Network& net, const json& bound) {
   json layers = json::array();
