@@ -73,7 +73,8 @@ def test_gap_is_never_below_one(run_dir: Path) -> None:
 
 def test_rerun_resumes_and_another_config_is_refused(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     before = (run_dir / "table.md").read_text()
-    assert main(["reproduce", "--system", "pendulum", "--quick", "--out", str(run_dir), "--no-progress"]) == 0
+    # the same configuration (its draws included) resumes from the stage files: the same table
+    assert main(["reproduce", "--system", "pendulum", "--quick", "--out", str(run_dir), "--no-progress", "--draws", "2"]) == 0
     assert (run_dir / "table.md").read_text() == before
     capsys.readouterr()
     assert main(["reproduce", "--system", "pendulum", "--quick", "--seed", "3", "--out", str(run_dir), "--no-progress"]) == 2
