@@ -88,8 +88,9 @@ def plot_widths(panels: list[tuple[str, dict[str, np.ndarray], dict[str, np.ndar
 
     fig, axes = plt.subplots(1, len(panels) + 1, figsize=(5.2 * (len(panels) + 1), 4.4), dpi=110)
     drawn: dict[str, Any] = {}
+    # one colour per method in every panel (in the order the methods first appear)
+    colors = dict(zip(dict.fromkeys(label for _, series, _ in panels for label in series), COLORS))
     for i, (ax, (name, series, lower)) in enumerate(zip(axes, panels + [panels[-1]])):
-        colors = dict(zip(series, COLORS))
         for label, w in series.items():
             ax.plot(np.arange(len(w)), w, color=colors[label], lw=1.4, label=f"{label} (max {np.nanmax(w):.4f})")
         for label, w in lower.items():
