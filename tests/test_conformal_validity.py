@@ -43,6 +43,7 @@ def test_validity_quick_optimized_alpha_split():
 
 
 @pytest.mark.slow
+@pytest.mark.validity
 def test_validity_500_redraws_every_method():
     result = simulate_validity(500, alpha=ALPHA, progress=False)
     check(result)

@@ -345,6 +345,7 @@ def test_two_quantities_validity_quick():
 
 
 @pytest.mark.slow
+@pytest.mark.validity
 def test_partition_validity_200_redraws():
     result = simulate_partition_validity(200, regions=range(2, 9), searches=("dp", "uniform", "ga", "sa"), progress=False)
     for label, s in result.summary().items():  # shown with pytest -s (BENCHMARKS.md records them)

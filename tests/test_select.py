@@ -209,6 +209,7 @@ def test_cli_selection_flags_need_select_reach(capsys, traj_file, tmp_path, flag
 
 # ---------------------------------------------------------------- validity (Proposition 2 unchanged)
 @pytest.mark.slow
+@pytest.mark.validity
 def test_validity_of_selection_by_reach_over_200_redraws():
     """Mean test coverage of the reach-selected bound over 200 re-drawn splits >= 1 - alpha (95 %
     Monte Carlo interval): the selection reads the region split only."""
