@@ -41,33 +41,55 @@ def _tree(text: str, what: str) -> ast.expr:
         raise InputError(f"{what}: cannot read the expression {text[:60]!r}") from None
 
 
+class Language:
+    """How the update language's operations evaluate: numpy here, torch for the lower bound's
+    search (sdcp.verify.adversarial.closed_loop): one compiler for both, so they read alike."""
+
+    def __init__(self, funcs: dict[str, Callable], binops: dict[type, Callable], cmps: dict[type, Callable] | None = None,
+                 cast: Callable[[Any], Any] | None = None, fail: Callable[[str], Exception] = InputError) -> None:
+        self.funcs, self.binops, self.cmps, self.cast, self.fail = funcs, binops, cmps or {}, cast, fail
+
+    def compile(self, node: ast.AST, names: set[str] | None, what: str, text: str) -> Callable[[dict], Any]:
+        """A function of a name -> array environment for the parsed expression `node` (names: the
+        ones it may read, None: any); a comparison only where `cmps` is given."""
+        def build(node: ast.AST) -> Callable[[dict], Any]:
+            if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+                c = float(node.value)
+                return lambda env: c
+            if isinstance(node, ast.Name):
+                if names is not None and node.id not in names:
+                    raise self.fail(f"{what}: unknown name {node.id!r} in {text!r}")
+                name = node.id
+                return lambda env: env[name]
+            if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+                a = build(node.operand)
+                return (lambda env: -a(env)) if isinstance(node.op, ast.USub) else a
+            if isinstance(node, ast.BinOp) and type(node.op) in self.binops:
+                op, a, b = self.binops[type(node.op)], build(node.left), build(node.right)
+                return lambda env: op(a(env), b(env))
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in self.funcs and len(node.args) == 1
+                    and not node.keywords):
+                f, a, cast = self.funcs[node.func.id], build(node.args[0]), self.cast
+                return (lambda env: f(cast(a(env)))) if cast else (lambda env: f(a(env)))
+            if isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in self.cmps:
+                op, a, b = self.cmps[type(node.ops[0])], build(node.left), build(node.comparators[0])
+                return lambda env: op(a(env), b(env))
+            raise self.fail(f"{what}: {text!r}: only numbers, names, + - * / ^, and {', '.join(self.funcs)} can be simulated "
+                            f"({ast.unparse(node)[:60]!r})")
+
+        try:
+            return build(node)
+        except RecursionError:
+            raise self.fail(f"{what}: the expression {text[:60]!r} is nested too deeply") from None
+
+
+NUMPY = Language(_FUNCS, _BIN)
+
+
 def _compile(text: str, names: set[str], what: str) -> Callable[[dict[str, np.ndarray]], np.ndarray]:
     """A numpy function of the environment for an update expression (no interval constants: the
     plant is deterministic; perception noise enters through the measured quantities)."""
-    def build(node: ast.AST) -> Callable[[dict], Any]:
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
-            c = float(node.value)
-            return lambda env: c
-        if isinstance(node, ast.Name):
-            if node.id not in names:
-                raise InputError(f"{what}: unknown name {node.id!r} in {text!r}")
-            name = node.id
-            return lambda env: env[name]
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-            a = build(node.operand)
-            return (lambda env: -a(env)) if isinstance(node.op, ast.USub) else a
-        if isinstance(node, ast.BinOp) and type(node.op) in _BIN:
-            op, a, b = _BIN[type(node.op)], build(node.left), build(node.right)
-            return lambda env: op(a(env), b(env))
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _FUNCS and len(node.args) == 1 and not node.keywords:
-            f, a = _FUNCS[node.func.id], build(node.args[0])
-            return lambda env: f(a(env))
-        raise InputError(f"{what}: {text!r}: only numbers, names, + - * / ^, and {', '.join(_FUNCS)} can be simulated")
-
-    try:
-        return build(_tree(text, what))
-    except RecursionError:
-        raise InputError(f"{what}: the expression {text[:60]!r} is nested too deeply") from None
+    return NUMPY.compile(_tree(text, what), names, what, text)
 
 
 def _compile_guard(text: str, names: set[str], what: str) -> Callable[[dict[str, np.ndarray]], np.ndarray]:

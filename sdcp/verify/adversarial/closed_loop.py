@@ -49,36 +49,14 @@ def _tree(text: str) -> ast.expr:
 
 
 def compile_torch(text: str) -> Callable[[dict[str, Any]], Any]:
-    """A function of a name -> tensor environment for one expression of the update language."""
+    """A function of a name -> tensor environment for one expression of the update language (the
+    simulator's compiler, sdcp.system.expressions.Language, with torch's operations)."""
     import torch
 
-    funcs = _funcs()
+    from ...system.expressions import Language
 
-    def build(node: ast.AST) -> Callable[[dict], Any]:
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
-            c = float(node.value)
-            return lambda env: c
-        if isinstance(node, ast.Name):
-            name = node.id
-            return lambda env: env[name]
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-            a = build(node.operand)
-            return (lambda env: -a(env)) if isinstance(node.op, ast.USub) else a
-        if isinstance(node, ast.BinOp) and type(node.op) in _BIN:
-            op, a, b = _BIN[type(node.op)], build(node.left), build(node.right)
-            return lambda env: op(a(env), b(env))
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in funcs and len(node.args) == 1 and not node.keywords:
-            f, a = funcs[node.func.id], build(node.args[0])
-            return lambda env: f(torch.as_tensor(a(env), dtype=torch.float64))
-        if isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _CMP:
-            op, a, b = _CMP[type(node.ops[0])], build(node.left), build(node.comparators[0])
-            return lambda env: op(a(env), b(env))
-        raise NotDifferentiable(f"{text!r}: {ast.unparse(node)[:60]!r} has no torch evaluation here")
-
-    try:
-        return build(_tree(text))
-    except RecursionError:
-        raise NotDifferentiable(f"the expression {text[:60]!r} is nested too deeply") from None
+    lang = Language(_funcs(), _BIN, _CMP, cast=lambda v: torch.as_tensor(v, dtype=torch.float64), fail=NotDifferentiable)
+    return lang.compile(_tree(text), None, "", text)
 
 
 class TorchLoop:
