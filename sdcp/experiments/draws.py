@@ -37,7 +37,7 @@ def run_draws(out: Path, executor: Any, draw_fn: Callable[..., dict[str, Any]], 
     """draws/seed-S.json for every seed: the missing ones computed as units on `executor` (each file
     written as its unit finishes, so an interrupted run keeps its finished draws; a later run with a
     larger K reuses them). Their compute time is added to timings["draws_s"]."""
-    from .reproduce import timed
+    from .study import timed
 
     paths = [out / "draws" / f"seed-{s}.json" for s in draw_seeds]
     todo = [i for i, p in enumerate(paths) if not p.exists()]

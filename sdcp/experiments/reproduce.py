@@ -1,4 +1,5 @@
-"""`sdcp reproduce`: the paper's Table 1 for this project, end to end, resumable.
+"""`sdcp reproduce`: the paper's Table 1 for this project, end to end, resumable: Mountain Car's
+configuration of the one study pipeline (sdcp.experiments.study).
 
 Stages (each result is a file in the output folder, written atomically; a rerun skips what exists):
   1. trajectories.npz     collect N trajectories (blur, initial set, horizon) with the shipped models
@@ -22,54 +23,29 @@ A folder holding a run of another configuration is refused (config.json records 
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
 from .. import __version__
 from ..cluster import Local, RayCluster
-from ..data import TrajectorySet, load
-from ..errors import InputError
-from ..io import read_json, write_json, write_text
+from ..data import TrajectorySet
+from ..io import read_json
+from .study import (Data, Method, Results, Study, StudyConfig, _cached, _fmt, assumption_text, bound_object, finite_or_none,
+                    opening_text, region_coverage, region_markdown, selected, stored_hull, timed,
+                    tube_coverage)
+
+__all__ = ["Config", "Method", "Run", "reproduce", "_cached", "_fmt", "opening_text", "assumption_text", "region_coverage",
+           "region_markdown", "timed", "tube_coverage"]
 
 
 @dataclass(frozen=True)
-class Method:
-    """One bound configuration of the table: method in state|uniform|time|union."""
-
-    method: str
-    search: str = ""
-    loss: str = ""
-    regions: int = 0
-
-    @property
-    def name(self) -> str:
-        if self.method == "select":  # the partition chosen by its reach set among DP x losses x axes, this M
-            return f"select-reach-M{self.regions}"
-        if self.method == "state":
-            return f"{self.search}-{self.loss}-M{self.regions}"
-        if self.method == "uniform":
-            return f"uniform-M{self.regions}"
-        return self.method
-
-    @property
-    def label(self) -> str:
-        if self.method == "state":
-            return f"{self.search.upper()} + {self.loss.upper()}"
-        if self.method == "select":
-            return "Selected by reach"
-        return {"uniform": "Uniform", "time": "Time-based baseline", "union": "Union bound"}[self.method]
-
-
-@dataclass(frozen=True)
-class Config:
+class Config(StudyConfig):
     n_trajectories: int = 4000
     blur: float = 0.005
     motion_blur: float = 0.0  # K: blur d_t = blur + K |v_t|; > 0 adds the (position, velocity) partition section
@@ -92,65 +68,37 @@ class Config:
     tube_subsets: int = 1000
     quick: bool = False
 
-    @staticmethod
-    def quick_config(**overrides: Any) -> "Config":
-        base = dict(n_trajectories=1000, uniform_regions=(1, 3, 7), searches=("ga", "dp"), losses=("etdl",),
-                    search_regions=(3, 5), subsets=20, tube_subsets=100, quick=True)
-        base.update(overrides)
-        return Config(**base)
+    QUICK: ClassVar[dict[str, Any]] = dict(n_trajectories=1000, uniform_regions=(1, 3, 7), searches=("ga", "dp"), losses=("etdl",),
+                                           search_regions=(3, 5), subsets=20, tube_subsets=100)
+    LEFT_OUT: ClassVar[tuple[str, ...]] = ("n_trajectories", "uniform_regions", "searches", "losses", "search_regions", "subsets",
+                                           "tube_subsets")
 
     def methods(self) -> list[Method]:
         out = [Method("uniform", regions=m) for m in self.uniform_regions]
         out += [Method("state", s, l, m) for s in self.searches for l in self.losses for m in self.search_regions]
         return out + [Method("time"), Method("union")]
 
-    def left_out(self) -> str:
-        full = Config()
-        parts = []
-        for f in ("n_trajectories", "uniform_regions", "searches", "losses", "search_regions", "subsets", "tube_subsets"):
-            if getattr(self, f) != getattr(full, f):
-                parts.append(f"{f} = {getattr(self, f)} (full run: {getattr(full, f)})")
-        return "; ".join(parts)
+    def selected(self) -> list[Method]:
+        """The partitions chosen by their reach set, one per M (beside the loss-based rows)."""
+        return [Method("select", "dp", "", m, text="Selected by reach", stem="select-reach") for m in self.search_regions]
 
     def to_json(self) -> dict[str, Any]:
-        obj = json.loads(json.dumps(dataclasses.asdict(self)))
+        obj = super().to_json()
         if not self.motion_blur:  # config.json of a run without motion blur stays as it was
             del obj["motion_blur"]
         return obj
 
 
-
-def _cached(path: Path, compute: Callable[[], Any], ledger: dict[str, float] | None = None, stage: str = "") -> Any:
-    """The JSON at `path`, computing and writing it first when absent (resumable stages). The
-    compute time is stored in the file (`compute_s`) and added to `ledger[stage]`, so the total
-    of a resumed run still counts the work done before the interruption."""
-    if path.exists():
-        obj = read_json(path)
-    else:
-        t0 = time.perf_counter()
-        obj = compute()
-        obj["compute_s"] = time.perf_counter() - t0
-        write_json(path, obj)
-    if ledger is not None:
-        ledger[stage] = ledger.get(stage, 0.0) + float(obj.get("compute_s", 0.0))
-    return obj
-
-
 @dataclass
-class Run:
-    """One reproduce run in one folder."""
+class Run(Study):
+    """One reproduce run in one folder: Mountain Car's stages."""
 
-    config: Config
-    out: Path
-    jobs: int = 0
-    progress: bool = True
-    executor: Local | RayCluster | None = None  # None: this machine
-    timings: dict[str, float] = field(default_factory=dict)
-    ran_on: dict[str, Any] = field(default_factory=dict)  # stage -> where it ran in this invocation
+    title: ClassVar[str] = "Mountain Car"
+    draws_what: ClassVar[str] = "per method the max set size (tight model, the verification set in its subsets) and the bound's test coverage"
+    csv_keys: ClassVar[list[str]] = ["name", "label", "method", "search", "loss", "M", "max_set_size", "avg_time_s", "max_branches",
+                                     "coverage", "coverage_ci_lo", "coverage_ci_hi", "tube_coverage", "tube_trajectories", "infinite_bound"]
 
-    def __post_init__(self) -> None:
-        if self.executor is None:
-            self.executor = Local(self.progress, self.jobs)
+    def prepare(self) -> None:
         # The model files first: a mistyped --controller / --perception must fail before the run
         # folder (and its config.json, which a corrected rerun would not match) exists.
         from ..mountain_car import load_controller, load_perception
@@ -158,15 +106,6 @@ class Run:
         load_controller(self.controller_path())
         if self.config.perception:
             load_perception(self.config.perception)
-        self.out.mkdir(parents=True, exist_ok=True)
-        cfg_path = self.out / "config.json"
-        cfg = self.config.to_json()
-        if cfg_path.exists():
-            old = read_json(cfg_path)
-            if old != cfg:
-                raise InputError(f"{self.out} holds a run with another configuration (see {cfg_path}); use a new --out folder")
-        else:
-            write_json(cfg_path, cfg)
 
     # -- stage 1 ----------------------------------------------------------------------------------
     def controller_path(self) -> str:
@@ -175,24 +114,28 @@ class Run:
         return self.config.controller or str(default_controller_path())
 
     def trajectories(self) -> TrajectorySet:
-        path = self.out / "trajectories.npz"
-        timing = self.out / "trajectories.time.json"
-        if not path.exists():
+        def make() -> TrajectorySet:
             from ..mountain_car.collect import collect
 
             c = self.config
-            t0 = time.perf_counter()
             kwargs: dict[str, Any] = {}
             if c.resolution is not None:
                 kwargs["resolution"] = tuple(c.resolution)
             trajs = collect(n=c.n_trajectories, blur=c.blur, motion_blur=c.motion_blur, initial=c.data_initial, steps=c.steps, seed=c.seed,
                             controller=self.controller_path(), perception=c.perception or None, progress=self.progress,
                             executor=self.executor, **kwargs)
-            self.ran_on["trajectories"] = self.executor.describe()  # type: ignore[union-attr]
-            trajs.save(path)
-            write_json(timing, {"compute_s": time.perf_counter() - t0})
-        self.timings["collect_s"] = float(read_json(timing)["compute_s"]) if timing.exists() else 0.0
-        return load(path)
+            self.ran_on["trajectories"] = self.executor.describe()
+            return trajs
+        return self.collected("trajectories", make)
+
+    def data(self) -> Data:
+        from ..conformal import make_splits
+
+        c = self.config
+        self.log(f"[1/5] trajectories: {c.n_trajectories} (blur {c.blur}{f' + {c.motion_blur} |v|' if c.motion_blur else ''}, initial {list(c.data_initial)}, {c.steps} steps)")
+        trajs = self.trajectories()
+        test = trajs.subset(make_splits(trajs.n, c.seed).test)  # the split Calibration uses (same seed)
+        return Data(trajs, test, test)
 
     # -- stage 2 ----------------------------------------------------------------------------------
     def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
@@ -200,8 +143,9 @@ class Run:
 
         cal = Calibration(trajs, alpha=self.config.alpha, seed=self.config.seed)
         methods = self.config.methods()
-        objs = self._fan_out("bounds", [self.out / "bounds" / f"{m.name}.json" for m in methods],
-                             bound_configuration, [(m,) for m in methods], shared=cal)
+        self.log(f"[2/5] bounds: {len(methods)} configurations")
+        objs = self.fan_out("bounds", [self.out / "bounds" / f"{m.name}.json" for m in methods],
+                            bound_configuration, [(m,) for m in methods], shared=cal)
         return {m.name: obj for m, obj in zip(methods, objs)}
 
     def partition_bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
@@ -212,58 +156,112 @@ class Run:
         c = self.config
         cal = PartitionCalibration(trajs, ["position", "velocity"], regions=c.search_regions, alpha=c.alpha, seed=c.seed)
         out: dict[str, dict[str, Any]] = {}
-        for loss, m in self._bar([(l, m) for l in c.losses for m in c.search_regions], "partition bounds"):
+        for loss, m in self.bar([(l, m) for l in c.losses for m in c.search_regions], "partition bounds"):
             def compute(loss: str = loss, m: int = m) -> dict[str, Any]:
-                try:
-                    b = cal.state("dp", loss, m)
-                except InputError as e:  # too few trajectories for this M
-                    return {"kind": "partition", "infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-                if not b.finite:  # no bound is no coverage: no figure, never a success
-                    return {"kind": "partition", "infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None],
-                            "eta": [None if not math.isfinite(e) else float(e) for e in b.eta[:, 0]]}
-                rep = cal.coverage(b)
-                obj = b.to_json()
-                obj["coverage"] = float(rep.fraction)
-                obj["coverage_ci"] = [float(x) for x in rep.interval]
-                return obj
-            out[f"2d-dp-{loss}-M{m}"] = _cached(self.out / "partition" / f"2d-dp-{loss}-M{m}.json", compute, self.timings, "partition_s")
+                return bound_object(lambda: (cal.state("dp", loss, m), cal), kind="partition")
+            out[f"2d-dp-{loss}-M{m}"] = self.cached(self.out / "partition" / f"2d-dp-{loss}-M{m}.json", compute, "partition_s")
         return out
 
-    def _fan_out(self, stage: str, paths: list[Path], fn: Callable[..., dict[str, Any]], items: list[tuple[Any, ...]],
-                 shared: Any = None) -> list[dict[str, Any]]:
-        """The stage files at `paths`: the missing ones computed by fn(shared, *item) on the executor,
-        each written (atomically) as its task finishes, so an interrupted run keeps what it finished."""
-        todo = [i for i, path in enumerate(paths) if not path.exists()]
-        if todo:
-            ex = self.executor
-            assert ex is not None
-            ref = ex.put(shared)
-            ex.map(timed, [(fn, ref, *items[i]) for i in todo], desc=stage, done=lambda j, obj: write_json(paths[todo[j]], obj))
-            self.ran_on[stage] = ex.describe()
-        objs = [read_json(path) for path in paths]
-        self.timings[f"{stage}_s"] = self.timings.get(f"{stage}_s", 0.0) + sum(float(o.get("compute_s", 0.0)) for o in objs)
-        return objs
-
     # -- stage 3 ----------------------------------------------------------------------------------
-    def reach(self, name: str, bounds: dict[str, Any], *, folder: str = "reach", initial: tuple[float, float] | None = None,
-              subsets: int | None = None, merge: str | None = None, model: str = "tight") -> dict[str, Any] | None:
-        """Reach summary for one bound (None for an infinite bound); the tube hull is kept per step."""
-        if bounds.get("infinite"):
-            return None
+    def reach_summary(self, bound: dict[str, Any], **options: Any) -> dict[str, Any]:
+        return reach_summary(self.config, self.controller_path(), bound, threads=self.jobs, executor=self.executor, **options)
 
-        def compute() -> dict[str, Any]:
-            obj = reach_summary(self.config, self.controller_path(), bounds, initial=initial, subsets=subsets, merge=merge,
-                                model=model, threads=self.jobs, executor=self.executor)
-            self.ran_on[folder] = self.executor.describe()  # type: ignore[union-attr]
-            return {"name": name, **obj}
-        return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
+    def rows(self, data: Data, bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+        c, test = self.config, data.tests
+        self.log(f"[3/5] reach sets: {c.subsets} subsets x {c.steps} steps each ({c.merge} merging, tight model)")
+        rows = []
+        for m in self.bar(c.methods(), "reach"):
+            rows.append(_row(m, bounds[m.name], self.reach(m.name, bounds[m.name]), test, c.verify_initial))
+        chosen = c.selected()
+        for m, b in zip(chosen, self.fan_out("bounds", [self.out / "bounds" / f"{m.name}.json" for m in chosen], selected_configuration,
+                                             [(m.regions,) for m in chosen], shared=(c, self.controller_path(), data.trajs))):
+            bounds[m.name] = b
+            rows.append(_row(m, b, self.reach(m.name, b), test, c.verify_initial))
+        return rows
 
-    def _bar(self, items: list[Any], desc: str) -> Any:
-        if not self.progress:
-            return items
-        from tqdm import tqdm
+    def best(self, rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+        state_rows = [r for r in rows if r["method"] == "state" and r["max_set_size"] is not None]
+        best = min(state_rows or [r for r in rows if r["method"] == "uniform" and r["max_set_size"] is not None],
+                   key=lambda r: r["max_set_size"], default=None)
+        self.log(f"[4/5] merge policies {list(self.config.merge_policies)} for the best state-based bounds ({best['name'] if best else 'none'})")
+        return best
 
-        return tqdm(items, desc=desc, unit="cfg", leave=False)
+    # -- stage 4 ----------------------------------------------------------------------------------
+    def merge_target(self, best: dict[str, Any] | None) -> str | None:
+        return best["name"] if best else None
+
+    def merge_row(self, policy: str, name: str, r: dict[str, Any]) -> dict[str, Any]:
+        return {"policy": policy, "bounds": name, "max_set_size": r["max_set_size"], "avg_time_s": r["avg_time_s"],
+                "max_branches": r["max_branches"]}
+
+    # -- stage 5 ----------------------------------------------------------------------------------
+    def gap(self, rows: list[dict[str, Any]], best: Any, bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+        self.log("[5/5] gap: the Verisig-faithful model and adversarial lower bounds for the baseline and the best bounds per M")
+        return _gap_rows(self, rows, bounds)
+
+    def lower(self, name: str, bounds: dict[str, Any]) -> dict[str, Any]:
+        """The adversarial lower bound (lower/NAME.json) of one bound from the verification initial set."""
+        return self.fan_out("lower", [self.out / "lower" / f"{name}.json"], lower_bound_search,
+                            [(self.controller_path(), bounds)], shared=self.config)[0]
+
+    # -- figures, sections, tables ----------------------------------------------------------------
+    def figures(self, res: Results) -> dict[str, str]:
+        baseline = next(r for r in res.rows if r["method"] == "time")
+        return _figures(self, res.data.trajs, res.data.tests, res.bounds, res.best, baseline, res.rows)
+
+    def sections(self, res: Results) -> None:
+        c = self.config
+        res.extra["blur_rows"] = []
+        if c.motion_blur:
+            self.log(f"[motion blur] K = {c.motion_blur}: the best 1-D partitions on position against 2-D (position, velocity) partitions, same M")
+            res.extra["blur_rows"] = _motion_blur_rows(self, res.data.trajs, res.data.tests, res.rows, res.gap_rows)
+            res.figures.update(_partition_figure(self, res.data.tests, res.extra["blur_rows"]))
+
+    def draw_unit(self) -> Callable[..., dict[str, Any]]:
+        return mountain_car_draw
+
+    def draw_shared(self, data: Data, threads: int) -> Any:
+        return (self.config, self.controller_path(), data.trajs, threads)
+
+    def summary(self, res: Results) -> dict[str, Any]:
+        c, rows = self.config, res.rows
+        baseline = next(r for r in rows if r["method"] == "time")
+        return {
+            "sdcp_version": __version__,
+            "models": {k: res.data.trajs.meta.get(k) for k in ("controller", "perception")},  # paths and sha256 (`sdcp models`)
+            "baseline": {k: baseline[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches")},
+            "union": next({k: r[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage")} for r in rows if r["method"] == "union"),
+            "methods": [{k: r[k] for k in ("search", "loss", "M", "max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches", "label", "name")}
+                        for r in rows if r["method"] in ("state", "uniform", "select")],
+            "best": res.best["name"] if res.best else None,
+            "merge": res.merge_rows,
+            "gap": res.gap_rows,
+            "figures": res.figures,
+            **({"motion_blur": {"K": c.motion_blur, "rows": res.extra["blur_rows"]}} if c.motion_blur else {}),
+            "region_coverage": res.regions,
+        }
+
+    def summary_tail(self) -> dict[str, Any]:
+        return {"ran_on": {stage: self.ran_on.get(stage, "an earlier invocation (resumed)")
+                           for stage in ("trajectories", "bounds", "reach", "merge", "lower", "verisig", "tubes")}}
+
+    def markdown(self, res: Results) -> str:
+        return (table_markdown(res.rows, self.config) + _merge_markdown(res.merge_rows) + _gap_markdown(res.gap_rows)
+                + _motion_blur_markdown(res.extra["blur_rows"], self.config))
+
+    def after_regions(self, res: Results) -> str:
+        from . import paper
+
+        c = self.config
+        return paper.markdown(res.rows, res.gap_rows) if paper.comparable(c.steps, c.verify_initial) else ""
+
+
+def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print,
+              executor: Local | RayCluster | None = None, draws: int = 0) -> dict[str, Any]:
+    """Run (or resume) every stage, on `executor` (None: this machine); returns summary.json's content.
+    draws > 0: then the table's bounds and reach sets over that many re-drawn calibrations (sdcp.experiments.draws)."""
+    t_start = time.perf_counter()
+    return Run(config, Path(out), jobs, progress, executor, log=log).run(draws, t_start)
 
 
 def reach_summary(config: Config, controller: str, bounds: dict[str, Any], *, initial: tuple[float, float] | None = None,
@@ -280,7 +278,7 @@ def reach_summary(config: Config, controller: str, bounds: dict[str, Any], *, in
     return {"model": r.raw.get("model", model), "merge": merge or c.merge, "status": r.status,
             "max_set_size": r.max_set_size(), "avg_time_s": r.avg_time_per_subset(), "time_s": r.time_s,
             "max_branches": r.max_branches, "subsets": subsets or c.subsets,
-            "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+            "hull": stored_hull(r.hull)}
 
 
 def mountain_car_draw(shared: tuple[Config, str, TrajectorySet, int], seed: int) -> dict[str, Any]:
@@ -298,44 +296,19 @@ def mountain_car_draw(shared: tuple[Config, str, TrajectorySet, int], seed: int)
         r = None if b.get("infinite") else reach_summary(config, controller, b, threads=threads)
         size = None if r is None or not math.isfinite(r["max_set_size"]) else r["max_set_size"]
         methods[m.name] = {"max_set_size": size, "coverage": b["coverage"], "status": "no bound" if r is None else r["status"],
-                           "tube_coverage": _finite_or_none(tube_coverage(r["hull"], test, config.verify_initial)[0]) if r else None}
+                           "tube_coverage": finite_or_none(tube_coverage(r["hull"], test, config.verify_initial)[0]) if r else None}
     return {"seed": int(seed), "methods": methods}
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def timed(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
-    """fn(*args) with its compute time (`compute_s`): a stage's unit of work, wherever it runs."""
-    t0 = time.perf_counter()
-    obj = fn(*args)
-    obj["compute_s"] = time.perf_counter() - t0
-    return obj
 
 
 def bound_configuration(cal: Any, m: Method) -> dict[str, Any]:
     """One bound configuration (stage 2): its BOUNDS.json object with the test coverage."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            if m.method == "state":
-                b = cal.state(m.search, m.loss, m.regions, allow_infinite=True)
-            elif m.method == "uniform":
-                b = cal.uniform(m.regions, allow_infinite=True)
-            else:
-                b = cal.run(m.method, allow_infinite=True)
-        except InputError as e:  # too few trajectories for this M: the bound is infinite
-            return {"kind": "time" if m.method in ("time", "union") else "region", "infinite": True,
-                    "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-    if not b.finite:  # no bound is no coverage: no figure, never a success
-        return {"kind": b.kind, "infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None],
-                "eta": [None if not math.isfinite(e) else float(e) for e in b.eta]}
-    rep = cal.coverage(b)
-    obj = b.to_json()
-    obj["coverage"] = float(rep.fraction)
-    obj["coverage_ci"] = [float(x) for x in rep.interval]
-    return obj
+    def make() -> tuple[Any, Any]:
+        if m.kind == "state":
+            return cal.state(m.search, m.loss, m.regions, allow_infinite=True), cal
+        if m.kind == "uniform":
+            return cal.uniform(m.regions, allow_infinite=True), cal
+        return cal.run(m.kind, allow_infinite=True), cal
+    return bound_object(make, kind="time" if m.kind in ("time", "union") else "region")
 
 
 def selected_configuration(shared: tuple[Config, str, TrajectorySet], m: int) -> dict[str, Any]:
@@ -345,21 +318,13 @@ def selected_configuration(shared: tuple[Config, str, TrajectorySet], m: int) ->
     from ..conformal.select import Selection, Setting
 
     c, controller, trajs = shared
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            setting = Setting.mountain_car(controller, c.verify_initial, c.steps, subsets=4)
-            sel = Selection(trajs, setting, ["position", "velocity"], regions=(m,), searches=["dp"], losses=c.losses,
-                            alpha=c.alpha, seed=c.seed)
-            b = sel.calibrate(sel.select())
-        except InputError as e:  # too few trajectories for this M
-            return {"kind": "region", "infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-    if not b.finite:
-        return {"kind": b.kind, "infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
-    obj = b.to_json()
-    obj["coverage"] = float(b.info["coverage"]["fraction"])
-    obj["coverage_ci"] = [float(x) for x in b.info["coverage"]["interval"]]
-    return obj
+
+    def calibrate() -> Any:
+        setting = Setting.mountain_car(controller, c.verify_initial, c.steps, subsets=4)
+        sel = Selection(trajs, setting, ["position", "velocity"], regions=(m,), searches=["dp"], losses=c.losses,
+                        alpha=c.alpha, seed=c.seed)
+        return sel.calibrate(sel.select())
+    return selected(calibrate, kind="region")
 
 
 def lower_bound_search(config: Config, controller: str, bounds: dict[str, Any]) -> dict[str, Any]:
@@ -371,61 +336,20 @@ def lower_bound_search(config: Config, controller: str, bounds: dict[str, Any]) 
     return {"max_set_size": lb.max_set_size, "lower": [[float(a), float(b)] for a, b in zip(lb.lo, lb.hi)]}
 
 
-def tube_coverage(hull: list[Any], trajs: TrajectorySet, initial: tuple[float, float]) -> tuple[float, int]:
-    """Fraction of the trajectories starting in `initial` whose states lie in the per-step hull at every
-    valid step (position and velocity), and how many such trajectories there are."""
-    start = trajs.states[:, 0, 0]
-    sel = (start >= initial[0]) & (start <= initial[1])
-    n = int(sel.sum())
-    if n == 0:
-        return float("nan"), 0
-    h = np.array([np.full((2, 2), np.nan) if x is None else x for x in hull])  # (T+1, 2, 2)
-    steps = min(h.shape[0], trajs.states.shape[1])
-    s = trajs.states[sel, :steps]  # (n, steps, 2)
-    valid = trajs.valid[sel, :steps]
-    inside = (s >= h[None, :steps, :, 0]) & (s <= h[None, :steps, :, 1])
-    ok = np.all(inside.all(axis=2) | ~valid, axis=1)
-    return float(ok.mean()), n
-
-
 # -- the table ------------------------------------------------------------------------------------
 
 
-def _row(m: Method, b: dict[str, Any], r: dict[str, Any] | None, tube: tuple[float, int]) -> dict[str, Any]:
+def _row(m: Method, b: dict[str, Any], r: dict[str, Any] | None, tube: tuple[float, int] | TrajectorySet,
+         initial: tuple[float, float] | None = None) -> dict[str, Any]:
+    """One row of the table; tube: (tube coverage, trajectories), or the test trajectories it is measured on (from `initial`)."""
+    if isinstance(tube, TrajectorySet):
+        tube = tube_coverage(r["hull"], tube, initial) if r else (float("nan"), 0)
     return {
-        "name": m.name, "label": m.label, "method": m.method, "search": m.search, "loss": m.loss, "M": m.regions,
+        "name": m.name, "label": m.label, "method": m.kind, "kind": m.kind, "search": m.search, "loss": m.loss, "M": m.regions,
         "coverage": b["coverage"], "coverage_ci": b["coverage_ci"], "infinite_bound": bool(b.get("infinite")),
         "max_set_size": None if r is None else r["max_set_size"], "avg_time_s": None if r is None else r["avg_time_s"],
         "max_branches": None if r is None else r["max_branches"], "tube_coverage": tube[0], "tube_trajectories": tube[1],
     }
-
-
-def _fmt(x: Any, spec: str = ".4f") -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, float) and not math.isfinite(x):
-        return "inf" if x > 0 else "nan"
-    return format(x, spec)
-
-
-def opening_text(alpha: float, study: str) -> str:
-    """table.md's first paragraph: what the tables show and what every figure in them assumes."""
-    return (f"{study}: what these tables show. Each bound (a method of calibrating the perception error, and M its number of "
-            "regions) is calibrated on trajectories, its reach set is proved by the engine, and its size is compared with the "
-            "time-based baseline's; each bound's test coverage is measured on held-out trajectories. The guarantee rests on "
-            "exchangeability of calibration and deployment trajectories (the same distribution, in any order), and it is "
-            f"marginal over the calibration draw: the coverage >= {1 - float(alpha):g} holds on average over calibration sets, "
-            "not for each one, so one draw's coverage scatters around it and a small difference between two methods on one "
-            "draw may not survive another (the re-drawn calibrations, where run with --draws, say which do).\n\n")
-
-
-def assumption_text(alpha: float) -> str:
-    """What every reach set and verdict of a table rests on (stated once, at its head)."""
-    from ..verify.commands import guarantee_text
-
-    return (f"Every reach set below contains the deployment trajectories from its initial set {guarantee_text(alpha)} "
-            "(the paper's guarantee: the perception errors stay within the conformal bounds at every step). "
-            "Coverage columns are measured on held-out test trajectories; '-' is no bound (infinite or null somewhere), never covered.")
 
 
 def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
@@ -459,181 +383,6 @@ def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
     return "\n".join(lines) + "\n"
 
 
-def table_csv(rows: list[dict[str, Any]]) -> str:
-    import csv
-    import io
-
-    keys = ["name", "label", "method", "search", "loss", "M", "max_set_size", "avg_time_s", "max_branches",
-            "coverage", "coverage_ci_lo", "coverage_ci_hi", "tube_coverage", "tube_trajectories", "infinite_bound"]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({**{k: r.get(k) for k in keys}, "coverage_ci_lo": r["coverage_ci"][0], "coverage_ci_hi": r["coverage_ci"][1]})
-    return buf.getvalue()
-
-
-# -- the whole run --------------------------------------------------------------------------------
-
-
-def reproduce(config: Config, out: str | Path, jobs: int = 0, progress: bool = True, log: Callable[[str], None] = print,
-              executor: Local | RayCluster | None = None, draws: int = 0) -> dict[str, Any]:
-    """Run (or resume) every stage, on `executor` (None: this machine); returns summary.json's content.
-    draws > 0: then the table's bounds and reach sets over that many re-drawn calibrations (sdcp.experiments.draws)."""
-    t_start = time.perf_counter()
-    run = Run(config, Path(out), jobs, progress, executor)
-    c = config
-    if c.quick:
-        log(f"quick run; left out of the full configuration: {c.left_out()}")
-    log(f"[1/5] trajectories: {c.n_trajectories} (blur {c.blur}{f' + {c.motion_blur} |v|' if c.motion_blur else ''}, initial {list(c.data_initial)}, {c.steps} steps)")
-    trajs = run.trajectories()
-    from ..conformal import make_splits
-
-    test = trajs.subset(make_splits(trajs.n, c.seed).test)  # the split Calibration uses (same seed)
-    log(f"[2/5] bounds: {len(c.methods())} configurations")
-    bounds = run.bounds(trajs)
-    log(f"[3/5] reach sets: {c.subsets} subsets x {c.steps} steps each ({c.merge} merging, tight model)")
-    rows = []
-    reach: dict[str, dict[str, Any] | None] = {}
-    for m in run._bar(c.methods(), "reach"):
-        reach[m.name] = run.reach(m.name, bounds[m.name])
-        hull = reach[m.name]["hull"] if reach[m.name] else None
-        rows.append(_row(m, bounds[m.name], reach[m.name], tube_coverage(hull, test, c.verify_initial) if hull else (float("nan"), 0)))
-    chosen = [Method("select", "dp", "", m) for m in c.search_regions]  # beside the loss-based rows, one per M
-    for m, b in zip(chosen, run._fan_out("bounds", [run.out / "bounds" / f"{m.name}.json" for m in chosen], selected_configuration,
-                                         [(m.regions,) for m in chosen], shared=(c, run.controller_path(), trajs))):
-        bounds[m.name], reach[m.name] = b, run.reach(m.name, b)
-        hull = reach[m.name]["hull"] if reach[m.name] else None
-        rows.append(_row(m, b, reach[m.name], tube_coverage(hull, test, c.verify_initial) if hull else (float("nan"), 0)))
-
-    state_rows = [r for r in rows if r["method"] == "state" and r["max_set_size"] is not None]
-    best = min(state_rows or [r for r in rows if r["method"] == "uniform" and r["max_set_size"] is not None],
-               key=lambda r: r["max_set_size"], default=None)
-    baseline = next(r for r in rows if r["method"] == "time")
-
-    log(f"[4/5] merge policies {list(c.merge_policies)} for the best state-based bounds ({best['name'] if best else 'none'})")
-    merge_rows = []
-    if best is not None:
-        for policy in c.merge_policies:
-            r = run.reach(f"{best['name']}-{policy}", bounds[best["name"]], folder="merge", merge=policy)
-            merge_rows.append({"policy": policy, "bounds": best["name"], "max_set_size": r["max_set_size"],
-                               "avg_time_s": r["avg_time_s"], "max_branches": r["max_branches"]})
-
-    log("[5/5] gap: the Verisig-faithful model and adversarial lower bounds for the baseline and the best bounds per M")
-    gap_rows = _gap_rows(run, rows, bounds)
-
-    figures = _figures(run, trajs, test, bounds, best, baseline, rows)
-    blur_rows: list[dict[str, Any]] = []
-    if c.motion_blur:
-        log(f"[motion blur] K = {c.motion_blur}: the best 1-D partitions on position against 2-D (position, velocity) partitions, same M")
-        blur_rows = _motion_blur_rows(run, trajs, test, rows, gap_rows)
-        figures.update(_partition_figure(run, test, blur_rows))
-    regions = {r["name"]: region_coverage(bounds[r["name"]], test) for r in rows}
-    draw_stats, draw_seeds = _draws(run, trajs, [r for r in rows if r["method"] != "select"], draws, log)
-    summary = {
-        "sdcp_version": __version__,
-        "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},  # paths and sha256 (`sdcp models`)
-        "baseline": {k: baseline[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches")},
-        "union": next({k: r[k] for k in ("max_set_size", "avg_time_s", "coverage", "tube_coverage")} for r in rows if r["method"] == "union"),
-        "methods": [{k: r[k] for k in ("search", "loss", "M", "max_set_size", "avg_time_s", "coverage", "tube_coverage", "max_branches", "label", "name")}
-                    for r in rows if r["method"] in ("state", "uniform", "select")],
-        "best": best["name"] if best else None,
-        "merge": merge_rows,
-        "gap": gap_rows,
-        "figures": figures,
-        **({"motion_blur": {"K": c.motion_blur, "rows": blur_rows}} if c.motion_blur else {}),
-        "region_coverage": regions,
-        **({"draws": {"seeds": draw_seeds, "methods": draw_stats}} if draws else {}),
-        "config": c.to_json(),
-        "left_out": c.left_out(),
-        "ran_on": {stage: run.ran_on.get(stage, "an earlier invocation (resumed)")
-                   for stage in ("trajectories", "bounds", "reach", "merge", "lower", "verisig", "tubes")},
-        "timings": {**run.timings, "this_invocation_s": time.perf_counter() - t_start,
-                    "total_compute_s": sum(run.timings.values())},
-    }
-    from . import draws as redraw, paper
-
-    text = (opening_text(c.alpha, "Mountain Car") + table_markdown(rows, c) + _merge_markdown(merge_rows) + _gap_markdown(gap_rows)
-            + _motion_blur_markdown(blur_rows, c) + region_markdown(rows, bounds, regions)
-            + (paper.markdown(rows, gap_rows) if paper.comparable(c.steps, c.verify_initial) else "")
-            + (redraw.markdown(draw_stats, draw_seeds, DRAWS_WHAT) if draws else ""))
-    write_text(run.out / "table.md", text)
-    write_text(run.out / "table.csv", table_csv(rows))
-    write_json(run.out / "summary.json", summary)
-    return summary
-
-
-DRAWS_WHAT = "per method the max set size (tight model, the verification set in its subsets) and the bound's test coverage"
-
-
-def draw_rows(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
-    """The table's rows as (name, label) for the draws section; a caller may add its own."""
-    return [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows]
-
-
-def _draws(run: Run, trajs: TrajectorySet, rows: list[dict[str, Any]], k: int,
-           log: Callable[[str], None]) -> tuple[list[dict[str, Any]], list[int]]:
-    """The table over k re-drawn calibrations (one unit of work per draw); ([], []) for k = 0."""
-    if not k:
-        return [], []
-    from . import draws as redraw
-
-    c = run.config
-    ex = run.executor
-    seeds = redraw.seeds(c.seed, k)
-    log(f"[draws] {k} re-drawn calibrations (split seeds {seeds[0]}..{seeds[-1]}): {len(c.methods())} bounds and reach sets each")
-    # several draws at once in a pool: one engine thread each; one at a time here: all of them
-    threads = 1 if not isinstance(ex, Local) or ex.workers > 1 else run.jobs
-    objs = redraw.run_draws(run.out, ex, mountain_car_draw, (c, run.controller_path(), trajs, threads), seeds, run.timings)
-    run.ran_on["draws"] = ex.describe()  # type: ignore[union-attr]
-    return redraw.summarise(objs, draw_rows(rows)), seeds
-
-
-def region_coverage(bound: dict[str, Any], test: TrajectorySet) -> list[dict[str, Any]] | None:
-    """Per region (or box) of a finite state-dependent bound: how many test trajectories visit it and
-    the fraction of those whose error stays within its eta at every visit (None for time bounds)."""
-    if bound.get("infinite") or bound.get("kind") not in ("region", "partition"):
-        return None
-    from ..conformal import Bounds
-    from ..conformal.coverage import coverage
-
-    b = Bounds.from_json(bound)
-    rep = coverage(b, test).to_dict()
-    where = ([[float(b.edges[i]), float(b.edges[i + 1])] for i in range(b.regions)] if b.kind == "region"
-             else [np.asarray(box).tolist() for box in b.boxes])
-    return [{"where": w, "visitors": int(v), "coverage": None if v == 0 else 1.0 - float(r)}
-            for w, v, r in zip(where, rep["visit_count"], rep["violation_rate_among_visitors"])]
-
-
-def region_markdown(rows: list[dict[str, Any]], bounds: dict[str, dict[str, Any]], regions: dict[str, Any]) -> str:
-    """Per-region test coverage beside the marginal one, for every state-dependent row."""
-    lines = []
-    for r in rows:
-        per = regions.get(r["name"])
-        if not per:
-            continue
-        cells = "; ".join(f"{_where(p['where'])} {_fmt(p['coverage'], '.3f')} ({p['visitors']})" for p in per)
-        low = min((p["coverage"] for p in per if p["coverage"] is not None), default=None)
-        lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['coverage'])} | {_fmt(low, '.3f')} | {cells} |")
-    if not lines:
-        return ""
-    return "\n".join(["", "Per-region test coverage: the bounds are marginal (over all trajectories, all regions together); "
-                      "per region, the fraction of the test trajectories that visit it (how many: in brackets) whose error "
-                      "stays within that region's bound at every visit - where a bound is loose (near 1) or tight. The paper's "
-                      "Proposition 2 bounds each region's violations over all trajectories by its level (the levels sum to "
-                      "alpha), so each region covers more than the marginal does; among its visitors alone the rate may be "
-                      "higher.", "",
-                      "| bounds | M | marginal coverage | lowest region | per region: coverage (visitors) |", "|---|---|---|---|---|"]
-                     + lines) + "\n"
-
-
-def _where(w: list[Any]) -> str:
-    """A region [lo, hi] or a box [[lo, hi], ...] in few characters."""
-    if w and isinstance(w[0], list):
-        return " x ".join(f"[{a:.3g}, {b:.3g}]" for a, b in w) + ":"
-    return f"[{w[0]:.3g}, {w[1]:.3g}]:"
-
-
 def _merge_markdown(rows: list[dict[str, Any]]) -> str:
     if not rows:
         return ""
@@ -652,10 +401,10 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
         if cands:
             picks.append(min(cands, key=lambda r: r["max_set_size"]))
     picks += [r for r in rows if r["method"] == "select" and r["max_set_size"] is not None]
-    lowers = run._fan_out("lower", [run.out / "lower" / f"{r['name']}.json" for r in picks], lower_bound_search,
+    lowers = run.fan_out("lower", [run.out / "lower" / f"{r['name']}.json" for r in picks], lower_bound_search,
                           [(run.controller_path(), bounds[r["name"]]) for r in picks], shared=c)
     out = []
-    for r, lower in zip(run._bar(picks, "gap"), lowers):
+    for r, lower in zip(run.bar(picks, "gap"), lowers):
         name = r["name"]
         # greedy merging keeps the Verisig-faithful model affordable here (opp costs ~10x more
         # branches on region bounds; the merge comparison above shows the policies' effect).
@@ -669,12 +418,6 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
                     "gap_tight": r["max_set_size"] / lb_size if lb_size > 0 else None,
                     "gap_verisig": loose / lb_size if loose is not None and lb_size > 0 else None})
     return out
-
-
-def _lower(run: Run, name: str, bounds: dict[str, Any]) -> dict[str, Any]:
-    """The adversarial lower bound (lower/NAME.json) of one bound from the verification initial set."""
-    return run._fan_out("lower", [run.out / "lower" / f"{name}.json"], lower_bound_search,
-                        [(run.controller_path(), bounds)], shared=run.config)[0]
 
 
 def _gap_markdown(rows: list[dict[str, Any]]) -> str:
@@ -712,7 +455,7 @@ def _motion_blur_rows(run: Run, trajs: TrajectorySet, test: TrajectorySet, rows:
                             "tube_coverage": tube[0], "tube_trajectories": tube[1], "bounds": bounds[name]})
         best2 = min(two, key=lambda r: r["max_set_size"], default=None)
         if best2 is not None:
-            lb = _lower(run, best2["name"], best2["bounds"])["max_set_size"]
+            lb = run.lower(best2["name"], best2["bounds"])["max_set_size"]
             best2 = {**best2, "lower_bound": lb, "gap": best2["max_set_size"] / lb if lb > 0 else None}
         out.append({"M": m,
                     "one_d": None if one is None else {**{k: one[k] for k in ("name", "label", "max_set_size", "coverage", "coverage_ci",
