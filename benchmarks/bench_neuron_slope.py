@@ -18,7 +18,7 @@ import numpy as np
 
 from _machine import machine
 from sdcp import _core
-from sdcp.mountain_car import shipped
+from sdcp.world import shipped
 from sdcp.system import System
 
 LINEAR = """activations:\n  1: Tanh\n  2: Linear\noffsets:\n  1: [0.0]\n  2: [0.0]\nweights:\n  1: [[-4.0, -1.0]]\n  2: [[2.0]]\n"""

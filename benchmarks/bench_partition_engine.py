@@ -15,7 +15,7 @@ import statistics
 import numpy as np
 
 from sdcp.conformal.bounds import Bounds
-from sdcp.mountain_car.shipped import controller_path
+from sdcp.world.shipped import controller_path
 from sdcp.verify.problem import mountain_car_problem
 from sdcp.verify.reach import reach
 

@@ -27,8 +27,8 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from sdcp.mountain_car import shipped
-    from sdcp.mountain_car.controller import load_controller
+    from sdcp.world import shipped
+    from sdcp.world.controller import load_controller
     from sdcp.pendulum.collect import EXPOSURE, collect
     from sdcp.pendulum.perception import load_perception
     from sdcp.pendulum.render import render

@@ -48,7 +48,7 @@ VERISIG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "verisi
 def settings(system: str, controller: str | None, steps: int, metric: str) -> tuple[Setting, Setting]:
     """(selection setting, full verification setting)."""
     if system == "pendulum":
-        from sdcp.mountain_car.shipped import system_path
+        from sdcp.world.shipped import system_path
         from sdcp.system import System
 
         path = str(system_path("pendulum"))

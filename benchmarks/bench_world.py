@@ -32,7 +32,7 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     from sdcp.mountain_car.perception import Architecture, PerceptionCNN, blur_input, load_perception, to_input
-    from sdcp.mountain_car.shipped import DEFAULT_RESOLUTION
+    from sdcp.mountain_car.perception import DEFAULT_RESOLUTION
     from sdcp.mountain_car.render import render, to_gray
 
     out = {"machine": platform.node(), "cores": os.cpu_count(), "load": os.getloadavg()[0], "torch_threads": args.threads, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}

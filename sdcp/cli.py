@@ -21,6 +21,7 @@ from . import __version__
 
 # Each area registers its own subcommands with `register(subparsers)` (handlers set `func=`).
 _COMMAND_MODULES = (
+    "sdcp.world.commands",
     "sdcp.mountain_car.commands",
     "sdcp.csv_import",
     "sdcp.conformal.commands",
@@ -83,13 +84,15 @@ def named_interval(text: str) -> tuple[str, tuple[float, float]]:
     if not math.isfinite(hi - lo):  # grids divide the width: it overflows to infinity here
         raise argparse.ArgumentTypeError(f"the width HI - LO of {text!r} is not finite (beyond 1.8e308)")
     return name.strip(), (lo, hi)
-def system_options(args: argparse.Namespace, defaults: dict[str, dict]) -> None:
-    """Options whose default depends on `--system` default to None: fill them from `defaults[args.system]`;
-    one given but absent there does not apply to that system and is refused (InputError)."""
+def system_options(args: argparse.Namespace, command: str) -> None:
+    """Options of `command` whose default depends on `--system` default to None: fill them from the
+    world's table (sdcp.world.registry.World.defaults[command]); one that another world has, given but
+    absent from this world's table, does not apply to it and is refused (InputError)."""
     from .errors import InputError
+    from .world.registry import get_world, worlds
 
-    mine = defaults[args.system]
-    for name in sorted(set().union(*defaults.values())):
+    mine = get_world(args.system).defaults.get(command, {})
+    for name in sorted(set(mine).union(*(w.defaults.get(command, {}) for w in worlds()))):
         value = getattr(args, name, None)
         if name not in mine:
             if value is not None:

@@ -168,7 +168,7 @@ def test_sdcp_verify_help() -> None:
 def test_verify_takes_the_engine_order_and_neuron_slope(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # The pendulum loop under one bound of 0.03 rad: the secant slope follows it to the end and
     # proves it; the min-range slope loses the set (said, exit 3); a wrong value is one line, exit 2.
-    from sdcp.mountain_car.shipped import system_path
+    from sdcp.world.shipped import system_path
 
     bounds = tmp_path / "b.json"
     bounds.write_text(json.dumps({"kind": "partition", "variables": ["theta", "theta_dot"], "domain": [[-3.2, 3.2], [-8, 8]],

@@ -109,7 +109,7 @@ def test_a_gpu_task_asks_for_a_gpu_only_when_the_cluster_has_one() -> None:
 def test_training_stays_on_the_cpu_here_and_where_no_gpu_is_visible(monkeypatch: pytest.MonkeyPatch) -> None:
     import torch
 
-    from sdcp.mountain_car.train_perception import train_task
+    from sdcp.world.training import train_task
 
     seen: list[str] = []
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sdcp import _core
-from sdcp.mountain_car.shipped import controller_path
+from sdcp.world.shipped import controller_path
 from conftest import command
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

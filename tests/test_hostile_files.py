@@ -372,7 +372,7 @@ def test_train_perception_sizes_and_rates_checked_up_front(work: Path, system: s
 def test_diverged_training_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("torch")
     from sdcp.mountain_car.perception import Architecture, PerceptionCNN
-    from sdcp.mountain_car.train_perception import train_where
+    from sdcp.world.training import train_where
 
     def diverging(**options: Any) -> tuple[PerceptionCNN, dict]:
         cnn = PerceptionCNN(Architecture.at(62, 93))

@@ -1,7 +1,7 @@
 """The layout, read from the code: no world imports another world, the CLI dispatches through no
 `if system == ...` chain, and no block of six or more lines is repeated between the two studies or
-between the worlds. Known failures are strict xfails naming what must move (issue: the world kit):
-they flip to failures, to be unmarked, when it lands."""
+between the worlds. Known failures are strict xfails naming what must move: they flip to failures,
+to be unmarked, when it lands (the world kit, sdcp.world, landed: the worlds' xfails are gone)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ BLOCK = 6  # lines
 
 
 def worlds() -> dict[str, Path]:
-    """Each world's package folder: sdcp/mountain_car, sdcp/pendulum, and any sdcp/worlds/NAME."""
+    """Each world's package folder: sdcp/mountain_car, sdcp/pendulum, and any sdcp/worlds/NAME (sdcp/world,
+    singular, is the kit every world is made of, not a world)."""
     found = {name: PKG / name for name in ("mountain_car", "pendulum") if (PKG / name).is_dir()}
     if (PKG / "worlds").is_dir():
         found.update({p.name: p for p in (PKG / "worlds").iterdir() if p.is_dir() and (p / "__init__.py").exists()})
@@ -46,15 +47,7 @@ def world_package(world: Path) -> str:
     return module_name(world / "__init__.py")
 
 
-KNOWN_CROSS = {
-    "pendulum": "the pendulum imports mountain_car's shipped-model lookup, Controller IO, fit_imitation, the perception CNN "
-                "and its training, and collect_bytes: these move to the world kit",
-    "mountain_car": "mountain_car/commands.py dispatches the pendulum's commands (imports sdcp.pendulum): the registry of worlds replaces it",
-}
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_CROSS[n])) if n in KNOWN_CROSS else n
-                                  for n in sorted(worlds())])
+@pytest.mark.parametrize("name", sorted(worlds()))
 def test_no_world_imports_another_world(name: str) -> None:
     others = {world_package(p) for n, p in worlds().items() if n != name}
     bad = sorted(f"{module_name(f)} imports {m}" for f in sorted(worlds()[name].rglob("*.py")) for m in imported(f)
@@ -83,7 +76,6 @@ def system_chains(path: Path) -> list[str]:
 
 
 KNOWN_CHAINS = {
-    "sdcp/mountain_car/commands.py": "each handler has `if args.system == \"pendulum\"`: dispatch through the registry of worlds",
     "sdcp/experiments/commands.py": "reproduce picks the study by `args.system == \"pendulum\"`: one study pipeline over a world",
 }
 
@@ -140,8 +132,6 @@ def test_no_block_repeated_between_the_studies() -> None:
     assert not hits, "\n".join(hits)
 
 
-@pytest.mark.xfail(strict=True, reason="mountain_car/commands.py and pendulum/commands.py repeat the collect handler "
-                                       "(paths, memory, device, perception): the world kit's collection command")
 def test_no_block_repeated_between_the_worlds() -> None:
     hits = [h for a, b in world_pairs() for h in repeated_blocks(a, b)]
     assert not hits, "\n".join(hits)

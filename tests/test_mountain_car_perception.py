@@ -87,7 +87,7 @@ def test_training_smoke(tmp_path):
 
 def test_default_cnn_sees_every_car_pixel():
     # unpadded strided layers ignore the last rows/columns; the default resolution must not hide the car
-    from sdcp.mountain_car.shipped import DEFAULT_RESOLUTION
+    from sdcp.mountain_car.perception import DEFAULT_RESOLUTION
 
     h, w = DEFAULT_RESOLUTION
     frames = render(np.linspace(-1.1, 0.5, 161), h, w)

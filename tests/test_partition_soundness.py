@@ -15,7 +15,7 @@ import pytest
 
 from sdcp.conformal.bounds import Bounds
 from sdcp.mountain_car import Controller, Layer
-from sdcp.mountain_car.shipped import controller_path
+from sdcp.world.shipped import controller_path
 from sdcp.system import noise_patterns
 from sdcp.verify.problem import mountain_car_problem, mountain_car_system
 from sdcp.verify.reach import reach

@@ -7,8 +7,8 @@ import pytest
 from sdcp.cli import main
 from sdcp.data import load
 from sdcp.errors import InputError
-from sdcp.mountain_car import shipped
-from sdcp.mountain_car.controller import load_controller
+from sdcp.world import shipped
+from sdcp.world.controller import load_controller
 from sdcp.pendulum.collect import EXPOSURE, collect
 from sdcp.pendulum.dynamics import step
 from sdcp.pendulum.perception import load_perception, motion_blur_input

@@ -13,7 +13,7 @@ import pytest
 from sdcp.cli import main
 from sdcp.conformal import Bounds
 from sdcp.experiments.pendulum_study import Config, hull_array
-from sdcp.mountain_car import shipped
+from sdcp.world import shipped
 from sdcp.system import System, noise_patterns
 from sdcp.verify.reach import reach
 from figures import captured, find

@@ -15,7 +15,7 @@ from sdcp.conformal import make_splits
 from sdcp.data import load
 from sdcp.errors import InputError
 from sdcp.experiments.reproduce import Config, reproduce
-from sdcp.mountain_car.shipped import shipped_models
+from sdcp.world.shipped import shipped_models
 from figures import captured, find
 
 TINY = Config(n_trajectories=400, steps=30, uniform_regions=(1, 2), searches=("dp",), losses=("etdl",),

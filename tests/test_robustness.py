@@ -23,7 +23,7 @@ from sdcp.conformal.synthetic import make_trajectories
 from sdcp.data import load
 from sdcp.errors import InputError
 from sdcp.io import atomic_write, check_paths, read_json, read_npz, write_json, write_text
-from sdcp.mountain_car.controller import from_yaml, load_controller, to_yaml
+from sdcp.world.controller import from_yaml, load_controller, to_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER = ROOT / "models" / "controller.yml"
@@ -295,7 +295,7 @@ def yaml_parser(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch)
     """Network files read on PyYAML's own parser and on libyaml's (used where PyYAML has it): the same rules."""
     import yaml
 
-    from sdcp.mountain_car import controller
+    from sdcp.world import controller
 
     if not hasattr(yaml, request.param):
         pytest.skip("PyYAML was built without libyaml")

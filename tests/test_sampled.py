@@ -12,7 +12,7 @@ import pytest
 
 from sdcp.conformal.bounds import Bounds
 from sdcp.errors import InputError
-from sdcp.mountain_car.shipped import system_path
+from sdcp.world.shipped import system_path
 from sdcp.system import System
 from sdcp.verify.adversarial import check_witness, system_lower_bound
 from sdcp.verify.adversarial.search import Model

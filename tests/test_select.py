@@ -270,7 +270,7 @@ def test_reach_runs_in_worker_processes_give_the_same_choice(trajs, setting):
 @pytest.fixture(scope="module")
 def pendulum_file(tmp_path_factory):
     """A pendulum data set from its SYSTEM.json (angle noise growing with the angular speed)."""
-    from sdcp.mountain_car.shipped import system_path
+    from sdcp.world.shipped import system_path
     from sdcp.system import System
 
     system = System.load(system_path("pendulum"))

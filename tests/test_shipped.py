@@ -19,7 +19,8 @@ from sdcp import _core
 from sdcp.cli import main
 from sdcp.conformal import Bounds
 from sdcp.data import load
-from sdcp.mountain_car import load_controller, load_perception, shipped
+from sdcp.mountain_car import DEFAULT_RESOLUTION, load_controller, load_perception
+from sdcp.world import shipped
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKOUT_MODELS = ROOT / "models"
@@ -38,9 +39,9 @@ def test_shipped_models_load_and_match_their_cards() -> None:
     card = json.loads(shipped.controller_path().with_suffix(".json").read_text())
     assert ctrl.sha256 == card["sha256"]
     cnn = load_perception()
-    assert (cnn.arch.height, cnn.arch.width) == shipped.DEFAULT_RESOLUTION
+    assert (cnn.arch.height, cnn.arch.width) == DEFAULT_RESOLUTION
     listed = {m["name"]: m for m in shipped.shipped_models()}
-    assert set(listed) == {"controller.yml", f"perception_{shipped.DEFAULT_RESOLUTION[0]}x{shipped.DEFAULT_RESOLUTION[1]}.npz",
+    assert set(listed) == {"controller.yml", f"perception_{DEFAULT_RESOLUTION[0]}x{DEFAULT_RESOLUTION[1]}.npz",
                            "pendulum_controller.yml", "pendulum_perception_64x64.npz"}
     # the hash `sdcp models` prints is the one trajectory metadata records
     assert listed["controller.yml"]["sha256"] == ctrl.sha256
@@ -101,7 +102,7 @@ def test_wheel_carries_the_models_and_runs_outside_the_tree(tmp_path: Path) -> N
     # to the checkout; its site-packages still provide numpy and torch.
     env = {"PYTHONPATH": f"{site}:{sysconfig.get_paths()['purelib']}", "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
     python = [sys.executable, "-S"]
-    probe = "import sdcp, sdcp._core; from sdcp.mountain_car import shipped; print(sdcp.__file__); print(shipped.models_dir())"
+    probe = "import sdcp, sdcp._core; from sdcp.world import shipped; print(sdcp.__file__); print(shipped.models_dir())"
     out = subprocess.run([*python, "-c", probe], cwd=empty, env=env, capture_output=True, text=True, check=True).stdout.split()
     assert len(out) == 2 and all(Path(p).resolve().is_relative_to(site.resolve()) for p in out), out
     r = subprocess.run([*python, "-m", "sdcp", "collect", "--n", "4", "--steps", "5", "--out", "t.npz"],

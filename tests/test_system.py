@@ -17,7 +17,7 @@ import pytest
 from sdcp.conformal.bounds import Bounds
 from sdcp.errors import InputError
 from sdcp.mountain_car import dynamics, load_controller
-from sdcp.mountain_car.shipped import controller_path, system_path
+from sdcp.world.shipped import controller_path, system_path
 from sdcp.system import System
 from sdcp.verify.problem import mountain_car_problem, mountain_car_system
 from sdcp.verify.reach import reach

@@ -17,7 +17,7 @@ from sdcp.conformal.validity import redraw_validity
 from sdcp.data import TrajectorySet, load
 from sdcp.errors import ClaimWarning, InputError
 from sdcp.mountain_car import load_controller
-from sdcp.mountain_car.shipped import controller_path, system_path
+from sdcp.world.shipped import controller_path, system_path
 from sdcp.system import System
 from sdcp.verify.problem import mountain_car_problem
 

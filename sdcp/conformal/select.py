@@ -92,7 +92,7 @@ class Setting:
     def mountain_car(controller: Any, initial: tuple[float, float] = (-0.51, -0.49), steps: int = 90, subsets: int = 4,
                      **kw: Any) -> "Setting":
         """Mountain Car as `sdcp verify` runs it: position in [LO, HI], velocity 0, equal position parts."""
-        from ..mountain_car.shipped import system_path
+        from ..world.shipped import system_path
         from ..system import System
 
         path = str(system_path("mountain_car"))

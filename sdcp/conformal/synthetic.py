@@ -61,7 +61,7 @@ def velocity_noise_trajectories(n: int, steps: int = 90, *, controller: str | No
     perception error grows with the speed: e_t ~ N(0, (base + gain |v_t|)^2), independent per step
     (a motion-blurred camera). p0 ~ U(initial), v0 = 0, seeded; the meta records the initial set and
     the controller, so its bounds are checked against them when used."""
-    from ..mountain_car.shipped import system_path
+    from ..world.shipped import system_path
     from ..system import System
 
     system = System.load(system_path("mountain_car"), controller=controller)

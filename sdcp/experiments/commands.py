@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.system == "pendulum":
         return run_pendulum(args)
     from ..mountain_car import default_controller_path
-    from ..mountain_car.collect import collect_bytes
+    from ..world.collect import collect_bytes
     from ..mountain_car.perception import default_perception_path
     from ..verify.commands import REACH_BYTES_PER_SUBSET_STEP
 
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_pendulum(args: argparse.Namespace) -> int:
-    from ..mountain_car import shipped
+    from ..world import shipped
     from .pendulum_study import Config, run_study
 
     given = [f"--{k}" for k in ("controller", "perception", "resolution", "subsets") if getattr(args, k) is not None]

@@ -142,7 +142,7 @@ class Study:
     timings: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from ..mountain_car import shipped
+        from ..world import shipped
         from ..system import System
 
         self.system = System.load(shipped.system_path("pendulum"))
@@ -253,7 +253,7 @@ def pendulum_draw(shared: tuple[Config, TrajectorySet, TrajectorySet, int], seed
     """One re-drawn calibration (a unit of `--draws`): every bound of the table on the splits of
     `seed` and its reach set; per method the max theta set size, the test coverage, the verdict and
     the tube coverage of the test runs from the verification box."""
-    from ..mountain_car import shipped
+    from ..world import shipped
     from ..system import System
     from ..verify.sampled import tube_coverage
 

@@ -1,4 +1,5 @@
-"""Trajectory collection: the closed loop with image perception, all cars in lockstep.
+"""Trajectory collection: the closed loop with image perception, all cars in lockstep (the loop:
+sdcp.world.collect.lockstep).
 
 What: `collect(n, ...) -> TrajectorySet`. Each step, for every car still running:
   render s(p) (and s(p -+ d) for blur) -> perturb -> CNN -> p_hat; u = h(p_hat, v) with the TRUE
@@ -7,7 +8,7 @@ What: `collect(n, ...) -> TrajectorySet`. Each step, for every car still running
 Inputs: n cars with p0 ~ U(initial) (seeded), v0 = 0; blur d, optional motion blur K (each car's
   shift grows with its speed, d_t = d + K |v_t|: the car moves during the exposure), optional
   contrast alpha; controller
-  and CNN files (defaults: the shipped models, see shipped.py); step semantics ("simulator" or "paper").
+  and CNN files (defaults: the shipped models, see sdcp.world.shipped); step semantics ("simulator" or "paper").
 Output: sdcp.data.TrajectorySet with meta: seed, blur, motion_blur, contrast, resolution, initial, steps,
   semantics, controller/perception paths and sha256 hashes, sdcp version, seconds.
 Soundness of the data: the stored controls are exactly the controller applied to the stored
@@ -20,16 +21,21 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from .. import __version__
 from ..cluster import Local, RayCluster
 from ..data import TrajectorySet
 from ..errors import InputError
-from .controller import Controller, default_controller_path, load_controller
+from ..world import shipped
+from ..world.collect import controller_arg, lockstep, torch_threads
+from ..world.controller import Controller
 from .dynamics import MAX_POS, MIN_POS, check_semantics, reached_goal, step
-from .perception import PerceptionCNN, blur_input, default_perception_path, load_perception
-from .shipped import DEFAULT_RESOLUTION
+from .perception import DEFAULT_RESOLUTION, PerceptionCNN, blur_input, default_perception_path, load_perception
+
+
+def default_controller_path() -> Path:
+    """The project's own controller, shipped in models/ (2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh)."""
+    return shipped.controller_path("mountain_car")
 
 
 def _resolve_perception(perception, resolution) -> tuple[PerceptionCNN, str]:
@@ -56,11 +62,6 @@ def check_initial(initial: tuple[float, float]) -> tuple[float, float]:
     if not MIN_POS <= lo <= hi <= MAX_POS:
         raise InputError(f"initial position interval [{lo}, {hi}] must lie in the position domain [{MIN_POS}, {MAX_POS}]")
     return lo, hi
-
-
-def collect_bytes(n: int, steps: int) -> int:
-    """Memory the arrays of `n` trajectories of `steps` steps take, about twice over (save, validate)."""
-    return 2 * 8 * 4 * int(n) * (int(steps) + 1)
 
 
 # Trajectories per unit of work: fixed (not per worker) so the cars that share a CNN batch, and
@@ -112,16 +113,8 @@ def collect_block(p0, blur, motion_blur, steps, seed, controller, perception, re
     `device` when given)."""
     if device is not None:
         perception = _resolve_perception(perception, resolution)[0].to(device)
-    if threads is None:
+    with torch_threads(threads):
         return _collect(p0, blur, motion_blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
-    import torch
-
-    old = torch.get_num_threads()
-    torch.set_num_threads(int(threads))
-    try:
-        return _collect(p0, blur, motion_blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress)
-    finally:
-        torch.set_num_threads(old)
 
 
 def _collect(p0, blur, motion_blur, steps, seed, controller, perception, resolution, contrast, semantics, batch, progress) -> TrajectorySet:
@@ -135,44 +128,21 @@ def _collect(p0, blur, motion_blur, steps, seed, controller, perception, resolut
     if contrast is not None and not np.isfinite(contrast):
         raise InputError(f"contrast must be finite, got {contrast}")
     t0 = time.perf_counter()
-    ctrl_path = "<in memory>" if isinstance(controller, Controller) else str(controller or default_controller_path())
-    ctrl = controller if isinstance(controller, Controller) else load_controller(ctrl_path)
+    ctrl, ctrl_path = controller_arg(controller, default_controller_path)
     if ctrl.shape[0] != 2:
         raise InputError(f"controller must map (position, velocity) to the force, it takes {ctrl.shape[0]} inputs")
     cnn, cnn_path = _resolve_perception(perception, resolution)
     h, w = cnn.arch.height, cnn.arch.width
     n, steps = len(p0), int(steps)
-    states = np.full((n, steps + 1, 2), np.nan)
-    estimates = np.full((n, steps + 1), np.nan)
-    controls = np.full((n, steps), np.nan)
-    lengths = np.full(n, steps, dtype=np.int64)
-    p, v = np.array(p0, dtype=float), np.zeros(n)
-    states[:, 0, 0], states[:, 0, 1] = p, v
-    alive = np.ones(n, dtype=bool)  # state t exists (t <= L)
-    bar = tqdm(total=steps + 1, desc=f"collect {n} x {steps} steps at {h}x{w}", unit="step", disable=not progress)
-    for t in range(steps + 1):
-        idx = np.flatnonzero(alive)
-        if idx.size == 0:
-            break
-        p_hat = np.empty(idx.size)
-        for s in range(0, idx.size, batch):
-            part = idx[s : s + batch]
-            delta = blur + motion_blur * np.abs(v[part])  # = blur exactly when K = 0
-            p_hat[s : s + batch] = cnn.predict(blur_input(p[part], delta, h, w, contrast), batch=batch)
-        estimates[idx, t] = p_hat
-        done = reached_goal(p[idx])
-        lengths[idx[done]] = t
-        alive[idx[done]] = False
-        if t == steps:
-            break
-        go, ph = idx[~done], p_hat[~done]
-        u = ctrl(ph, v[go])
-        controls[go, t] = u
-        p[go], v[go] = step(p[go], v[go], u, semantics)
-        states[go, t + 1, 0], states[go, t + 1, 1] = p[go], v[go]
-        bar.update(1)
-        bar.set_postfix(running=int(go.size), refresh=False)
-    bar.close()
+
+    def perceive(x):  # the blurred frames of the cars x = (p, v); delta = blur exactly when K = 0
+        return cnn.predict(blur_input(x[:, 0], blur + motion_blur * np.abs(x[:, 1]), h, w, contrast), batch=batch)
+
+    x0 = np.column_stack([np.array(p0, dtype=float), np.zeros(n)])  # v0 = 0
+    states, estimates, controls, lengths = lockstep(
+        x0, steps, perceive, control=lambda p_hat, x: ctrl(p_hat, x[:, 1]),  # the estimate and the TRUE velocity
+        step=lambda x, u: np.column_stack(step(x[:, 0], x[:, 1], u, semantics)), done=lambda x: reached_goal(x[:, 0]),
+        batch=batch, progress=progress, desc=f"collect {n} x {steps} steps at {h}x{w}")
     meta = {
         "what": "Mountain Car closed-loop trajectories with image perception",
         "n": n,

@@ -1,6 +1,7 @@
 """Perception: the maps that perturb frames, and the position-regression CNN nn(z) -> p_hat.
 
-Input convention (the authors'): the CNN sees x = 1 - L/255 (background 0, car and track near 1).
+Input convention (the authors', every world's: sdcp.world.perception.to_input): the CNN sees
+x = 1 - L/255 (background 0, car and track near 1).
 Maps (paper appendix B; authors' code):
   contrast(frames, alpha)  PIL.ImageEnhance.Contrast(img).enhance(alpha), vectorised and equal to
                            PIL: degenerate = int(mean + 0.5); out = (uint8)(deg + alpha (img - deg))
@@ -23,7 +24,6 @@ CNN (paper appendix B; exact at 400 x 600, reference/PROVENANCE.md): Conv(1, 16,
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,8 +33,13 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import read_json, read_npz
-from . import shipped
+from ..world import shipped
+from ..world.perception import CNN, check_finite, to_input, weights_resolution
 from .render import render
+
+# height, width: small for speed (BENCHMARKS.md), 2:3 like the scene, and one whose strided layers
+# see the frame up to the goal (Architecture.seen): 62 x 93 sees 91 of 93 columns, 60 x 90 only 75.
+DEFAULT_RESOLUTION = (62, 93)
 
 # authors' npz tensor names -> our module's state_dict names
 _NPZ_NAMES = {
@@ -51,15 +56,10 @@ _NPZ_NAMES = {
 
 def default_perception_path(resolution: tuple[int, int] | None = None) -> Path:
     """The shipped CNN for a resolution (default: DEFAULT_RESOLUTION); a JSON card sits beside it."""
-    return shipped.perception_path(resolution)
+    return shipped.perception_path(resolution or DEFAULT_RESOLUTION)
 
 
 # ----------------------------------------------------------------------------- perception maps
-
-
-def to_input(frames: np.ndarray) -> np.ndarray:
-    """uint8 gray frames (N, H, W) -> CNN input float32 1 - L/255."""
-    return (1.0 - frames.astype(np.float32) / np.float32(255.0)).astype(np.float32)
 
 
 def contrast(frames: np.ndarray, alpha: float) -> np.ndarray:
@@ -162,68 +162,21 @@ class Architecture:
         return 16 * h * w
 
 
-def _torch():
-    import torch
-
-    return torch
-
-
-class PerceptionCNN:
+class PerceptionCNN(CNN):
     """nn(z) -> p_hat at one resolution; wraps a torch module (float32)."""
 
-    def __init__(self, arch: Architecture, module: Any = None, identity: str = "", source: str = "<in memory>"):
-        self.arch = arch
-        self.module = module if module is not None else _make_module(arch)
-        self.identity = identity  # sha256 of the weights file it was loaded from ("" when trained here)
-        self.source = source
+    @staticmethod
+    def make_module(arch: Architecture) -> Any:
+        return _make_module(arch)
 
     def predict(self, x: np.ndarray, batch: int = 1024) -> np.ndarray:
         """CNN inputs float32 (N, H, W) -> positions float64 (N,)."""
-        torch = _torch()
-        x = np.asarray(x, dtype=np.float32)
-        if x.ndim != 3 or x.shape[1:] != (self.arch.height, self.arch.width):
-            raise InputError(f"perception input must be (N, {self.arch.height}, {self.arch.width}), got {x.shape}")
-        out = np.empty(x.shape[0])
-        device = next(self.module.parameters()).device
-        self.module.eval()
-        with torch.inference_mode():
-            for s in range(0, x.shape[0], batch):
-                out[s : s + batch] = self.module(torch.from_numpy(x[s : s + batch]).to(device)).double().cpu().numpy()
-        return out
-
-    def to(self, device: str) -> "PerceptionCNN":
-        """Move the network to a torch device ("cpu", "cuda"); predictions come back as numpy."""
-        self.module.to(device)
-        return self
-
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        return {k: v.detach().cpu().numpy() for k, v in self.module.state_dict().items()}
-
-    def load_arrays(self, arrays: dict[str, np.ndarray]) -> "PerceptionCNN":
-        """Set the weights from `state_arrays()` of a CNN of the same architecture (bit for bit)."""
-        torch = _torch()
-        self.module.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()})  # a writable copy
-        return self
-
-    def sha256(self) -> str:
-        h = hashlib.sha256()
-        for k, v in sorted(self.state_arrays().items()):
-            h.update(k.encode())
-            h.update(np.ascontiguousarray(v, dtype=np.float32).tobytes())
-        return h.hexdigest()
-
-    def save(self, path: str | os.PathLike[str], card: dict | None = None) -> None:
-        """Weights as .npz (our tensor names + resolution); `card` as JSON beside it (path.json)."""
-        from ..io import write_json, write_npz
-
-        arrays = self.state_arrays()
-        write_npz(path, resolution=np.array([self.arch.height, self.arch.width]), **{k.replace(".", "_"): v for k, v in arrays.items()})
-        if card is not None:
-            write_json(Path(path).with_suffix(".json"), card)
+        return self.outputs(x, batch, 1)
 
 
 def _make_module(arch: Architecture):
-    torch = _torch()
+    import torch
+
     nn = torch.nn
 
     class Net(nn.Module):
@@ -245,27 +198,10 @@ def _make_module(arch: Architecture):
     return Net()
 
 
-def weights_resolution(value: Any, path: Any) -> tuple[int, int]:
-    """The `resolution` array of a weights file as (H, W): two positive integers."""
-    r = np.asarray(value)
-    if r.shape != (2,) or r.dtype.kind not in "iu" or (r < 1).any():
-        raise InputError(f"perception weights {path}: resolution must be two positive integers H W, got {str(r.tolist())[:40]}")
-    return int(r[0]), int(r[1])
-
-
-def check_finite(weights: Any, what: str) -> None:
-    """Refuse NaN or infinite weights where they are read: downstream they surface as a NaN estimate
-    that the blur or the renderer is blamed for."""
-    a = np.asarray(weights)
-    if a.dtype.kind not in "fiub":
-        raise InputError(f"{what}: not a real number array (dtype {a.dtype})")
-    if not np.isfinite(a).all():
-        raise InputError(f"{what} holds non-finite values (NaN or infinity: {int((~np.isfinite(a)).sum())} of {a.size})")
-
-
 def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN:
     """Load CNN weights from .npz: ours (with `resolution`) or the authors' (400 x 600, their tensor names)."""
-    torch = _torch()
+    import torch
+
     path = default_perception_path() if path is None else Path(path)
     arrays = read_npz(path, "perception weights")
     if "resolution" in arrays:
@@ -291,10 +227,7 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> PerceptionCNN
             raise InputError(f"perception weights {path}: {k} has shape {tuple(state[k].shape)}, the {h} x {w} network needs {shape}")
         check_finite(state[k], f"perception weights {path}: tensor {k}")
     cnn.module.load_state_dict({k: torch.from_numpy(np.asarray(state[k], dtype=np.float32)) for k in expected})
-    with open(path, "rb") as f:
-        cnn.identity = hashlib.sha256(f.read()).hexdigest()
-    cnn.source = str(path)
-    return cnn
+    return cnn.loaded_from(path)
 
 
 def read_card(path: str | os.PathLike[str]) -> dict:

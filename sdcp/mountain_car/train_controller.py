@@ -18,10 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from ..errors import InputError
-from .controller import Controller
+from ..world.controller import Controller
+from ..world.training import fit_imitation
 from .dynamics import MAX_POS, MAX_SPEED, MIN_POS, simulate
 
 INITIAL_SET = (-0.59, -0.40)  # the Verisig property's initial positions (v0 = 0)
@@ -111,23 +111,6 @@ def _training_states(expert: Expert, rng: np.random.Generator, n_uniform: int, n
     jitter[:, 0] = np.clip(jitter[:, 0], MIN_POS, MAX_POS)
     jitter[:, 1] = np.clip(jitter[:, 1], -MAX_SPEED, MAX_SPEED)
     return np.concatenate([uniform, visited, jitter])
-
-
-def fit_imitation(net, x, y, epochs: int, desc: str, progress: bool = True) -> None:
-    """Imitation of an expert: full-batch Adam (lr 1e-2, cosine schedule) on the MSE of net(x)[:, 0]
-    against y, over the parameters that require gradients (torch tensors in, net trained in place)."""
-    import torch
-
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=1e-2)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
-    bar = tqdm(range(epochs), desc=desc, disable=not progress)
-    for _ in bar:
-        opt.zero_grad()
-        loss = torch.mean((net(x)[:, 0] - y) ** 2)
-        loss.backward()
-        opt.step()
-        sched.step()
-        bar.set_postfix(mse=f"{loss.item():.2e}", refresh=False)
 
 
 def train_controller(seed: int = 0, epochs: int = 3000, expert: Expert | None = None, progress: bool = True) -> tuple[Controller, Expert, PropertyCheck]:

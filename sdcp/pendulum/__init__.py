@@ -1,5 +1,6 @@
 """The pendulum world (gymnasium Pendulum-v1, theta = 0 upright): plant, renderer, angle perception
-under motion blur, stabilising controller, trajectory collection.
+under motion blur, stabilising controller, trajectory collection, and its World (sdcp.pendulum.world)
+for the registry of worlds. What every world shares is the world kit, sdcp.world.
 
 API:
   dynamics:   G, M, L, DT, MAX_TORQUE, MAX_SPEED, VARIABLES, DOMAINS, PLANT (problem-format update), step

@@ -1,7 +1,7 @@
 """The pendulum closed loop with image perception, all pendulums in lockstep, and `collect`.
 
 What: `closed_loop(theta0, theta_dot0, steps, controller, cnn, exposure, samples)` -> states (N, T+1, 2),
-  estimates (N, T+1), controls (N, T). Each step: render the motion-blurred frame of (theta, theta_dot)
+  estimates (N, T+1), controls (N, T) (the loop: sdcp.world.collect.lockstep). Each step: render the motion-blurred frame of (theta, theta_dot)
   -> CNN -> theta_hat; u = h(theta_hat, theta_dot) (the TRUE angular velocity); gymnasium's step.
   `collect(n, ...)` draws the starts uniformly from a box over (theta, theta_dot) (seeded) and returns a
   TrajectorySet (sdcp.data) with meta variables [theta, theta_dot], measured y = theta, domains, the
@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from .. import __version__
 from ..data import TrajectorySet
 from ..errors import InputError
-from ..mountain_car import shipped
-from ..mountain_car.controller import Controller, load_controller
+from ..world import shipped
+from ..world.collect import controller_arg, lockstep, torch_threads
+from ..world.controller import Controller
 from .dynamics import DOMAINS, VARIABLES, step
 from .perception import DEFAULT_SIZE, AngleCNN, default_perception_path, load_perception, motion_blur_input
 
@@ -54,27 +54,19 @@ def check_initial(initial) -> tuple[tuple[float, float], tuple[float, float]]:
 def closed_loop(theta0, theta_dot0, steps: int, controller: Controller, cnn: AngleCNN, exposure: float = EXPOSURE,
                 samples: int = BLUR_SAMPLES, batch: int = 4096, progress: bool = False):
     """Simulate from every start for `steps` steps; see the module docstring."""
-    th, thdot = np.array(theta0, dtype=np.float64), np.array(theta_dot0, dtype=np.float64)
-    n = th.shape[0]
-    states = np.empty((n, steps + 1, 2))
-    estimates = np.empty((n, steps + 1))
-    controls = np.empty((n, steps))
+    x0 = np.column_stack([np.asarray(theta0, dtype=np.float64), np.broadcast_to(np.asarray(theta_dot0, dtype=np.float64), np.shape(theta0))])
     size = cnn.arch.height
-    for t in tqdm(range(steps + 1), desc=f"pendulum closed loop {n} x {steps} steps at {size}x{size}", disable=not progress):
-        states[:, t, 0], states[:, t, 1] = th, thdot
-        for s in range(0, n, batch):
-            estimates[s : s + batch, t] = cnn.predict(motion_blur_input(th[s : s + batch], thdot[s : s + batch], exposure, size, samples))
-        if t == steps:
-            break
-        controls[:, t] = controller(estimates[:, t], thdot)
-        th, thdot = step(th, thdot, controls[:, t])
+    states, estimates, controls, _ = lockstep(
+        x0, steps, lambda x: cnn.predict(motion_blur_input(x[:, 0], x[:, 1], exposure, size, samples)),
+        control=lambda theta_hat, x: controller(theta_hat, x[:, 1]),  # the estimate and the TRUE theta_dot
+        step=lambda x, u: np.column_stack(step(x[:, 0], x[:, 1], u)), batch=batch, progress=progress,
+        desc=f"pendulum closed loop {x0.shape[0]} x {steps} steps at {size}x{size}")
     return states, estimates, controls
 
 
 def resolve_models(controller, perception, resolution: int | None) -> tuple[Controller, str, AngleCNN, str]:
     """Load the controller and CNN (defaults: the shipped pendulum models) and check the resolution."""
-    ctrl_path = "<in memory>" if isinstance(controller, Controller) else str(controller or default_controller_path())
-    ctrl = controller if isinstance(controller, Controller) else load_controller(ctrl_path)
+    ctrl, ctrl_path = controller_arg(controller, default_controller_path)
     if isinstance(perception, AngleCNN):
         cnn = perception
     else:
@@ -103,15 +95,8 @@ def collect(n: int, steps: int = 100, initial=INITIAL, seed: int = 0, exposure: 
     ctrl, ctrl_path, cnn, cnn_path = resolve_models(controller, perception, resolution)
     rng = np.random.default_rng(seed)
     th0, thdot0 = rng.uniform(*box[0], int(n)), rng.uniform(*box[1], int(n))
-    import torch
-
-    old = torch.get_num_threads()
-    if threads is not None:
-        torch.set_num_threads(int(threads))
-    try:
+    with torch_threads(threads):
         states, estimates, controls = closed_loop(th0, thdot0, int(steps), ctrl, cnn, exposure, samples, progress=progress)
-    finally:
-        torch.set_num_threads(old)
     size = cnn.arch.height
     meta = {
         "what": "pendulum (gymnasium Pendulum-v1) closed-loop trajectories with image perception",

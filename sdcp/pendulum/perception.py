@@ -1,6 +1,6 @@
 """Pendulum perception: the motion-blur map and the angle CNN nn(z) -> theta_hat.
 
-Input convention (as Mountain Car's): x = 1 - L/255 of the gray frame (background 0).
+Input convention (every world's, sdcp.world.perception.to_input): x = 1 - L/255 of the gray frame (background 0).
 Motion blur (`motion_blur_input`): the shutter is open for `exposure` seconds before the frame is read,
   so the frame at time t averages the scene over the rotation the pendulum made during the exposure:
   x = mean_k x(theta - theta_dot * exposure * k / (K - 1)), k = 0..K-1 (K = `samples` sub-frames,
@@ -11,12 +11,11 @@ CNN (`AngleCNN`): Conv(1, 8, 5, s 2) - ReLU - Conv(8, 16, 5, s 2) - ReLU - Linea
   Linear(64, 2) -> (sin, cos); theta_hat = atan2(sin, cos) in (-pi, pi]. Predicting the point on the
   circle keeps the target continuous across theta = +-pi. About 0.9 MMAC a frame at 64 x 64.
 File: .npz with `resolution` [H, W], `kind` "pendulum-angle" and the tensors (conv1_weight, ...),
-  a JSON card beside it (sdcp.mountain_car.perception.PerceptionCNN.save).
+  a JSON card beside it (sdcp.world.perception.CNN.save).
 """
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,8 +25,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import read_npz
-from ..mountain_car import shipped
-from ..mountain_car.perception import PerceptionCNN, check_finite, to_input, weights_resolution
+from ..world import shipped
+from ..world.perception import CNN, check_finite, to_input, weights_resolution
 from .render import render
 
 DEFAULT_SIZE = 64
@@ -106,36 +105,25 @@ def _make_module(arch: Architecture) -> Any:
     return Net()
 
 
-class AngleCNN(PerceptionCNN):
-    """nn(z) -> theta_hat = atan2(sin, cos) at one resolution (save, sha256, to: as PerceptionCNN)."""
+class AngleCNN(CNN):
+    """nn(z) -> theta_hat = atan2(sin, cos) at one resolution (save, sha256, to: sdcp.world.perception.CNN)."""
 
     def __init__(self, arch: Architecture, module: Any = None, identity: str = "", source: str = "<in memory>"):
         if min(arch.feature_shape) < 1:
             raise InputError(f"resolution {arch.height} x {arch.width} is too small for the angle CNN")
-        super().__init__(arch, module if module is not None else _make_module(arch), identity, source)
+        super().__init__(arch, module, identity, source)
+
+    @staticmethod
+    def make_module(arch: Architecture) -> Any:
+        return _make_module(arch)
 
     def predict(self, x: np.ndarray, batch: int = 1024) -> np.ndarray:
         """CNN inputs float32 (N, H, W) -> angles float64 (N,) in (-pi, pi]."""
-        import torch
-
-        x = np.asarray(x, dtype=np.float32)
-        if x.ndim != 3 or x.shape[1:] != (self.arch.height, self.arch.width):
-            raise InputError(f"perception input must be (N, {self.arch.height}, {self.arch.width}), got {x.shape}")
-        out = np.empty((x.shape[0], 2))
-        device = next(self.module.parameters()).device
-        self.module.eval()
-        with torch.inference_mode():
-            for s in range(0, x.shape[0], batch):
-                out[s : s + batch] = self.module(torch.from_numpy(x[s : s + batch]).to(device)).double().cpu().numpy()
+        out = self.outputs(x, batch, 2)
         return np.arctan2(out[:, 0], out[:, 1])
 
     def save(self, path: str | os.PathLike[str], card: dict | None = None) -> None:
-        from ..io import write_json, write_npz
-
-        arrays = {k.replace(".", "_"): v for k, v in self.state_arrays().items()}
-        write_npz(path, resolution=np.array([self.arch.height, self.arch.width]), kind=np.array(KIND), **arrays)
-        if card is not None:
-            write_json(Path(path).with_suffix(".json"), card)
+        super().save(path, card, kind=np.array(KIND))
 
 
 def load_perception(path: str | os.PathLike[str] | None = None) -> AngleCNN:
@@ -162,7 +150,4 @@ def load_perception(path: str | os.PathLike[str] | None = None) -> AngleCNN:
         check_finite(a, f"perception weights {path}: tensor {k}")
         state[k] = torch.from_numpy(np.asarray(a, dtype=np.float32))
     cnn.module.load_state_dict(state)
-    with open(path, "rb") as f:
-        cnn.identity = hashlib.sha256(f.read()).hexdigest()
-    cnn.source = str(path)
-    return cnn
+    return cnn.loaded_from(path)

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mountain_car.controller import Controller
-from ..mountain_car.train_controller import fit_imitation
+from ..world.controller import Controller
+from ..world.training import fit_imitation
 from .collect import INITIAL, closed_loop
 from .dynamics import MAX_SPEED, MAX_TORQUE, step
 

@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from ..mountain_car.perception import to_input
-from ..mountain_car.train_perception import fit_minibatch
+from ..world.perception import to_input
+from ..world.training import fit_minibatch
 from .perception import DEFAULT_SIZE, AngleCNN, Architecture, angle_error, motion_blur_input
 from .render import render
 

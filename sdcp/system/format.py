@@ -92,7 +92,7 @@ class Reading:
 
     @classmethod
     def from_json(cls, obj: Any, base: str | os.PathLike[str] = ".", controller: Any = None, what: str = "system") -> "System":
-        from ..mountain_car.controller import Controller
+        from ..world.controller import Controller
         from ..verify.onnx import load_any_controller
 
         if not isinstance(obj, dict):
@@ -152,7 +152,7 @@ class Reading:
             if isinstance(net, str):
                 ctrl = load_any_controller(Path(net) if os.path.isabs(net) else Path(base) / net)
             elif isinstance(net, dict) and set(net) == {"layers"}:
-                from ..mountain_car.controller import Layer
+                from ..world.controller import Layer
 
                 layers = []
                 for li, L in enumerate(listed("controller.network.layers", net["layers"], "layers")):

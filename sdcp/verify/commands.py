@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     from ..conformal.bounds import Bounds
     from ..errors import InputError
     from ..mountain_car import default_controller_path
-    from ..mountain_car.shipped import system_path
+    from ..world.shipped import system_path
     from .onnx import load_any_controller
 
     if args.system:

@@ -237,7 +237,7 @@ def _as_controller(controller: Any) -> Controller:
 
 def mountain_car_system(ctrl: Controller, semantics: str) -> Any:
     """Mountain Car as a System with this controller, for a step semantics."""
-    from ..mountain_car.shipped import system_path
+    from ..world.shipped import system_path
     from ..system import System
 
     return System.load(system_path(SYSTEM_FILES[dynamics.check_semantics(semantics)]), controller=ctrl)

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import atomic_write, input_file
-from ..mountain_car import Controller, Layer
+from ..world.controller import Controller, Layer
 
 _ACTIVATIONS = {"Sigmoid": "sigmoid", "Tanh": "tanh", "Relu": "relu", "Identity": "linear"}
 
@@ -145,7 +145,7 @@ def save_onnx(ctrl: Controller, path: str | os.PathLike[str]) -> Any:
 
 def load_any_controller(path: str | os.PathLike[str]) -> Controller:
     """A controller from Verisig YAML or, by the suffix, from ONNX (.onnx) or POLAR's text (.polar)."""
-    from ..mountain_car import load_controller
+    from ..world.controller import load_controller
     from .polar import load_polar
 
     suffix = os.fspath(path).lower()

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import read_bytes
-from ..mountain_car import Controller, Layer
+from ..world.controller import Controller, Layer
 
 _NUMBER = re.compile(r"-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?\Z")
 _ACTIVATIONS = {"sigmoid": "sigmoid", "tanh": "tanh", "relu": "relu", "affine": "linear", "linear": "linear", "identity": "linear"}

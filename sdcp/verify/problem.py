@@ -21,7 +21,7 @@ from ..conformal.bounds import Bounds
 from ..errors import InputError
 from ..mountain_car import MAX_POS, MIN_POS, Controller
 from ..mountain_car.dynamics import check_semantics
-from ..mountain_car.shipped import system_path
+from ..world.shipped import system_path
 from ..system import MERGES, MODELS, System
 from .lower_bound import load_bound
 from .onnx import load_any_controller

@@ -1,7 +1,8 @@
 """The shipped models: the controller and perception CNN files that the default run uses.
 
 What: `models_dir()`, `controller_path(system)`, `perception_path(resolution, system)`, `system_path(name)`,
-`shipped_models()`.
+`shipped_models()`. Every world finds its shipped files here (`system`: the world's name in the
+registry, sdcp.world.registry).
 Files: Mountain Car's are `controller.yml` and `perception_HxW.npz`; every other system's carry its
 name as a prefix (`pendulum_controller.yml`, `pendulum_perception_64x64.npz`), each with a JSON card;
 SYSTEM.json files are `NAME.system.json`.
@@ -20,11 +21,6 @@ from typing import Any
 
 from ..errors import InputError
 
-# height, width: small for speed (BENCHMARKS.md), 2:3 like the scene, and one whose strided layers
-# see the frame up to the goal (perception.Architecture.seen): 62 x 93 sees 91 of 93 columns, 60 x 90 only 75.
-DEFAULT_RESOLUTION = (62, 93)
-SYSTEMS = ("mountain_car", "pendulum")
-
 
 def models_dir() -> Path:
     """The folder of the shipped models (package data `sdcp/models`, via importlib.resources)."""
@@ -32,9 +28,12 @@ def models_dir() -> Path:
 
 
 def _prefix(system: str) -> str:
-    if system not in SYSTEMS:
-        raise InputError(f"unknown system {system!r} (known: {', '.join(SYSTEMS)})")
-    return "" if system == "mountain_car" else f"{system}_"
+    from .registry import names
+
+    known = names()
+    if system not in known:
+        raise InputError(f"unknown system {system!r} (known: {', '.join(known)})")
+    return "" if system == "mountain_car" else f"{system}_"  # the first world's files came before the others
 
 
 def controller_path(system: str = "mountain_car") -> Path:
@@ -43,9 +42,13 @@ def controller_path(system: str = "mountain_car") -> Path:
 
 
 def perception_path(resolution: tuple[int, int] | None = None, system: str = "mountain_car") -> Path:
-    """The shipped CNN of a system for a resolution (Mountain Car's default: DEFAULT_RESOLUTION); it may
-    not exist for others."""
-    h, w = resolution or DEFAULT_RESOLUTION
+    """The shipped CNN of a system for a resolution (H, W; default: the world's, its train-perception
+    --resolution); it may not exist for others."""
+    if resolution is None:
+        from .registry import get_world
+
+        resolution = get_world(system).defaults["train-perception"]["resolution"]
+    h, w = resolution
     return models_dir() / f"{_prefix(system)}perception_{h}x{w}.npz"
 
 

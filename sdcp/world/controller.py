@@ -1,10 +1,10 @@
-"""The neural controller h(p_hat, v) -> u and its Verisig DNN YAML file format.
+"""The neural controller of every world, h(estimate, state...) -> u, and its Verisig DNN YAML file format.
 
 What: `Controller` (a feed-forward network act(W a + b) per layer), `load_controller`,
-`save_controller`, `default_controller_path`.
+`save_controller`, `from_yaml`, `to_yaml` (ONNX and POLAR files: sdcp.verify.onnx, sdcp.verify.polar).
 Format (Verisig `examples/mountain_car/sig16x16.yml`): a YAML mapping with `activations`
 {1: Sigmoid, ...}, `offsets` {1: [b...]}, `weights` {1: [[row...] ...]} keyed by layer 1..L;
-`weights[l]` is out x in; inputs are raw [position, velocity]; the output is the force u.
+`weights[l]` is out x in; inputs are raw (Mountain Car: [position, velocity]); the output is the control u.
 Activations read case-insensitively: sigmoid, tanh, relu, linear.
 Numbers: JSON's decimal grammar only (`0`, `-0.5`, `1e-3`), read the same by the C++ reader;
 forms YAML 1.1 would turn into other numbers (`010` octal = 8, `0x1f`, `1:30` sexagesimal,
@@ -32,11 +32,6 @@ from . import shipped
 
 ACTIVATIONS = ("sigmoid", "tanh", "relu", "linear")
 _YAML_NAMES = {"sigmoid": "Sigmoid", "tanh": "Tanh", "relu": "Relu", "linear": "Linear"}
-
-
-def default_controller_path() -> Path:
-    """The project's own controller, shipped in models/ (2 -> 16 sigmoid -> 16 sigmoid -> 1 tanh)."""
-    return shipped.controller_path()
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -291,8 +286,8 @@ def to_yaml(ctrl: Controller) -> str:
 
 
 def load_controller(path: str | os.PathLike[str] | None = None) -> Controller:
-    """Read a Verisig DNN YAML file (default: the shipped models/controller.yml)."""
-    path = default_controller_path() if path is None else Path(path)
+    """Read a Verisig DNN YAML file (default: the shipped models/controller.yml, Mountain Car's)."""
+    path = shipped.controller_path() if path is None else Path(path)
     try:
         text = input_file(path, "controller file").read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
