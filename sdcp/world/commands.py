@@ -27,17 +27,28 @@ def _system_flag(args: argparse.Namespace) -> str:
     return "" if args.system == DEFAULT else f" --system {args.system}"
 
 
+def _plan(args: argparse.Namespace, command: str):
+    """The world's plan for `command`, its options filled from the world's table first."""
+    world = get_world(args.system)
+    system_options(args, command)
+    return world.hook(command)(args)
+
+
+def _card_beside(out: Path, command: str, inputs) -> Path | None:
+    """Where the card of `out` goes (None beside a device); refuses outputs that name inputs or each other."""
+    card_path = side_output(out, out.with_suffix(".json"), f"sdcp {command}")
+    check_paths(inputs, [("--out", out), ("its card", card_path)])
+    return card_path
+
+
 def _train_controller(args: argparse.Namespace) -> int:
     import torch
 
     from .controller import save_controller
 
-    world = get_world(args.system)
-    system_options(args, "train-controller")
-    plan = world.hook("train-controller")(args)
+    plan = _plan(args, "train-controller")
     out = Path(args.out)
-    card_path = side_output(out, out.with_suffix(".json"), "sdcp train-controller")
-    check_paths(plan.inputs, [("--out", out), ("its card", card_path)])
+    card_path = _card_beside(out, "train-controller", plan.inputs)
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     ctrl, card = plan.train()
@@ -53,12 +64,9 @@ def _train_controller(args: argparse.Namespace) -> int:
 def _train_perception(args: argparse.Namespace) -> int:
     from .training import train_where
 
-    world = get_world(args.system)
-    system_options(args, "train-perception")
-    plan = world.hook("train-perception")(args)
+    plan = _plan(args, "train-perception")
     out = Path(args.out or plan.out)
-    card_path = side_output(out, out.with_suffix(".json"), "sdcp train-perception")
-    check_paths([], [("--out", out), ("its card", card_path)])
+    card_path = _card_beside(out, "train-perception", [])
     check_memory(*plan.memory)
     cnn, card = train_where(args.cluster, plan.train, plan.blank, args.threads, **plan.options)
     card["command"] = plan.command
@@ -71,10 +79,7 @@ def _train_perception(args: argparse.Namespace) -> int:
 def _collect(args: argparse.Namespace) -> int:
     from .collect import collect_bytes
 
-    # Everything that can be refused is, before the first frame is rendered.
-    world = get_world(args.system)
-    system_options(args, "collect")
-    plan = world.hook("collect")(args)
+    plan = _plan(args, "collect")  # everything that can be refused is, before the first frame is rendered
     device = torch_device(args.device) if args.device != "cpu" else None
     check_paths(plan.inputs, [("--out", args.out), ("--figure", getattr(args, "figure", None))])
     check_memory(collect_bytes(args.n, args.steps), f"--n {args.n} trajectories of {args.steps} steps")
@@ -127,12 +132,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "command that uses one by default takes --controller / --perception to use another.")
     p.set_defaults(func=_models)
 
-    p = sub.add_parser("systems", help="list the worlds that --system names (built in, or registered by an installed package)",
-                       description="List the worlds of collect, train-controller and train-perception --system: each one's name, "
-                       "where it comes from (built-in, or the distribution that registered it through the entry-point group "
-                       "sdcp.worlds, docs/worlds.md) and one line about it. A registered world that cannot be loaded is "
-                       "reported on stderr, one line each.")
-    p.set_defaults(func=_systems)
+    what = ("List the worlds of collect, train-controller and train-perception --system: each one's name, where it comes from "
+            "(built-in, or the distribution that registered it through the entry-point group sdcp.worlds, docs/worlds.md) and "
+            "one line about it. A registered world that cannot be loaded is reported on stderr, one line each.")
+    sub.add_parser("systems", help="list the worlds that --system names (built in, or registered by an installed package)",
+                   description=what).set_defaults(func=_systems)
 
     p = sub.add_parser("train-controller", help="train the project's controller (Mountain Car: imitation of an energy-pumping expert; pendulum: of a saturated PD law)")
     _system(p)
