@@ -126,3 +126,14 @@ def test_a_broken_world_breaks_nothing_else(tmp_path: Path) -> None:
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "cannot be loaded" in p.stderr and "Traceback" not in p.stderr
     p = sdcp(["collect", "--n", "2", "--steps", "2", "--blur", "-1", "--out", "x.npz"], env, tmp_path)  # the built-ins as before
     assert p.returncode == 2 and "--blur" in p.stderr and "broken" not in p.stderr
+
+
+def test_a_built_in_name_is_not_taken(monkeypatch: pytest.MonkeyPatch) -> None:
+    from importlib.metadata import EntryPoint
+
+    from sdcp.world import registry
+
+    monkeypatch.setattr(registry, "_entry_points", lambda: [EntryPoint("pendulum", "elsewhere:WORLD", registry.GROUP)])
+    errors: list[str] = []
+    assert [w.name for w in worlds(errors)] == ["mountain_car", "pendulum"] and get_world("pendulum").origin == "built-in"
+    assert len(errors) == 1 and "elsewhere:WORLD" in errors[0] and "a built-in world has that name" in errors[0]

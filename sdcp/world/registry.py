@@ -138,6 +138,9 @@ def get_world(name: str) -> World:
 def worlds(errors: list[str] | None = None) -> list[World]:
     """Every world that loads, built-ins first; why each other one did not is appended to `errors`."""
     out = []
+    if errors is not None:
+        errors += [f"the world {ep.name} ({_origin(ep)}, {ep.value}) is not used: a built-in world has that name"
+                   for ep in _entry_points() if ep.name in BUILT_IN]
     for name, (value, ep) in _sources().items():
         try:
             out.append(_load(name, value, ep))
