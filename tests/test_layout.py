@@ -75,9 +75,7 @@ def system_chains(path: Path) -> list[str]:
     return out
 
 
-KNOWN_CHAINS = {
-    "sdcp/experiments/commands.py": "reproduce picks the study by `args.system == \"pendulum\"`: one study pipeline over a world",
-}
+KNOWN_CHAINS: dict[str, str] = {}
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=KNOWN_CHAINS[str(p.relative_to(PKG.parent))]))
@@ -116,9 +114,13 @@ def test_the_block_finder_finds_a_copy(tmp_path: Path) -> None:
     assert repeated_blocks(tmp_path / "a.py", tmp_path / "c.py", tmp_path) == []
 
 
+STUDIES = [PKG / "experiments" / "study.py", PKG / "experiments" / "reproduce.py", PKG / "experiments" / "pendulum_study.py",
+           PKG / "arch" / "perception.py"]  # the one pipeline, its two configurations and the ARCH-COMP perception study
+
+
 def study_pairs() -> list[tuple[Path, Path]]:
-    studies = [PKG / "experiments" / "reproduce.py", PKG / "experiments" / "pendulum_study.py"]
-    return [tuple(studies)] if all(p.exists() for p in studies) else []
+    assert all(p.exists() for p in STUDIES), [str(p) for p in STUDIES if not p.exists()]  # never compare nothing
+    return [(a, b) for i, a in enumerate(STUDIES) for b in STUDIES[i + 1:]]
 
 
 def world_pairs() -> list[tuple[Path, Path]]:
@@ -126,7 +128,6 @@ def world_pairs() -> list[tuple[Path, Path]]:
     return [(f, g) for i, a in enumerate(ws) for b in ws[i + 1:] for f in sorted(a.rglob("*.py")) for g in sorted(b.rglob("*.py"))]
 
 
-@pytest.mark.xfail(strict=True, reason="reproduce.py and pendulum_study.py share blocks (Config/Method/table parts): one study pipeline")
 def test_no_block_repeated_between_the_studies() -> None:
     hits = [h for a, b in study_pairs() for h in repeated_blocks(a, b)]
     assert not hits, "\n".join(hits)

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..experiments.study import Method, _fmt as fmt, header
 from ..io import interval, number, read_json
 
 DISTRIBUTIONS = ("gaussian", "uniform")
@@ -171,22 +172,11 @@ def perceived_system(inst: Any, networks: Path, setting: Setting) -> Any:
     return system
 
 
-@dataclass(frozen=True)
-class Method:
-    kind: str  # "time" | "line" | "plane"
-    regions: int = 0
-
-    @property
-    def name(self) -> str:
-        return f"{self.kind}-M{self.regions}" if self.regions else self.kind
-
-    def label(self, s: Setting) -> str:
-        return {"time": "Time-based baseline", "line": f"1-D regions on {s.line} (DP + ETDL)",
-                "plane": f"2-D boxes on ({s.plane[0]}, {s.plane[1]}) (DP + ETDL)"}[self.kind]
-
-
 def methods(s: Setting) -> list[Method]:
-    return [Method("time"), *(Method("line", m) for m in s.regions), *(Method("plane", m) for m in s.regions)]
+    """The time baseline, 1-D regions on s.line and 2-D boxes on s.plane (the studies' Method: kind time | line | plane)."""
+    line, plane = f"1-D regions on {s.line} (DP + ETDL)", f"2-D boxes on ({s.plane[0]}, {s.plane[1]}) (DP + ETDL)"
+    return [Method("time"), *(Method("line", regions=m, text=line) for m in s.regions),
+            *(Method("plane", regions=m, text=plane) for m in s.regions)]
 
 
 def calibration_data(system: Any, s: Setting, initial: dict[str, tuple[float, float]], steps: int) -> Any:
@@ -273,7 +263,7 @@ def run_setting(s: Setting, inst: Any, networks: Path, args: Any, progress: bool
     rows = []
     for m in tqdm(methods(s), desc=f"perception {inst.key}", unit="bound", disable=None if progress else True):
         b, info = bounds[m.name]
-        row: dict[str, Any] = {"name": m.name, "label": m.label(s), "kind": m.kind, "M": m.regions, **info}
+        row: dict[str, Any] = {"name": m.name, "label": m.label, "kind": m.kind, "M": m.regions, **info}
         if b is None:
             row.update(verdict="unknown", status="no bound", max_set_size=None)
             rows.append(row)
@@ -308,9 +298,7 @@ def compare(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _fmt(x: Any, spec: str = ".4g") -> str:
-    if x is None:
-        return "-"
-    return format(x, spec)
+    return fmt(x, spec)
 
 
 def markdown(sections: list[dict[str, Any]]) -> str:
@@ -327,8 +315,8 @@ def markdown(sections: list[dict[str, Any]]) -> str:
                   f"{json.dumps(sec['property'])}; max set size: the widest {sec['size_variable']} hull over the steps (one engine call). "
                   "Coverage: held-out test runs within the bound at every step (95 % Clopper-Pearson). Sampled check: runs under "
                   "the bound at its extremes inside the flowpipe boxes at every integration sub-step.", "",
-                  f"| bounds | M | coverage | coverage 95% CI | largest eta | max {sec['size_variable']} set size | verdict | parts | "
-                  "analysis (s) | sampled runs (escapes) |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  *header("bounds", "M", "coverage", "coverage 95% CI", "largest eta", f"max {sec['size_variable']} set size", "verdict",
+                          "parts", "analysis (s)", "sampled runs (escapes)")]
         for r in sec["rows"]:
             ci = r["coverage_ci"]
             chk = r.get("check")

@@ -44,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "verdicts on its safe box, merge comparison, gap to sampled lower bounds; --controller, --perception, --resolution "
         "and --subsets are Mountain Car's).",
     )
-    p.add_argument("--system", choices=("mountain_car", "pendulum"), default="mountain_car",
+    p.add_argument("--system", choices=tuple(STUDIES), default="mountain_car",
                    help="case study (default mountain_car; pendulum: the image-based pendulum study, see sdcp/experiments/pendulum_study.py)")
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
     p.add_argument("--quick", action="store_true", help="fewer trajectories, subsets and configurations (a few minutes); says what it left out")
@@ -70,8 +70,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.system == "pendulum":
-        return run_pendulum(args)
+    """The study of --system (sdcp.experiments.study: one pipeline, a configuration per world)."""
+    summary = STUDIES[args.system](args)
+    with open(f"{args.out}/table.md", encoding="utf-8") as f:
+        print(f.read())
+    print(time_line(summary["timings"]) + f"; outputs in {args.out}/ (table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
+    return 0
+
+
+def run_mountain_car(args: argparse.Namespace) -> dict:
     from ..mountain_car import default_controller_path
     from ..world.collect import collect_bytes
     from ..mountain_car.perception import default_perception_path
@@ -103,14 +110,10 @@ def run(args: argparse.Namespace) -> int:
     subsets = max(config.subsets, config.tube_subsets)
     check_memory(REACH_BYTES_PER_SUBSET_STEP * subsets * (config.steps + 1), f"{subsets} subsets x {config.steps + 1} steps")
     ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
-    summary = reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex, draws=draws(args))
-    with open(f"{args.out}/table.md", encoding="utf-8") as f:
-        print(f.read())
-    print(time_line(summary["timings"]) + f"; outputs in {args.out}/ (table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
-    return 0
+    return reproduce(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex, draws=draws(args))
 
 
-def run_pendulum(args: argparse.Namespace) -> int:
+def run_pendulum(args: argparse.Namespace) -> dict:
     from ..world import shipped
     from .pendulum_study import Config, run_study
 
@@ -127,8 +130,8 @@ def run_pendulum(args: argparse.Namespace) -> int:
         overrides["n_trajectories"] = args.trajectories
     config = Config.quick_config(**overrides) if args.quick else dataclasses.replace(Config(), **overrides)
     ex = executor(args.cluster, progress=not args.no_progress, jobs=args.jobs)
-    summary = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex, draws=draws(args))
-    with open(f"{args.out}/table.md", encoding="utf-8") as f:
-        print(f.read())
-    print(time_line(summary["timings"]) + f"; outputs in {args.out}/ (table.md, table.csv, summary.json, {', '.join(summary['figures'].values())})")
-    return 0
+    return run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, executor=ex, draws=draws(args))
+
+
+# --system NAME -> its study (runs it and returns summary.json's content)
+STUDIES = {"mountain_car": run_mountain_car, "pendulum": run_pendulum}

@@ -1,4 +1,5 @@
-"""`sdcp reproduce --system pendulum`: the study on the image-based inverted pendulum.
+"""`sdcp reproduce --system pendulum`: the study on the image-based inverted pendulum, the pendulum's
+configuration of the one study pipeline (sdcp.experiments.study).
 
 Stages (each result a file in the output folder, written atomically; a rerun skips what exists):
   1. trajectories.npz       calibration data: N closed-loop runs (motion blur) from the data box
@@ -8,27 +9,26 @@ Stages (each result a file in the output folder, written atomically; a rerun ski
   3. reach/NAME.json        theta reach sets from the verification box (tight model, order 1, secant neuron slope)
                             and the verdict on the System's safe box
   4. merge/NAME-POLICY.json the merge policies for the best 2-D bound
-  5. lower/NAME.json        sampled lower bounds (and verisig/NAME.json, the Verisig-faithful model)
+  5. lower/NAME.json        adversarial lower bounds (sdcp.verify.adversarial: samples, patterns from a
+                            grid of starts and gradient ascent) and verisig/NAME.json, the Verisig-faithful model
   6. table.md, table.csv, summary.json, figures (PNG)
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import time
-import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
 from .. import __version__
-from ..data import TrajectorySet, load
-from ..errors import InputError
-from ..io import read_json, write_json, write_text
-from .reproduce import _cached, _fmt, assumption_text
+from ..data import TrajectorySet
+from .study import (Data, Method, Results, Study, StudyConfig, _fmt, assumption_text, bound_object, header, hull_array,
+                    lost_as_inf, selected, status_note, stored_hull, tube_coverage)
+
+__all__ = ["Config", "Method", "PendulumStudy", "run_study", "hull_array", "lost_as_inf", "table_markdown"]
 
 VARIABLES = ("theta", "theta_dot")
 DRAWS_WHAT = ("per method the max theta set size (tight model from the verification box; a lost set is no size) and the "
@@ -36,7 +36,7 @@ DRAWS_WHAT = ("per method the max theta set size (tight model from the verificat
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(StudyConfig):
     n_trajectories: int = 2000
     test_trajectories: int = 200  # from the verification box
     # Exposure [s], one control period: the error grows with |theta_dot| (BENCHMARKS.md, pendulum);
@@ -63,47 +63,22 @@ class Config:
     lower_samples: int = 4000
     quick: bool = False
 
-    @staticmethod
-    def quick_config(**overrides: Any) -> "Config":
-        base: dict[str, Any] = dict(n_trajectories=800, test_trajectories=50, steps=40, theta_regions=(2, 4),
-                                    box_regions=(2, 4), subsets=(1, 1), lower_samples=1000, quick=True)
-        base.update(overrides)
-        return Config(**base)
-
-    def left_out(self) -> str:
-        full = Config()
-        return "; ".join(f"{f} = {getattr(self, f)} (full run: {getattr(full, f)})"
-                         for f in ("n_trajectories", "test_trajectories", "steps", "theta_regions", "box_regions", "subsets", "lower_samples")
-                         if getattr(self, f) != getattr(full, f))
-
-    def to_json(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+    QUICK: ClassVar[dict[str, Any]] = dict(n_trajectories=800, test_trajectories=50, steps=40, theta_regions=(2, 4),
+                                           box_regions=(2, 4), subsets=(1, 1), lower_samples=1000)
+    LEFT_OUT: ClassVar[tuple[str, ...]] = ("n_trajectories", "test_trajectories", "steps", "theta_regions", "box_regions", "subsets",
+                                           "lower_samples")
 
     def box(self, box: tuple[tuple[float, float], ...]) -> dict[str, list[float]]:
         return {v: list(iv) for v, iv in zip(VARIABLES, box)}
 
 
-@dataclass(frozen=True)
-class Method:
-    """One bound of the table: kind in time | union | theta (1-D regions) | boxes (2-D)."""
-
-    kind: str
-    regions: int = 0
-
-    @property
-    def name(self) -> str:
-        return f"{self.kind}-M{self.regions}" if self.regions else self.kind
-
-    @property
-    def label(self) -> str:
-        return {"time": "Time-based baseline", "union": "Union bound", "theta": "1-D regions on theta (DP + ETDL)",
-                "boxes": "2-D boxes on (theta, theta_dot) (DP + ETDL)",
-                "select": "Selected by reach (DP x EL, ETDL over theta, theta_dot, both)"}[self.kind]
+LABELS = {"theta": "1-D regions on theta (DP + ETDL)", "boxes": "2-D boxes on (theta, theta_dot) (DP + ETDL)",
+          "select": "Selected by reach (DP x EL, ETDL over theta, theta_dot, both)"}
 
 
 def select_methods(c: Config) -> list[Method]:
     """The partitions selected by their reach set, one per M (beside the table's; not re-drawn)."""
-    return [Method("select", m) for m in c.box_regions]
+    return [Method("select", regions=m, text=LABELS["select"]) for m in c.box_regions]
 
 
 def selected_bound(system: Any, c: Config, trajs: TrajectorySet, m: int) -> dict[str, Any]:
@@ -114,79 +89,114 @@ def selected_bound(system: Any, c: Config, trajs: TrajectorySet, m: int) -> dict
 
     setting = Setting(system, {v: tuple(iv) for v, iv in c.box(c.verify_initial).items()}, dict(zip(VARIABLES, c.subsets)), c.steps,
                       variable="theta", merge=c.merge, options={"order": c.order, "neuron_slope": c.neuron_slope})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            sel = Selection(trajs, setting, VARIABLES, regions=(m,), searches=["dp"], losses=("el", "etdl"), alpha=c.alpha,
-                            seed=c.seed, domains=dict(zip(VARIABLES, c.domains)))
-            b = sel.calibrate(sel.select())
-        except InputError as e:
-            return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-    if not b.finite:
-        return {"infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
-    cov = b.info["coverage"]
-    return {**b.to_json(), "coverage": float(cov["fraction"]), "coverage_ci": [float(x) for x in cov["interval"]]}
+
+    def calibrate() -> Any:
+        sel = Selection(trajs, setting, VARIABLES, regions=(m,), searches=["dp"], losses=("el", "etdl"), alpha=c.alpha,
+                        seed=c.seed, domains=dict(zip(VARIABLES, c.domains)))
+        return sel.calibrate(sel.select())
+    return selected(calibrate)
 
 
 def methods(c: Config) -> list[Method]:
-    return ([Method("time"), Method("union")] + [Method("theta", m) for m in c.theta_regions]
-            + [Method("boxes", m) for m in c.box_regions])
+    return ([Method("time"), Method("union")] + [Method("theta", regions=m, text=LABELS["theta"]) for m in c.theta_regions]
+            + [Method("boxes", regions=m, text=LABELS["boxes"]) for m in c.box_regions])
+
+
+def pendulum_system() -> Any:
+    from ..world import shipped
+    from ..system import System
+
+    return System.load(shipped.system_path("pendulum"))
 
 
 @dataclass
-class Study:
-    config: Config
-    out: Path
-    jobs: int = 0
-    progress: bool = True
-    timings: dict[str, float] = field(default_factory=dict)
+class PendulumStudy(Study):
+    """The pendulum's stages."""
 
-    def __post_init__(self) -> None:
-        from ..world import shipped
-        from ..system import System
+    title: ClassVar[str] = "Pendulum"
+    draws_what: ClassVar[str] = DRAWS_WHAT
+    csv_keys: ClassVar[list[str]] = ["name", "label", "kind", "M", "coverage", "coverage_ci_lo", "coverage_ci_hi", "max_set_size",
+                                     "avg_time_s", "max_branches", "steps_reached", "status", "verdict", "tube_coverage",
+                                     "tube_trajectories", "infinite_bound"]
 
-        self.system = System.load(shipped.system_path("pendulum"))
-        self.out.mkdir(parents=True, exist_ok=True)
-        cfg_path, cfg = self.out / "config.json", {"system": "pendulum", **self.config.to_json()}
-        if cfg_path.exists() and read_json(cfg_path) != cfg:
-            raise InputError(f"{self.out} holds a run with another configuration (see {cfg_path}); use a new --out folder")
-        write_json(cfg_path, cfg)
+    def prepare(self) -> None:
+        self.system = pendulum_system()
+
+    def config_json(self) -> dict[str, Any]:
+        return {"system": "pendulum", **self.config.to_json()}
 
     # -- stage 1 ----------------------------------------------------------------------------------
     def trajectories(self, name: str, n: int, initial: tuple[tuple[float, float], ...], seed: int) -> TrajectorySet:
-        path, timing = self.out / f"{name}.npz", self.out / f"{name}.time.json"
-        if not path.exists():
-            from ..pendulum.collect import collect
+        from ..pendulum.collect import collect
 
-            t0 = time.perf_counter()
-            collect(n, steps=self.config.steps, initial=initial, seed=seed, exposure=self.config.blur, progress=self.progress).save(path)
-            write_json(timing, {"compute_s": time.perf_counter() - t0})
-        self.timings["collect_s"] = self.timings.get("collect_s", 0.0) + float(read_json(timing)["compute_s"])
-        return load(path)
+        return self.collected(name, lambda: collect(n, steps=self.config.steps, initial=initial, seed=seed,
+                                                    exposure=self.config.blur, progress=self.progress))
+
+    def data(self) -> Data:
+        from ..conformal import make_splits
+
+        c = self.config
+        self.log(f"[1/5] trajectories: {c.n_trajectories} from {c.box(c.data_initial)} and {c.test_trajectories} test runs from "
+                 f"{c.box(c.verify_initial)} (blur {c.blur} s, {c.steps} steps)")
+        trajs = self.trajectories("trajectories", c.n_trajectories, c.data_initial, c.seed)
+        tests = self.trajectories("test_trajectories", c.test_trajectories, c.verify_initial, c.seed + 1)
+        return Data(trajs, tests, trajs.subset(make_splits(trajs.n, c.seed).test))  # the calibrations' test split (same seed)
 
     # -- stage 2 ----------------------------------------------------------------------------------
     def bounds(self, trajs: TrajectorySet) -> dict[str, dict[str, Any]]:
         c = self.config
+        self.log(f"[2/5] bounds: {len(methods(c))} configurations")
         line, plane = calibrations(c, trajs, c.seed)
-        out = {m.name: _cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: bound_of(line, plane, m), self.timings, "bounds_s")
+        out = {m.name: self.cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: bound_of(line, plane, m), "bounds_s")
                for m in methods(c)}
         for m in select_methods(c):
-            out[m.name] = _cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: selected_bound(self.system, c, trajs, m.regions),
-                                  self.timings, "bounds_s")
+            out[m.name] = self.cached(self.out / "bounds" / f"{m.name}.json", lambda m=m: selected_bound(self.system, c, trajs, m.regions),
+                                      "bounds_s")
         return out
 
     # -- stages 3-5 -------------------------------------------------------------------------------
-    def reach(self, name: str, bound: dict[str, Any], *, folder: str = "reach", model: str = "tight",
-              merge: str | None = None, max_branches: int | None = None) -> dict[str, Any] | None:
-        if bound.get("infinite"):
-            return None
+    def reach_summary(self, bound: dict[str, Any], **options: Any) -> dict[str, Any]:
+        return reach_summary(self.system, self.config, bound, threads=self.jobs, **options)
 
-        def compute() -> dict[str, Any]:
-            return {"name": name, **reach_summary(self.system, self.config, bound, model=model, merge=merge,
-                                                  max_branches=max_branches, threads=self.jobs)}
-        return _cached(self.out / folder / f"{name}.json", compute, self.timings, f"{folder}_s")
+    def rows(self, data: Data, bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+        c, tests = self.config, data.tests
+        self.log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order}, {c.neuron_slope} neuron slope)")
+        rows, self.tubes = [], {}
+        for m in methods(c) + select_methods(c):
+            b, r = bounds[m.name], self.reach(m.name, bounds[m.name])
+            if r is not None:
+                self.tubes[m.name] = r["hull"]
+            rows.append({
+                "name": m.name, "label": m.label, "kind": m.kind, "M": m.regions, "coverage": b["coverage"], "coverage_ci": b["coverage_ci"],
+                "infinite_bound": bool(b.get("infinite")), "max_set_size": None if r is None else lost_as_inf(r["max_set_size"]),
+                "steps_reached": None if r is None else r["steps_reached"],
+                "avg_time_s": None if r is None else r["avg_time_s"], "max_branches": None if r is None else r["max_branches"],
+                "status": "no bound" if r is None else r["status"], "verdict": "unknown" if r is None else r["verdict"],
+                "tube_coverage": None if r is None else tube_coverage(r["hull"], tests)[0],
+                "tube_trajectories": tests.n})
+        return rows
+
+    def best(self, rows: list[dict[str, Any]]) -> dict[str, dict[str, Any] | None]:
+        reached = [r for r in rows if r["max_set_size"] is not None]
+        # best: the smallest tube; where the engine lost every set, the one it followed furthest
+        best = {k: min((r for r in reached if r["kind"] == k), key=lambda r: (r["max_set_size"], -r["steps_reached"]), default=None)
+                for k in ("theta", "boxes")}
+        self.log(f"[4/5] merge policies {list(self.config.merge_policies)} for the best 2-D bound ({best['boxes']['name'] if best['boxes'] else 'none'})")
+        return best
+
+    def merge_target(self, best: dict[str, dict[str, Any] | None]) -> str | None:
+        return best["boxes"]["name"] if best["boxes"] is not None else None
+
+    def merges(self, best: Any, bounds: dict[str, dict[str, Any]], **options: Any) -> list[dict[str, Any]]:
+        return super().merges(best, bounds, max_branches=self.config.merge_max_branches)
+
+    def merge_row(self, policy: str, name: str, r: dict[str, Any]) -> dict[str, Any]:
+        return {"policy": policy, "bounds": name, "max_set_size": lost_as_inf(r["max_set_size"]),
+                **{k: r.get(k) for k in ("steps_reached", "avg_time_s", "max_branches", "branch_cap_hits", "status", "verdict")}}
 
     def lower(self, name: str, bound: dict[str, Any]) -> dict[str, Any]:
+        """The adversarial lower bound of one bound from the verification box (sdcp.verify.adversarial:
+        patterns from a grid of starts, random samples, then gradient ascent; every figure a replayed run)."""
         from ..verify.adversarial import system_lower_bound
 
         c = self.config
@@ -195,7 +205,46 @@ class Study:
             lb = system_lower_bound(self.system, bound, c.box(c.verify_initial), c.steps, subsets=dict(zip(VARIABLES, c.subsets)),
                                     targets=("theta",), samples=c.lower_samples, seed=c.seed)
             return {"max_set_size": lb.max_set_size("theta"), "runs": lb.runs, "theta": np.stack([lb.lo[:, 0], lb.hi[:, 0]], axis=1).tolist()}
-        return _cached(self.out / "lower" / f"{name}.json", compute, self.timings, "lower_s")
+        return self.cached(self.out / "lower" / f"{name}.json", compute, "lower_s")
+
+    def gap(self, rows: list[dict[str, Any]], best: Any, bounds: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+        self.log("[5/5] gap: adversarial lower bounds and the Verisig-faithful model for the baseline, the union bound, the best 1-D bound and every 2-D bound")
+        reached = [r for r in rows if r["max_set_size"] is not None]
+        gap_rows = []
+        picks = [r for r in reached if r["kind"] in ("time", "union", "boxes", "select")] + ([best["theta"]] if best["theta"] else [])
+        for r in picks:
+            lb = self.lower(r["name"], bounds[r["name"]])
+            lower = lb["max_set_size"]
+            # greedy merging keeps the Verisig-faithful model affordable (as for Mountain Car)
+            v = self.reach(r["name"], bounds[r["name"]], folder="verisig", model="verisig", merge="greedy")
+            gap_rows.append({"name": r["name"], "label": r["label"], "M": r["M"], "tight": r["max_set_size"], "lower_bound": lower,
+                             "gap_tight": r["max_set_size"] / lower if lower > 0 else None,
+                             "tight_status": r["status"], "verisig": lost_as_inf(v["max_set_size"]), "verisig_status": v["status"],
+                             "gap_verisig": lost_as_inf(v["max_set_size"]) / lower if lower > 0 else None,
+                             "gap_tight_last": last_step_gap(self.reach(r["name"], bounds[r["name"]])["hull"], lb["theta"])})
+        return gap_rows
+
+    # -- figures and tables -----------------------------------------------------------------------
+    def figures(self, res: Results) -> dict[str, str]:
+        return _figures(self, res.data.trajs, res.data.tests, res.bounds, res.best, res.rows, self.tubes)
+
+    def draw_unit(self) -> Callable[..., dict[str, Any]]:
+        return pendulum_draw
+
+    def draw_shared(self, data: Data, threads: int) -> Any:
+        return (self.config, data.trajs, data.tests, threads)
+
+    def summary(self, res: Results) -> dict[str, Any]:
+        return {
+            "system": "pendulum", "sdcp_version": __version__,
+            "models": {k: res.data.trajs.meta.get(k) for k in ("controller", "perception")},
+            "safe": {k: list(v) for k, v in self.system.safe.items()},
+            "rows": res.rows, "best": {k: v["name"] if v else None for k, v in res.best.items()}, "merge": res.merge_rows,
+            "gap": res.gap_rows, "figures": res.figures, "region_coverage": res.regions,
+        }
+
+    def markdown(self, res: Results) -> str:
+        return table_markdown(res.rows, res.merge_rows, res.gap_rows, self.config, self.system.safe)
 
 
 def calibrations(c: Config, trajs: TrajectorySet, seed: int) -> tuple[Any, Any]:
@@ -213,21 +262,13 @@ def calibrations(c: Config, trajs: TrajectorySet, seed: int) -> tuple[Any, Any]:
 
 def bound_of(line: Any, plane: Any, m: Method) -> dict[str, Any]:
     """One bound of the table (stage 2, and each re-drawn calibration) with its test coverage."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            if m.kind == "boxes":
-                b, cal = plane.state("dp", "etdl", m.regions), plane
-            else:
-                b = line.state("dp", "etdl", m.regions, allow_infinite=True) if m.kind == "theta" else \
-                    line.run(m.kind, allow_infinite=True)
-                b.variable, cal = "theta", line
-        except InputError as e:  # too few trajectories for this M: no bound
-            return {"infinite": True, "reason": str(e), "coverage": None, "coverage_ci": [None, None]}
-    if not b.finite:  # no bound is no coverage: no figure, never a success
-        return {"infinite": True, "reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]}
-    rep = cal.coverage(b)
-    return {**b.to_json(), "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
+    def make() -> tuple[Any, Any]:
+        if m.kind == "boxes":
+            return plane.state("dp", "etdl", m.regions), plane
+        b = line.state("dp", "etdl", m.regions, allow_infinite=True) if m.kind == "theta" else line.run(m.kind, allow_infinite=True)
+        b.variable = "theta"
+        return b, line
+    return bound_object(make)
 
 
 def reach_summary(system: Any, c: Config, bound: dict[str, Any], *, model: str = "tight", merge: str | None = None,
@@ -246,19 +287,15 @@ def reach_summary(system: Any, c: Config, bound: dict[str, Any], *, model: str =
     return {"model": model, "merge": merge or c.merge, "status": r.status, "verdict": r.verdict,
             "max_set_size": r.max_set_size("theta"), "steps_reached": steps_reached(r.hull), "avg_time_s": r.avg_time_per_subset(),
             "time_s": r.time_s, "max_branches": r.max_branches, "branch_cap_hits": r.raw.get("branch_cap_hits", 0),
-            "hull": [None if np.isnan(h).any() else h.tolist() for h in r.hull]}
+            "hull": stored_hull(r.hull)}
 
 
 def pendulum_draw(shared: tuple[Config, TrajectorySet, TrajectorySet, int], seed: int) -> dict[str, Any]:
     """One re-drawn calibration (a unit of `--draws`): every bound of the table on the splits of
     `seed` and its reach set; per method the max theta set size, the test coverage, the verdict and
     the tube coverage of the test runs from the verification box."""
-    from ..world import shipped
-    from ..system import System
-    from ..verify.sampled import tube_coverage
-
     c, trajs, tests, threads = shared
-    system = System.load(shipped.system_path("pendulum"))
+    system = pendulum_system()
     line, plane = calibrations(c, trajs, seed)
     out = {}
     for m in methods(c):
@@ -267,7 +304,7 @@ def pendulum_draw(shared: tuple[Config, TrajectorySet, TrajectorySet, int], seed
         size = None if r is None or r["max_set_size"] is None or not np.isfinite(r["max_set_size"]) else float(r["max_set_size"])
         out[m.name] = {"max_set_size": size, "coverage": b["coverage"], "status": "no bound" if r is None else r["status"],
                        "verdict": "unknown" if r is None else r["verdict"],
-                       "tube_coverage": None if r is None else tube_coverage(hull_array(r["hull"]), tests.states, tests.lengths)}
+                       "tube_coverage": None if r is None else tube_coverage(r["hull"], tests)[0]}
     return {"seed": int(seed), "methods": out}
 
 
@@ -286,16 +323,6 @@ def last_step_gap(hull: list[Any], lower_theta: list[list[float]]) -> float | No
     return (hull[-1][0][1] - hull[-1][0][0]) / spread if spread > 0 else None
 
 
-def lost_as_inf(size: float | None) -> float:
-    """A stored max set size: null (JSON) where the engine lost the set, which is an infinite size."""
-    return float("inf") if size is None else float(size)
-
-
-def hull_array(stored: list[Any], n: int = len(VARIABLES)) -> np.ndarray:
-    """A stored hull (per step [[lo, hi], ...] or None) -> (T+1, n, 2), NaN where the engine stopped."""
-    return np.array([np.full((n, 2), np.nan) if h is None else h for h in stored], dtype=np.float64)
-
-
 # -- the whole run --------------------------------------------------------------------------------
 
 
@@ -304,100 +331,8 @@ def run_study(config: Config, out: str | Path, jobs: int = 0, progress: bool = T
     """Run (or resume) every stage; returns summary.json's content. draws > 0: then the table's bounds
     and reach sets over that many re-drawn calibrations, one unit of work each on `executor`
     (None: this machine, `jobs` processes)."""
-    from ..verify.sampled import tube_coverage
-
     t_start = time.perf_counter()
-    c = config
-    study = Study(c, Path(out), jobs, progress)
-    if c.quick:
-        log(f"quick run; left out of the full configuration: {c.left_out()}")
-    log(f"[1/5] trajectories: {c.n_trajectories} from {c.box(c.data_initial)} and {c.test_trajectories} test runs from "
-        f"{c.box(c.verify_initial)} (blur {c.blur} s, {c.steps} steps)")
-    trajs = study.trajectories("trajectories", c.n_trajectories, c.data_initial, c.seed)
-    tests = study.trajectories("test_trajectories", c.test_trajectories, c.verify_initial, c.seed + 1)
-    log(f"[2/5] bounds: {len(methods(c))} configurations")
-    bounds = study.bounds(trajs)
-    log(f"[3/5] reach sets: {c.subsets[0]} x {c.subsets[1]} subsets x {c.steps} steps ({c.merge} merging, tight model, order {c.order}, {c.neuron_slope} neuron slope)")
-    rows, tubes = [], {}
-    for m in methods(c) + select_methods(c):
-        b, r = bounds[m.name], study.reach(m.name, bounds[m.name])
-        if r is not None:
-            tubes[m.name] = r["hull"]
-        rows.append({
-            "name": m.name, "label": m.label, "kind": m.kind, "M": m.regions, "coverage": b["coverage"], "coverage_ci": b["coverage_ci"],
-            "infinite_bound": bool(b.get("infinite")), "max_set_size": None if r is None else lost_as_inf(r["max_set_size"]),
-            "steps_reached": None if r is None else r["steps_reached"],
-            "avg_time_s": None if r is None else r["avg_time_s"], "max_branches": None if r is None else r["max_branches"],
-            "status": "no bound" if r is None else r["status"], "verdict": "unknown" if r is None else r["verdict"],
-            "tube_coverage": None if r is None else tube_coverage(hull_array(r["hull"]), tests.states, tests.lengths),
-            "tube_trajectories": tests.n})
-    reached = [r for r in rows if r["max_set_size"] is not None]
-    # best: the smallest tube; where the engine lost every set, the one it followed furthest
-    best = {k: min((r for r in reached if r["kind"] == k), key=lambda r: (r["max_set_size"], -r["steps_reached"]), default=None)
-            for k in ("theta", "boxes")}
-
-    log(f"[4/5] merge policies {list(c.merge_policies)} for the best 2-D bound ({best['boxes']['name'] if best['boxes'] else 'none'})")
-    merge_rows = []
-    if best["boxes"] is not None:
-        name = best["boxes"]["name"]
-        for policy in c.merge_policies:
-            r = study.reach(f"{name}-{policy}", bounds[name], folder="merge", merge=policy, max_branches=c.merge_max_branches)
-            merge_rows.append({"policy": policy, "bounds": name, "max_set_size": lost_as_inf(r["max_set_size"]),
-                               **{k: r.get(k) for k in ("steps_reached", "avg_time_s", "max_branches", "branch_cap_hits", "status", "verdict")}})
-
-    log("[5/5] gap: sampled lower bounds and the Verisig-faithful model for the baseline, the union bound, the best 1-D bound and every 2-D bound")
-    gap_rows = []
-    picks = [r for r in reached if r["kind"] in ("time", "union", "boxes", "select")] + ([best["theta"]] if best["theta"] else [])
-    for r in picks:
-        lb = study.lower(r["name"], bounds[r["name"]])
-        lower = lb["max_set_size"]
-        # greedy merging keeps the Verisig-faithful model affordable (as for Mountain Car)
-        v = study.reach(r["name"], bounds[r["name"]], folder="verisig", model="verisig", merge="greedy")
-        gap_rows.append({"name": r["name"], "label": r["label"], "M": r["M"], "tight": r["max_set_size"], "lower_bound": lower,
-                         "gap_tight": r["max_set_size"] / lower if lower > 0 else None,
-                         "tight_status": r["status"], "verisig": lost_as_inf(v["max_set_size"]), "verisig_status": v["status"],
-                         "gap_verisig": lost_as_inf(v["max_set_size"]) / lower if lower > 0 else None,
-                         "gap_tight_last": last_step_gap(study.reach(r["name"], bounds[r["name"]])["hull"], lb["theta"])})
-
-    t0 = time.perf_counter()
-    figures = _figures(study, trajs, tests, bounds, best, rows, tubes)
-    study.timings["figures_s"] = time.perf_counter() - t0
-    from ..conformal import make_splits
-    from . import draws as redraw
-    from .reproduce import region_coverage
-
-    split_test = trajs.subset(make_splits(trajs.n, c.seed).test)  # the calibrations' test split (same seed)
-    regions = {r["name"]: region_coverage(bounds[r["name"]], split_test) for r in rows}
-    draw_stats, draw_seeds = [], []
-    if draws:
-        from ..cluster import Local
-
-        ex = executor or Local(progress, jobs)
-        draw_seeds = redraw.seeds(c.seed, draws)
-        log(f"[draws] {draws} re-drawn calibrations (split seeds {draw_seeds[0]}..{draw_seeds[-1]}): {len(methods(c))} bounds and reach sets each")
-        threads = 1 if not isinstance(ex, Local) or ex.workers > 1 else jobs  # a pool runs several draws at once
-        objs = redraw.run_draws(study.out, ex, pendulum_draw, (c, trajs, tests, threads), draw_seeds, study.timings)
-        draw_stats = redraw.summarise(objs, [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows
-                                             if r["kind"] != "select"])
-    summary = {
-        "system": "pendulum", "sdcp_version": __version__,
-        "models": {k: trajs.meta.get(k) for k in ("controller", "perception")},
-        "safe": {k: list(v) for k, v in study.system.safe.items()},
-        "rows": rows, "best": {k: v["name"] if v else None for k, v in best.items()}, "merge": merge_rows, "gap": gap_rows,
-        "figures": figures, "region_coverage": regions,
-        **({"draws": {"seeds": draw_seeds, "methods": draw_stats}} if draws else {}),
-        "config": c.to_json(), "left_out": c.left_out(),
-        "timings": {**study.timings, "this_invocation_s": time.perf_counter() - t_start, "total_compute_s": sum(study.timings.values())},
-    }
-    from .reproduce import opening_text, region_markdown
-
-    text = (opening_text(c.alpha, "Pendulum") + table_markdown(rows, merge_rows, gap_rows, c, study.system.safe)
-            + region_markdown(rows, bounds, regions)
-            + (redraw.markdown(draw_stats, draw_seeds, DRAWS_WHAT) if draws else ""))
-    write_text(study.out / "table.md", text)
-    write_text(study.out / "table.csv", table_csv(rows))
-    write_json(study.out / "summary.json", summary)
-    return summary
+    return PendulumStudy(config, Path(out), jobs, progress, executor, log=log).run(draws, t_start)
 
 
 # -- the table ------------------------------------------------------------------------------------
@@ -411,8 +346,8 @@ def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]],
              f"bound coverage on the test split (95 % Clopper-Pearson); tube coverage: the fraction of {c.test_trajectories} "
              "test trajectories from the verification box inside the tube at every step (a step where the engine lost the set counts as "
              "outside); steps reached: the last step with a set.", "",
-             "| bounds | M | coverage | coverage 95% CI | max theta set size | steps reached | avg ms / subset | max branches | status | verdict | tube coverage |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             *header("bounds", "M", "coverage", "coverage 95% CI", "max theta set size", "steps reached", "avg ms / subset", "max branches",
+                     "status", "verdict", "tube coverage")]
     for r in rows:
         ms = None if r["avg_time_s"] is None else 1e3 * r["avg_time_s"]
         lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['coverage'])} | [{_fmt(r['coverage_ci'][0])}, {_fmt(r['coverage_ci'][1])}] | "
@@ -421,34 +356,19 @@ def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]],
     if merge_rows:
         lines += ["", f"Merge policies for {merge_rows[0]['bounds']} (a step with more than {c.merge_max_branches} branches joins them: "
                   "branch cap hits):", "",
-                  "| policy | max theta set size | steps reached | avg ms / subset | max branches | branch cap hits | status | verdict |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  *header("policy", "max theta set size", "steps reached", "avg ms / subset", "max branches", "branch cap hits", "status", "verdict")]
         lines += [f"| {r['policy']} | {_fmt(r['max_set_size'])} | {r['steps_reached']} | {_fmt(1e3 * r['avg_time_s'], '.1f')} | {r['max_branches']} | "
                   f"{_fmt(r['branch_cap_hits'], 'd')} | {r['status']} | {r['verdict']} |"
                   for r in merge_rows]
     if gap_rows:
         lines += ["", "How far from the truth: max theta set size of both engine models against the sampled lower bound "
                   "(real closed-loop runs under the bound; the true size lies between the lower bound and each model's figure).", "",
-                  f"| bounds | M | tight (order {c.order}, {c.neuron_slope}) | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) | gap at the last step (tight) |",
-                  "|---|---|---|---|---|---|---|---|"]
-        lines += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])}{'' if r['tight_status'] == 'ok' else ' (' + r['tight_status'] + ')'} | {_fmt(r['verisig'])}"
-                  f"{'' if r['verisig_status'] == 'ok' else ' (' + r['verisig_status'] + ')'} | {_fmt(r['lower_bound'])} | "
+                  *header("bounds", "M", f"tight (order {c.order}, {c.neuron_slope})", "verisig model (greedy merge)", "lower bound", "gap (tight)",
+                          "gap (verisig)", "gap at the last step (tight)")]
+        lines += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])}{status_note(r['tight_status'])} | {_fmt(r['verisig'])}"
+                  f"{status_note(r['verisig_status'])} | {_fmt(r['lower_bound'])} | "
                   f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} | {_fmt(r['gap_tight_last'], '.3f')} |" for r in gap_rows]
     return "\n".join(lines) + "\n"
-
-
-def table_csv(rows: list[dict[str, Any]]) -> str:
-    import csv
-    import io
-
-    keys = ["name", "label", "kind", "M", "coverage", "coverage_ci_lo", "coverage_ci_hi", "max_set_size", "avg_time_s",
-            "max_branches", "steps_reached", "status", "verdict", "tube_coverage", "tube_trajectories", "infinite_bound"]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({**{k: r.get(k) for k in keys}, "coverage_ci_lo": r["coverage_ci"][0], "coverage_ci_hi": r["coverage_ci"][1]})
-    return buf.getvalue()
 
 
 def tube_label(row: dict[str, Any]) -> str:
