@@ -48,7 +48,7 @@ def mask_csv(text: str) -> str:
 def mask_json(obj: Any) -> Any:
     """summary.json with timings, where the work ran and the models' folders masked."""
     if isinstance(obj, dict):
-        return {k: MASK if k in ("timings", "ran_on") or k.endswith("_s") else mask_json(v) for k, v in obj.items()}
+        return {k: MASK if k in ("timings", "ran_on") or k.endswith(("_s", "_seconds")) else mask_json(v) for k, v in obj.items()}
     if isinstance(obj, list):
         return [mask_json(v) for v in obj]
     if isinstance(obj, str) and "/models/" in obj:
