@@ -87,7 +87,7 @@ def train_perception(args: argparse.Namespace) -> PerceptionPlan:
     frames = args.positions * (args.contrasts + 1)
     arch = Architecture.at(h, w)
     return PerceptionPlan(
-        out=f"perception_{h}x{w}.npz", blank=PerceptionCNN(arch), train=train_perception,
+        out=f"perception_{h}x{w}.npz", blank=lambda: PerceptionCNN(arch), train=train_perception,
         options=dict(height=h, width=w, seed=args.seed, epochs=args.epochs, positions=args.positions, contrasts=args.contrasts, batch=args.batch, lr=args.lr),
         memory=(training_bytes(h * w, frames, arch.features, 100, args.batch), f"--resolution {h} {w} with {frames} training frames (--positions x (--contrasts + 1))"),
         command=f"sdcp train-perception --resolution {h} {w} --seed {args.seed} --epochs {args.epochs} --positions {args.positions} --contrasts {args.contrasts}",

@@ -54,7 +54,6 @@ def train_perception(args: argparse.Namespace) -> PerceptionPlan:
 
     size = _square(args.resolution)
     arch = Architecture(size, size)
-    blank = AngleCNN(arch)
 
     def summary(card: dict) -> str:
         t = card["test"]
@@ -63,7 +62,7 @@ def train_perception(args: argparse.Namespace) -> PerceptionPlan:
                 f"max {t['whole_turn_clean']['max']:.4f}; blurred (exposure {t['regions_blur']['exposure']} s) worst region max {worst:.4f}")
 
     return PerceptionPlan(
-        out=f"pendulum_perception_{size}x{size}.npz", blank=blank, train=train,
+        out=f"pendulum_perception_{size}x{size}.npz", blank=lambda: AngleCNN(arch), train=train,
         options=dict(size=size, seed=args.seed, epochs=args.epochs, angles=args.angles, batch=args.batch, lr=args.lr),
         memory=(training_bytes(size * size, args.angles, arch.features, arch.hidden, args.batch), f"--resolution {size} {size} with --angles {args.angles} training frames"),
         command=f"sdcp train-perception --system pendulum --resolution {size} {size} --seed {args.seed} --epochs {args.epochs} --angles {args.angles}",

@@ -68,7 +68,7 @@ def _train_perception(args: argparse.Namespace) -> int:
     out = Path(args.out or plan.out)
     card_path = _card_beside(out, "train-perception", [])
     check_memory(*plan.memory)
-    cnn, card = train_where(args.cluster, plan.train, plan.blank, args.threads, **plan.options)
+    cnn, card = train_where(args.cluster, plan.train, plan.blank(), args.threads, **plan.options)
     card["command"] = plan.command
     card["sha256_weights"] = cnn.sha256()
     cnn.save(out, card if card_path is not None else None)

@@ -52,10 +52,11 @@ class ControllerPlan:
 @dataclass(frozen=True)
 class PerceptionPlan:
     """A world's `sdcp train-perception`: `train(**options, device=, progress=)` -> (CNN, card), here or
-    as one Ray task (sdcp.world.training.train_where); `blank` an untrained CNN of the architecture."""
+    as one Ray task (sdcp.world.training.train_where); `blank()` an untrained CNN of the architecture
+    (built once the memory is checked)."""
 
     out: str  # the default --out
-    blank: Any
+    blank: Callable[[], Any]
     train: Callable[..., tuple[Any, dict]]
     options: dict[str, Any]
     memory: tuple[int, str]  # bytes the training holds, and what they are for (sdcp.resources.check_memory)
