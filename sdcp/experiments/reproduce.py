@@ -37,7 +37,7 @@ from ..cluster import Local, RayCluster
 from ..data import TrajectorySet
 from ..io import read_json
 from .study import (Data, Method, Results, Study, StudyConfig, _cached, _fmt, assumption_text, bound_object, finite_or_none,
-                    opening_text, region_coverage, region_markdown, selected, stored_hull, timed,
+                    header, opening_text, region_coverage, region_markdown, selected, status_note, stored_hull, timed,
                     tube_coverage)
 
 __all__ = ["Config", "Method", "Run", "reproduce", "_cached", "_fmt", "opening_text", "assumption_text", "region_coverage",
@@ -373,8 +373,7 @@ def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
                          + " | ".join([_fmt(t, ".1f")] * len(ms)) + " |")
     lines += ["", "All rows: bound coverage on the test split (95 % Clopper-Pearson interval) and the fraction of test "
               "trajectories from the verification initial set that stay in the reach tube.", "",
-              "| bounds | M | max set size | avg ms / subset | max branches | coverage | coverage 95% CI | tube coverage (n) |",
-              "|---|---|---|---|---|---|---|---|"]
+              *header("bounds", "M", "max set size", "avg ms / subset", "max branches", "coverage", "coverage 95% CI", "tube coverage (n)")]
     for r in rows:
         lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['max_set_size'])}{' (infinite bound)' if r['infinite_bound'] else ''} | "
                      f"{_fmt(None if r['avg_time_s'] is None else 1e3 * r['avg_time_s'], '.1f')} | {_fmt(r['max_branches'], 'd')} | "
@@ -386,7 +385,7 @@ def table_markdown(rows: list[dict[str, Any]], config: Config) -> str:
 def _merge_markdown(rows: list[dict[str, Any]]) -> str:
     if not rows:
         return ""
-    out = ["", f"Merge policies for {rows[0]['bounds']}:", "", "| policy | max set size | avg ms / subset | max branches |", "|---|---|---|---|"]
+    out = ["", f"Merge policies for {rows[0]['bounds']}:", "", *header("policy", "max set size", "avg ms / subset", "max branches")]
     out += [f"| {r['policy']} | {_fmt(r['max_set_size'])} | {_fmt(1e3 * r['avg_time_s'], '.1f')} | {r['max_branches']} |" for r in rows]
     return "\n".join(out) + "\n"
 
@@ -425,8 +424,8 @@ def _gap_markdown(rows: list[dict[str, Any]]) -> str:
         return ""
     out = ["", "How far from the truth: max set size of both engine models against an adversarial lower bound "
            "(real trajectories; the true max set size lies between the lower bound and each model's figure).", "",
-           "| bounds | M | tight model | verisig model (greedy merge) | lower bound | gap (tight) | gap (verisig) | verisig ms / subset |",
-           "|---|---|---|---|---|---|---|---|"]
+           *header("bounds", "M", "tight model", "verisig model (greedy merge)", "lower bound", "gap (tight)", "gap (verisig)",
+                   "verisig ms / subset")]
     out += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])} | {_fmt(r['verisig'])} | {_fmt(r['lower_bound'])} | "
             f"{_fmt(r['gap_tight'], '.3f')} | {_fmt(r['gap_verisig'], '.3f')} | {_fmt(None if r['verisig_avg_time_s'] is None else 1e3 * r['verisig_avg_time_s'], '.1f')} |"
             for r in rows]
@@ -478,7 +477,7 @@ def _motion_blur_markdown(rows: list[dict[str, Any]], c: Config) -> str:
         a, b = r["one_d"], r["two_d"]
         left = (f"{a['label']} | {_fmt(a['max_set_size'])} | {_fmt(a['coverage'])} | {_fmt(a['tube_coverage'])} ({a['tube_trajectories']}) | "
                 f"{_fmt(a['gap'], '.3f')}") if a else "- | - | - | - | -"
-        right = (f"DP + {b['loss'].upper()} ({b['boxes']}) | {_fmt(b['max_set_size'])}{'' if b['status'] == 'ok' else ' (' + b['status'] + ')'} | "
+        right = (f"DP + {b['loss'].upper()} ({b['boxes']}) | {_fmt(b['max_set_size'])}{status_note(b['status'])} | "
                  f"{_fmt(b['coverage'])} | {_fmt(b['tube_coverage'])} ({b['tube_trajectories']}) | {_fmt(b['gap'], '.3f')}") if b else "infinite bound | - | - | - | -"
         out.append(f"| {r['M']} | {left} | {right} |")
     return "\n".join(out) + "\n"
