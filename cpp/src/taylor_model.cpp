@@ -803,37 +803,74 @@ TaylorModel& TaylorModel::merge_symbols(const std::uint32_t* group, const double
 }
 
 TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int order) {
-  // c s_j^p rest integrates to c w (s_j^(p+1) - (-1)^(p+1)) / (p + 1) rest: a term one degree up
-  // and one without s_j. Coefficients as intervals, summed per monomial, then mid + radius.
+  // c s_j^p rest integrates to k s_j^(p+1) rest + (-1)^p k rest with k = c w / (p + 1): a term
+  // one degree up and one without s_j. w / (p + 1) is an interval q_p; k takes its midpoint, and
+  // |c| rad(q_p) per coefficient, the dropped terms and the rounding go into the remainder, summed
+  // per power p. The terms one degree up come in the input's order, which is sorted while s_j is
+  // the last symbol of each; the terms without s_j come in one sorted run per power p (the input
+  // with s_j^p taken out keeps its order), each merged in linearly - no sort.
   Interval rem = Interval(0.0, 2.0) * w * rem_;
-  // The terms one degree up come in the input's order, which is sorted while s_j is the last
-  // symbol of each; the terms without s_j are sorted apart, then both merged.
-  thread_local std::vector<std::pair<Monomial, Interval>> out, ups, rests;
-  ups.clear();
-  rests.clear();
-  bool ups_sorted = true;
-  std::array<Interval, kMaxOrder + 1> wp;  // w / (p + 1), for the powers p of s_j
-  for (std::size_t p = 0; p < wp.size(); ++p) wp[p] = w / Interval(static_cast<double>(p + 1));
+  constexpr std::size_t P = kMaxOrder + 2;
+  std::array<Interval, P> q;
+  std::array<double, P> qm{}, kept{}, dropped{};  // per power p: mid(q_p), sum |c| kept / dropped
+  std::array<std::size_t, P> n_kept{}, n_dropped{};
+  for (std::size_t p = 0; p < P; ++p) {
+    q[p] = w / Interval(static_cast<double>(p + 1));
+    qm[p] = q[p].mid();
+  }
   const int top = std::min(order, kMaxOrder);
+  RoundoffLedger ledger;
+  thread_local HighTerms ups;
+  thread_local std::array<std::vector<std::pair<Monomial, double>>, P> rests;
+  ups.clear();
+  ups.reserve(lin_.size() + high_.size());
+  for (auto& r : rests) r.clear();
+  std::array<bool, P> rest_sorted;
+  rest_sorted.fill(true);
+  bool ups_sorted = true;
+  double c0 = 0.0;
+  Coefficients lin(std::max<std::size_t>(lin_.size(), j + 1), 0.0);
   auto add = [&](const Monomial& m, double c) {
     if (c == 0.0) return;
-    const int p = m.power_of(j);
-    const Interval k = Interval(c) * wp[static_cast<std::size_t>(p)];
-    if (m.degree + 1 > top) {
-      rem += Interval(-1.0, 1.0) * k;  // the term one degree up, bounded (|monomial| <= 1)
+    const auto p = static_cast<std::size_t>(m.power_of(j));
+    const double k = c * qm[p];
+    ledger.add(k);
+    kept[p] += std::fabs(c);  // the rest's coefficient
+    ++n_kept[p];
+    if (m.degree + 1 > top) {  // the term one degree up, bounded (|monomial| <= 1)
+      dropped[p] += std::fabs(c);
+      ++n_dropped[p];
+    } else if (m.degree == 0) {
+      lin[j] = k;
+      kept[p] += std::fabs(c);
+      ++n_kept[p];
     } else {
+      kept[p] += std::fabs(c);
+      ++n_kept[p];
       Monomial up = m;
       up.sym[static_cast<std::size_t>(up.degree++)] = j;
-      if (up.degree > 1 && up.sym[static_cast<std::size_t>(up.degree - 2)] > j) {  // s_j is usually the last symbol
+      if (up.sym[static_cast<std::size_t>(up.degree - 2)] > j) {  // s_j is usually the last symbol
         std::sort(up.sym.begin(), up.sym.begin() + up.degree);
-        ups_sorted = false;
+        ups_sorted = ups_sorted && m.degree == 1;  // linear terms in index order stay sorted
       }
-      ups.emplace_back(up, k);
+      ups.append(up, k);
     }
+    const double r = p % 2 == 0 ? k : -k;
     Monomial rest;
     for (int i = 0; i < m.degree; ++i)
       if (m.sym[static_cast<std::size_t>(i)] != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = m.sym[static_cast<std::size_t>(i)];
-    rests.emplace_back(rest, p % 2 == 0 ? k : -k);
+    if (rest.degree == 0) {
+      c0 += r;
+      ledger.add(c0);
+    } else if (rest.degree == 1) {
+      double& l = lin[rest.sym[0]];
+      l += r;
+      ledger.add(l);
+    } else {
+      auto& run = rests[p];
+      if (!run.empty() && !(run.back().first < rest)) rest_sorted[p] = false;
+      run.emplace_back(rest, r);
+    }
   };
   add(Monomial{}, c0_);
   for (std::size_t i = 0; i < lin_.size(); ++i) {
@@ -843,26 +880,26 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     add(m, lin_[i]);
   }
   for (const auto& [m, c] : high_) add(m, c);
+  if (!ups_sorted) ups.sort();
   const auto by_monomial = [](const auto& a, const auto& b) { return a.first < b.first; };
-  if (!ups_sorted) std::sort(ups.begin(), ups.end(), by_monomial);
-  std::sort(rests.begin(), rests.end(), by_monomial);
-  out.resize(ups.size() + rests.size());
-  std::merge(ups.begin(), ups.end(), rests.begin(), rests.end(), out.begin(), by_monomial);
-  c0_ = 0.0;
-  std::fill(lin_.begin(), lin_.end(), 0.0);
-  high_.clear();
-  for (std::size_t i = 0; i < out.size();) {
-    Interval sum = out[i].second;
-    std::size_t e = i + 1;
-    for (; e < out.size() && out[e].first == out[i].first; ++e) sum += out[e].second;
-    const Monomial& m = out[i].first;
-    const double mid = sum.mid();
-    rem += term_range(1.0, m) * (sum - Interval(mid));
-    if (m.degree == 0) c0_ = mid;
-    else if (m.degree == 1) set_lin(m.sym[0], mid);
-    else high_.append(m, mid);
-    i = e;
+  for (std::size_t p = 0; p < P; ++p) {
+    auto& run = rests[p];
+    if (run.empty()) continue;
+    if (!rest_sorted[p]) std::sort(run.begin(), run.end(), by_monomial);
+    ups.merge(run.begin(), run.end(), [&](double& a, double b) {
+      a += b;
+      ledger.add(a);
+    });
   }
+  for (std::size_t p = 0; p < P; ++p) {
+    const double rad = rounding::max(sub_up(q[p].hi(), qm[p]), sub_up(qm[p], q[p].lo()));
+    if (n_kept[p]) rem += Interval::symmetric(rounding::mul_up(inflate_sum(kept[p], n_kept[p]), rad));
+    if (n_dropped[p]) rem += Interval::symmetric(rounding::mul_up(inflate_sum(dropped[p], n_dropped[p]), q[p].mag()));
+  }
+  rem += Interval::symmetric(ledger.bound());
+  c0_ = c0;
+  lin_.swap(lin);
+  high_.swap(ups);
   rem_ = rem;
   return *this;
 }

@@ -112,6 +112,7 @@ class HighTerms {
     terms_.swap(out);
   }
   void clear() { terms_.clear(); }
+  void swap(HighTerms& o) noexcept { terms_.swap(o.terms_); }
   void reserve(std::size_t n) { terms_.reserve(n); }
   bool empty() const { return terms_.empty(); }
   std::size_t size() const { return terms_.size(); }
