@@ -849,10 +849,9 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
       ++n_kept[p];
       Monomial up = m;
       up.sym[static_cast<std::size_t>(up.degree++)] = j;
-      if (up.sym[static_cast<std::size_t>(up.degree - 2)] > j) {  // s_j is usually the last symbol
-        std::sort(up.sym.begin(), up.sym.begin() + up.degree);
-        ups_sorted = ups_sorted && m.degree == 1;  // linear terms in index order stay sorted
-      }
+      if (up.sym[static_cast<std::size_t>(up.degree - 2)] > j) std::sort(up.sym.begin(), up.sym.begin() + up.degree);
+      // Putting s_j into sorted monomials keeps them sorted, so this holds (a check, no sort).
+      if (!ups.empty() && !(ups.back().first < up)) ups_sorted = false;
       ups.append(up, k);
     }
     const double r = p % 2 == 0 ? k : -k;
@@ -904,7 +903,77 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
   return *this;
 }
 
+// s_j := m (substitute with r = 0, a flow step's end): c s_j^p rest becomes c m^p rest, with
+// m^p an interval q_p whose midpoint the coefficient takes (|c| rad(q_p) and the rounding into the
+// remainder, summed per power). The rests of the terms with s_j^p come in the input's order, and
+// taking s_j^p out of sorted monomials keeps them sorted: one linear merge per power, no sort.
+TaylorModel& TaylorModel::fix_symbol(std::uint32_t j, double m) {
+  RoundoffLedger ledger;
+  if (j < lin_.size() && lin_[j] != 0.0) {
+    const double am = lin_[j] * m;
+    ledger.add(am);
+    c0_ += am;
+    ledger.add(c0_);
+    lin_[j] = 0.0;
+  }
+  constexpr std::size_t P = kMaxOrder + 1;
+  std::array<Interval, P> q;
+  std::array<double, P> qm{}, sum{};
+  std::array<std::size_t, P> count{};
+  std::array<bool, P> sorted;
+  sorted.fill(true);
+  for (std::size_t p = 1; p < P; ++p) {
+    q[p] = pow(Interval(m), static_cast<int>(p));
+    qm[p] = q[p].mid();
+  }
+  thread_local HighTerms kept;
+  thread_local std::array<std::vector<std::pair<Monomial, double>>, P> runs;
+  kept.clear();
+  kept.reserve(high_.size());
+  for (auto& run : runs) run.clear();
+  for (const auto& [mono, c] : high_) {
+    const auto p = static_cast<std::size_t>(mono.power_of(j));
+    if (p == 0) { kept.append(mono, c); continue; }  // in order: kept stays sorted
+    const double k = c * qm[p];
+    ledger.add(k);
+    sum[p] += std::fabs(c);
+    ++count[p];
+    Monomial rest;
+    for (int i = 0; i < mono.degree; ++i) {
+      const std::uint32_t sym = mono.sym[static_cast<std::size_t>(i)];
+      if (sym != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = sym;
+    }
+    if (rest.degree == 0) {
+      c0_ += k;
+      ledger.add(c0_);
+    } else if (rest.degree == 1) {
+      if (rest.sym[0] >= lin_.size()) lin_.resize(rest.sym[0] + 1, 0.0);
+      lin_[rest.sym[0]] += k;
+      ledger.add(lin_[rest.sym[0]]);
+    } else {
+      auto& run = runs[p];
+      if (!run.empty() && !(run.back().first < rest)) sorted[p] = false;
+      run.emplace_back(rest, k);
+    }
+  }
+  for (std::size_t p = 1; p < P; ++p) {
+    auto& run = runs[p];
+    if (run.empty()) continue;
+    if (!sorted[p]) std::stable_sort(run.begin(), run.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+    kept.merge(run.begin(), run.end(), [&](double& dst, double c) {
+      dst += c;
+      ledger.add(dst);
+    });
+    const double rad = rounding::max(sub_up(q[p].hi(), qm[p]), sub_up(qm[p], q[p].lo()));
+    if (rad > 0.0) rem_ += Interval::symmetric(rounding::mul_up(inflate_sum(sum[p], count[p]), rad));
+  }
+  high_.swap(kept);
+  rem_ += Interval::symmetric(ledger.bound());
+  return *this;
+}
+
 TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {
+  if (r == 0.0) return fix_symbol(j, m);
   RoundoffLedger ledger;
   if (j < lin_.size() && lin_[j] != 0.0) {
     const double a = lin_[j];

@@ -125,6 +125,29 @@ TEST_CASE("substitution is the model on the sub-box") {
   }
 }
 
+TEST_CASE("fix_symbol (substitute with r = 0): the model at s_j = m, for every m and power") {
+  std::mt19937_64 rng(4);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int trial = 0; trial < 300; ++trial) {
+    const TaylorModel a = random_model(rng, 3, 3 + trial % 4);
+    const int j = trial % 3;
+    for (double m : {1.0, -1.0, 0.0, 0.3, u(rng)}) {
+      TaylorModel b = a;
+      b.substitute(static_cast<std::uint32_t>(j), m, 0.0);
+      CHECK_FALSE(b.depends_on(static_cast<std::uint32_t>(j)));
+      for (int k = 0; k < 4; ++k) {
+        auto s = random_point(rng, 3);
+        s[static_cast<std::size_t>(j)] = m;
+        const Interval x = a.eval(s), y = b.eval(s);
+        // x encloses poly(s) + rem with outward rounding of about 1e-16 relative
+        const double pad = 1e-13 * (1.0 + x.mag());
+        CHECK(y.lo() <= x.lo() + pad);
+        CHECK(y.hi() >= x.hi() - pad);
+      }
+    }
+  }
+}
+
 TEST_CASE("merge_symbols: parallel columns become one symbol, the residuals go into the remainder") {
   // Rows over symbols 0..5; symbols 1, 3, 4 have columns lambda_i times symbol 1's (lambda 1, -0.5,
   // 0.25), exactly or perturbed by delta; s'_1 = t / Lambda with t = sum_i lambda_i s_i.

@@ -220,6 +220,8 @@ class TaylorModel {
   TaylorModel& merge_symbols(const std::uint32_t* group, const double* lambda, std::size_t count, double Lambda);
   // Replace symbol j by (m + r s_j) (r >= 0): the model over the sub-box s_j in [m - r, m + r].
   TaylorModel& substitute(std::uint32_t j, double m, double r);
+  // s_j := m (the same as substitute(j, m, 0), which calls it): no term references j after.
+  TaylorModel& fix_symbol(std::uint32_t j, double m);
   // Renumber symbols: new index = map[old] (every referenced symbol must map to a valid index, and
   // distinct ones to distinct indices).
   TaylorModel& renumber(const std::vector<std::uint32_t>& map);
