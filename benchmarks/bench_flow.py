@@ -17,7 +17,7 @@ Both tools' boxes are checked against scipy's DOP853 (rtol = atol = 1e-13) from 
 at T, and outside the flowpipe hull at 400 times in [0, T]; `sim` is the simulated spread at T.
 
 usage: python benchmarks/bench_flow.py [--flowstar /tmp/peers/flowstar] [--reps 3] [--points 20]
-       [--seed 0] [--only vdp brusselator lorenz lotka-volterra] [--limit 120] [--both-extra]
+       [--seed 0] [--only vdp brusselator lorenz lotka-volterra] [--limit 120] [--both-extra] [--core SO]
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ import argparse
 import hashlib
 import itertools
 import json
+import os
 import re
 import resource
 import subprocess
@@ -146,8 +147,14 @@ def sdcp_problem(b: Bench, s: Setting) -> str:
                        "modes": {"m": {"update": [{"flow": flow}]}}, "options": {"model": "tight", "threads": 1}})
 
 
-SDCP_CHILD = """import json, sys, time
-from sdcp import _core
+SDCP_CHILD = """import json, os, sys, time
+if os.environ.get("SDCP_BENCH_CORE"):  # --core: an extension module built elsewhere (a worktree's build)
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("sdcp._core", os.environ["SDCP_BENCH_CORE"])
+    _core = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(_core)
+else:
+    from sdcp import _core
 text = sys.stdin.read()
 t0 = time.process_time()
 res = json.loads(_core.verify(text, ".", 1))
@@ -255,8 +262,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", nargs="+", choices=[b.name for b in BENCHES])
     ap.add_argument("--limit", type=float, default=120, help="stop an sdcp run after this many seconds")
+    ap.add_argument("--core", type=Path, help="sdcp's extension module to time instead of the installed one (e.g. build/ci/_core*.so)")
     ap.add_argument("--both-extra", action="store_true", help="run Flow* on the sdcp-only extra rows too")
     args = ap.parse_args()
+    if args.core:
+        if not args.core.is_file():
+            sys.exit(f"bench_flow: --core {args.core}: no such file")
+        os.environ["SDCP_BENCH_CORE"] = str(args.core.resolve())
     toolbox = None
     if args.flowstar:
         toolbox = args.flowstar / "flowstar-toolbox" if (args.flowstar / "flowstar-toolbox").is_dir() else args.flowstar
