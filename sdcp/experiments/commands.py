@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "and PNG figures to --out. An interrupted run resumes from what it finished. --system pendulum runs the pendulum study "
         "on the image-based inverted pendulum (time / union / 1-D theta / 2-D (theta, theta_dot) bounds, reach sets at "
         "order 1 with the secant neuron slope, "
-        "verdicts on its safe box, merge comparison, gap to sampled lower bounds; --controller, --perception, --resolution "
+        "verdicts on its safe box, merge comparison, gap to adversarial lower bounds; --controller, --perception, --resolution "
         "and --subsets are Mountain Car's).",
     )
     p.add_argument("--system", choices=tuple(STUDIES), default="mountain_car",

@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import __version__
 from ..data import TrajectorySet
-from .study import (Data, Method, Results, Study, StudyConfig, _fmt, assumption_text, bound_object, header, hull_array,
+from .study import (Data, Method, Results, Study, StudyConfig, _fmt, assumption_text, bound_object, gap_text, header, hull_array,
                     lost_as_inf, selected, status_note, stored_hull, tube_coverage)
 
 __all__ = ["Config", "Method", "PendulumStudy", "run_study", "hull_array", "lost_as_inf", "table_markdown"]
@@ -361,8 +361,7 @@ def table_markdown(rows: list[dict[str, Any]], merge_rows: list[dict[str, Any]],
                   f"{_fmt(r['branch_cap_hits'], 'd')} | {r['status']} | {r['verdict']} |"
                   for r in merge_rows]
     if gap_rows:
-        lines += ["", "How far from the truth: max theta set size of both engine models against the sampled lower bound "
-                  "(real closed-loop runs under the bound; the true size lies between the lower bound and each model's figure).", "",
+        lines += ["", gap_text("max theta set size", "real closed-loop runs under the bound", "size"), "",
                   *header("bounds", "M", f"tight (order {c.order}, {c.neuron_slope})", "verisig model (greedy merge)", "lower bound", "gap (tight)",
                           "gap (verisig)", "gap at the last step (tight)")]
         lines += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])}{status_note(r['tight_status'])} | {_fmt(r['verisig'])}"

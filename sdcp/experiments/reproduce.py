@@ -36,7 +36,7 @@ from .. import __version__
 from ..cluster import Local, RayCluster
 from ..data import TrajectorySet
 from ..io import read_json
-from .study import (Data, Method, Results, Study, StudyConfig, _cached, _fmt, assumption_text, bound_object, finite_or_none,
+from .study import (Data, Method, Results, Study, StudyConfig, _cached, _fmt, assumption_text, bound_object, finite_or_none, gap_text,
                     header, opening_text, region_coverage, region_markdown, selected, status_note, stored_hull, timed,
                     tube_coverage)
 
@@ -422,8 +422,7 @@ def _gap_rows(run: Run, rows: list[dict[str, Any]], bounds: dict[str, dict[str, 
 def _gap_markdown(rows: list[dict[str, Any]]) -> str:
     if not rows:
         return ""
-    out = ["", "How far from the truth: max set size of both engine models against an adversarial lower bound "
-           "(real trajectories; the true max set size lies between the lower bound and each model's figure).", "",
+    out = ["", gap_text("max set size", "real trajectories", "max set size"), "",
            *header("bounds", "M", "tight model", "verisig model (greedy merge)", "lower bound", "gap (tight)", "gap (verisig)",
                    "verisig ms / subset")]
     out += [f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['tight'])} | {_fmt(r['verisig'])} | {_fmt(r['lower_bound'])} | "

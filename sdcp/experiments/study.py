@@ -115,6 +115,13 @@ def status_note(status: str) -> str:
     return "" if status == "ok" else f" ({status})"
 
 
+def gap_text(size: str, runs: str, true_size: str) -> str:
+    """The sentence over a study's gap table: the engine models' `size` against the adversarial lower
+    bound (sdcp.verify.adversarial.system_lower_bound: patterns, samples and gradient ascent over `runs`)."""
+    return (f"How far from the truth: {size} of both engine models against an adversarial lower bound ({runs}; the true "
+            f"{true_size} lies between the lower bound and each model's figure).")
+
+
 def opening_text(alpha: float, study: str) -> str:
     """table.md's first paragraph: what the tables show and what every figure in them assumes."""
     return (f"{study}: what these tables show. Each bound (a method of calibrating the perception error, and M its number of "
