@@ -16,8 +16,8 @@ namespace {
 // (over the set's symbols and s_tau), the other values held at `values`.
 class Picard {
  public:
-  Picard(const FlowOde& ode, const std::vector<TaylorModel>& values, int order, std::uint32_t tau, const Interval& w)
-      : ode_(ode), vals_(values), order_(order), tau_(tau), w_(w) {}
+  Picard(const FlowOde& ode, const std::vector<TaylorModel>& values, int order, int linear_order, std::uint32_t tau, const Interval& w)
+      : ode_(ode), vals_(values), order_(order), linear_order_(linear_order), tau_(tau), w_(w) {}
 
   // x0 + integral of f(x) over [0, t], each model truncated to the order (or `order`, when
   // given). `start`: the models at t = 0 (with their remainders for the enclosure, without for
@@ -33,7 +33,7 @@ class Picard {
     for (std::size_t i = 0; i < x.size(); ++i) {
       TaylorModel d = evaluate(ode_.rhs[i], env);
       d.truncate(k);
-      d.integrate(tau_, w_, k);
+      d.integrate(tau_, w_, k, linear_order_);
       d += start[i];
       d.truncate(k);
       out.push_back(std::move(d));
@@ -44,7 +44,7 @@ class Picard {
  private:
   const FlowOde& ode_;
   mutable std::vector<TaylorModel> vals_;  // the values, the integrated ones replaced per pass (copied once)
-  int order_;
+  int order_, linear_order_;
   std::uint32_t tau_;
   Interval w_;
 };
@@ -71,8 +71,9 @@ struct Step {
 // the same length), which saves the pass that makes one; any guess is safe, as only a remainder
 // the Picard operator maps into itself is accepted.
 std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>& x0,
-                                   int order, std::uint32_t tau, const Interval& w, const std::vector<double>* guess) {
-  const Picard P(ode, values, order, tau, w);
+                                   const FlowSettings& st, std::uint32_t tau, const Interval& w, const std::vector<double>* guess) {
+  const int order = st.order;
+  const Picard P(ode, values, order, st.linear_order, tau, w);
   const std::size_t n = x0.size();
   std::vector<TaylorModel> start_poly;
   for (const TaylorModel& t : x0) start_poly.push_back(t.polynomial_part());
@@ -165,7 +166,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       // The real length of [t, end], enclosed (the difference of doubles may round; the last
       // step ends at the real duration).
       const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
-      s = validated_step(ode, values, x, st.order, tau, w, tried == growth_for ? &growth : nullptr);
+      s = validated_step(ode, values, x, st, tau, w, tried == growth_for ? &growth : nullptr);
       const bool can_halve = halvings < st.max_halvings && 0.5 * tried >= st.min_step;
       if (s && st.adaptive && s->remainder_width > st.tolerance && can_halve) s.reset();
       if (s || !can_halve) break;

@@ -458,23 +458,28 @@ bool TaylorModel::references(std::uint32_t first, std::uint32_t full) const {
   return false;
 }
 
-void TaylorModel::split_symbols(std::uint32_t first, std::uint32_t full, TaylorModel& n) {
-  n = TaylorModel();
-  for (std::size_t j = first; j < lin_.size(); ++j)
-    if (lin_[j] != 0.0 && j != full) {
-      n.set_lin(static_cast<std::uint32_t>(j), lin_[j]);
-      lin_[j] = 0.0;
-    }
-  high_.erase_if([&](const HighTerms::Term& t) {
-    for (int i = 0; i < t.first.degree; ++i) {
+void TaylorModel::split_copy(std::uint32_t first, std::uint32_t full, TaylorModel& h, TaylorModel& n) const {
+  h.c0_ = c0_;
+  h.rem_ = rem_;
+  n.c0_ = 0.0;
+  n.rem_ = Interval(0.0);
+  const std::size_t keep = std::min<std::size_t>(lin_.size(), first);
+  h.lin_.assign(lin_.begin(), lin_.begin() + static_cast<std::ptrdiff_t>(keep));
+  n.lin_.assign(lin_.size(), 0.0);
+  for (std::size_t j = keep; j < lin_.size(); ++j) {
+    if (j == full) h.set_lin(static_cast<std::uint32_t>(j), lin_[j]);
+    else n.lin_[j] = lin_[j];
+  }
+  h.high_.clear();
+  n.high_.clear();
+  for (const auto& t : high_) {
+    bool linear = false;
+    for (int i = 0; i < t.first.degree && !linear; ++i) {
       const std::uint32_t x = t.first.sym[static_cast<std::size_t>(i)];
-      if (x >= first && x != full) {
-        n.high_.append(t.first, t.second);  // in order: n's terms stay sorted
-        return true;
-      }
+      linear = x >= first && x != full;
     }
-    return false;
-  });
+    (linear ? n : h).high_.append(t.first, t.second);  // in order: both stay sorted
+  }
 }
 
 void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& r, FactorRanges* b_ranges) {
@@ -483,9 +488,11 @@ void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, Taylor
       (a.references(linear_first, linear_full) || b.references(linear_first, linear_full))) {
     // a = aH + aN, b = bH + bN with aN, bN the terms over the linear symbols: ab = aH bH (full
     // order) + c_a bN + c_b aN (exact scalings) + the rest bounded by ranges (c: the constants).
-    TaylorModel aH = a, bH = b, aN, bN;
-    aH.split_symbols(linear_first, linear_full, aN);
-    bH.split_symbols(linear_first, linear_full, bN);
+    // (Per-thread parts, their storage reused: the product below has no linear symbol, so it
+    // does not come back here.)
+    thread_local TaylorModel aH, bH, aN, bN;
+    a.split_copy(linear_first, linear_full, aH, aN);
+    b.split_copy(linear_first, linear_full, bH, bN);
     {
       multiply_into(aH, bH, order, r, nullptr);  // no linear symbol left: the full product
       const Interval ra = aH.range() - Interval(aH.c0_), rb = bH.range() - Interval(bH.c0_);
@@ -802,7 +809,7 @@ TaylorModel& TaylorModel::merge_symbols(const std::uint32_t* group, const double
   return *this;
 }
 
-TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int order) {
+TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int order, int linear_order) {
   // c s_j^p rest integrates to k s_j^(p+1) rest + (-1)^p k rest with k = c w / (p + 1): a term
   // one degree up and one without s_j. w / (p + 1) is an interval q_p; k takes its midpoint, and
   // |c| rad(q_p) per coefficient, the dropped terms and the rounding go into the remainder, summed
@@ -837,7 +844,11 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     ledger.add(k);
     kept[p] += std::fabs(c);  // the rest's coefficient
     ++n_kept[p];
-    if (m.degree + 1 > top) {  // the term one degree up, bounded (|monomial| <= 1)
+    // A term over a linear symbol (LinearSymbols; its largest symbol, as they are numbered above
+    // the full ones) goes up only to linear_order.
+    const std::uint32_t last = m.degree ? m.sym[static_cast<std::size_t>(m.degree - 1)] : 0;
+    const bool over_linear = m.degree && last >= linear_first && last != linear_full;
+    if (m.degree + 1 > (over_linear ? std::min(top, linear_order) : top)) {  // the term one degree up, bounded (|monomial| <= 1)
       dropped[p] += std::fabs(c);
       ++n_dropped[p];
     } else if (m.degree == 0) {
@@ -856,8 +867,12 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     }
     const double r = p % 2 == 0 ? k : -k;
     Monomial rest;
-    for (int i = 0; i < m.degree; ++i)
-      if (m.sym[static_cast<std::size_t>(i)] != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = m.sym[static_cast<std::size_t>(i)];
+    if (p == 0) {
+      rest = m;
+    } else {
+      for (int i = 0; i < m.degree; ++i)
+        if (m.sym[static_cast<std::size_t>(i)] != j) rest.sym[static_cast<std::size_t>(rest.degree++)] = m.sym[static_cast<std::size_t>(i)];
+    }
     if (rest.degree == 0) {
       c0 += r;
       ledger.add(c0);

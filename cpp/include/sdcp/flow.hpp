@@ -47,6 +47,10 @@ struct FlowSettings {
   // the remainders.
   bool remainder_symbols = true;
   int max_remainder_symbols = 64;
+  // Terms over those symbols (and the engine's other linear ones: noise, neurons) keep degree
+  // <= linear_order in the Picard iteration (s_tau^2 s_r at 3; higher goes into the remainder):
+  // 24-31 % fewer instructions than the full order, widths within 0.2 % (BENCHMARKS.md).
+  int linear_order = 3;
 };
 
 struct FlowResult {

@@ -228,9 +228,11 @@ class TaylorModel {
   // The antiderivative in symbol j from s_j = -1, for a model over time t = w (1 + s_j) (t in
   // [0, 2w], w > 0): the result at s_j is the integral over [0, t] of this model (as a function of
   // t); terms beyond `order` and the rounding go into the remainder, and the remainder I becomes
-  // [0, 2w] I (the integral of a function with values in I over a length in [0, 2w]). Validated
-  // flowpipes' Picard operator (flow.cpp).
-  TaylorModel& integrate(std::uint32_t j, const Interval& w, int order);
+  // [0, 2w] I (the integral of a function with values in I over a length in [0, 2w]). A term
+  // over a symbol kept linear (LinearSymbols) goes up only to degree linear_order (s_j^2 s_r at
+  // 3): the remainder symbols' own terms need little order in time. Validated flowpipes' Picard
+  // operator (flow.cpp).
+  TaylorModel& integrate(std::uint32_t j, const Interval& w, int order, int linear_order = kMaxOrder);
   // The polynomial alone, remainder 0: an approximation, not an enclosure (a Picard iterate).
   TaylorModel polynomial_part() const {
     TaylorModel t = *this;
@@ -245,8 +247,9 @@ class TaylorModel {
                             FactorRanges* b_ranges);
   // Whether a term references a symbol j >= first with j != full.
   bool references(std::uint32_t first, std::uint32_t full) const;
-  // Moves the terms over such a symbol into `kept_linear` (the rest stays).
-  void split_symbols(std::uint32_t first, std::uint32_t full, TaylorModel& kept_linear);
+  // Splits the model in one pass: n gets the terms over such a symbol, h the others and the
+  // remainder (their storage reused; this model unchanged).
+  void split_copy(std::uint32_t first, std::uint32_t full, TaylorModel& h, TaylorModel& n) const;
 
 // z[i] = b[i] + sum_j w(i, j) x[j] for every row i of w (x.size() == w.cols(), b.size() == w.rows()),
 // into z (resized to w.rows(); the buffers of its models are reused, so a warm caller allocates
