@@ -89,14 +89,25 @@ class ProductSum {
     const std::uint64_t width = std::uint64_t{span} * static_cast<std::uint64_t>(bits_);
     keyed_ = width <= 64;
     direct_ = width <= kDirectBits;
-    if (direct_) {
-      order_ = &sorted_monomials(span, degree);
-      if (used_.empty()) { used_.assign(std::size_t{1} << kDirectBits, 0); direct_values_.resize(used_.size()); }
-    }
+    span_ = span;
+    degree_ = degree;
+    width_ = width;
+    if (direct_) use_table(width);
   }
-  // Room for `count` distinct monomials.
+  // Room for `count` distinct monomials. A dense product (the count near all the monomials the
+  // key layout has: a flow's few symbols at high order) sums into the direct table up to
+  // kDenseBits, whose walk in order replaces the hash's sort.
   void reserve(std::size_t count) {
     if (!keyed_ || direct_) return;
+    if (width_ <= kDenseBits) {
+      const Sorted& all = sorted_monomials(span_, degree_);
+      if (4 * count >= all.size()) {
+        direct_ = true;
+        use_table(width_);
+        order_ = &all;
+        return;
+      }
+    }
     std::size_t cap = 64;
     while (cap < 2 * count) cap *= 2;  // load <= 1/2
     if (keys_.size() < cap) { keys_.assign(cap, 0); values_.resize(cap); }
@@ -163,6 +174,15 @@ class ProductSum {
 
  private:
   static constexpr std::uint64_t kDirectBits = 8;  // a table of 256 sums
+  static constexpr std::uint64_t kDenseBits = 16;  // ... of 65536, for dense products
+  void use_table(std::uint64_t width) {
+    if (width <= kDirectBits) order_ = &sorted_monomials(span_, degree_);
+    const std::size_t size = std::size_t{1} << std::max<std::uint64_t>(width, kDirectBits);
+    if (used_.size() < size) { used_.assign(size, 0); direct_values_.resize(size); }
+  }
+  std::uint32_t span_ = 0;
+  int degree_ = 0;
+  std::uint64_t width_ = 0;
   using Sorted = std::vector<std::pair<std::uint64_t, Monomial>>;
   // Every monomial of degree 2..degree over the symbols below span with its key (this bits_), in
   // HighTerms order: by degree, then lexicographically (nondecreasing symbol lists in lex order).
