@@ -109,20 +109,21 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     }
     if (!inside) return std::nullopt;
     // Proved: the solution is in p + J, hence in P(p + J) = p + r; each further pass is an
-    // enclosure too, so the intersection of all is. One pass gets nearly all of it (Van der Pol,
-    // Lotka-Volterra: widths within 0.1 % of three passes); another only while J still halves.
+    // enclosure too, so the intersection of all is. Passes go on (at most 3) while one shrinks J
+    // by a tenth: a first guess well above the fixed point (the previous step's growth) needs
+    // two or three (Brusselator T = 20: 10 % narrower than stopping unless J halves).
     for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
     for (int refine = 0; refine < 3; ++refine) {
       std::vector<TaylorModel> y = p;
       for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
       r = deviation(P(y, x0), p);
-      bool halved = false;
+      bool shrunk = false;
       for (std::size_t i = 0; i < n; ++i) {
         const Interval next = intersect(J[i], r[i]);
-        halved = halved || next.width() < 0.5 * J[i].width();
+        shrunk = shrunk || next.width() < 0.9 * J[i].width();
         J[i] = next;
       }
-      if (!halved) break;
+      if (!shrunk) break;
     }
     Step s;
     s.pipe = std::move(p);

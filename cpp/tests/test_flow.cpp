@@ -105,6 +105,47 @@ TEST_CASE("integrate: the antiderivative in the time symbol from t = 0") {
   CHECK(r.range().contains(Interval(-1.0, 1.0)));
 }
 
+TEST_CASE("integrate: terms over a linear symbol go up to linear_order only, the rest into the remainder") {
+  // Over s0 (time, full), s1 (a set symbol), s2 (kept linear): the integral of
+  // f = 1 + s1 + s2 + s0 s2 + s0^2 s2 (+ s0^3 s2 at order 5) at sampled points.
+  TaylorModel f(Interval(1.0));
+  f += TaylorModel::symbol(1, 0.0, 1.0);
+  TaylorModel s2 = TaylorModel::symbol(2, 0.0, 1.0), s0 = TaylorModel::symbol(0, 0.0, 1.0);
+  f += s2;
+  TaylorModel p = s2;
+  for (int k = 1; k <= 3; ++k) {
+    TaylorModel q;
+    multiply_into(p, s0, 6, q);
+    p = q;
+    f += p;
+  }
+  for (int linear_order : {2, 3, 6}) {
+    TaylorModel F = f;
+    {
+      const LinearSymbols scope(2, 0);  // after f is made: its products keep s0^k s2 at full order
+      F.integrate(0, Interval(0.5), 6, linear_order);
+    }
+    CHECK(f.high().size() == 3);
+    for (const auto& [m, c] : F.high())
+      if (m.power_of(2) > 0) CHECK(m.degree <= linear_order);
+    for (double s0v : {-1.0, -0.3, 0.5, 1.0})
+      for (double s1v : {-1.0, 0.2, 1.0})
+        for (double s2v : {-1.0, 0.7, 1.0}) {
+          // t = 0.5 (1 + s0); the integral over [0, t] of 1 + s1 + s2 (1 + u + u^2 + u^3) with u = 2 tau - 1
+          const int n = 200;
+          const double t = 0.5 * (1.0 + s0v);
+          double sum = 0.0;
+          for (int i = 0; i <= n; ++i) {
+            const double tau = t * i / n, u = 2.0 * tau - 1.0, wgt = (i == 0 || i == n) ? 1 : (i % 2 ? 4 : 2);
+            sum += wgt * (1.0 + s1v + s2v * (1.0 + u + u * u + u * u * u));
+          }
+          const double exact = sum * t / (3.0 * n);
+          const Interval e = F.eval({s0v, s1v, s2v});
+          CHECK(Interval(e.lo() - 1e-12, e.hi() + 1e-12).contains(exact));
+        }
+  }
+}
+
 TEST_CASE("flow: x' = -x encloses x0 e^-t, tightly") {
   const FlowOde ode = ode_of({"x"}, {"-x"});
   FlowSettings st;
