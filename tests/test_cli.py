@@ -61,10 +61,11 @@ HEAVY = ("gymnasium", "matplotlib", "onnx", "PIL", "pygame", "ray", "scipy", "to
 
 
 def test_the_parser_imports_no_heavy_library() -> None:
-    """`sdcp --help` and every command's argument parsing stay fast: building the full parser
-    imports none of the heavy libraries (the handlers import them). A fresh interpreter: this one
-    has them already."""
-    code = ("import sys; from sdcp.cli import build_parser; build_parser(); "
+    """`sdcp --help`, every command's argument parsing and `sdcp systems` stay fast: building the full
+    parser and listing the worlds import none of the heavy libraries (the other handlers import them;
+    the tests that run `sdcp` in a subprocess rely on it). A fresh interpreter: this one has them already."""
+    code = ("import contextlib, io, sys; from sdcp.cli import build_parser, main; build_parser()\n"
+            "with contextlib.redirect_stdout(io.StringIO()): assert main(['systems']) == 0\n"
             f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r})))")
     p = run([sys.executable, "-c", code])
     assert p.returncode == 0, p.stderr

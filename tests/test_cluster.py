@@ -145,12 +145,22 @@ def test_a_pool_unit_that_fails_fails_the_map_once_with_its_reason() -> None:
     assert [json.loads(p["result"])["subsets"][0]["index"] for p in parts] == [0, 1, 2]
 
 
-def test_verify_lower_bound_is_the_same_in_one_process_and_in_a_pool(bounds_file: Path, tmp_path: Path) -> None:
-    for threads in (1, 2):
-        (tmp_path / str(threads)).mkdir()
-        args = verify_args(bounds_file, tmp_path / str(threads) / "r.json", subsets=10, steps=30)
-        assert sdcp(args[:-1] + [threads, "--lower-bound"]) == 0
-    assert differences(tmp_path / "1", tmp_path / "2") == []
+LOWER_BOUND = ["--lower-bound", "--seed", "3"]
+
+
+@pytest.fixture(scope="module")
+def local_lower_bound(bounds_file: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`sdcp verify --lower-bound` in one process (--threads 1): the run the pool and Ray runs must match."""
+    folder = tmp_path_factory.mktemp("lower-local")
+    assert sdcp(verify_args(bounds_file, folder / "r.json", subsets=10, steps=30) + LOWER_BOUND) == 0
+    return folder
+
+
+def test_verify_lower_bound_is_the_same_in_one_process_and_in_a_pool(local_lower_bound: Path, bounds_file: Path,
+                                                                     tmp_path: Path) -> None:
+    args = verify_args(bounds_file, tmp_path / "r.json", subsets=10, steps=30)
+    assert sdcp(args[:-1] + [2] + LOWER_BOUND) == 0
+    assert differences(local_lower_bound, tmp_path) == []
 
 
 def test_collect_is_the_same_in_one_process_and_in_a_pool(tmp_path: Path) -> None:
@@ -238,13 +248,11 @@ def test_train_perception_on_ray_gives_the_same_weights(ray_cluster: Any, tmp_pa
         assert card["device"] == "cpu" and card["ran_on"]["where"] == "ray"
 
 
-def test_verify_lower_bound_on_ray_matches_local(ray_cluster: Any, bounds_file: Path, tmp_path: Path) -> None:
-    (tmp_path / "local").mkdir(), (tmp_path / "ray").mkdir()
-    args = ["--lower-bound", "--seed", "3"]
-    assert sdcp(verify_args(bounds_file, tmp_path / "local" / "r.json", subsets=10, steps=30) + args) == 0
-    assert sdcp(verify_args(bounds_file, tmp_path / "ray" / "r.json", subsets=10, steps=30) + args + ["--cluster", "local"]) == 0
-    assert differences(tmp_path / "local", tmp_path / "ray") == []
-    assert json.loads((tmp_path / "ray" / "r.json").read_text())["lower_max_set_size"] > 0
+def test_verify_lower_bound_on_ray_matches_local(ray_cluster: Any, local_lower_bound: Path, bounds_file: Path,
+                                                 tmp_path: Path) -> None:
+    assert sdcp(verify_args(bounds_file, tmp_path / "r.json", subsets=10, steps=30) + LOWER_BOUND + ["--cluster", "local"]) == 0
+    assert differences(local_lower_bound, tmp_path) == []
+    assert json.loads((tmp_path / "r.json").read_text())["lower_max_set_size"] > 0
 
 
 def test_verify_on_ray_matches_local(ray_cluster: Any, bounds_file: Path, tmp_path: Path) -> None:

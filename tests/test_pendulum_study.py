@@ -56,7 +56,7 @@ def test_quick_study_writes_every_output(run_dir: Path) -> None:
 
 
 def test_gap_is_never_below_one(run_dir: Path) -> None:
-    # The sampled lower bound is a hull of real runs under the bound: a sound engine contains it.
+    # The adversarial lower bound is a hull of real runs under the bound: a sound engine contains it.
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["gap"]
     for g in summary["gap"]:
@@ -69,6 +69,16 @@ def test_gap_is_never_below_one(run_dir: Path) -> None:
         lower = np.array(json.loads((run_dir / "lower" / f"{g['name']}.json").read_text())["theta"], dtype=float)
         has = np.isfinite(hull).all(axis=1)
         assert has[0] and (hull[has, 0] <= lower[has, 0] + 1e-12).all() and (hull[has, 1] >= lower[has, 1] - 1e-12).all()
+
+
+def test_tables_are_the_golden_ones(run_dir: Path) -> None:
+    """The CLI's quick run (2 draws, --jobs 2) writes tests/test_study.py's golden pendulum tables
+    (recorded from the same configuration in one process; the fresh run against them: -m slow)."""
+    from test_study import assert_golden, assert_lower_bounds_not_smaller
+
+    assert json.loads((run_dir / "config.json").read_text()) == {"system": "pendulum", **Config.quick_config().to_json()}
+    assert_golden(run_dir, "pendulum")
+    assert_lower_bounds_not_smaller(run_dir, "pendulum")
 
 
 def test_rerun_resumes_and_another_config_is_refused(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:

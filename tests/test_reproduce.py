@@ -78,6 +78,21 @@ def test_resume_reuses_finished_stages(run_dir: Path) -> None:
     assert before == after
 
 
+def test_tables_are_the_golden_ones(run_dir: Path, tmp_path: Path) -> None:
+    """The run's tables resumed to 2 draws are tests/test_study.py's golden Mountain Car tables (its
+    configuration is TINY with 2 draws): the default set's golden check at the cost of a resume, not
+    of another run (the fresh run against them: test_study.py, -m slow)."""
+    import shutil
+
+    from test_study import assert_golden, assert_lower_bounds_not_smaller, mountain_car_config
+
+    assert mountain_car_config() == TINY
+    shutil.copytree(run_dir, tmp_path / "run")
+    reproduce(TINY, tmp_path / "run", jobs=1, progress=False, log=lambda _: None, draws=2)
+    assert_golden(tmp_path / "run", "mountain_car")
+    assert_lower_bounds_not_smaller(tmp_path / "run", "mountain_car")
+
+
 def test_other_configuration_in_same_folder_is_refused(run_dir: Path) -> None:
     with pytest.raises(InputError, match="another configuration"):
         reproduce(Config(n_trajectories=500, steps=30, quick=True), run_dir, progress=False, log=lambda _: None)

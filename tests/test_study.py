@@ -2,7 +2,9 @@
 pendulum's tables (table.md, table.csv, summary.json) on small configurations are those the two
 separate pipelines wrote before they became configurations of it (recorded at d212300 into
 tests/data/study/), identical but for timings, paths and where the work ran. The pendulum's (and
-Mountain Car's) adversarial lower bounds are at least those recorded."""
+Mountain Car's) adversarial lower bounds are at least those recorded. The fresh runs here are -m slow;
+the default set compares the goldens with the runs tests/test_reproduce.py and
+tests/test_pendulum_study.py make anyway (the same configurations)."""
 
 from __future__ import annotations
 
@@ -95,6 +97,7 @@ def mountain_car_config(**overrides: Any) -> Any:
                   search_regions=(2,), subsets=3, merge_policies=("none", "max"), tube_subsets=4, quick=True, **overrides)
 
 
+@pytest.mark.slow  # the default set checks the same tables on tests/test_reproduce.py's run (resumed to 2 draws)
 def test_mountain_car_tables_are_the_golden_ones(tmp_path: Path) -> None:
     from sdcp.experiments.reproduce import reproduce
 
