@@ -81,9 +81,26 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     // The polynomial: every term of the integral has a factor t, so a pass over p right up to
     // degree k - 1 is right up to degree k; pass k needs only degree k (cheaper products), and
     // `order` passes fix every term up to the order (x0 is right up to degree 0).
-    std::vector<TaylorModel> p = start_poly;
+    // The terms of x0 over the linear symbols (the remainder symbols: most of a small system's
+    // terms) join only the last linear_order passes: no other term depends on them (a product
+    // keeps them only times the other factor's constant), and theirs, s_r s_tau^q with
+    // q < linear_order, need linear_order - 1 (each adds one power of s_tau; one more keeps the
+    // Brusselator's T = 20 box within 0.03 % of all passes). 12-18 % fewer instructions; any p
+    // is sound, as only the remainder is checked.
+    std::vector<TaylorModel> start_rest(n), start_linear(n);
+    bool linear_terms = false;
+    for (std::size_t i = 0; i < n; ++i) {
+      start_poly[i].split_copy(LinearSymbols::first(), LinearSymbols::full(), start_rest[i], start_linear[i]);
+      linear_terms = linear_terms || !start_linear[i].high().empty() ||
+                     std::any_of(start_linear[i].linear().begin(), start_linear[i].linear().end(), [](double c) { return c != 0.0; });
+    }
+    std::vector<TaylorModel> p = linear_terms ? start_rest : start_poly;
+    const std::vector<TaylorModel>& first_start = linear_terms ? start_rest : start_poly;
+    const int extra = linear_terms ? std::min(order, st.linear_order) : 0;  // passes over all of p
     for (int k = 1; k <= order; ++k) {
-      p = P(p, start_poly, k);
+      if (linear_terms && k == order - extra + 1)
+        for (std::size_t i = 0; i < n; ++i) p[i] += start_linear[i];
+      p = P(p, k > order - extra ? start_poly : first_start, k);
       for (TaylorModel& t : p) t = t.polynomial_part();
     }
     // The remainder: a guess (given, or from one pass over p with J = 0), enlarged until

@@ -467,6 +467,8 @@ LinearSymbols::~LinearSymbols() {
   linear_full = saved_full_;
 }
 bool LinearSymbols::active() { return linear_first != UINT32_MAX; }
+std::uint32_t LinearSymbols::first() { return linear_first; }
+std::uint32_t LinearSymbols::full() { return linear_full; }
 
 bool TaylorModel::references(std::uint32_t first, std::uint32_t full) const {
   for (std::size_t j = first; j < lin_.size(); ++j) if (lin_[j] != 0.0 && j != full) return true;
@@ -879,8 +881,10 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
       kept[p] += std::fabs(c);
       ++n_kept[p];
       Monomial up = m;
-      up.sym[static_cast<std::size_t>(up.degree++)] = j;
-      if (up.sym[static_cast<std::size_t>(up.degree - 2)] > j) std::sort(up.sym.begin(), up.sym.begin() + up.degree);
+      // s_j into its place (after the symbols <= j; only linear symbols come after it)
+      auto i = static_cast<std::size_t>(up.degree++);
+      for (; i > 0 && up.sym[i - 1] > j; --i) up.sym[i] = up.sym[i - 1];
+      up.sym[i] = j;
       // Putting s_j into sorted monomials keeps them sorted, so this holds (a check, no sort).
       if (!ups.empty() && !(ups.back().first < up)) ups_sorted = false;
       ups.append(up, k);

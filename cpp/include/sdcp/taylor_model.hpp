@@ -288,6 +288,8 @@ class LinearSymbols {
   LinearSymbols(const LinearSymbols&) = delete;
   LinearSymbols& operator=(const LinearSymbols&) = delete;
   static bool active();  // whether a scope is alive on this thread
+  static std::uint32_t first();  // this thread's scope's symbols (UINT32_MAX: none)
+  static std::uint32_t full();
 
  private:
   std::uint32_t saved_first_, saved_full_;
