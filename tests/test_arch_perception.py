@@ -2,7 +2,10 @@
 perception setting (TORA, x1 perceived under noise growing with |x2|) on a small calibration set -
 the section written with each method's verdict and set size, coverage on held-out runs >= 1 - alpha
 within sampling error, and the flowpipes holding closed-loop runs under the calibrated bound at its
-extremes (and not holding runs under a bound 20 times larger: the check can fail). The networks come
+extremes (and not holding runs under a bound 20 times larger: the check can fail). The section
+(table.md's and summary.json's, timings masked as tests/test_study.py masks them) is the golden one
+recorded before it went through the study pipeline's shared pieces (tests/data/study/arch_perception/:
+the small run, and one whose partitions are too fine for their data: no bound). The networks come
 from ../shared/reference/arch-comp (not the project's): the tests that need them skip without it."""
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from sdcp.arch.suite import default_suite, load_suite
 from sdcp.cli import main
 from sdcp.conformal import Bounds
 from sdcp.errors import InputError
+from test_study import GOLDEN, mask_json, mask_markdown
 
 ARCH = Path(__file__).resolve().parents[2] / "shared" / "reference" / "arch-comp"
 need_nets = pytest.mark.skipif(not ARCH.exists(), reason="../shared/reference/arch-comp absent (the ARCH-COMP networks)")
@@ -44,15 +48,51 @@ def small_suite(folder: Path, **overrides) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def run(networks, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("perception")
-    suite = small_suite(folder)
+def run_arch(networks: Path, folder: Path, **overrides) -> tuple:
+    suite = small_suite(folder, **overrides)
     out = folder / "out"
     setting = perception.load_settings(suite)[0]
     assert main(["arch", "--networks", str(networks), "--suite", str(suite), "--benchmark", setting.instance, "--perception",
                  "--out", str(out), "--samples", "20", "--no-warm", "--no-figures", "--threads", "1"]) == 0
     return setting, suite, out, json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def run(networks, tmp_path_factory):
+    return run_arch(networks, tmp_path_factory.mktemp("perception"))
+
+
+NO_BOUND = {"regions": [40]}  # too fine for 400 runs: every state-dependent row is no bound
+
+
+def section(out: Path) -> dict:
+    """The perception section of a run's table.md and summary.json, timings masked."""
+    text = (out / "table.md").read_text()
+    return {"table.md": mask_markdown(text[text.index("## Perception on an ARCH plant"):]),
+            "summary.json": mask_json(json.loads((out / "summary.json").read_text())["perception"])}
+
+
+def record(out: Path, name: str) -> None:
+    """Write a golden section: python tests/test_arch_perception.py RUN_OUT NAME."""
+    folder = GOLDEN / "arch_perception" / name
+    folder.mkdir(parents=True, exist_ok=True)
+    now = section(out)
+    (folder / "table.md").write_text(now["table.md"])
+    (folder / "summary.json").write_text(json.dumps(now["summary.json"], indent=1, sort_keys=True) + "\n")
+
+
+def assert_golden(out: Path, name: str) -> None:
+    now, folder = section(out), GOLDEN / "arch_perception" / name
+    assert now["table.md"] == (folder / "table.md").read_text(), f"arch_perception/{name}/table.md differs from the golden one"
+    assert now["summary.json"] == json.loads((folder / "summary.json").read_text()), f"arch_perception/{name}/summary.json differs"
+
+
+@need_nets
+def test_section_is_the_golden_one(run, networks, tmp_path):
+    assert_golden(run[2], "small")
+    _, _, out, summary = run_arch(networks, tmp_path, **NO_BOUND)
+    assert [r["status"] for r in summary["perception"][0]["rows"]] == ["ok", "no bound", "no bound"]
+    assert_golden(out, "no_bound")
 
 
 @need_nets
@@ -153,3 +193,9 @@ def test_settings_read_without_networks():
     assert s and all(x.instance in {i.key for i in load_suite(SUITE)} for x in s)
     with pytest.raises(InputError, match="trajectories must be an integer >= 20"):
         perception._setting({**json.loads(SUITE.read_text())["perception"][0], "trajectories": 3}, "p")
+
+
+if __name__ == "__main__":
+    import sys
+
+    record(Path(sys.argv[1]), sys.argv[2])

@@ -50,7 +50,7 @@ def mask_csv(text: str) -> str:
 def mask_json(obj: Any) -> Any:
     """summary.json with timings, where the work ran and the models' folders masked."""
     if isinstance(obj, dict):
-        return {k: MASK if k in ("timings", "ran_on") or k.endswith(("_s", "_seconds")) else mask_json(v) for k, v in obj.items()}
+        return {k: MASK if k in ("timings", "ran_on", "seconds") or k.endswith(("_s", "_seconds")) else mask_json(v) for k, v in obj.items()}
     if isinstance(obj, list):
         return [mask_json(v) for v in obj]
     if isinstance(obj, str) and "/models/" in obj:
@@ -131,8 +131,8 @@ def test_the_masks_hide_timings_only() -> None:
     assert mask_markdown(text) == ("x\n\n| a | avg ms / subset | b |\n|---|---|---|\n| 1 | <masked> | 2 |\n\ny\n"
                                    "| p | M=1 ms |\n|---|---|\n| q | <masked> |\n")
     assert mask_csv("name,avg_time_s,M\nx,0.1,2\n") == "name,avg_time_s,M\nx,<masked>,2\n"
-    assert mask_json({"a": {"time_s": 1, "max_set_size": 2}, "timings": {}, "p": "/x/models/c.yml"}) == \
-        {"a": {"time_s": MASK, "max_set_size": 2}, "timings": MASK, "p": "<models>/c.yml"}
+    assert mask_json({"a": {"time_s": 1, "max_set_size": 2, "greedy": {"seconds": 3}}, "timings": {}, "p": "/x/models/c.yml"}) == \
+        {"a": {"time_s": MASK, "max_set_size": 2, "greedy": {"seconds": MASK}}, "timings": MASK, "p": "<models>/c.yml"}
 
 
 def test_one_method_names_every_study_s_bounds() -> None:
