@@ -12,7 +12,10 @@ held-out test split, the engine's verdict on the benchmark's property from the i
 set (`reach.analyse`, flowpipes between samples, bisection where unknown, the bound checked by
 `Bounds.check_use`), the max set size of one variable (one engine call on the instance's split),
 and the soundness check: closed-loop runs under the bound at its extremes (`noise_patterns`)
-inside the analysis's flowpipe boxes at every integration sub-step.
+inside the analysis's flowpipe boxes at every integration sub-step. The bounds (`made`), their
+coverage, labels, numbers and table head are the study pipeline's (sdcp.experiments.study); the
+driver (`run_setting`) is this module's: the section is part of `sdcp arch`'s table.md and
+summary.json, not a study run folder.
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ import copy
 import json
 import math
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,10 +31,11 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..experiments.study import Method, _fmt as fmt, header
+from ..experiments.study import Method, _fmt, coverage_fields, finite_or_none, header, made, row_label
 from ..io import interval, number, read_json
 
 DISTRIBUTIONS = ("gaussian", "uniform")
+G = ".4g"  # the section's number format (the study pipeline's _fmt with this spec)
 _KEYS = {"instance", "perceive", "noise", "initial", "trajectories", "alpha", "seed", "line", "plane", "regions", "domains",
          "size", "check_samples"}
 
@@ -197,25 +200,22 @@ def calibrate(trajs: Any, s: Setting) -> dict[str, Any]:
     line = Calibration(trajs, alpha=s.alpha, seed=s.seed, variable=s.line, domain=s.domains[s.line])
     plane = PartitionCalibration(trajs, list(s.plane), regions=s.regions, alpha=s.alpha, seed=s.seed,
                                  domains={v: s.domains[v] for v in s.plane})
+
+    def make(m: Method) -> tuple[Any, Any]:
+        if m.kind == "plane":
+            return plane.state("dp", "etdl", m.regions), plane
+        b = line.time(allow_infinite=True) if m.kind == "time" else line.state("dp", "etdl", m.regions, allow_infinite=True)
+        b.variable = s.line  # Calibration's bounds name the position; these regions are over s.line
+        return b, line
+
     out = {}
     for m in methods(s):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                if m.kind == "plane":
-                    b, cal = plane.state("dp", "etdl", m.regions), plane
-                else:
-                    b = line.time(allow_infinite=True) if m.kind == "time" else line.state("dp", "etdl", m.regions, allow_infinite=True)
-                    b.variable, cal = s.line, line  # Calibration's bounds name the position; these regions are over s.line
-            except InputError as e:  # too few trajectories for this M: no bound
-                out[m.name] = (None, {"reason": str(e), "coverage": None, "coverage_ci": [None, None]})
-                continue
-        if not b.finite:  # no bound is no coverage, never a success
-            out[m.name] = (None, {"reason": b.unbounded(), "coverage": None, "coverage_ci": [None, None]})
+        b, cal, none = made(lambda m=m: make(m))  # no bound (too few trajectories, infinite): no coverage, never a success
+        if b is None:
+            out[m.name] = (None, {k: none[k] for k in ("reason", "coverage", "coverage_ci")})
             continue
         rep = cal.coverage(b)
-        out[m.name] = (b, {"reason": "", "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval],
-                           "test_trajectories": int(rep.n)})
+        out[m.name] = (b, {"reason": "", **coverage_fields(rep), "test_trajectories": int(rep.n)})
     return out
 
 
@@ -225,8 +225,7 @@ def max_set_size(system: Any, bound: Any, inst: Any, variable: str, threads: int
     from ..verify.reach import reach
 
     r = reach(system.problem(bound, inst.initial, subsets=inst.split or 1, steps=system.steps_for(inst.horizon)), threads=threads)
-    size = r.max_set_size(variable)
-    return {"status": r.status, "size_verdict": r.verdict, "max_set_size": float(size) if math.isfinite(size) else None}
+    return {"status": r.status, "size_verdict": r.verdict, "max_set_size": finite_or_none(r.max_set_size(variable))}
 
 
 def sampled_check(system: Any, bound: Any, leaves: list[dict[str, Any]], inst: Any, n: int, seed: int) -> dict[str, Any]:
@@ -297,10 +296,6 @@ def compare(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _fmt(x: Any, spec: str = ".4g") -> str:
-    return fmt(x, spec)
-
-
 def markdown(sections: list[dict[str, Any]]) -> str:
     lines: list[str] = []
     for sec in sections:
@@ -320,14 +315,14 @@ def markdown(sections: list[dict[str, Any]]) -> str:
         for r in sec["rows"]:
             ci = r["coverage_ci"]
             chk = r.get("check")
-            lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['coverage'])} | [{_fmt(ci[0])}, {_fmt(ci[1])}] | "
-                         f"{_fmt(r.get('eta_max'))} | {_fmt(r['max_set_size'])} | **{r['verdict']}** | {r.get('parts', '-')} | "
+            lines.append(f"| {r['label']} | {r['M'] or '-'} | {_fmt(r['coverage'], G)} | [{_fmt(ci[0], G)}, {_fmt(ci[1], G)}] | "
+                         f"{_fmt(r.get('eta_max'), G)} | {_fmt(r['max_set_size'], G)} | **{r['verdict']}** | {r.get('parts', '-')} | "
                          f"{_fmt(r.get('time_s'), '.3g')} | {'-' if not chk else str(chk['runs']) + ' (' + str(chk['escapes']) + ')'} |")
         c = sec["comparison"]
         if c.get("size_ratio") is not None:
             word = "smaller" if c["size_ratio"] < 1 else "not smaller"
             lines += ["", f"Best state-dependent bound {c['best_state']}: max set size {c['size_ratio']:.3f} x the time baseline's ({word})."]
-        notes = [f"- {r['label']}{', M=' + str(r['M']) if r['M'] else ''}: {r['reason']}" for r in sec["rows"] if r.get("reason")]
+        notes = [f"- {row_label(r)}: {r['reason']}" for r in sec["rows"] if r.get("reason")]
         if notes:
             lines += ["", "Not verified / no bound:", *notes]
         lines.append("")

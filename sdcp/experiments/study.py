@@ -11,8 +11,11 @@ Stages (each result a file in the output folder, written atomically; a rerun ski
 A world's study is a configuration (a `StudyConfig`) and a `Study` subclass that says what each
 stage computes there (sdcp.experiments.reproduce: Mountain Car; sdcp.experiments.pendulum_study: the
 pendulum); `Study.run` is the one driver. The shared parts (Method, the tables' pieces, tube coverage,
-caching and fan-out of units of work) live here once; the ARCH-COMP perception study
-(sdcp.arch.perception) uses its Method and number format.
+caching and fan-out of units of work) live here once. The ARCH-COMP perception study
+(sdcp.arch.perception) makes its bounds, their coverage, labels, numbers and table head with these
+pieces (Method, made, coverage_fields, row_label, finite_or_none, _fmt, header) but keeps its own
+driver: it is a section of `sdcp arch` (no run folder, stages or tables of its own), per setting and
+bound an analysis with bisection and a sampled soundness check.
 """
 
 from __future__ import annotations
@@ -187,9 +190,14 @@ def _where(w: list[Any]) -> str:
     return f"[{w[0]:.3g}, {w[1]:.3g}]:"
 
 
+def row_label(r: dict[str, Any]) -> str:
+    """A row's label with its M, for a line of prose (the draws, a table's notes)."""
+    return f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}"
+
+
 def draw_rows(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
     """The table's rows as (name, label) for the draws section."""
-    return [(r["name"], f"{r['label']}{', M=' + str(r['M']) if r['M'] else ''}") for r in rows]
+    return [(r["name"], row_label(r)) for r in rows]
 
 
 # -- reach sets -----------------------------------------------------------------------------------
@@ -227,10 +235,14 @@ def tube_coverage(hull: list[Any], trajs: TrajectorySet, initial: tuple[float, f
     return inside(hull_array(hull, trajs.states.shape[2]), trajs.states, trajs.lengths), trajs.n
 
 
+def coverage_fields(rep: Any) -> dict[str, Any]:
+    """A coverage report's fraction and 95 % interval, as the tables store them."""
+    return {"coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
+
+
 def calibrated(b: Any, cal: Any) -> dict[str, Any]:
     """A finite bound's BOUNDS.json object with its coverage on the calibration's test split."""
-    rep = cal.coverage(b)
-    return {**b.to_json(), "coverage": float(rep.fraction), "coverage_ci": [float(x) for x in rep.interval]}
+    return {**b.to_json(), **coverage_fields(cal.coverage(b))}
 
 
 def no_bound(reason: str, **extra: Any) -> dict[str, Any]:
@@ -238,21 +250,28 @@ def no_bound(reason: str, **extra: Any) -> dict[str, Any]:
     return {**extra, "infinite": True, "reason": reason, "coverage": None, "coverage_ci": [None, None]}
 
 
-def bound_object(make: Callable[[], tuple[Any, Any]], kind: str = "") -> dict[str, Any]:
-    """One bound of a table (stage 2, and each re-drawn calibration): make() -> (Bounds, its
-    calibration); its BOUNDS.json object with the test coverage, or no bound (too few trajectories,
-    or infinite somewhere). kind: what an error's object says it is (and an infinite bound's object
-    then keeps its kind and eta); "" for neither."""
+def made(make: Callable[[], tuple[Any, Any]], kind: str = "") -> tuple[Any, Any, dict[str, Any] | None]:
+    """make() -> (Bounds, its calibration), its warnings silenced: (bound, calibration, None), or
+    (None, None, no bound's object) where it makes none (too few trajectories, or infinite somewhere).
+    kind: what an error's object says it is (and an infinite bound's object then keeps its kind and
+    eta); "" for neither."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
             b, cal = make()
         except InputError as e:  # too few trajectories for this M: no bound
-            return no_bound(str(e), **({"kind": kind} if kind else {}))
+            return None, None, no_bound(str(e), **({"kind": kind} if kind else {}))
     if not b.finite:  # no bound is no coverage: no figure, never a success
         extra = {"kind": b.kind, "eta": [float(e) if math.isfinite(e) else None for e in np.ravel(b.eta)]} if kind else {}
-        return no_bound(b.unbounded(), **extra)
-    return calibrated(b, cal)
+        return None, None, no_bound(b.unbounded(), **extra)
+    return b, cal, None
+
+
+def bound_object(make: Callable[[], tuple[Any, Any]], kind: str = "") -> dict[str, Any]:
+    """One bound of a table (stage 2, and each re-drawn calibration): make() -> (Bounds, its
+    calibration); its BOUNDS.json object with the test coverage, or no bound (`made`; kind: its)."""
+    b, cal, none = made(make, kind)
+    return none if b is None else calibrated(b, cal)
 
 
 def selected(calibrate: Callable[[], Any], **extra: Any) -> dict[str, Any]:
