@@ -152,3 +152,34 @@ def test_flowpipes_hold_ten_thousand_runs(key, networks):
     runs = falsify.simulate(system, inst.initial, inst.horizon, 10_000, seed=7)
     c = check.check(a.leaves, runs.x0, runs.sim.states, runs.sim.substates, system.variables)
     assert c.escapes == 0 and c.runs >= (10_000 if a.verdict == "verified" else 1), c
+
+
+def test_a_bisected_part_stays_inside_the_initial_set(monkeypatch):
+    """The engine reports a part's box rounded outward (-0.7700000000000001 for -0.77): the next
+    problem's box is clipped to the initial set, so that perception bounds made for that set still
+    apply to it (they refused it before); the parts still cover the set."""
+    seen = []
+
+    class Fake:
+        variables, period, property = ("x", "y"), 0.1, None
+
+        def steps_for(self, horizon):
+            return 1
+
+        def initial_box(self, initial):
+            return np.array([initial["x"], initial["y"]], dtype=float)
+
+        def problem(self, bounds, box, subsets, steps, options):
+            seen.append({k: list(v) for k, v in box.items()})
+            return {"box": box}
+
+    def verify(text, base, threads):
+        box = json.loads(text)["box"]
+        wide = [[np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)] for lo, hi in (box["x"], box["y"])]
+        verdict = "proved" if len(seen) > 1 else "unknown"
+        return json.dumps({"options": {}, "subsets": [{"verdict": verdict, "status": "ok", "initial": wide, "steps": []}]})
+
+    monkeypatch.setattr(reach._core, "verify", verify)
+    a = reach.analyse(Fake(), {"x": (-0.77, -0.75), "y": (0.5, 0.6)}, 0.1, budget_s=60)
+    assert a.verdict == "verified" and len(seen) == 2
+    assert seen[1] == {"x": [-0.77, -0.75], "y": [0.5, 0.6]}

@@ -103,7 +103,11 @@ def analyse(system: Any, initial: dict[str, tuple[float, float]], horizon: float
             over = time.perf_counter() - start > budget_s
             if s["status"] in ("ok", "flow_not_validated") and order and depth < max_depth and not over:
                 v = order[depth % len(order)]
-                pending.append(({n: list(b) for n, b in zip(system.variables, s["initial"])}, {v: 2}, depth + 1))
+                # the engine reports its part's box rounded outward: clipped to the initial set (the
+                # parts still cover it), so that a part never leaves the set its bounds were made for
+                part = {n: [max(float(b[0]), box0[i, 0]), min(float(b[1]), box0[i, 1])]
+                        for i, (n, b) in enumerate(zip(system.variables, s["initial"]))}
+                pending.append((part, {v: 2}, depth + 1))
             else:  # the budget is spent (or a part cannot be helped by splitting): unknown, stop here
                 failed = s
                 leaves.append(s)
