@@ -127,8 +127,8 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     if (!inside) return std::nullopt;
     // Proved: the solution is in p + J, hence in P(p + J) = p + r; each further pass is an
     // enclosure too, so the intersection of all is. Passes go on (at most 3) while one shrinks J
-    // by a tenth: a first guess well above the fixed point (the previous step's growth) needs
-    // two or three (Brusselator T = 20: 10 % narrower than stopping unless J halves).
+    // by a tenth: a first guess above the fixed point (the previous step's growth) may need two
+    // or three (Brusselator T = 20: 10 % narrower than stopping unless J halves).
     for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
     for (int refine = 0; refine < 3; ++refine) {
       std::vector<TaylorModel> y = p;
@@ -172,7 +172,10 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   if (!LinearSymbols::active()) linear.emplace(tau + 1);
   const double stop = st.duration.hi();  // the last step ends here, its length taken as the real one
   double t = 0.0, h = std::min(st.step, stop);
-  std::vector<double> growth(x.size(), 0.0);  // the last step's own remainder growth, doubled
+  // The last step's own remainder growth, a quarter over: the next step's first guess (any guess
+  // is sound). Doubled, it validated as often but left the refinement more to do: 7-13 % more
+  // instructions (VdP, Brusselator, Lorenz) and no narrower boxes.
+  std::vector<double> growth(x.size(), 0.0);
   double growth_for = -1.0;                   // ... on a step of this length (-1: none)
   while (t < stop) {
     std::optional<Step> s;
@@ -200,7 +203,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     double end = std::min(t + tried, stop);
     if (stop - end < 1e-9 * st.step) end = stop;
     for (std::size_t i = 0; i < x.size(); ++i)
-      growth[i] = rounding::add_up(2.0 * std::max(0.0, s->pipe[i].remainder().mag() - x[i].remainder().mag()), 1e-300);
+      growth[i] = rounding::add_up(1.25 * std::max(0.0, s->pipe[i].remainder().mag() - x[i].remainder().mag()), 1e-300);
     growth_for = tried;
     std::vector<Interval> seg;
     for (std::size_t i = 0; i < x.size(); ++i) {
