@@ -3,6 +3,7 @@
 // must meet the model's enclosure at that point.
 #include <doctest/doctest.h>
 
+#include <iterator>
 #include <random>
 
 #include "sdcp/taylor_model.hpp"
@@ -122,6 +123,25 @@ TEST_CASE("substitution is the model on the sub-box") {
     auto s = t;
     s[0] = 0.25 + 0.5 * t[0];
     CHECK(overlaps(a.eval(s), b.eval(t)));
+  }
+}
+
+TEST_CASE("dense products (a flow's few symbols at high order) sum into the direct table: sorted, distinct, enclosing") {
+  // Over 4 symbols at order 8 the keys take 16 bits: past the small table, into the dense one
+  // when the product fills a quarter of the layout's 494 monomials.
+  std::mt19937_64 rng(5);
+  for (int trial = 0; trial < 20; ++trial) {
+    const TaylorModel a = random_model(rng, 4, 2);
+    const TaylorModel a2 = multiply(a, a, 8), a4 = multiply(a2, a2, 8);
+    const TaylorModel p = multiply(a4, a2, 8);
+    CHECK(p.high().size() > 120);
+    for (auto it = p.high().begin(); it != p.high().end(); ++it)
+      if (std::next(it) != p.high().end()) CHECK(it->first < std::next(it)->first);
+    for (int k = 0; k < 20; ++k) {
+      const auto s = random_point(rng, 4);
+      const Interval x = a.eval(s);
+      CHECK(overlaps(p.eval(s), x * x * x * x * x * x));
+    }
   }
 }
 
