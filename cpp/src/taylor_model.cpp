@@ -862,9 +862,9 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
   auto add = [&](const Monomial& m, double c) {
     if (c == 0.0) return;
     const auto p = static_cast<std::size_t>(m.power_of(j));
-    const double k = c * qm[p];
-    ledger.add(k);
-    kept[p] += std::fabs(c);  // the rest's coefficient
+    const double k = c * qm[p];  // both new coefficients (the rest's, and the one up when kept):
+    ledger.add(k);               // its rounding and |c| rad(q_p) are counted once for each
+    kept[p] += std::fabs(c);
     ++n_kept[p];
     // A term over a linear symbol (LinearSymbols; its largest symbol, as they are numbered above
     // the full ones) goes up only to linear_order.
@@ -873,21 +873,22 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     if (m.degree + 1 > (over_linear ? std::min(top, linear_order) : top)) {  // the term one degree up, bounded (|monomial| <= 1)
       dropped[p] += std::fabs(c);
       ++n_dropped[p];
-    } else if (m.degree == 0) {
-      lin[j] = k;
-      kept[p] += std::fabs(c);
-      ++n_kept[p];
     } else {
+      ledger.add(k);
       kept[p] += std::fabs(c);
       ++n_kept[p];
-      Monomial up = m;
-      // s_j into its place (after the symbols <= j; only linear symbols come after it)
-      auto i = static_cast<std::size_t>(up.degree++);
-      for (; i > 0 && up.sym[i - 1] > j; --i) up.sym[i] = up.sym[i - 1];
-      up.sym[i] = j;
-      // Putting s_j into sorted monomials keeps them sorted, so this holds (a check, no sort).
-      if (!ups.empty() && !(ups.back().first < up)) ups_sorted = false;
-      ups.append(up, k);
+      if (m.degree == 0) {
+        lin[j] = k;
+      } else {
+        Monomial up = m;
+        // s_j into its place (after the symbols <= j; only linear symbols come after it)
+        auto i = static_cast<std::size_t>(up.degree++);
+        for (; i > 0 && up.sym[i - 1] > j; --i) up.sym[i] = up.sym[i - 1];
+        up.sym[i] = j;
+        // Putting s_j into sorted monomials keeps them sorted, so this holds (a check, no sort).
+        if (!ups.empty() && !(ups.back().first < up)) ups_sorted = false;
+        ups.append(up, k);
+      }
     }
     const double r = p % 2 == 0 ? k : -k;
     Monomial rest;
@@ -901,6 +902,7 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
       c0 += r;
       ledger.add(c0);
     } else if (rest.degree == 1) {
+      if (rest.sym[0] >= lin.size()) lin.resize(rest.sym[0] + 1, 0.0);  // a symbol only in higher terms
       double& l = lin[rest.sym[0]];
       l += r;
       ledger.add(l);

@@ -105,6 +105,21 @@ TEST_CASE("integrate: the antiderivative in the time symbol from t = 0") {
   CHECK(r.range().contains(Interval(-1.0, 1.0)));
 }
 
+TEST_CASE("integrate: a symbol only in higher terms (no linear part of its own) gets one") {
+  // f = s0 s3 with no linear coefficients at all: its integral has a term s3 alone.
+  const TaylorModel f = multiply(TaylorModel::symbol(0, 0.0, 1.0), TaylorModel::symbol(3, 0.0, 1.0), 4);
+  REQUIRE(f.linear().size() < 4);
+  TaylorModel F = f;
+  F.integrate(0, Interval(0.5), 4);
+  for (double s0 : {-1.0, 0.0, 0.5, 1.0})
+    for (double s3 : {-1.0, 0.25, 1.0}) {
+      const double w = 0.5, t = w * (1.0 + s0);  // the integral of (u / w - 1) s3 over [0, t]
+      const double exact = s3 * (t * t / (2.0 * w) - t);
+      const Interval e = F.eval({s0, 0.0, 0.0, s3});
+      CHECK(Interval(e.lo() - 1e-14, e.hi() + 1e-14).contains(exact));
+    }
+}
+
 TEST_CASE("integrate: terms over a linear symbol go up to linear_order only, the rest into the remainder") {
   // Over s0 (time, full), s1 (a set symbol), s2 (kept linear): the integral of
   // f = 1 + s1 + s2 + s0 s2 + s0^2 s2 (+ s0^3 s2 at order 5) at sampled points.
