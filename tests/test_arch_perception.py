@@ -81,10 +81,27 @@ def record(out: Path, name: str) -> None:
     (folder / "summary.json").write_text(json.dumps(now["summary.json"], indent=1, sort_keys=True) + "\n")
 
 
+def same(a, b, rel: float = 1e-9) -> bool:
+    """Equal JSON, floats to rel: the engine's set sizes move in their last digits with its
+    rounding bounds (the section's own numbers - coverage, bounds - are exact)."""
+    if isinstance(a, float) and isinstance(b, (int, float)) or isinstance(b, float) and isinstance(a, (int, float)):
+        return math.isclose(a, b, rel_tol=rel, abs_tol=0.0)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k], rel) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(same(x, y, rel) for x, y in zip(a, b))
+    return a == b
+
+
+def test_same_tells_a_last_digit_from_a_change():
+    assert same({"a": [1.0, "x", 3]}, {"a": [1.0 + 1e-12, "x", 3]})
+    assert not same({"a": [1.0]}, {"a": [1.001]}) and not same({"a": 1}, {"b": 1}) and not same([1.0], [1.0, 2.0])
+
+
 def assert_golden(out: Path, name: str) -> None:
     now, folder = section(out), GOLDEN / "arch_perception" / name
     assert now["table.md"] == (folder / "table.md").read_text(), f"arch_perception/{name}/table.md differs from the golden one"
-    assert now["summary.json"] == json.loads((folder / "summary.json").read_text()), f"arch_perception/{name}/summary.json differs"
+    assert same(now["summary.json"], json.loads((folder / "summary.json").read_text())), f"arch_perception/{name}/summary.json differs"
 
 
 @need_nets
