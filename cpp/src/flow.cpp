@@ -91,8 +91,7 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     bool linear_terms = false;
     for (std::size_t i = 0; i < n; ++i) {
       start_poly[i].split_copy(LinearSymbols::first(), LinearSymbols::full(), start_rest[i], start_linear[i]);
-      linear_terms = linear_terms || !start_linear[i].high().empty() ||
-                     std::any_of(start_linear[i].linear().begin(), start_linear[i].linear().end(), [](double c) { return c != 0.0; });
+      linear_terms = linear_terms || start_linear[i].degree() > 0;  // (its constant is 0)
     }
     std::vector<TaylorModel> p = linear_terms ? start_rest : start_poly;
     const std::vector<TaylorModel>& first_start = linear_terms ? start_rest : start_poly;

@@ -92,7 +92,7 @@ class ProductSum {
     span_ = span;
     degree_ = degree;
     width_ = width;
-    if (direct_) use_table(width);
+    if (direct_) use_table(width, sorted_monomials(span, degree));
   }
   // Room for `count` distinct monomials. A dense product (the count near all the monomials the
   // key layout has: a flow's few symbols at high order) sums into the direct table up to
@@ -103,8 +103,7 @@ class ProductSum {
       const Sorted& all = sorted_monomials(span_, degree_);
       if (4 * count >= all.size()) {
         direct_ = true;
-        use_table(width_);
-        order_ = &all;
+        use_table(width_, all);
         return;
       }
     }
@@ -175,15 +174,15 @@ class ProductSum {
  private:
   static constexpr std::uint64_t kDirectBits = 8;  // a table of 256 sums
   static constexpr std::uint64_t kDenseBits = 16;  // ... of 65536, for dense products
-  void use_table(std::uint64_t width) {
-    if (width <= kDirectBits) order_ = &sorted_monomials(span_, degree_);
-    const std::size_t size = std::size_t{1} << std::max<std::uint64_t>(width, kDirectBits);
-    if (used_.size() < size) { used_.assign(size, 0); direct_values_.resize(size); }
-  }
   std::uint32_t span_ = 0;
   int degree_ = 0;
   std::uint64_t width_ = 0;
   using Sorted = std::vector<std::pair<std::uint64_t, Monomial>>;
+  void use_table(std::uint64_t width, const Sorted& all) {
+    order_ = &all;
+    const std::size_t size = std::size_t{1} << std::max<std::uint64_t>(width, kDirectBits);
+    if (used_.size() < size) { used_.assign(size, 0); direct_values_.resize(size); }
+  }
   // Every monomial of degree 2..degree over the symbols below span with its key (this bits_), in
   // HighTerms order: by degree, then lexicographically (nondecreasing symbol lists in lex order).
   const Sorted& sorted_monomials(std::uint32_t span, int degree) {
@@ -480,6 +479,18 @@ bool TaylorModel::references(std::uint32_t first, std::uint32_t full) const {
   return false;
 }
 
+namespace {
+// Whether m has a symbol kept linear (>= first, not full): LinearSymbols' test, one for all.
+bool over_linear(const Monomial& m, std::uint32_t first, std::uint32_t full) {
+  for (int i = m.degree - 1; i >= 0; --i) {  // sorted: the large symbols last
+    const std::uint32_t x = m.sym[static_cast<std::size_t>(i)];
+    if (x < first) return false;
+    if (x != full) return true;
+  }
+  return false;
+}
+}  // namespace
+
 void TaylorModel::split_copy(std::uint32_t first, std::uint32_t full, TaylorModel& h, TaylorModel& n) const {
   h.c0_ = c0_;
   h.rem_ = rem_;
@@ -495,12 +506,7 @@ void TaylorModel::split_copy(std::uint32_t first, std::uint32_t full, TaylorMode
   h.high_.clear();
   n.high_.clear();
   for (const auto& t : high_) {
-    bool linear = false;
-    for (int i = 0; i < t.first.degree && !linear; ++i) {
-      const std::uint32_t x = t.first.sym[static_cast<std::size_t>(i)];
-      linear = x >= first && x != full;
-    }
-    (linear ? n : h).high_.append(t.first, t.second);  // in order: both stay sorted
+    (over_linear(t.first, first, full) ? n : h).high_.append(t.first, t.second);  // in order: both stay sorted
   }
 }
 
@@ -866,11 +872,8 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     ledger.add(k);               // its rounding and |c| rad(q_p) are counted once for each
     kept[p] += std::fabs(c);
     ++n_kept[p];
-    // A term over a linear symbol (LinearSymbols; its largest symbol, as they are numbered above
-    // the full ones) goes up only to linear_order.
-    const std::uint32_t last = m.degree ? m.sym[static_cast<std::size_t>(m.degree - 1)] : 0;
-    const bool over_linear = m.degree && last >= linear_first && last != linear_full;
-    if (m.degree + 1 > (over_linear ? std::min(top, linear_order) : top)) {  // the term one degree up, bounded (|monomial| <= 1)
+    // A term over a linear symbol (LinearSymbols) goes up only to linear_order.
+    if (m.degree + 1 > (over_linear(m, linear_first, linear_full) ? std::min(top, linear_order) : top)) {  // the term one degree up, bounded (|monomial| <= 1)
       dropped[p] += std::fabs(c);
       ++n_dropped[p];
     } else {
