@@ -1,6 +1,8 @@
 // Validated Taylor-model flowpipes (see flow.hpp).
 #include "sdcp/flow.hpp"
 
+#include "flow_tape.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -103,20 +105,28 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
       for (TaylorModel& t : p) t = t.polynomial_part();
     }
     // The remainder: a guess (given, or from one pass over p with J = 0), enlarged until
-    // P(p + J) is in p + J.
-    std::vector<Interval> r(n), J(n);
+    // P(p + J) is in p + J. Only the remainders move with J: the tape (flow_tape.hpp) replays
+    // them in interval arithmetic after one evaluation over p; ODEs it cannot replay (sin(x))
+    // are evaluated in full for each J.
+    const std::optional<flow_detail::RemainderTape> tape =
+        flow_detail::RemainderTape::record(ode, values, p, x0, order, st.linear_order, tau, w);
+    const auto image = [&](const std::vector<Interval>& J) {  // range(P(p + J) - p)
+      if (tape) return tape->deviation(J);
+      std::vector<TaylorModel> y = p;
+      for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
+      return deviation(P(y, x0), p);
+    };
+    std::vector<Interval> r(n), J(n, Interval(0.0));
     if (guess) {
       for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(x0[i].remainder().mag(), (*guess)[i]));
     } else {
-      r = deviation(P(p, x0), p);
+      r = image(J);
       if (!finite(r)) return std::nullopt;
       for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(2.0 * r[i].mag(), 1e-300));
     }
     bool inside = false;
     for (int tries = 0; tries < 16 && !inside; ++tries) {
-      std::vector<TaylorModel> y = p;
-      for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
-      r = deviation(P(y, x0), p);
+      r = image(J);
       if (!finite(r)) return std::nullopt;
       inside = true;
       for (std::size_t i = 0; i < n; ++i) inside = inside && J[i].contains(r[i]);
@@ -130,9 +140,7 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     // or three (Brusselator T = 20: 10 % narrower than stopping unless J halves).
     for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
     for (int refine = 0; refine < 3; ++refine) {
-      std::vector<TaylorModel> y = p;
-      for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
-      r = deviation(P(y, x0), p);
+      r = image(J);
       bool shrunk = false;
       for (std::size_t i = 0; i < n; ++i) {
         const Interval next = intersect(J[i], r[i]);
