@@ -64,98 +64,146 @@ std::vector<Interval> deviation(const std::vector<TaylorModel>& q, const std::ve
 }
 
 struct Step {
-  std::vector<TaylorModel> pipe;  // over the set's symbols and s_tau: p + J
-  double remainder_width = 0.0;   // the widest growth of a remainder on this step
+  std::vector<Interval> box;       // per variable: its box over the step
+  std::vector<TaylorModel> end;    // per variable: its model at the step's end
+  std::vector<Interval> remainder; // per variable: J
+  double remainder_width = 0.0;    // the widest growth of a remainder on this step
 };
+
+// The polynomial of the flow over the step by `order` Picard passes from `start` (polynomials).
+// Every term of the integral has a factor t, so a pass over p right up to degree k - 1 is right
+// up to degree k; pass k needs only degree k (cheaper products), and `order` passes fix every term
+// up to the order (x0 is right up to degree 0). The terms of x0 over the linear symbols (the
+// remainder symbols: most of a small system's terms) join only the last linear_order passes: no
+// other term depends on them (a product keeps them only times the other factor's constant), and
+// theirs, s_r s_tau^q with q < linear_order, need linear_order - 1 (each adds one power of s_tau;
+// one more keeps the Brusselator's T = 20 box within 0.03 % of all passes). Any p is sound, as
+// only the remainder is checked.
+std::vector<TaylorModel> polynomial(const Picard& P, const std::vector<TaylorModel>& start_poly, int order, int linear_order) {
+  const std::size_t n = start_poly.size();
+  std::vector<TaylorModel> start_rest(n), start_linear(n);
+  bool linear_terms = false;
+  for (std::size_t i = 0; i < n; ++i) {
+    start_poly[i].split_copy(LinearSymbols::first(), LinearSymbols::full(), start_rest[i], start_linear[i]);
+    linear_terms = linear_terms || start_linear[i].degree() > 0;  // (its constant is 0)
+  }
+  std::vector<TaylorModel> p = linear_terms ? start_rest : start_poly;
+  const std::vector<TaylorModel>& first_start = linear_terms ? start_rest : start_poly;
+  const int extra = linear_terms ? std::min(order, linear_order) : 0;  // passes over all of p
+  for (int k = 1; k <= order; ++k) {
+    if (linear_terms && k == order - extra + 1)
+      for (std::size_t i = 0; i < n; ++i) p[i] += start_linear[i];
+    p = P(p, k > order - extra ? start_poly : first_start, k);
+    for (TaylorModel& t : p) t = t.polynomial_part();
+  }
+  return p;
+}
+
+// The remainder: J with P(p + J) in p + J, from a guess (given, or from one pass with J = 0)
+// enlarged; `image(J)` is range(P(p + J) - p). Nothing when none validates in 16 tries.
+template <class Image>
+std::optional<std::vector<Interval>> remainder(const Image& image, const std::vector<TaylorModel>& x0, const std::vector<double>* guess) {
+  const std::size_t n = x0.size();
+  std::vector<Interval> r(n), J(n, Interval(0.0));
+  if (guess) {
+    for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(x0[i].remainder().mag(), (*guess)[i]));
+  } else {
+    r = image(J);
+    if (!finite(r)) return std::nullopt;
+    for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(2.0 * r[i].mag(), 1e-300));
+  }
+  bool inside = false;
+  for (int tries = 0; tries < 16 && !inside; ++tries) {
+    r = image(J);
+    if (!finite(r)) return std::nullopt;
+    inside = true;
+    for (std::size_t i = 0; i < n; ++i) inside = inside && J[i].contains(r[i]);
+    if (!inside)
+      for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::mul_up(2.0, std::max(J[i].mag(), r[i].mag())));
+  }
+  if (!inside) return std::nullopt;
+  // Proved: the solution is in p + J, hence in P(p + J) = p + r; each further pass is an
+  // enclosure too, so the intersection of all is. Passes go on (at most 3) while one shrinks J
+  // by a tenth: a first guess above the fixed point (the previous step's growth) may need two
+  // or three (Brusselator T = 20: 10 % narrower than stopping unless J halves).
+  for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
+  for (int refine = 0; refine < 3; ++refine) {
+    r = image(J);
+    bool shrunk = false;
+    for (std::size_t i = 0; i < n; ++i) {
+      const Interval next = intersect(J[i], r[i]);
+      shrunk = shrunk || next.width() < 0.9 * J[i].width();
+      J[i] = next;
+    }
+    if (!shrunk) break;
+  }
+  return J;
+}
 
 // A validated step of length in 2w from the models x0 (the integrated variables), or nothing.
 // `guess`: per variable, a first guess of the step's own remainder growth (the previous step's, of
 // the same length), which saves the pass that makes one; any guess is safe, as only a remainder
 // the Picard operator maps into itself is accepted.
+// A polynomial ODE goes through the tape (flow_tape.hpp): the polynomial over the state and time
+// symbols by Picard passes, the linear symbols' terms and every remainder in the tape; any other
+// is evaluated in full, remainders included, for each guess.
 std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>& x0,
                                    const FlowSettings& st, std::uint32_t tau, const Interval& w, const std::vector<double>* guess) {
   const int order = st.order;
-  const Picard P(ode, values, order, st.linear_order, tau, w);
   const std::size_t n = x0.size();
-  std::vector<TaylorModel> start_poly;
-  for (const TaylorModel& t : x0) start_poly.push_back(t.polynomial_part());
-  try {
-    // The polynomial: every term of the integral has a factor t, so a pass over p right up to
-    // degree k - 1 is right up to degree k; pass k needs only degree k (cheaper products), and
-    // `order` passes fix every term up to the order (x0 is right up to degree 0).
-    // The terms of x0 over the linear symbols (the remainder symbols: most of a small system's
-    // terms) join only the last linear_order passes: no other term depends on them (a product
-    // keeps them only times the other factor's constant), and theirs, s_r s_tau^q with
-    // q < linear_order, need linear_order - 1 (each adds one power of s_tau; one more keeps the
-    // Brusselator's T = 20 box within 0.03 % of all passes). 12-18 % fewer instructions; any p
-    // is sound, as only the remainder is checked.
-    std::vector<TaylorModel> start_rest(n), start_linear(n);
-    bool linear_terms = false;
-    for (std::size_t i = 0; i < n; ++i) {
-      start_poly[i].split_copy(LinearSymbols::first(), LinearSymbols::full(), start_rest[i], start_linear[i]);
-      linear_terms = linear_terms || start_linear[i].degree() > 0;  // (its constant is 0)
-    }
-    std::vector<TaylorModel> p = linear_terms ? start_rest : start_poly;
-    const std::vector<TaylorModel>& first_start = linear_terms ? start_rest : start_poly;
-    const int extra = linear_terms ? std::min(order, st.linear_order) : 0;  // passes over all of p
-    for (int k = 1; k <= order; ++k) {
-      if (linear_terms && k == order - extra + 1)
-        for (std::size_t i = 0; i < n; ++i) p[i] += start_linear[i];
-      p = P(p, k > order - extra ? start_poly : first_start, k);
-      for (TaylorModel& t : p) t = t.polynomial_part();
-    }
-    // The remainder: a guess (given, or from one pass over p with J = 0), enlarged until
-    // P(p + J) is in p + J. Only the remainders move with J: the tape (flow_tape.hpp) replays
-    // them in interval arithmetic after one evaluation over p; ODEs it cannot replay (sin(x))
-    // are evaluated in full for each J.
-    const std::optional<flow_detail::RemainderTape> tape =
-        flow_detail::RemainderTape::record(ode, values, p, x0, order, st.linear_order, tau, w);
-    const auto image = [&](const std::vector<Interval>& J) {  // range(P(p + J) - p)
-      if (tape) return tape->deviation(J);
-      std::vector<TaylorModel> y = p;
-      for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(J[i]);
-      return deviation(P(y, x0), p);
-    };
-    std::vector<Interval> r(n), J(n, Interval(0.0));
-    if (guess) {
-      for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(x0[i].remainder().mag(), (*guess)[i]));
-    } else {
-      r = image(J);
-      if (!finite(r)) return std::nullopt;
-      for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::add_up(2.0 * r[i].mag(), 1e-300));
-    }
-    bool inside = false;
-    for (int tries = 0; tries < 16 && !inside; ++tries) {
-      r = image(J);
-      if (!finite(r)) return std::nullopt;
-      inside = true;
-      for (std::size_t i = 0; i < n; ++i) inside = inside && J[i].contains(r[i]);
-      if (!inside)
-        for (std::size_t i = 0; i < n; ++i) J[i] = Interval::symmetric(rounding::mul_up(2.0, std::max(J[i].mag(), r[i].mag())));
-    }
-    if (!inside) return std::nullopt;
-    // Proved: the solution is in p + J, hence in P(p + J) = p + r; each further pass is an
-    // enclosure too, so the intersection of all is. Passes go on (at most 3) while one shrinks J
-    // by a tenth: a first guess above the fixed point (the previous step's growth) may need two
-    // or three (Brusselator T = 20: 10 % narrower than stopping unless J halves).
-    for (std::size_t i = 0; i < n; ++i) J[i] = intersect(J[i], r[i]);
-    for (int refine = 0; refine < 3; ++refine) {
-      r = image(J);
-      bool shrunk = false;
-      for (std::size_t i = 0; i < n; ++i) {
-        const Interval next = intersect(J[i], r[i]);
-        shrunk = shrunk || next.width() < 0.9 * J[i].width();
-        J[i] = next;
-      }
-      if (!shrunk) break;
-    }
-    Step s;
-    s.pipe = std::move(p);
-    for (std::size_t i = 0; i < n; ++i) {
-      s.pipe[i].add_to_remainder(J[i]);
+  Step s;
+  const auto finish = [&](const std::vector<Interval>& J) {
+    s.remainder = J;
+    for (std::size_t i = 0; i < n; ++i)
       s.remainder_width = std::max(s.remainder_width, J[i].width() - x0[i].remainder().width());  // this step's own
+    return std::optional<Step>(std::move(s));
+  };
+  try {
+    if (st.tape && flow_detail::RemainderTape::supports(ode, values.size())) {
+      const flow_detail::LinearRange lr = flow_detail::LinearRange::of(values, x0);
+      std::vector<TaylorModel> held(values.size()), start(n);
+      std::vector<double> row(lr.count);
+      bool split = true;
+      for (std::size_t v = 0; split && v < values.size(); ++v) split = lr.split(values[v], held[v], row.data());
+      for (std::size_t i = 0; split && i < n; ++i) {
+        split = lr.split(x0[i], start[i], row.data());
+        start[i] = start[i].polynomial_part();
+      }
+      if (split) {
+        const Picard P(ode, held, order, st.linear_order, tau, w);
+        const std::vector<TaylorModel> p = polynomial(P, start, order, st.linear_order);
+        if (const auto tape = flow_detail::RemainderTape::record(ode, values, p, x0, lr, order, st.linear_order, tau, w)) {
+          const auto J = remainder([&](const std::vector<Interval>& j) { return tape->deviation(j); }, x0, guess);
+          if (!J) return std::nullopt;
+          for (std::size_t i = 0; i < n; ++i) {
+            s.box.push_back(tape->box(i, (*J)[i]));
+            s.end.push_back(tape->end(i, (*J)[i]));
+          }
+          return finish(*J);
+        }
+      }
     }
-    return s;
+    const Picard P(ode, values, order, st.linear_order, tau, w);
+    std::vector<TaylorModel> start;
+    for (const TaylorModel& t : x0) start.push_back(t.polynomial_part());
+    const std::vector<TaylorModel> p = polynomial(P, start, order, st.linear_order);
+    const auto J = remainder(
+        [&](const std::vector<Interval>& j) {
+          std::vector<TaylorModel> y = p;
+          for (std::size_t i = 0; i < n; ++i) y[i].add_to_remainder(j[i]);
+          return deviation(P(y, x0), p);
+        },
+        x0, guess);
+    if (!J) return std::nullopt;
+    for (std::size_t i = 0; i < n; ++i) {
+      TaylorModel pipe = p[i];
+      pipe.add_to_remainder((*J)[i]);
+      s.box.push_back(pipe.range());
+      pipe.substitute(tau, 1.0, 0.0);  // at the step's end
+      pipe.drop_symbol(tau);           // zero terms left by the evaluation
+      s.end.push_back(std::move(pipe));
+    }
+    return finish(*J);
   } catch (const std::domain_error&) {  // a division by a range with 0 in it: not on this step
     return std::nullopt;
   }
@@ -210,14 +258,12 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     double end = std::min(t + tried, stop);
     if (stop - end < 1e-9 * st.step) end = stop;
     for (std::size_t i = 0; i < x.size(); ++i)
-      growth[i] = rounding::add_up(1.25 * std::max(0.0, s->pipe[i].remainder().mag() - x[i].remainder().mag()), 1e-300);
+      growth[i] = rounding::add_up(1.25 * std::max(0.0, s->remainder[i].mag() - x[i].remainder().mag()), 1e-300);
     growth_for = tried;
-    std::vector<Interval> seg;
+    std::vector<Interval> seg = s->box;
     for (std::size_t i = 0; i < x.size(); ++i) {
-      seg.push_back(s->pipe[i].range());
-      res.hull[i] = hull(res.hull[i], seg.back());
-      x[i] = s->pipe[i].substitute(tau, 1.0, 0.0);  // at the step's end
-      x[i].drop_symbol(tau);                          // zero terms left by the evaluation
+      res.hull[i] = hull(res.hull[i], seg[i]);
+      x[i] = std::move(s->end[i]);
     }
     if (st.remainder_symbols) {
       if (next - tau - 1 + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {

@@ -1,42 +1,108 @@
-// The Picard operator's remainder for many guesses (see flow_tape.hpp).
+// The Picard operator of a polynomial ODE over one step (see flow_tape.hpp).
 #include "flow_tape.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <stdexcept>
 
 namespace sdcp::flow_detail {
 
+LinearRange LinearRange::of(const std::vector<TaylorModel>& a, const std::vector<TaylorModel>& b) {
+  LinearRange r;
+  if (!LinearSymbols::active()) return r;
+  r.first = LinearSymbols::first();
+  r.full = LinearSymbols::full();
+  std::uint32_t span = 0;
+  for (const TaylorModel& t : a) span = std::max(span, t.symbol_span());
+  for (const TaylorModel& t : b) span = std::max(span, t.symbol_span());
+  r.count = span > r.first ? span - r.first : 0;
+  return r;
+}
+
+bool LinearRange::split(const TaylorModel& t, TaylorModel& h, double* row) const {
+  thread_local TaylorModel n;
+  t.split_copy(first, full, h, n);
+  if (!n.high().empty()) return false;
+  const auto& lin = n.linear();
+  for (std::size_t j = first; j < lin.size(); ++j) {
+    if (j - first >= count) {
+      if (lin[j] != 0.0) return false;
+      continue;
+    }
+    row[j - first] = lin[j];
+  }
+  for (std::size_t j = lin.size() > first ? lin.size() - first : 0; j < count; ++j) row[j] = 0.0;
+  return true;
+}
+
+namespace {
+
+// Which values are integrated: value index -> the variable's position (-1: held).
+std::vector<int> positions(const FlowOde& ode, std::size_t value_count) {
+  std::vector<int> pos(value_count, -1);
+  for (std::size_t i = 0; i < ode.variables.size(); ++i) pos.at(static_cast<std::size_t>(ode.variables[i])) = static_cast<int>(i);
+  return pos;
+}
+
+bool moves(const Expr& e, const std::vector<int>& pos) {
+  if (e.kind == Expr::Kind::variable) return pos.at(static_cast<std::size_t>(e.index)) >= 0;
+  for (const Expr& a : e.args)
+    if (moves(a, pos)) return true;
+  return false;
+}
+
+bool taken(const Expr& e, const std::vector<int>& pos) {
+  using K = Expr::Kind;
+  if (!moves(e, pos)) return true;
+  switch (e.kind) {
+    case K::variable: return true;
+    case K::neg:
+    case K::add:
+    case K::mul:
+      for (const Expr& a : e.args)
+        if (!taken(a, pos)) return false;
+      return true;
+    case K::div: return !moves(e.args[1], pos) && taken(e.args[0], pos);  // a reciprocal's expansion would move
+    case K::pow: return e.exponent >= 0 && taken(e.args[0], pos);
+    default: return false;  // compositions (their expansion centre moves), network calls
+  }
+}
+
+}  // namespace
+
+bool RemainderTape::supports(const FlowOde& ode, std::size_t value_count) {
+  const std::vector<int> pos = positions(ode, value_count);
+  for (const Expr& e : ode.rhs)
+    if (!taken(e, pos)) return false;
+  return true;
+}
+
 class TapeRecorder {
  public:
-  // A recorded value: its op, and its polynomial (a value that does not depend on the integrated
-  // variables: its whole model, `moves` false).
+  // A recorded value: its op and its polynomial without the linear symbols (a value that does not
+  // depend on the integrated variables: that part of its whole model, `moves` false, `linear`
+  // whether it has terms over the linear symbols).
   struct Value {
     int op = -1;
     TaylorModel model;
-    bool moves = false;
+    bool moves = false, linear = false;
   };
 
-  TapeRecorder(RemainderTape& tape, const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>& p, int order)
-      : tape_(tape), p_(p), position_(values.size(), -1) {
-    for (std::size_t i = 0; i < ode.variables.size(); ++i) position_.at(static_cast<std::size_t>(ode.variables[i])) = static_cast<int>(i);
+  TapeRecorder(RemainderTape& tape, const FlowOde& ode, const std::vector<TaylorModel>& values, int order)
+      : tape_(tape), pos_(positions(ode, values.size())), order_(order) {
     env_.vars = &values;  // read only by values that do not depend on the integrated ones
     env_.ctx.order = order;
-    order_ = order;
   }
 
-  // Nothing when the expression has an operation the tape cannot replay.
+  // Nothing when a value leaves the tape's scope (supports() has checked the operations).
   std::optional<Value> record(const Expr& e) {
     using K = Expr::Kind;
-    if (!moves(e)) {
-      Value v;
-      v.model = evaluate(e, env_);
-      v.op = push({RemainderTape::Op::Kind::fixed, -1, -1, v.model.remainder()});
-      return v;
-    }
+    if (!moves(e, pos_)) return fixed(evaluate(e, env_));
     switch (e.kind) {
       case K::variable: {
         Value v;
-        const int i = position_[static_cast<std::size_t>(e.index)];
-        v.model = p_[static_cast<std::size_t>(i)].polynomial_part();
+        const int i = pos_[static_cast<std::size_t>(e.index)];
+        v.model = tape_.p_[static_cast<std::size_t>(i)].polynomial_part();
         v.moves = true;
         v.op = push({RemainderTape::Op::Kind::variable, i});
         return v;
@@ -53,7 +119,7 @@ class TapeRecorder {
         for (std::size_t i = 1; r && i < e.args.size(); ++i) {
           std::optional<Value> b = record(e.args[i]);
           if (!b) return b;
-          r->model = polynomial(r->model) + polynomial(b->model);
+          r->model = r->model.polynomial_part() + b->model.polynomial_part();
           r->op = push({RemainderTape::Op::Kind::add, r->op, b->op, r->model.remainder()});
           r->model = r->model.polynomial_part();
           r->moves = true;
@@ -67,89 +133,100 @@ class TapeRecorder {
         return product(*a, *b);
       }
       case K::div: {
-        if (moves(e.args[1])) return std::nullopt;  // a reciprocal's expansion would move
         std::optional<Value> a = record(e.args[0]);
         if (!a) return a;
         const TaylorModel b = evaluate(e.args[1], env_);
         // As evaluate(): a number divides by scaling, a model through its reciprocal.
         if (b.range().contains_zero()) throw std::domain_error("division by a range containing 0");
-        Value inv;
-        inv.model = b.degree() == 0 ? TaylorModel(Interval(1.0) / b.range()) : compose(Elementary::reciprocal, b, order_);
-        inv.op = push({RemainderTape::Op::Kind::fixed, -1, -1, inv.model.remainder()});
-        return product(*a, inv);
+        std::optional<Value> inv = fixed(b.degree() == 0 ? TaylorModel(Interval(1.0) / b.range()) : compose(Elementary::reciprocal, b, order_));
+        if (!inv) return inv;
+        return product(*a, *inv);
       }
       case K::pow: {
-        if (e.exponent < 0) return std::nullopt;
         std::optional<Value> base = record(e.args[0]);
         if (!base) return base;
-        if (e.exponent == 0) {
-          Value one;
-          one.model = TaylorModel(Interval(1.0));
-          one.op = push({RemainderTape::Op::Kind::fixed});
-          return one;
-        }
+        if (e.exponent == 0) return fixed(TaylorModel(Interval(1.0)));
         Value r = *base;
         for (int i = 1; i < e.exponent; ++i) r = product(r, *base);
         return r;
       }
-      case K::literal:  // (does not move)
-      case K::interval:
-      case K::func:
-      case K::call:
-        return std::nullopt;
+      default:
+        throw std::logic_error("flow tape: an operation supports() refuses");
     }
-    return std::nullopt;
   }
 
  private:
-  bool moves(const Expr& e) const {
-    if (e.kind == Expr::Kind::variable) return position_.at(static_cast<std::size_t>(e.index)) >= 0;
-    for (const Expr& a : e.args)
-      if (moves(a)) return true;
-    return false;
-  }
-  static TaylorModel polynomial(const TaylorModel& t) { return t.polynomial_part(); }
   int push(const RemainderTape::Op& op) {
     tape_.ops_.push_back(op);
     return static_cast<int>(tape_.ops_.size()) - 1;
+  }
+  // A value that does not move: its model without the linear symbols, their row on the side.
+  std::optional<Value> fixed(const TaylorModel& t) {
+    const std::size_t L = tape_.lr_.count;
+    std::vector<double>& rows = tape_.rows_;
+    const std::size_t at = rows.size();
+    rows.resize(at + L);
+    Value v;
+    if (!tape_.lr_.split(t, v.model, rows.data() + at)) return std::nullopt;
+    v.linear = std::any_of(rows.begin() + static_cast<std::ptrdiff_t>(at), rows.end(), [](double c) { return c != 0.0; });
+    RemainderTape::Op op{RemainderTape::Op::Kind::fixed, -1, -1, v.model.remainder()};
+    if (v.linear) op.row = static_cast<int>(at / std::max<std::size_t>(L, 1));
+    else rows.resize(at);
+    v.op = push(op);
+    return v;
   }
   // a b with at least one of them moving. A fixed number scales (as evaluate() does: its whole
   // range); otherwise the polynomials' product, the remainders' terms on the tape.
   Value product(const Value& a, const Value& b) {
     Value r;
     r.moves = true;
-    const Value* num = !a.moves && a.model.degree() == 0 ? &a : !b.moves && b.model.degree() == 0 ? &b : nullptr;
+    const auto number = [](const Value& v) { return !v.moves && !v.linear && v.model.degree() == 0; };
+    const Value* num = number(a) ? &a : number(b) ? &b : nullptr;
     if (num) {
       const Value& other = num == &a ? b : a;
       const Interval factor = num->model.range();
-      r.model = polynomial(other.model);
+      r.model = other.model.polynomial_part();
       r.model.scale(factor);
-      r.op = push({RemainderTape::Op::Kind::scale, other.op, -1, r.model.remainder(), factor});
+      RemainderTape::Op op{RemainderTape::Op::Kind::scale, other.op, -1, r.model.remainder(), factor};
+      r.op = push(op);
     } else {
-      const TaylorModel pa = polynomial(a.model), pb = polynomial(b.model);
+      const TaylorModel pa = a.model.polynomial_part(), pb = b.model.polynomial_part();
       if (pa.degree() == 0) r.model = TaylorModel(pb).scale(pa.constant());
       else if (pb.degree() == 0) r.model = TaylorModel(pa).scale(pb.constant());
       else r.model = multiply(pa, pb, order_);
-      r.op = push({RemainderTape::Op::Kind::mul, a.op, b.op, r.model.remainder(), pa.poly_range(), pb.poly_range()});
+      RemainderTape::Op op{RemainderTape::Op::Kind::mul, a.op, b.op, r.model.remainder(), pa.poly_range(), pb.poly_range()};
+      op.ca = pa.constant();
+      op.cb = pb.constant();
+      r.op = push(op);
     }
     r.model = r.model.polynomial_part();
     return r;
   }
 
   RemainderTape& tape_;
-  const std::vector<TaylorModel>& p_;
-  std::vector<int> position_;  // value index -> integrated variable's position (-1: held)
+  std::vector<int> pos_;
   TMEnv env_;
   int order_ = 0;
 };
 
 std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std::vector<TaylorModel>& values,
-                                                   const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0, int order,
-                                                   int linear_order, std::uint32_t tau, const Interval& w) {
+                                                   const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
+                                                   const LinearRange& lr, int order, int linear_order, std::uint32_t tau,
+                                                   const Interval& w) {
   RemainderTape tape;
+  tape.lr_ = lr;
+  tape.p_ = p;
+  tape.top_ = std::min(order, linear_order);
+  tape.rows_per_ = static_cast<std::size_t>(std::max(1, tape.top_));
+  tape.tau_ = tau;
+  tape.w_ = w;
   tape.time_ = Interval(0.0, 2.0) * w;  // as integrate() widens a remainder
-  TapeRecorder rec(tape, ode, values, p, order);
-  for (std::size_t i = 0; i < ode.rhs.size(); ++i) {
+  const std::size_t n = x0.size(), L = lr.count;
+  tape.x0n_.assign(n * L, 0.0);
+  TapeRecorder rec(tape, ode, values, order);
+  for (std::size_t i = 0; i < n; ++i) {
+    TaylorModel x0h;
+    if (!lr.split(x0[i], x0h, tape.x0n_.data() + i * L)) return std::nullopt;
     std::optional<TapeRecorder::Value> d = rec.record(ode.rhs[i]);
     if (!d) return std::nullopt;
     Root root;
@@ -161,13 +238,160 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
     q.integrate(tau, w, order, linear_order);
     const Interval integral = q.remainder();
     q = q.polynomial_part();
-    q += x0[i].polynomial_part();
+    q += x0h.polynomial_part();
     q.truncate(order);
-    root.fixed = integral + q.remainder() + x0[i].remainder();
-    root.polynomial = (q.polynomial_part() - p[i]).range();
+    tape.root_h_fixed_.push_back(integral + q.remainder() + x0h.remainder());
+    tape.root_h_poly_.push_back((q.polynomial_part() - p[i]).range());
     tape.roots_.push_back(root);
   }
+  // N: from x0's, to the fixed point of its (linear) Picard operator; each pass takes the
+  // integral's error times about 2w |Jacobian| (< 1 on a step that validates); at least as
+  // many passes as powers of s_tau kept, at most three times that.
+  const std::size_t S = tape.rows_per_ * L;
+  tape.n_.assign(n * S, 0.0);
+  for (std::size_t i = 0; i < n; ++i) std::copy_n(tape.x0n_.data() + i * L, L, tape.n_.data() + i * S);
+  std::vector<double> image;
+  if (L > 0) {
+    for (std::size_t pass = 0; pass < 3 * tape.rows_per_; ++pass) {
+      tape.linear_pass(tape.n_, image, false);
+      double change = 0.0, size = 0.0;
+      for (std::size_t j = 0; j < image.size(); ++j) {
+        change += std::fabs(image[j] - tape.n_[j]);
+        size += std::fabs(image[j]);
+      }
+      tape.n_.swap(image);
+      if (pass + 1 >= tape.rows_per_ && change <= 0x1p-30 * size) break;
+    }
+  }
+  tape.linear_pass(tape.n_, image, true);
   return tape;
+}
+
+void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound) {
+  using rounding::add_up;
+  const std::size_t L = lr_.count, R = rows_per_, S = R * L;
+  thread_local std::vector<double> z;
+  thread_local std::vector<Interval> range;  // per op: the range of its N
+  z.assign(ops_.size() * S, 0.0);
+  range.assign(ops_.size(), Interval(0.0));
+  using K = Op::Kind;
+  for (std::size_t k = 0; k < ops_.size(); ++k) {
+    Op& op = ops_[k];
+    double* out = z.data() + k * S;
+    const double* za = op.a >= 0 ? z.data() + static_cast<std::size_t>(op.a) * S : nullptr;
+    const double* zb = op.b >= 0 ? z.data() + static_cast<std::size_t>(op.b) * S : nullptr;
+    RoundoffLedger ledger;
+    switch (op.kind) {
+      case K::variable: std::copy_n(n.data() + static_cast<std::size_t>(op.a) * S, S, out); break;
+      case K::fixed:
+        if (op.row >= 0) std::copy_n(rows_.data() + static_cast<std::size_t>(op.row) * L, L, out);
+        break;
+      case K::neg:
+        for (std::size_t j = 0; j < S; ++j) out[j] = -za[j];
+        break;
+      case K::add:
+        for (std::size_t j = 0; j < S; ++j) out[j] = za[j] + zb[j];
+        if (bound) for (std::size_t j = 0; j < S; ++j) ledger.add(out[j]);
+        break;
+      case K::mul:  // c_a bN + c_b aN
+        if (!bound) {
+          for (std::size_t j = 0; j < S; ++j) out[j] = op.ca * zb[j] + op.cb * za[j];
+          break;
+        }
+        for (std::size_t j = 0; j < S; ++j) {
+          const double u = op.ca * zb[j], v = op.cb * za[j];
+          out[j] = u + v;
+          ledger.add(u);
+          ledger.add(v);
+          ledger.add(out[j]);
+        }
+        break;
+      case K::scale: {
+        const double m = op.ha.mid();
+        for (std::size_t j = 0; j < S; ++j) out[j] = m * za[j];
+        if (bound) for (std::size_t j = 0; j < S; ++j) ledger.add(out[j]);
+        break;
+      }
+    }
+    if (!bound) continue;
+    double sum = 0.0;
+    for (std::size_t j = 0; j < S; ++j) sum += std::fabs(out[j]);
+    range[k] = Interval::symmetric(inflate_sum(sum, S));  // each term is odd in its linear symbol
+    const Interval err = Interval::symmetric(ledger.bound());
+    switch (op.kind) {
+      case K::fixed: op.fixed = op.fixed_h; break;
+      case K::add: op.fixed = op.fixed_h + err; break;
+      case K::mul: {
+        const Interval& na = range[static_cast<std::size_t>(op.a)];
+        const Interval& nb = range[static_cast<std::size_t>(op.b)];
+        op.fixed = op.fixed_h + err + (op.ha - Interval(op.ca)) * nb + na * (op.hb - Interval(op.cb)) + na * nb;
+        op.ra = op.ha + na;
+        op.rb = op.hb + nb;
+        break;
+      }
+      case K::scale:
+        op.fixed = op.fixed_h + err + range[static_cast<std::size_t>(op.a)] * (op.ha - Interval(op.ha.mid()));
+        op.ra = op.ha;
+        break;
+      case K::variable:
+      case K::neg: break;
+    }
+  }
+  // The integral from s_tau = -1 (c s_r s_tau^q -> k s_r s_tau^(q+1) + (-1)^q k s_r, k = c w / (q + 1),
+  // as TaylorModel::integrate), plus x0's.
+  image.assign(roots_.size() * S, 0.0);
+  std::array<Interval, kMaxOrder + 2> qw;
+  std::array<double, kMaxOrder + 2> qm{};
+  for (std::size_t q = 0; q < R; ++q) {
+    qw[q] = w_ / Interval(static_cast<double>(q + 1));
+    qm[q] = qw[q].mid();
+  }
+  for (std::size_t i = 0; i < roots_.size(); ++i) {
+    const double* d = z.data() + static_cast<std::size_t>(roots_[i].op) * S;
+    double* o = image.data() + i * S;
+    std::copy_n(x0n_.data() + i * L, L, o);
+    RoundoffLedger ledger;
+    std::array<double, kMaxOrder + 2> kept{}, dropped{};
+    std::array<std::size_t, kMaxOrder + 2> n_kept{}, n_dropped{};
+    for (std::size_t q = 0; q < R; ++q) {
+      const bool up = static_cast<int>(q) + 2 <= top_;
+      for (std::size_t j = 0; j < L; ++j) {
+        const double c = d[q * L + j];
+        if (c == 0.0) continue;
+        const double k = c * qm[q];  // both new coefficients: its rounding and |c| rad counted for each
+        ledger.add(k);
+        kept[q] += std::fabs(c);
+        ++n_kept[q];
+        if (up) {
+          o[(q + 1) * L + j] = k;  // row q + 1 comes from row q only
+          ledger.add(k);
+          kept[q] += std::fabs(c);
+          ++n_kept[q];
+        } else {
+          dropped[q] += std::fabs(c);
+          ++n_dropped[q];
+        }
+        o[j] += q % 2 == 0 ? k : -k;
+        ledger.add(o[j]);
+      }
+    }
+    if (!bound) continue;
+    double rem = ledger.bound();
+    for (std::size_t q = 0; q < R; ++q) {
+      const double rad = rounding::max(rounding::sub_up(qw[q].hi(), qm[q]), rounding::sub_up(qm[q], qw[q].lo()));
+      if (n_kept[q]) rem = add_up(rem, rounding::mul_up(inflate_sum(kept[q], n_kept[q]), rad));
+      if (n_dropped[q]) rem = add_up(rem, rounding::mul_up(inflate_sum(dropped[q], n_dropped[q]), qw[q].mag()));
+    }
+    RoundoffLedger diff_ledger;
+    double diff = 0.0;
+    for (std::size_t j = 0; j < S; ++j) {
+      const double e = o[j] - n[i * S + j];
+      diff_ledger.add(e);
+      diff += std::fabs(e);
+    }
+    roots_[i].fixed = root_h_fixed_[i] + Interval::symmetric(rem);
+    roots_[i].polynomial = root_h_poly_[i] + Interval::symmetric(add_up(inflate_sum(diff, S), diff_ledger.bound()));
+  }
 }
 
 std::vector<Interval> RemainderTape::deviation(const std::vector<Interval>& J) const {
@@ -191,6 +415,35 @@ std::vector<Interval> RemainderTape::deviation(const std::vector<Interval>& J) c
   for (const Root& r : roots_)
     out.push_back(r.polynomial + (time_ * (rem[static_cast<std::size_t>(r.op)] + r.truncated) + r.fixed));
   return out;
+}
+
+Interval RemainderTape::box(std::size_t i, const Interval& J) const {
+  const std::size_t S = rows_per_ * lr_.count;
+  double sum = 0.0;
+  for (std::size_t j = 0; j < S; ++j) sum += std::fabs(n_[i * S + j]);
+  return p_[i].poly_range() + Interval::symmetric(inflate_sum(sum, S)) + J;
+}
+
+TaylorModel RemainderTape::end(std::size_t i, const Interval& J) const {
+  TaylorModel e = p_[i];
+  e.substitute(tau_, 1.0, 0.0);
+  e.drop_symbol(tau_);  // zero terms left by the evaluation
+  const std::size_t L = lr_.count, S = rows_per_ * L;
+  if (L > 0) {  // s_tau = 1: the sum of each symbol's powers
+    Coefficients lin(lr_.first + L, 0.0);
+    RoundoffLedger ledger;
+    for (std::size_t j = 0; j < L; ++j) {
+      double s = 0.0;
+      for (std::size_t q = 0; q < rows_per_; ++q) {
+        s += n_[i * S + q * L + j];
+        ledger.add(s);
+      }
+      lin[lr_.first + j] = s;
+    }
+    e += TaylorModel::affine(0.0, std::move(lin), Interval::symmetric(ledger.bound()));
+  }
+  e.add_to_remainder(J);
+  return e;
 }
 
 }  // namespace sdcp::flow_detail

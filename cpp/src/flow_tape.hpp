@@ -1,21 +1,30 @@
-// The Picard operator's remainder for many remainder guesses J (private to cpp/src; flow.cpp).
+// The Picard operator of a polynomial ODE over one step, recorded once (private to cpp/src;
+// flow.cpp).
 //
 // Why:   a validated step evaluates P(p + J) for several J (the guesses, their enlargements, the
 //        refinements) with the polynomial p fixed, and each evaluation was a full product of
 //        Taylor models. In Taylor-model arithmetic only remainders move with J: a product's
 //        polynomial is its factors' polynomials' product whatever their remainders. The tape
-//        evaluates the right-hand sides once on the polynomials (remainders 0) and keeps, per
-//        operation, what its remainder needs; each J then costs a few interval operations per
-//        operation.
+//        evaluates the right-hand sides once on the polynomials and keeps, per operation, what its
+//        remainder needs; each J then costs a few interval operations per operation.
+//        And most of a small system's terms are over the linear symbols (LinearSymbols: each
+//        step's remainder symbols, the engine's noise and neuron symbols): s_r s_tau^q, q below
+//        the linear order. A product keeps them only times the other factor's constant (the
+//        rest is bounded), so they follow the ODE's Jacobian at the centre, a linear map: the
+//        tape keeps them as a dense matrix per operation (powers of s_tau x symbols) and
+//        iterates them apart from the sorted terms of the state and time symbols.
 // Sound: with a = pa + ea (ea in ra), b = pb + eb (eb in rb) and pa pb in q + F (the product of
 //        the polynomials, F its truncation and rounding): ab in q + F + range(pa) rb + range(pb) ra
-//        + ra rb; a sum in pa + pb's model + ra + rb; a fixed factor v in I: a v in pa v's model +
-//        ra I; the integral from 0 to t in [0, 2w] of a function with values in E is in
-//        [0, 2w] E. These are the bounds Taylor-model arithmetic uses itself.
+//        + ra rb; with pa = aH + aN (aN the linear symbols' terms, c_a aH's constant): aH bN =
+//        c_a bN + (aH - c_a) bN, the second bounded by ranges, and aN bN by ranges, as the
+//        Taylor-model product does; a fixed factor v in I: a v in pa v's model + ra I; the
+//        integral from 0 to t in [0, 2w] of a function with values in E is in [0, 2w] E. Every
+//        double of the dense part counts its rounding (RoundoffLedger).
 // Scope: operations on the integrated variables: + - * ^n, and a product or quotient with a value
 //        that does not depend on them (that value is evaluated in full once: parameters, the held
-//        control, sin(u)). A composition over an integrated variable (sin(x)) moves its expansion
-//        centre with the remainder: record() returns nothing and the caller evaluates in full.
+//        control, sin(u)); models whose terms over the linear symbols are linear. Otherwise
+//        (sin(x): a composition's expansion centre moves with the remainder) the caller
+//        evaluates in full.
 #pragma once
 
 #include <cstdint>
@@ -26,33 +35,68 @@
 
 namespace sdcp::flow_detail {
 
+// The linear symbols of this thread's LinearSymbols scope that some model uses: dense index j is
+// symbol first + j (the `full` symbol's index stays 0).
+struct LinearRange {
+  std::uint32_t first = UINT32_MAX, full = UINT32_MAX;
+  std::size_t count = 0;
+  static LinearRange of(const std::vector<TaylorModel>& a, const std::vector<TaylorModel>& b);
+  // t = h + (the linear symbols' terms, into row[0 .. count)); false when one of them is in a term
+  // of degree >= 2 or beyond count.
+  bool split(const TaylorModel& t, TaylorModel& h, double* row) const;
+};
+
 class RemainderTape {
  public:
-  // The Picard operator x0 + integral of f(x) over [0, t] at x = p (the integrated variables'
-  // polynomials, in ode.variables' order), t = w (1 + s_tau), order `order`, the other values
-  // held at `values`; x0 with its remainders.
+  // Whether record() can take this ODE (the operations of Scope).
+  static bool supports(const FlowOde& ode, std::size_t value_count);
+  // The Picard operator x0 + integral of f(x) over [0, t] at x = p + N (p: the integrated
+  // variables' polynomials without linear symbols, in ode.variables' order; N: x0's linear
+  // symbols' terms carried through the step, iterated here), t = w (1 + s_tau), order `order`,
+  // the other values held at `values` (full models); x0 with its remainders. Nothing when a model
+  // has a linear symbol in a higher term or a value leaves the tape's scope.
   static std::optional<RemainderTape> record(const FlowOde& ode, const std::vector<TaylorModel>& values,
-                                             const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0, int order,
-                                             int linear_order, std::uint32_t tau, const Interval& w);
-  // Per variable i: an enclosure of range(P(p + J)_i - p_i) (J[i]: variable i's remainder).
+                                             const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
+                                             const LinearRange& lr, int order, int linear_order, std::uint32_t tau, const Interval& w);
+  // Per variable i: an enclosure of range(P(p + N + J)_i - (p + N)_i) (J[i]: variable i's remainder).
   std::vector<Interval> deviation(const std::vector<Interval>& J) const;
+  // Over the step, p + N + J: variable i's box, and its model at the step's end (s_tau = 1).
+  Interval box(std::size_t i, const Interval& J) const;
+  TaylorModel end(std::size_t i, const Interval& J) const;
 
  private:
   struct Op {
     enum class Kind { variable, fixed, neg, add, mul, scale } kind;
-    int a = -1, b = -1;  // argument ops (variable: the integrated variable's position)
-    Interval fixed{0.0}; // fixed: the remainder; add, mul, scale: the remainder of the polynomials' result
-    Interval ra{0.0}, rb{0.0};  // mul: the factors' polynomial ranges; scale: ra the factor
+    int a = -1, b = -1;         // argument ops (variable: the integrated variable's position)
+    Interval fixed_h{0.0};      // fixed: the remainder; add, mul, scale: the polynomials' result's
+    Interval ha{0.0}, hb{0.0};  // mul: the factors' polynomial ranges (without N); scale: ha the factor
+    double ca = 0.0, cb = 0.0;  // mul: the factors' constants
+    int row = -1;               // fixed: its linear symbols' row in rows_ (-1: none)
+    // For deviation(), with N: the remainder's fixed part, the factors' whole polynomial ranges.
+    Interval fixed{0.0}, ra{0.0}, rb{0.0};
   };
   struct Root {
     int op = -1;
-    Interval truncated{0.0};  // the derivative's truncation to the order, before the integral
-    Interval fixed{0.0};      // the integral's own remainder, the sum with x0 (its remainder too), the truncation
-    Interval polynomial{0.0}; // range of the image's polynomial minus p
+    Interval truncated{0.0};   // the derivative's truncation to the order, before the integral
+    Interval fixed{0.0};       // the integral's own remainder, the sum with x0 (its remainder too), the truncation
+    Interval polynomial{0.0};  // range of the image's polynomial minus p + N
   };
+  // One pass of the linear symbols' terms through the operations at N = n (per variable, rows of
+  // powers of s_tau): the image into `image`; `bound`: also every remainder part (Op::fixed, ra,
+  // rb; Root::fixed, polynomial) from the H parts' (fixed_h, ...).
+  void linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound);
+
   std::vector<Op> ops_;
   std::vector<Root> roots_;
-  Interval time_{0.0};  // [0, 2w]
+  std::vector<TaylorModel> p_;     // the variables' polynomials without N
+  std::vector<double> n_, x0n_;    // N per variable (rows() x lr_.count), x0's (lr_.count)
+  std::vector<double> rows_;       // fixed values' linear rows, lr_.count each
+  std::vector<Interval> root_h_fixed_, root_h_poly_;
+  LinearRange lr_;
+  std::size_t rows_per_ = 1;       // powers of s_tau kept: min(order, linear_order), at least 1
+  int top_ = 0;                    // min(order, linear_order): the linear symbols' highest degree
+  std::uint32_t tau_ = 0;
+  Interval w_{0.0}, time_{0.0};    // the half length, [0, 2w]
   friend class TapeRecorder;
 };
 

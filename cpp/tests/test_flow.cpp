@@ -9,6 +9,8 @@
 
 #include "sdcp/flow.hpp"
 
+#include "../src/flow_tape.hpp"
+
 using namespace sdcp;
 
 namespace {
@@ -284,6 +286,91 @@ TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
     CHECK(e - t >= 0.05 - 1e-15);
     t = e;
   }
+}
+
+TEST_CASE("flow tape: which ODEs it takes") {
+  const std::vector<std::string> vars = {"x", "y", "u"};
+  const auto takes = [&](const std::vector<std::string>& rhs) {
+    FlowOde o = ode_of(vars, rhs);  // x, y integrated; u held
+    return flow_detail::RemainderTape::supports(o, vars.size());
+  };
+  CHECK(takes({"y", "(1 - x^2) * y - x"}));
+  CHECK(takes({"x * sin(u) + y / 2", "x / (u + 3) - y^3"}));  // compositions of held values only
+  CHECK(takes({"cos(u)", "-y"}));
+  CHECK_FALSE(takes({"y", "-sin(x)"}));  // its expansion centre moves with the remainder
+  CHECK_FALSE(takes({"u / x", "y"}));
+  CHECK_FALSE(takes({"x^-2", "y"}));
+}
+
+namespace {
+// x' = -x u + y, y' = x^2 u / 2 - y with u = 1 + 0.5 s_2 held: u's symbol linear (as the engine
+// keeps a step's noise), so the tape carries it as a dense row; a wide box, so that every term
+// of the products' bounds matters.
+struct HeldNoise {
+  FlowOde ode = ode_of({"x", "y", "u"}, {"-x * u + y", "x^2 * u / 2 - y"});
+  std::vector<TaylorModel> values = {TaylorModel::symbol(0, 1.0, 0.2), TaylorModel::symbol(1, 0.5, 0.2), TaylorModel::symbol(2, 1.0, 0.5)};
+  FlowResult run(bool tape) const {
+    FlowOde o = ode;
+    o.variables = {0, 1};
+    FlowSettings st;
+    st.duration = Interval(1.0);
+    st.step = 0.05;
+    st.order = 5;
+    st.tape = tape;
+    const LinearSymbols linear(2, 3);  // as the engine: u's symbol and the remainder symbols linear, time (3) full
+    return integrate_flow(o, values, st, 3);
+  }
+};
+}  // namespace
+
+TEST_CASE("flow tape: sampled solutions with held noise stay in every segment and the end set") {
+  const HeldNoise h;
+  const FlowResult r = h.run(true);
+  REQUIRE(r.ok);
+  std::mt19937 gen(11);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  int bad = 0;
+  for (int k = 0; k < 300; ++k) {
+    std::vector<double> s(3);
+    for (std::size_t i = 0; i < 3; ++i) s[i] = k < 8 ? ((k >> i) & 1 ? 1.0 : -1.0) : U(gen);
+    const long double u = 1.0L + 0.5L * s[2];
+    const Field f = [u](const std::vector<long double>& x) { return std::vector<long double>{-x[0] * u + x[1], x[0] * x[0] * u / 2 - x[1]}; };
+    std::vector<long double> x = {1.0L + 0.2L * s[0], 0.5L + 0.2L * s[1]};
+    long double t = 0;
+    for (std::size_t seg = 0; seg < r.times.size(); ++seg) {
+      x = rk4(f, x, static_cast<long double>(r.times[seg]) - t, 100);
+      t = r.times[seg];
+      for (std::size_t i = 0; i < 2; ++i)
+        if (!(r.segments[seg][i].lo() - 1e-13 <= x[i] && x[i] <= r.segments[seg][i].hi() + 1e-13)) ++bad;
+    }
+    for (std::size_t i = 0; i < 2; ++i) {
+      TaylorModel at = r.end[i];
+      at.drop_symbols_from(3);  // the remainder symbols over [-1, 1]
+      const Interval e = at.eval(s);
+      if (!(e.lo() - 1e-13 <= x[i] && x[i] <= e.hi() + 1e-13)) ++bad;
+    }
+  }
+  CHECK(bad == 0);
+}
+
+TEST_CASE("flow tape: the same sets as every Picard pass in full") {
+  const HeldNoise h;
+  const FlowResult tape = h.run(true), full = h.run(false);
+  REQUIRE(tape.ok);
+  REQUIRE(full.ok);
+  REQUIRE(tape.times == full.times);
+  for (std::size_t i = 0; i < 2; ++i) {
+    CHECK(tape.end[i].range().width() <= full.end[i].range().width() * (1 + 1e-6));
+    CHECK(tape.end[i].range().width() >= full.end[i].range().width() * (1 - 1e-3));
+    CHECK(tape.hull[i].width() <= full.hull[i].width() * (1 + 1e-6));
+  }
+  // a held value with no noise and a wide interval remainder takes the scaling path
+  HeldNoise c;
+  c.values[2] = TaylorModel(Interval(0.5, 1.5));
+  const FlowResult ct = c.run(true), cf = c.run(false);
+  REQUIRE(ct.ok);
+  REQUIRE(cf.ok);
+  for (std::size_t i = 0; i < 2; ++i) CHECK(ct.end[i].range().width() <= cf.end[i].range().width() * (1 + 1e-6));
 }
 
 #include <nlohmann/json.hpp>

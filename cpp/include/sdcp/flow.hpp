@@ -51,6 +51,11 @@ struct FlowSettings {
   // <= linear_order in the Picard iteration (s_tau^2 s_r at 3; higher goes into the remainder):
   // 24-31 % fewer instructions than the full order, widths within 0.2 % (BENCHMARKS.md).
   int linear_order = 3;
+  // A polynomial ODE goes through a tape (cpp/src/flow_tape.hpp): the remainder guesses replayed in
+  // interval arithmetic, the linear symbols' terms as dense rows; 2-2.5x fewer instructions on
+  // small systems (BENCHMARKS.md). False: every Picard pass in full (the reference the tape's tests
+  // compare with).
+  bool tape = true;
 };
 
 struct FlowResult {
