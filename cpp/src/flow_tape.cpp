@@ -212,7 +212,7 @@ class TapeRecorder {
 std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std::vector<TaylorModel>& values,
                                                    const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
                                                    const LinearRange& lr, int order, int linear_order, std::uint32_t tau,
-                                                   const Interval& w) {
+                                                   const Interval& w, double enough) {
   RemainderTape tape;
   tape.lr_ = lr;
   tape.p_ = p;
@@ -246,7 +246,8 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
   }
   // N: from x0's, to the fixed point of its (linear) Picard operator; each pass takes the
   // integral's error times about 2w |Jacobian| (< 1 on a step that validates); at least as
-  // many passes as powers of s_tau kept, at most three times that.
+  // many passes as powers of s_tau kept, at most three times that, and none once a pass moves N by
+  // at most `enough` (what the remainder may take from it) or 2^-30 of its size.
   const std::size_t S = tape.rows_per_ * L;
   tape.n_.assign(n * S, 0.0);
   for (std::size_t i = 0; i < n; ++i) std::copy_n(tape.x0n_.data() + i * L, L, tape.n_.data() + i * S);
@@ -260,7 +261,7 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
         size += std::fabs(image[j]);
       }
       tape.n_.swap(image);
-      if (pass + 1 >= tape.rows_per_ && change <= 0x1p-30 * size) break;
+      if (pass + 1 >= tape.rows_per_ && (change <= enough || change <= 0x1p-30 * size)) break;
     }
   }
   tape.linear_pass(tape.n_, image, true);
@@ -272,7 +273,7 @@ void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double
   const std::size_t L = lr_.count, R = rows_per_, S = R * L;
   thread_local std::vector<double> z;
   thread_local std::vector<Interval> range;  // per op: the range of its N
-  z.assign(ops_.size() * S, 0.0);
+  z.resize(ops_.size() * S);  // every op writes all of its S
   range.assign(ops_.size(), Interval(0.0));
   using K = Op::Kind;
   for (std::size_t k = 0; k < ops_.size(); ++k) {
@@ -284,6 +285,7 @@ void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double
     switch (op.kind) {
       case K::variable: std::copy_n(n.data() + static_cast<std::size_t>(op.a) * S, S, out); break;
       case K::fixed:
+        std::fill_n(out, S, 0.0);
         if (op.row >= 0) std::copy_n(rows_.data() + static_cast<std::size_t>(op.row) * L, L, out);
         break;
       case K::neg:

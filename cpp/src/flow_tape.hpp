@@ -53,11 +53,14 @@ class RemainderTape {
   // The Picard operator x0 + integral of f(x) over [0, t] at x = p + N (p: the integrated
   // variables' polynomials without linear symbols, in ode.variables' order; N: x0's linear
   // symbols' terms carried through the step, iterated here), t = w (1 + s_tau), order `order`,
-  // the other values held at `values` (full models); x0 with its remainders. Nothing when a model
-  // has a linear symbol in a higher term or a value leaves the tape's scope.
+  // the other values held at `values` (full models); x0 with its remainders. `enough`: N is
+  // iterated until a pass moves it by at most this much (summed over its coefficients), a part of
+  // the remainder to come. Nothing when a model has a linear symbol in a higher term or a value
+  // leaves the tape's scope.
   static std::optional<RemainderTape> record(const FlowOde& ode, const std::vector<TaylorModel>& values,
                                              const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
-                                             const LinearRange& lr, int order, int linear_order, std::uint32_t tau, const Interval& w);
+                                             const LinearRange& lr, int order, int linear_order, std::uint32_t tau, const Interval& w,
+                                             double enough = 0.0);
   // Per variable i: an enclosure of range(P(p + N + J)_i - (p + N)_i) (J[i]: variable i's remainder).
   std::vector<Interval> deviation(const std::vector<Interval>& J) const;
   // Over the step, p + N + J: variable i's box, and its model at the step's end (s_tau = 1).
