@@ -13,6 +13,12 @@ namespace sdcp {
 
 namespace {
 
+// Adaptive steps: halving pays when half a step grows its remainder by at most this fraction of
+// half the whole step's (the growth per unit time falls by a tenth). VdP order 4 at tolerance
+// 1e-4: 692 steps instead of 1810; VdP, Brusselator, Lorenz at tighter tolerances 2-27x faster and
+// as narrow or narrower (BENCHMARKS.md).
+constexpr double kPay = 0.9;
+
 // One integration step over a length in 2w (an interval: the real length is in it), time
 // t = w (1 + s_tau). Builds the Picard operator's image of the integrated variables' models `x`
 // (over the set's symbols and s_tau), the other values held at `values`.
@@ -234,10 +240,18 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   // instructions (VdP, Brusselator, Lorenz) and no narrower boxes.
   std::vector<double> growth(x.size(), 0.0);
   double growth_for = -1.0;                   // ... on a step of this length (-1: none)
+  // Adaptive: a step whose remainder grows over the tolerance is halved while halving pays. When
+  // half a step grows its remainder by more than PAY of half the whole step's, the growth is
+  // mostly the set's own truncation (products of its polynomial bounded beyond the order), which
+  // shorter steps only spread over more of them: the whole step is taken, steps up to that length
+  // are taken over the tolerance from then on (`spread`, until one grows within it), and the
+  // next step tries twice the length.
+  double spread = 0.0;
   while (t < stop) {
-    std::optional<Step> s;
+    std::optional<Step> s, whole;  // whole: the step tried before the halving under way
     double tried = h;
     int halvings = 0;
+    bool climb = false;
     for (;; ++halvings) {
       double end = std::min(t + tried, stop);
       if (stop - end < 1e-9 * st.step) end = stop;  // no sliver of a step left by rounding
@@ -245,8 +259,20 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       // step ends at the real duration).
       const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
       s = validated_step(ode, values, x, st, tau, w, tried == growth_for ? &growth : nullptr);
+      if (whole && (!s || 2.0 * s->remainder_width > kPay * whole->remainder_width)) {  // halving did not pay
+        s = std::move(whole);
+        tried *= 2.0;
+        --halvings;
+        spread = std::max(spread, tried);
+        climb = true;
+        break;
+      }
+      whole.reset();
       const bool can_halve = halvings < st.max_halvings && 0.5 * tried >= st.min_step;
-      if (s && st.adaptive && s->remainder_width > st.tolerance && can_halve) s.reset();
+      if (s && st.adaptive && s->remainder_width > st.tolerance && can_halve && tried > spread) {
+        whole = std::move(s);
+        s.reset();
+      }
       if (s || !can_halve) break;
       tried *= 0.5;
     }
@@ -300,8 +326,11 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     res.segments.push_back(std::move(seg));
     res.times.push_back(end);
     t = end;
-    // Fixed steps go back to the nominal step; adaptive ones grow when the remainder is small.
-    h = st.adaptive && halvings == 0 && s->remainder_width < 0.1 * st.tolerance ? std::min({2.0 * tried, 64.0 * st.step, st.max_step}) : st.adaptive ? tried : st.step;
+    // Fixed steps go back to the nominal step; adaptive ones grow when the remainder is small or
+    // halving did not pay.
+    if (s->remainder_width <= st.tolerance) spread = 0.0;
+    const bool grow = (halvings == 0 && s->remainder_width < 0.1 * st.tolerance) || climb;
+    h = st.adaptive && grow ? std::min({2.0 * tried, 64.0 * st.step, st.max_step}) : st.adaptive ? tried : st.step;
   }
   // The remainder symbols move down over the time symbol: first_free_symbol, ...
   std::vector<std::uint32_t> map(next);

@@ -449,7 +449,7 @@ void parse_flow(const json& j, const std::string& path, const Scope& scope, cons
     if (st.get<std::string>() != "adaptive") fail(path + ".step", "must be a number or \"adaptive\"");
     item.flow.adaptive = true;
     item.flow.step = duration.hi() / 8;
-    if (!j.contains("tolerance")) fail(path + ".tolerance", "missing (adaptive steps need the widest remainder growth per step)");
+    if (!j.contains("tolerance")) fail(path + ".tolerance", "missing (adaptive steps need the remainder growth per step aimed at)");
     // the step stays in [min_step, max_step] (Flow*'s adaptive range); at min_step a validated
     // step is taken even when its remainder exceeds the tolerance (it is sound, only wider)
     if (j.contains("max_step")) {

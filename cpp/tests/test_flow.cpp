@@ -288,6 +288,27 @@ TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
   }
 }
 
+TEST_CASE("flow: adaptive steps halve only while halving pays") {
+  // Van der Pol from a wide box at order 4: from t = 6 on the remainder is the set's own
+  // truncation, over the tolerance at any step; halving on regardless sat at the floor (1810
+  // steps); the whole step is taken instead, and the flowpipe still holds the solutions.
+  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
+  FlowSettings st;
+  st.duration = Interval(10.0);
+  st.step = 0.1;
+  st.adaptive = true;
+  st.tolerance = 1e-4;
+  st.min_step = 0.002;
+  st.max_step = 0.1;
+  st.order = 4;
+  const std::vector<Interval> box = {Interval(1.1, 1.4), Interval(2.35, 2.45)};
+  const FlowResult r = integrate_flow(ode, box_models(box), st, 2);
+  REQUIRE(r.ok);
+  CHECK(r.times.size() < 900);
+  const Field f = [](const std::vector<long double>& x) { return std::vector<long double>{x[1], (1 - x[0] * x[0]) * x[1] - x[0]}; };
+  CHECK(escapes(ode, box, st, f, 12) == 0);
+}
+
 TEST_CASE("flow tape: which ODEs it takes") {
   const std::vector<std::string> vars = {"x", "y", "u"};
   const auto takes = [&](const std::vector<std::string>& rhs) {

@@ -284,7 +284,7 @@ def _flow(f: Any, variables: Sequence[str], disturbances: Sequence[str], what: s
     step, tol = f["step"], f.get("tolerance")
     if step == "adaptive":
         if tol is None:
-            raise InputError(f"{what}: flow.step \"adaptive\" needs a 'tolerance' (the widest remainder growth per integration step)")
+            raise InputError(f"{what}: flow.step \"adaptive\" needs a 'tolerance' (the remainder growth per integration step aimed at)")
         tol = number(tol, f"{what}: flow.tolerance")
         if not (math.isfinite(tol) and tol > 0):
             raise InputError(f"{what}: flow.tolerance must be a positive number, got {shown(f['tolerance'])}")

@@ -35,8 +35,12 @@ struct FlowOde {
 struct FlowSettings {
   Interval duration{0.0};   // the real duration, enclosed (a written 0.05 is no double)
   double step = 0.0;        // fixed step (the last one ends at duration); the first try when adaptive
-  bool adaptive = false;    // shrink or grow the step so each remainder stays within `tolerance`
-  double tolerance = 1e-6;  // adaptive: the widest remainder accepted per integration step
+  // Adaptive: a step whose remainder grows over `tolerance` is halved while halving pays (half a
+  // step grows it by less than 0.9 of half the whole one's); when it does not, the growth is the
+  // set's own truncation, which shorter steps only spread: the whole step is taken, and the next
+  // tries twice as long. A step whose growth is under a tenth of the tolerance doubles the next.
+  bool adaptive = false;
+  double tolerance = 1e-6;  // adaptive: the remainder growth per integration step aimed at
   double min_step = 0.0;    // adaptive: no halving below it (a validated step there is taken)
   double max_step = rounding::kInf;  // adaptive: no growth above it
   int order = 4;            // Taylor order (total degree in the set's symbols and time)
