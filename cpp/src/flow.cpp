@@ -30,7 +30,10 @@ class Picard {
   // x0 + integral of f(x) over [0, t], each model truncated to the order (or `order`, when
   // given). `start`: the models at t = 0 (with their remainders for the enclosure, without for
   // the polynomial iteration).
-  std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start, int order = 0) const {
+  // `keep`: the degree start's terms are kept to (default: the order of the pass).
+  int order() const { return order_; }
+  std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start, int order = 0,
+                                      int keep = 0) const {
     const int k = order > 0 ? order : order_;
     for (std::size_t i = 0; i < x.size(); ++i) vals_[static_cast<std::size_t>(ode_.variables[i])] = x[i];  // the held ones stay
     TMEnv env;
@@ -43,7 +46,7 @@ class Picard {
       d.truncate(k);
       d.integrate(tau_, w_, k, linear_order_);
       d += start[i];
-      d.truncate(k);
+      d.truncate(keep > 0 ? keep : k);
       out.push_back(std::move(d));
     }
     return out;
@@ -99,7 +102,9 @@ std::vector<TaylorModel> polynomial(const Picard& P, const std::vector<TaylorMod
   for (int k = 1; k <= order; ++k) {
     if (linear_terms && k == order - extra + 1)
       for (std::size_t i = 0; i < n; ++i) p[i] += start_linear[i];
-    p = P(p, k > order - extra ? start_poly : first_start, k);
+    // The last pass keeps x0's terms to the flow's order: its own terms are right (a tape
+    // recorded at p then moves only by the integral's terms of degree `order`).
+    p = P(p, k > order - extra ? start_poly : first_start, k, k == order ? P.order() : k);
     for (TaylorModel& t : p) t = t.polynomial_part();
   }
   return p;
@@ -177,7 +182,7 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
       }
       if (split) {
         const Picard P(ode, held, order, st.linear_order, tau, w);
-        const std::vector<TaylorModel> p = polynomial(P, start, order, st.linear_order);
+        const std::vector<TaylorModel> p = polynomial(P, start, order - 1, st.linear_order);  // the tape makes the last
         // N needs to settle only well below the remainder the last step grew.
         const double enough = guess ? 1e-3 * *std::min_element(guess->begin(), guess->end()) : 0.0;
         if (const auto tape = flow_detail::RemainderTape::record(ode, values, p, x0, lr, order, st.linear_order, tau, w, enough)) {

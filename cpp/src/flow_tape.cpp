@@ -79,12 +79,13 @@ bool RemainderTape::supports(const FlowOde& ode, std::size_t value_count) {
 
 class TapeRecorder {
  public:
-  // A recorded value: its op and its polynomial without the linear symbols (a value that does not
-  // depend on the integrated variables: that part of its whole model, `moves` false, `linear`
-  // whether it has terms over the linear symbols).
+  // A recorded value: its op and its polynomial without the linear symbols, remainder 0 (it is on
+  // the op). A value that does not depend on the integrated variables: `moves` false, `range` its
+  // whole range, `linear` whether it has terms over the linear symbols.
   struct Value {
     int op = -1;
     TaylorModel model;
+    Interval range{0.0};
     bool moves = false, linear = false;
   };
 
@@ -102,7 +103,7 @@ class TapeRecorder {
       case K::variable: {
         Value v;
         const int i = pos_[static_cast<std::size_t>(e.index)];
-        v.model = tape_.p_[static_cast<std::size_t>(i)].polynomial_part();
+        v.model = tape_.p_[static_cast<std::size_t>(i)];
         v.moves = true;
         v.op = push({RemainderTape::Op::Kind::variable, i});
         return v;
@@ -119,9 +120,8 @@ class TapeRecorder {
         for (std::size_t i = 1; r && i < e.args.size(); ++i) {
           std::optional<Value> b = record(e.args[i]);
           if (!b) return b;
-          r->model = r->model.polynomial_part() + b->model.polynomial_part();
-          r->op = push({RemainderTape::Op::Kind::add, r->op, b->op, r->model.remainder()});
-          r->model = r->model.polynomial_part();
+          r->model += b->model;
+          r->op = push({RemainderTape::Op::Kind::add, r->op, b->op, r->model.take_remainder()});
           r->moves = true;
         }
         return r;
@@ -169,7 +169,8 @@ class TapeRecorder {
     Value v;
     if (!tape_.lr_.split(t, v.model, rows.data() + at)) return std::nullopt;
     v.linear = std::any_of(rows.begin() + static_cast<std::ptrdiff_t>(at), rows.end(), [](double c) { return c != 0.0; });
-    RemainderTape::Op op{RemainderTape::Op::Kind::fixed, -1, -1, v.model.remainder()};
+    v.range = v.model.range();
+    RemainderTape::Op op{RemainderTape::Op::Kind::fixed, -1, -1, v.model.take_remainder()};
     if (v.linear) op.row = static_cast<int>(at / std::max<std::size_t>(L, 1));
     else rows.resize(at);
     v.op = push(op);
@@ -184,22 +185,20 @@ class TapeRecorder {
     const Value* num = number(a) ? &a : number(b) ? &b : nullptr;
     if (num) {
       const Value& other = num == &a ? b : a;
-      const Interval factor = num->model.range();
-      r.model = other.model.polynomial_part();
-      r.model.scale(factor);
-      RemainderTape::Op op{RemainderTape::Op::Kind::scale, other.op, -1, r.model.remainder(), factor};
-      r.op = push(op);
-    } else {
-      const TaylorModel pa = a.model.polynomial_part(), pb = b.model.polynomial_part();
-      if (pa.degree() == 0) r.model = TaylorModel(pb).scale(pa.constant());
-      else if (pb.degree() == 0) r.model = TaylorModel(pa).scale(pb.constant());
-      else r.model = multiply(pa, pb, order_);
-      RemainderTape::Op op{RemainderTape::Op::Kind::mul, a.op, b.op, r.model.remainder(), pa.poly_range(), pb.poly_range()};
-      op.ca = pa.constant();
-      op.cb = pb.constant();
-      r.op = push(op);
+      r.model = other.model;
+      r.model.scale(num->range);
+      r.op = push({RemainderTape::Op::Kind::scale, other.op, -1, r.model.take_remainder(), num->range});
+      return r;
     }
-    r.model = r.model.polynomial_part();
+    const TaylorModel& pa = a.model;
+    const TaylorModel& pb = b.model;
+    if (pa.degree() == 0) r.model = TaylorModel(pb).scale(pa.constant());
+    else if (pb.degree() == 0) r.model = TaylorModel(pa).scale(pb.constant());
+    else r.model = multiply(pa, pb, order_);
+    RemainderTape::Op op{RemainderTape::Op::Kind::mul, a.op, b.op, r.model.take_remainder(), pa.poly_range(), pb.poly_range()};
+    op.ca = pa.constant();
+    op.cb = pb.constant();
+    r.op = push(op);
     return r;
   }
 
@@ -224,6 +223,7 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
   const std::size_t n = x0.size(), L = lr.count;
   tape.x0n_.assign(n * L, 0.0);
   TapeRecorder rec(tape, ode, values, order);
+  std::vector<TaylorModel> image(n);
   for (std::size_t i = 0; i < n; ++i) {
     TaylorModel x0h;
     if (!lr.split(x0[i], x0h, tape.x0n_.data() + i * L)) return std::nullopt;
@@ -231,19 +231,20 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
     if (!d) return std::nullopt;
     Root root;
     root.op = d->op;
-    TaylorModel q = d->model.polynomial_part();
+    TaylorModel& q = d->model;
     q.truncate(order);
-    root.truncated = q.remainder();
-    q = q.polynomial_part();
+    root.truncated = q.take_remainder();
     q.integrate(tau, w, order, linear_order);
-    const Interval integral = q.remainder();
-    q = q.polynomial_part();
-    q += x0h.polynomial_part();
+    const Interval integral = q.take_remainder();
+    const Interval rem0 = x0h.take_remainder();
+    q += x0h;
     q.truncate(order);
-    tape.root_h_fixed_.push_back(integral + q.remainder() + x0h.remainder());
-    tape.root_h_poly_.push_back((q.polynomial_part() - p[i]).range());
+    tape.root_h_fixed_.push_back(integral + q.take_remainder() + rem0);
+    tape.root_h_poly_.push_back(Interval(0.0));
+    image[i] = std::move(q);
     tape.roots_.push_back(root);
   }
+  tape.shift(image, order, linear_order);
   // N: from x0's, to the fixed point of its (linear) Picard operator; each pass takes the
   // integral's error times about 2w |Jacobian| (< 1 on a step that validates); at least as
   // many passes as powers of s_tau kept, at most three times that, and none once a pass moves N by
@@ -251,21 +252,77 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
   const std::size_t S = tape.rows_per_ * L;
   tape.n_.assign(n * S, 0.0);
   for (std::size_t i = 0; i < n; ++i) std::copy_n(tape.x0n_.data() + i * L, L, tape.n_.data() + i * S);
-  std::vector<double> image;
+  std::vector<double> next;
   if (L > 0) {
     for (std::size_t pass = 0; pass < 3 * tape.rows_per_; ++pass) {
-      tape.linear_pass(tape.n_, image, false);
+      tape.linear_pass(tape.n_, next, false);
       double change = 0.0, size = 0.0;
-      for (std::size_t j = 0; j < image.size(); ++j) {
-        change += std::fabs(image[j] - tape.n_[j]);
-        size += std::fabs(image[j]);
+      for (std::size_t j = 0; j < next.size(); ++j) {
+        change += std::fabs(next[j] - tape.n_[j]);
+        size += std::fabs(next[j]);
       }
-      tape.n_.swap(image);
+      tape.n_.swap(next);
       if (pass + 1 >= tape.rows_per_ && (change <= enough || change <= 0x1p-30 * size)) break;
     }
   }
-  tape.linear_pass(tape.n_, image, true);
+  tape.linear_pass(tape.n_, next, true);
   return tape;
+}
+
+void RemainderTape::shift(std::vector<TaylorModel>& image, int order, int linear_order) {
+  // Recorded at p (right up to degree order - 1), the image is the step's polynomial right up to
+  // the order: the flowpipe's. Each op moves by what delta = image - p makes of it: delta's terms
+  // have degree `order`, so a product keeps them only times the other factor's constant and
+  // bounds the rest by ranges (as the linear symbols' terms), and the image moves only beyond the
+  // order (into the remainder).
+  std::vector<TaylorModel> delta(ops_.size());
+  using K = Op::Kind;
+  for (std::size_t k = 0; k < ops_.size(); ++k) {
+    Op& op = ops_[k];
+    const auto a = static_cast<std::size_t>(op.a), b = static_cast<std::size_t>(op.b);
+    TaylorModel& d = delta[k];
+    switch (op.kind) {
+      case K::variable:
+        d = image[a] - p_[a];
+        op.fixed_h = d.take_remainder();  // the image is p + d + (this), exactly
+        break;
+      case K::fixed: break;
+      case K::neg:
+        d = delta[a];
+        d.negate();
+        break;
+      case K::add:
+        d = delta[a] + delta[b];
+        op.fixed_h += d.take_remainder();
+        break;
+      case K::mul: {
+        d = delta[b];
+        d.scale(op.ca);
+        d.axpy(op.cb, delta[a]);
+        const Interval da = delta[a].poly_range(), db = delta[b].poly_range();
+        op.fixed_h += d.take_remainder() + (op.ha - Interval(op.ca)) * db + da * (op.hb - Interval(op.cb)) + da * db;
+        op.ha += da;
+        op.hb += db;
+        break;
+      }
+      case K::scale: {
+        const double m = op.ha.mid();
+        d = delta[a];
+        d.scale(m);
+        op.fixed_h += d.take_remainder() + delta[a].poly_range() * (op.ha - Interval(m));
+        break;
+      }
+    }
+  }
+  for (std::size_t i = 0; i < roots_.size(); ++i) {
+    TaylorModel d = delta[static_cast<std::size_t>(roots_[i].op)];
+    d.truncate(order);
+    roots_[i].truncated += d.take_remainder();
+    d.integrate(tau_, w_, order, linear_order);
+    root_h_fixed_[i] += d.take_remainder();
+    root_h_poly_[i] = d.poly_range();  // the image's polynomial is the flowpipe's plus this
+  }
+  p_ = std::move(image);
 }
 
 void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound) {
@@ -335,7 +392,7 @@ void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double
         op.fixed = op.fixed_h + err + range[static_cast<std::size_t>(op.a)] * (op.ha - Interval(op.ha.mid()));
         op.ra = op.ha;
         break;
-      case K::variable:
+      case K::variable: op.fixed = op.fixed_h; break;  // p + delta's rounding (shift)
       case K::neg: break;
     }
   }
@@ -404,7 +461,7 @@ std::vector<Interval> RemainderTape::deviation(const std::vector<Interval>& J) c
     const Op& op = ops_[k];
     const auto a = static_cast<std::size_t>(op.a), b = static_cast<std::size_t>(op.b);
     switch (op.kind) {
-      case K::variable: rem[k] = J[a]; break;
+      case K::variable: rem[k] = J[a] + op.fixed; break;
       case K::fixed: rem[k] = op.fixed; break;
       case K::neg: rem[k] = -rem[a]; break;
       case K::add: rem[k] = rem[a] + rem[b] + op.fixed; break;

@@ -50,9 +50,11 @@ class RemainderTape {
  public:
   // Whether record() can take this ODE (the operations of Scope).
   static bool supports(const FlowOde& ode, std::size_t value_count);
-  // The Picard operator x0 + integral of f(x) over [0, t] at x = p + N (p: the integrated
-  // variables' polynomials without linear symbols, in ode.variables' order; N: x0's linear
-  // symbols' terms carried through the step, iterated here), t = w (1 + s_tau), order `order`,
+  // The Picard operator x0 + integral of f(x) over [0, t] at x = p + N, t = w (1 + s_tau), order
+  // `order`. p: the integrated variables' polynomials without linear symbols (ode.variables'
+  // order), right up to degree order - 1 (order - 1 Picard passes): recorded there, the image is
+  // the step's polynomial, and the tape moves to it (the last pass and the record in one
+  // evaluation). N: x0's linear symbols' terms carried through the step, iterated here;
   // the other values held at `values` (full models); x0 with its remainders. `enough`: N is
   // iterated until a pass moves it by at most this much (summed over its coefficients), a part of
   // the remainder to come. Nothing when a model has a linear symbol in a higher term or a value
@@ -71,7 +73,7 @@ class RemainderTape {
   struct Op {
     enum class Kind { variable, fixed, neg, add, mul, scale } kind;
     int a = -1, b = -1;         // argument ops (variable: the integrated variable's position)
-    Interval fixed_h{0.0};      // fixed: the remainder; add, mul, scale: the polynomials' result's
+    Interval fixed_h{0.0};      // fixed: the remainder; variable: the image minus p + delta; add, mul, scale: the result's
     Interval ha{0.0}, hb{0.0};  // mul: the factors' polynomial ranges (without N); scale: ha the factor
     double ca = 0.0, cb = 0.0;  // mul: the factors' constants
     int row = -1;               // fixed: its linear symbols' row in rows_ (-1: none)
@@ -88,6 +90,8 @@ class RemainderTape {
   // powers of s_tau): the image into `image`; `bound`: also every remainder part (Op::fixed, ra,
   // rb; Root::fixed, polynomial) from the H parts' (fixed_h, ...).
   void linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound);
+  // From the ops recorded at p to the ops at the image (the flowpipe's polynomial), which becomes p.
+  void shift(std::vector<TaylorModel>& image, int order, int linear_order);
 
   std::vector<Op> ops_;
   std::vector<Root> roots_;

@@ -239,6 +239,12 @@ class TaylorModel {
     t.rem_ = Interval(0.0);
     return t;
   }
+  // The same in place; returns the remainder it drops.
+  Interval take_remainder() {
+    const Interval r = rem_;
+    rem_ = Interval(0.0);
+    return r;
+  }
   // Move the remainder onto a new symbol j (not referenced yet): rem = [c - r, c + r] becomes
   // c + r s_j; a rounding-size remainder stays.
   TaylorModel& symbolize_remainder(std::uint32_t j);
