@@ -330,22 +330,51 @@ namespace {
 struct HeldNoise {
   FlowOde ode = ode_of({"x", "y", "u"}, {"-x * u + y", "x^2 * u / 2 - y"});
   std::vector<TaylorModel> values = {TaylorModel::symbol(0, 1.0, 0.2), TaylorModel::symbol(1, 0.5, 0.2), TaylorModel::symbol(2, 1.0, 0.5)};
+  double step = 0.05;
+  int order = 5;
+  bool remainder_symbols = true;
   FlowResult run(bool tape) const {
     FlowOde o = ode;
     o.variables = {0, 1};
     FlowSettings st;
     st.duration = Interval(1.0);
-    st.step = 0.05;
-    st.order = 5;
+    st.step = step;
+    st.order = order;
     st.tape = tape;
+    st.remainder_symbols = remainder_symbols;
     const LinearSymbols linear(2, 3);  // as the engine: u's symbol and the remainder symbols linear, time (3) full
     return integrate_flow(o, values, st, 3);
   }
 };
 }  // namespace
 
-TEST_CASE("flow tape: sampled solutions with held noise stay in every segment and the end set") {
-  const HeldNoise h;
+TEST_CASE("flow tape: at low order and long steps, within 1.5 % below and 10 % above every pass in full") {
+  // No linear symbols (u a number, no remainder symbols): what differs is the tape's last pass,
+  // whose ops move by the degree-order terms with bounds of their own; a bound left out makes the
+  // tape narrower than the full evaluation (3-17 % here), a loose one wider.
+  for (int order : {2, 3, 4})
+    for (double step : {0.1, 0.25}) {
+      CAPTURE(order);
+      CAPTURE(step);
+      HeldNoise h;
+      h.order = order;
+      h.step = step;
+      h.values[2] = TaylorModel(Interval(1.0));
+      h.remainder_symbols = false;
+      const FlowResult t = h.run(true), f = h.run(false);
+      REQUIRE(t.ok);
+      REQUIRE(f.ok);
+      for (std::size_t i = 0; i < 2; ++i) {
+        CHECK(t.end[i].range().width() >= 0.985 * f.end[i].range().width());
+        CHECK(t.end[i].range().width() <= 1.1 * f.end[i].range().width());
+      }
+    }
+}
+
+namespace {
+// Sampled solutions (corners and random points of the box and of u's interval) outside the
+// segments at their ends or outside the end models.
+int held_noise_escapes(const HeldNoise& h) {
   const FlowResult r = h.run(true);
   REQUIRE(r.ok);
   std::mt19937 gen(11);
@@ -371,7 +400,20 @@ TEST_CASE("flow tape: sampled solutions with held noise stay in every segment an
       if (!(e.lo() - 1e-13 <= x[i] && x[i] <= e.hi() + 1e-13)) ++bad;
     }
   }
-  CHECK(bad == 0);
+  return bad;
+}
+}  // namespace
+
+TEST_CASE("flow tape: sampled solutions with held noise stay in every segment and the end set") {
+  for (int order : {2, 3, 4, 5})
+    for (double step : {0.05, 0.25}) {
+      CAPTURE(order);
+      CAPTURE(step);
+      HeldNoise h;
+      h.order = order;
+      h.step = step;
+      CHECK(held_noise_escapes(h) == 0);
+    }
 }
 
 TEST_CASE("flow tape: the same sets as every Picard pass in full") {
