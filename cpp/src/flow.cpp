@@ -183,9 +183,7 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
       if (split) {
         const Picard P(ode, held, order, st.linear_order, tau, w);
         const std::vector<TaylorModel> p = polynomial(P, start, order - 1, st.linear_order);  // the tape makes the last
-        // N needs to settle only well below the remainder the last step grew.
-        const double enough = guess ? 1e-3 * *std::min_element(guess->begin(), guess->end()) : 0.0;
-        if (const auto tape = flow_detail::RemainderTape::record(ode, values, p, x0, lr, order, st.linear_order, tau, w, enough)) {
+        if (const auto tape = flow_detail::RemainderTape::record(ode, values, p, x0, lr, order, st.linear_order, tau, w)) {
           const auto J = remainder([&](const std::vector<Interval>& j) { return tape->deviation(j); }, x0, guess);
           if (!J) return std::nullopt;
           for (std::size_t i = 0; i < n; ++i) {

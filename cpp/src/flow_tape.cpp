@@ -5,6 +5,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <Eigen/LU>
+
 namespace sdcp::flow_detail {
 
 LinearRange LinearRange::of(const std::vector<TaylorModel>& a, const std::vector<TaylorModel>& b) {
@@ -211,7 +213,7 @@ class TapeRecorder {
 std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std::vector<TaylorModel>& values,
                                                    const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
                                                    const LinearRange& lr, int order, int linear_order, std::uint32_t tau,
-                                                   const Interval& w, double enough) {
+                                                   const Interval& w) {
   RemainderTape tape;
   tape.lr_ = lr;
   tape.p_ = p;
@@ -245,26 +247,8 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
     tape.roots_.push_back(root);
   }
   tape.shift(image, order, linear_order);
-  // N: from x0's, to the fixed point of its (linear) Picard operator; each pass takes the
-  // integral's error times about 2w |Jacobian| (< 1 on a step that validates); at least as
-  // many passes as powers of s_tau kept, at most three times that, and none once a pass moves N by
-  // at most `enough` (what the remainder may take from it) or 2^-30 of its size.
-  const std::size_t S = tape.rows_per_ * L;
-  tape.n_.assign(n * S, 0.0);
-  for (std::size_t i = 0; i < n; ++i) std::copy_n(tape.x0n_.data() + i * L, L, tape.n_.data() + i * S);
+  tape.settle();
   std::vector<double> next;
-  if (L > 0) {
-    for (std::size_t pass = 0; pass < 3 * tape.rows_per_; ++pass) {
-      tape.linear_pass(tape.n_, next, false);
-      double change = 0.0, size = 0.0;
-      for (std::size_t j = 0; j < next.size(); ++j) {
-        change += std::fabs(next[j] - tape.n_[j]);
-        size += std::fabs(next[j]);
-      }
-      tape.n_.swap(next);
-      if (pass + 1 >= tape.rows_per_ && (change <= enough || change <= 0x1p-30 * size)) break;
-    }
-  }
   tape.linear_pass(tape.n_, next, true);
   return tape;
 }
@@ -323,6 +307,79 @@ void RemainderTape::shift(std::vector<TaylorModel>& image, int order, int linear
     root_h_poly_[i] = d.poly_range();  // the image's polynomial is the flowpipe's plus this
   }
   p_ = std::move(image);
+}
+
+void RemainderTape::settle() {
+  // N is the fixed point of a linear map: every op takes its arguments' N times constants, the
+  // same for every symbol and power of s_tau, so the roots' integrands are d_i = sum_j A_ij N_j +
+  // g_i (A: the Jacobian at the centre the ops make, g: the held values' rows) and the integral
+  // acts on the powers of s_tau alone (W). For each symbol, (I - A (x) W) N = x0's row + W g: one
+  // small solve (n powers x variables) for all symbols. Any N is sound (the remainder is checked);
+  // an unsolvable system (a step far too long) leaves x0's.
+  const std::size_t n = roots_.size(), L = lr_.count, R = rows_per_, S = R * L;
+  n_.assign(n * S, 0.0);
+  for (std::size_t i = 0; i < n; ++i) std::copy_n(x0n_.data() + i * L, L, n_.data() + i * S);
+  if (L == 0) return;
+  std::vector<double> alpha(ops_.size() * n, 0.0), gamma(ops_.size() * L, 0.0);
+  using K = Op::Kind;
+  for (std::size_t k = 0; k < ops_.size(); ++k) {
+    const Op& op = ops_[k];
+    double* al = alpha.data() + k * n;
+    double* ga = gamma.data() + k * L;
+    const double* aa = op.a >= 0 ? alpha.data() + static_cast<std::size_t>(op.a) * n : nullptr;
+    const double* ab = op.b >= 0 ? alpha.data() + static_cast<std::size_t>(op.b) * n : nullptr;
+    const double* gA = op.a >= 0 ? gamma.data() + static_cast<std::size_t>(op.a) * L : nullptr;
+    const double* gB = op.b >= 0 ? gamma.data() + static_cast<std::size_t>(op.b) * L : nullptr;
+    switch (op.kind) {
+      case K::variable: al[op.a] = 1.0; break;
+      case K::fixed:
+        if (op.row >= 0) std::copy_n(rows_.data() + static_cast<std::size_t>(op.row) * L, L, ga);
+        break;
+      case K::neg:
+        for (std::size_t j = 0; j < n; ++j) al[j] = -aa[j];
+        for (std::size_t j = 0; j < L; ++j) ga[j] = -gA[j];
+        break;
+      case K::add:
+        for (std::size_t j = 0; j < n; ++j) al[j] = aa[j] + ab[j];
+        for (std::size_t j = 0; j < L; ++j) ga[j] = gA[j] + gB[j];
+        break;
+      case K::mul:
+        for (std::size_t j = 0; j < n; ++j) al[j] = op.ca * ab[j] + op.cb * aa[j];
+        for (std::size_t j = 0; j < L; ++j) ga[j] = op.ca * gB[j] + op.cb * gA[j];
+        break;
+      case K::scale: {
+        const double m = op.ha.mid();
+        for (std::size_t j = 0; j < n; ++j) al[j] = m * aa[j];
+        for (std::size_t j = 0; j < L; ++j) ga[j] = m * gA[j];
+        break;
+      }
+    }
+  }
+  // W: row q of an integrand goes to q + 1 (kept while q + 2 <= top_) times w / (q + 1), and to
+  // row 0 times (-1)^q w / (q + 1) (TaylorModel::integrate).
+  Eigen::MatrixXd W = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(R), static_cast<Eigen::Index>(R));
+  for (std::size_t q = 0; q < R; ++q) {
+    const double k = (w_ / Interval(static_cast<double>(q + 1))).mid();
+    if (static_cast<int>(q) + 2 <= top_) W(static_cast<Eigen::Index>(q + 1), static_cast<Eigen::Index>(q)) += k;
+    W(0, static_cast<Eigen::Index>(q)) += q % 2 == 0 ? k : -k;
+  }
+  const auto N = static_cast<Eigen::Index>(n * R);
+  Eigen::MatrixXd M = Eigen::MatrixXd::Identity(N, N), B = Eigen::MatrixXd::Zero(N, static_cast<Eigen::Index>(L));
+  for (std::size_t i = 0; i < n; ++i) {
+    const double* al = alpha.data() + static_cast<std::size_t>(roots_[i].op) * n;
+    const double* ga = gamma.data() + static_cast<std::size_t>(roots_[i].op) * L;
+    for (std::size_t q = 0; q < R; ++q) {
+      const auto row = static_cast<Eigen::Index>(i * R + q);
+      for (std::size_t j = 0; j < n; ++j)
+        for (std::size_t r = 0; r < R; ++r) M(row, static_cast<Eigen::Index>(j * R + r)) -= al[j] * W(static_cast<Eigen::Index>(q), static_cast<Eigen::Index>(r));
+      for (std::size_t c = 0; c < L; ++c) B(row, static_cast<Eigen::Index>(c)) = (q == 0 ? x0n_[i * L + c] : 0.0) + W(static_cast<Eigen::Index>(q), 0) * ga[c];
+    }
+  }
+  const Eigen::MatrixXd X = M.partialPivLu().solve(B);
+  if (!X.allFinite()) return;
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t q = 0; q < R; ++q)
+      for (std::size_t c = 0; c < L; ++c) n_[i * S + q * L + c] = X(static_cast<Eigen::Index>(i * R + q), static_cast<Eigen::Index>(c));
 }
 
 void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound) {

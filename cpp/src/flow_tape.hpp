@@ -11,8 +11,11 @@
 //        step's remainder symbols, the engine's noise and neuron symbols): s_r s_tau^q, q below
 //        the linear order. A product keeps them only times the other factor's constant (the
 //        rest is bounded), so they follow the ODE's Jacobian at the centre, a linear map: the
-//        tape keeps them as a dense matrix per operation (powers of s_tau x symbols) and
-//        iterates them apart from the sorted terms of the state and time symbols.
+//        tape keeps them as a dense matrix per operation (powers of s_tau x symbols), apart from
+//        the sorted terms of the state and time symbols, and solves for their fixed point.
+//        The record is the last Picard pass: made at p right to degree order - 1, its image is
+//        the step's polynomial, and each op moves by what the image's new terms (degree `order`)
+//        make of it, kept times constants and bounded by ranges like the linear symbols' terms.
 // Sound: with a = pa + ea (ea in ra), b = pb + eb (eb in rb) and pa pb in q + F (the product of
 //        the polynomials, F its truncation and rounding): ab in q + F + range(pa) rb + range(pb) ra
 //        + ra rb; with pa = aH + aN (aN the linear symbols' terms, c_a aH's constant): aH bN =
@@ -54,15 +57,12 @@ class RemainderTape {
   // `order`. p: the integrated variables' polynomials without linear symbols (ode.variables'
   // order), right up to degree order - 1 (order - 1 Picard passes): recorded there, the image is
   // the step's polynomial, and the tape moves to it (the last pass and the record in one
-  // evaluation). N: x0's linear symbols' terms carried through the step, iterated here;
-  // the other values held at `values` (full models); x0 with its remainders. `enough`: N is
-  // iterated until a pass moves it by at most this much (summed over its coefficients), a part of
-  // the remainder to come. Nothing when a model has a linear symbol in a higher term or a value
-  // leaves the tape's scope.
+  // evaluation). N: x0's linear symbols' terms carried through the step, solved for here;
+  // the other values held at `values` (full models); x0 with its remainders. Nothing when a model
+  // has a linear symbol in a higher term or a value leaves the tape's scope.
   static std::optional<RemainderTape> record(const FlowOde& ode, const std::vector<TaylorModel>& values,
                                              const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
-                                             const LinearRange& lr, int order, int linear_order, std::uint32_t tau, const Interval& w,
-                                             double enough = 0.0);
+                                             const LinearRange& lr, int order, int linear_order, std::uint32_t tau, const Interval& w);
   // Per variable i: an enclosure of range(P(p + N + J)_i - (p + N)_i) (J[i]: variable i's remainder).
   std::vector<Interval> deviation(const std::vector<Interval>& J) const;
   // Over the step, p + N + J: variable i's box, and its model at the step's end (s_tau = 1).
@@ -90,6 +90,8 @@ class RemainderTape {
   // powers of s_tau): the image into `image`; `bound`: also every remainder part (Op::fixed, ra,
   // rb; Root::fixed, polynomial) from the H parts' (fixed_h, ...).
   void linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound);
+  // N, the linear symbols' terms over the step: the fixed point of their linear Picard operator.
+  void settle();
   // From the ops recorded at p to the ops at the image (the flowpipe's polynomial), which becomes p.
   void shift(std::vector<TaylorModel>& image, int order, int linear_order);
 

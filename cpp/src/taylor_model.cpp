@@ -849,7 +849,9 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
   std::array<Interval, P> q;
   std::array<double, P> qm{}, kept{}, dropped{};  // per power p: mid(q_p), sum |c| kept / dropped
   std::array<std::size_t, P> n_kept{}, n_dropped{};
-  for (std::size_t p = 0; p < P; ++p) {
+  // Powers of s_j up to the model's degree occur (each factor w / (p + 1) an interval division).
+  const std::size_t powers = static_cast<std::size_t>(std::max(high_.empty() ? 1 : high_.back().first.degree, 1)) + 1;
+  for (std::size_t p = 0; p < powers; ++p) {
     q[p] = w / Interval(static_cast<double>(p + 1));
     qm[p] = q[p].mid();
   }
@@ -934,7 +936,7 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
       ledger.add(a);
     });
   }
-  for (std::size_t p = 0; p < P; ++p) {
+  for (std::size_t p = 0; p < powers; ++p) {
     const double rad = rounding::max(sub_up(q[p].hi(), qm[p]), sub_up(qm[p], q[p].lo()));
     if (n_kept[p]) rem += Interval::symmetric(rounding::mul_up(inflate_sum(kept[p], n_kept[p]), rad));
     if (n_dropped[p]) rem += Interval::symmetric(rounding::mul_up(inflate_sum(dropped[p], n_dropped[p]), q[p].mag()));
