@@ -256,14 +256,21 @@ TEST_CASE("flow: a finite-time blow-up is flow_not_validated, never a bounded an
   if (!r.times.empty()) CHECK(r.times.back() < 0.1);
 }
 
-TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
-  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
+namespace {
+FlowSettings adaptive(double duration, double tolerance, int order) {
   FlowSettings st;
-  st.duration = Interval(1.0);
+  st.duration = Interval(duration);
   st.step = 0.1;
   st.adaptive = true;
-  st.tolerance = 1e-7;
-  st.order = 5;
+  st.tolerance = tolerance;
+  st.order = order;
+  return st;
+}
+}  // namespace
+
+TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
+  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
+  FlowSettings st = adaptive(1.0, 1e-7, 5);
   const FlowResult r = integrate_flow(ode, box_models({Interval(1.4, 1.41), Interval(2.4, 2.41)}), st, 2);
   REQUIRE(r.ok);
   CHECK(r.times.back() == 1.0);
@@ -293,14 +300,9 @@ TEST_CASE("flow: adaptive steps halve only while halving pays") {
   // truncation, over the tolerance at any step; halving on regardless sat at the floor (1810
   // steps); the whole step is taken instead, and the flowpipe still holds the solutions.
   const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
-  FlowSettings st;
-  st.duration = Interval(10.0);
-  st.step = 0.1;
-  st.adaptive = true;
-  st.tolerance = 1e-4;
+  FlowSettings st = adaptive(10.0, 1e-4, 4);
   st.min_step = 0.002;
   st.max_step = 0.1;
-  st.order = 4;
   const std::vector<Interval> box = {Interval(1.1, 1.4), Interval(2.35, 2.45)};
   const FlowResult r = integrate_flow(ode, box_models(box), st, 2);
   REQUIRE(r.ok);
@@ -330,9 +332,11 @@ namespace {
 struct HeldNoise {
   FlowOde ode = ode_of({"x", "y", "u"}, {"-x * u + y", "x^2 * u / 2 - y"});
   std::vector<TaylorModel> values = {TaylorModel::symbol(0, 1.0, 0.2), TaylorModel::symbol(1, 0.5, 0.2), TaylorModel::symbol(2, 1.0, 0.5)};
-  double step = 0.05;
   int order = 5;
+  double step = 0.05;
   bool remainder_symbols = true;
+  HeldNoise() = default;
+  HeldNoise(int o, double h) : order(o), step(h) {}
   FlowResult run(bool tape) const {
     FlowOde o = ode;
     o.variables = {0, 1};
@@ -356,9 +360,7 @@ TEST_CASE("flow tape: at low order and long steps, within 1.5 % below and 10 % a
     for (double step : {0.1, 0.25}) {
       CAPTURE(order);
       CAPTURE(step);
-      HeldNoise h;
-      h.order = order;
-      h.step = step;
+      HeldNoise h(order, step);
       h.values[2] = TaylorModel(Interval(1.0));
       h.remainder_symbols = false;
       const FlowResult t = h.run(true), f = h.run(false);
@@ -409,10 +411,7 @@ TEST_CASE("flow tape: sampled solutions with held noise stay in every segment an
     for (double step : {0.05, 0.25}) {
       CAPTURE(order);
       CAPTURE(step);
-      HeldNoise h;
-      h.order = order;
-      h.step = step;
-      CHECK(held_noise_escapes(h) == 0);
+      CHECK(held_noise_escapes(HeldNoise(order, step)) == 0);
     }
 }
 
