@@ -56,7 +56,7 @@ struct FlowSettings {
   // 24-31 % fewer instructions than the full order, widths within 0.2 % (BENCHMARKS.md).
   int linear_order = 3;
   // A polynomial ODE goes through a tape (cpp/src/flow_tape.hpp): the remainder guesses replayed in
-  // interval arithmetic, the linear symbols' terms as dense rows; 2-2.5x fewer instructions on
+  // interval arithmetic, the linear symbols' terms as dense rows; 2.5-3x fewer instructions on
   // small systems (BENCHMARKS.md). False: every Picard pass in full (the reference the tape's tests
   // compare with).
   bool tape = true;
