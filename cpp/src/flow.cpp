@@ -26,12 +26,12 @@ class Picard {
  public:
   Picard(const FlowOde& ode, const std::vector<TaylorModel>& values, int order, int linear_order, std::uint32_t tau, const Interval& w)
       : ode_(ode), vals_(values), order_(order), linear_order_(linear_order), tau_(tau), w_(w) {}
+  int order() const { return order_; }
 
   // x0 + integral of f(x) over [0, t], each model truncated to the order (or `order`, when
   // given). `start`: the models at t = 0 (with their remainders for the enclosure, without for
   // the polynomial iteration).
   // `keep`: the degree start's terms are kept to (default: the order of the pass).
-  int order() const { return order_; }
   std::vector<TaylorModel> operator()(const std::vector<TaylorModel>& x, const std::vector<TaylorModel>& start, int order = 0,
                                       int keep = 0) const {
     const int k = order > 0 ? order : order_;
@@ -158,8 +158,10 @@ std::optional<std::vector<Interval>> remainder(const Image& image, const std::ve
 // A polynomial ODE goes through the tape (flow_tape.hpp): the polynomial over the state and time
 // symbols by Picard passes, the linear symbols' terms and every remainder in the tape; any other
 // is evaluated in full, remainders included, for each guess.
-std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>& x0,
-                                   const FlowSettings& st, std::uint32_t tau, const Interval& w, const std::vector<double>* guess) {
+// `held`: the values without their linear symbols' terms when the tape takes the ODE, else null.
+std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorModel>& values, const std::vector<TaylorModel>* held,
+                                   const std::vector<TaylorModel>& x0, const FlowSettings& st, std::uint32_t tau, const Interval& w,
+                                   const std::vector<double>* guess) {
   const int order = st.order;
   const std::size_t n = x0.size();
   Step s;
@@ -170,20 +172,19 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
     return std::optional<Step>(std::move(s));
   };
   try {
-    if (st.tape && flow_detail::RemainderTape::supports(ode, values.size())) {
+    if (held) {
       const flow_detail::LinearRange lr = flow_detail::LinearRange::of(values, x0);
-      std::vector<TaylorModel> held(values.size()), start(n);
-      std::vector<double> row(lr.count);
+      std::vector<TaylorModel> x0h(n), start(n);
+      std::vector<double> x0n(n * lr.count);
       bool split = true;
-      for (std::size_t v = 0; split && v < values.size(); ++v) split = lr.split(values[v], held[v], row.data());
       for (std::size_t i = 0; split && i < n; ++i) {
-        split = lr.split(x0[i], start[i], row.data());
-        start[i] = start[i].polynomial_part();
+        split = lr.split(x0[i], x0h[i], x0n.data() + i * lr.count);
+        start[i] = x0h[i].polynomial_part();
       }
       if (split) {
-        const Picard P(ode, held, order, st.linear_order, tau, w);
+        const Picard P(ode, *held, order, st.linear_order, tau, w);
         const std::vector<TaylorModel> p = polynomial(P, start, order - 1, st.linear_order);  // the tape makes the last
-        if (const auto tape = flow_detail::RemainderTape::record(ode, values, p, x0, lr, order, st.linear_order, tau, w)) {
+        if (const auto tape = flow_detail::RemainderTape::record(ode, values, p, x0h, x0n, lr, order, st.linear_order, tau, w)) {
           const auto J = remainder([&](const std::vector<Interval>& j) { return tape->deviation(j); }, x0, guess);
           if (!J) return std::nullopt;
           for (std::size_t i = 0; i < n; ++i) {
@@ -250,6 +251,16 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   // are taken over the tolerance from then on (`spread`, until one grows within it), and the
   // next step tries twice the length.
   double spread = 0.0;
+  // The held values without their linear symbols' terms, for the tape's Picard passes: once, as
+  // they stay over the flow (the integrated ones are replaced at every pass).
+  std::optional<std::vector<TaylorModel>> held;
+  if (st.tape && flow_detail::RemainderTape::supports(ode, values.size())) {
+    const flow_detail::LinearRange lr = flow_detail::LinearRange::of(values, {});
+    std::vector<double> row(lr.count);
+    held.emplace(values.size());
+    for (std::size_t v = 0; held && v < values.size(); ++v)
+      if (!lr.split(values[v], (*held)[v], row.data())) held.reset();
+  }
   while (t < stop) {
     std::optional<Step> s, whole;  // whole: the step tried before the halving under way
     double tried = h;
@@ -261,7 +272,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       // The real length of [t, end], enclosed (the difference of doubles may round; the last
       // step ends at the real duration).
       const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
-      s = validated_step(ode, values, x, st, tau, w, tried == growth_for ? &growth : nullptr);
+      s = validated_step(ode, values, held ? &*held : nullptr, x, st, tau, w, tried == growth_for ? &growth : nullptr);
       if (whole && (!s || 2.0 * s->remainder_width > kPay * whole->remainder_width)) {  // halving did not pay
         s = std::move(whole);
         tried *= 2.0;

@@ -211,8 +211,8 @@ class TapeRecorder {
 };
 
 std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std::vector<TaylorModel>& values,
-                                                   const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
-                                                   const LinearRange& lr, int order, int linear_order, std::uint32_t tau,
+                                                   const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0h,
+                                                   const std::vector<double>& x0n, const LinearRange& lr, int order, int linear_order, std::uint32_t tau,
                                                    const Interval& w) {
   RemainderTape tape;
   tape.lr_ = lr;
@@ -222,13 +222,11 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
   tape.tau_ = tau;
   tape.w_ = w;
   tape.time_ = Interval(0.0, 2.0) * w;  // as integrate() widens a remainder
-  const std::size_t n = x0.size(), L = lr.count;
-  tape.x0n_.assign(n * L, 0.0);
+  const std::size_t n = x0h.size();
+  tape.x0n_ = x0n;
   TapeRecorder rec(tape, ode, values, order);
   std::vector<TaylorModel> image(n);
   for (std::size_t i = 0; i < n; ++i) {
-    TaylorModel x0h;
-    if (!lr.split(x0[i], x0h, tape.x0n_.data() + i * L)) return std::nullopt;
     std::optional<TapeRecorder::Value> d = rec.record(ode.rhs[i]);
     if (!d) return std::nullopt;
     Root root;
@@ -238,18 +236,16 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
     root.truncated = q.take_remainder();
     q.integrate(tau, w, order, linear_order);
     const Interval integral = q.take_remainder();
-    const Interval rem0 = x0h.take_remainder();
-    q += x0h;
+    q += x0h[i].polynomial_part();
     q.truncate(order);
-    tape.root_h_fixed_.push_back(integral + q.take_remainder() + rem0);
+    tape.root_h_fixed_.push_back(integral + q.take_remainder() + x0h[i].remainder());
     tape.root_h_poly_.push_back(Interval(0.0));
     image[i] = std::move(q);
     tape.roots_.push_back(root);
   }
   tape.shift(image, order, linear_order);
   tape.settle();
-  std::vector<double> next;
-  tape.linear_pass(tape.n_, next, true);
+  tape.bound_linear();
   return tape;
 }
 
@@ -382,11 +378,13 @@ void RemainderTape::settle() {
       for (std::size_t c = 0; c < L; ++c) n_[i * S + q * L + c] = X(static_cast<Eigen::Index>(i * R + q), static_cast<Eigen::Index>(c));
 }
 
-void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound) {
+void RemainderTape::bound_linear() {
+  const std::vector<double>& n = n_;
   using rounding::add_up;
   const std::size_t L = lr_.count, R = rows_per_, S = R * L;
   thread_local std::vector<double> z;
   thread_local std::vector<Interval> range;  // per op: the range of its N
+  thread_local std::vector<double> image;     // per root: its image's N
   z.resize(ops_.size() * S);  // every op writes all of its S
   range.assign(ops_.size(), Interval(0.0));
   using K = Op::Kind;
@@ -406,14 +404,12 @@ void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double
         for (std::size_t j = 0; j < S; ++j) out[j] = -za[j];
         break;
       case K::add:
-        for (std::size_t j = 0; j < S; ++j) out[j] = za[j] + zb[j];
-        if (bound) for (std::size_t j = 0; j < S; ++j) ledger.add(out[j]);
+        for (std::size_t j = 0; j < S; ++j) {
+          out[j] = za[j] + zb[j];
+          ledger.add(out[j]);
+        }
         break;
       case K::mul:  // c_a bN + c_b aN
-        if (!bound) {
-          for (std::size_t j = 0; j < S; ++j) out[j] = op.ca * zb[j] + op.cb * za[j];
-          break;
-        }
         for (std::size_t j = 0; j < S; ++j) {
           const double u = op.ca * zb[j], v = op.cb * za[j];
           out[j] = u + v;
@@ -424,12 +420,13 @@ void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double
         break;
       case K::scale: {
         const double m = op.ha.mid();
-        for (std::size_t j = 0; j < S; ++j) out[j] = m * za[j];
-        if (bound) for (std::size_t j = 0; j < S; ++j) ledger.add(out[j]);
+        for (std::size_t j = 0; j < S; ++j) {
+          out[j] = m * za[j];
+          ledger.add(out[j]);
+        }
         break;
       }
     }
-    if (!bound) continue;
     double sum = 0.0;
     for (std::size_t j = 0; j < S; ++j) sum += std::fabs(out[j]);
     range[k] = Interval::symmetric(inflate_sum(sum, S));  // each term is odd in its linear symbol
@@ -491,7 +488,6 @@ void RemainderTape::linear_pass(const std::vector<double>& n, std::vector<double
         ledger.add(o[j]);
       }
     }
-    if (!bound) continue;
     double rem = ledger.bound();
     for (std::size_t q = 0; q < R; ++q) {
       const double rad = rounding::max(rounding::sub_up(qw[q].hi(), qm[q]), rounding::sub_up(qm[q], qw[q].lo()));

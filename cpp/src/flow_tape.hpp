@@ -57,12 +57,14 @@ class RemainderTape {
   // `order`. p: the integrated variables' polynomials without linear symbols (ode.variables'
   // order), right up to degree order - 1 (order - 1 Picard passes): recorded there, the image is
   // the step's polynomial, and the tape moves to it (the last pass and the record in one
-  // evaluation). N: x0's linear symbols' terms carried through the step, solved for here;
-  // the other values held at `values` (full models); x0 with its remainders. Nothing when a model
-  // has a linear symbol in a higher term or a value leaves the tape's scope.
+  // evaluation). N: x0's linear symbols' terms carried through the step, solved for here. The
+  // other values held at `values` (full models). x0 split by `lr`: x0h the rest with the
+  // remainders, x0n the linear rows (lr.count each). Nothing when a value leaves the tape's
+  // scope (a linear symbol in a higher term).
   static std::optional<RemainderTape> record(const FlowOde& ode, const std::vector<TaylorModel>& values,
-                                             const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0,
-                                             const LinearRange& lr, int order, int linear_order, std::uint32_t tau, const Interval& w);
+                                             const std::vector<TaylorModel>& p, const std::vector<TaylorModel>& x0h,
+                                             const std::vector<double>& x0n, const LinearRange& lr, int order, int linear_order,
+                                             std::uint32_t tau, const Interval& w);
   // Per variable i: an enclosure of range(P(p + N + J)_i - (p + N)_i) (J[i]: variable i's remainder).
   std::vector<Interval> deviation(const std::vector<Interval>& J) const;
   // Over the step, p + N + J: variable i's box, and its model at the step's end (s_tau = 1).
@@ -86,10 +88,9 @@ class RemainderTape {
     Interval fixed{0.0};       // the integral's own remainder, the sum with x0 (its remainder too), the truncation
     Interval polynomial{0.0};  // range of the image's polynomial minus p + N
   };
-  // One pass of the linear symbols' terms through the operations at N = n (per variable, rows of
-  // powers of s_tau): the image into `image`; `bound`: also every remainder part (Op::fixed, ra,
-  // rb; Root::fixed, polynomial) from the H parts' (fixed_h, ...).
-  void linear_pass(const std::vector<double>& n, std::vector<double>& image, bool bound);
+  // The linear symbols' terms through the operations at N (n_): every remainder part (Op::fixed,
+  // ra, rb; Root::fixed, polynomial) from the H parts' (fixed_h, ...), their roundings counted.
+  void bound_linear();
   // N, the linear symbols' terms over the step: the fixed point of their linear Picard operator.
   void settle();
   // From the ops recorded at p to the ops at the image (the flowpipe's polynomial), which becomes p.
