@@ -238,8 +238,7 @@ std::optional<RemainderTape> RemainderTape::record(const FlowOde& ode, const std
     const Interval integral = q.take_remainder();
     q += x0h[i].polynomial_part();
     q.truncate(order);
-    tape.root_h_fixed_.push_back(integral + q.take_remainder() + x0h[i].remainder());
-    tape.root_h_poly_.push_back(Interval(0.0));
+    root.fixed_h = integral + q.take_remainder() + x0h[i].remainder();
     image[i] = std::move(q);
     tape.roots_.push_back(root);
   }
@@ -299,8 +298,8 @@ void RemainderTape::shift(std::vector<TaylorModel>& image, int order, int linear
     d.truncate(order);
     roots_[i].truncated += d.take_remainder();
     d.integrate(tau_, w_, order, linear_order);
-    root_h_fixed_[i] += d.take_remainder();
-    root_h_poly_[i] = d.poly_range();  // the image's polynomial is the flowpipe's plus this
+    roots_[i].fixed_h += d.take_remainder();
+    roots_[i].polynomial_h = d.poly_range();  // the image's polynomial is the flowpipe's plus this
   }
   p_ = std::move(image);
 }
@@ -501,8 +500,8 @@ void RemainderTape::bound_linear() {
       diff_ledger.add(e);
       diff += std::fabs(e);
     }
-    roots_[i].fixed = root_h_fixed_[i] + Interval::symmetric(rem);
-    roots_[i].polynomial = root_h_poly_[i] + Interval::symmetric(add_up(inflate_sum(diff, S), diff_ledger.bound()));
+    roots_[i].fixed = roots_[i].fixed_h + Interval::symmetric(rem);
+    roots_[i].polynomial = roots_[i].polynomial_h + Interval::symmetric(add_up(inflate_sum(diff, S), diff_ledger.bound()));
   }
 }
 

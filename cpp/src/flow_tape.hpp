@@ -87,6 +87,7 @@ class RemainderTape {
     Interval truncated{0.0};   // the derivative's truncation to the order, before the integral
     Interval fixed{0.0};       // the integral's own remainder, the sum with x0 (its remainder too), the truncation
     Interval polynomial{0.0};  // range of the image's polynomial minus p + N
+    Interval fixed_h{0.0}, polynomial_h{0.0};  // the same without N (record, shift)
   };
   // The linear symbols' terms through the operations at N (n_): every remainder part (Op::fixed,
   // ra, rb; Root::fixed, polynomial) from the H parts' (fixed_h, ...), their roundings counted.
@@ -101,7 +102,6 @@ class RemainderTape {
   std::vector<TaylorModel> p_;     // the variables' polynomials without N
   std::vector<double> n_, x0n_;    // N per variable (rows() x lr_.count), x0's (lr_.count)
   std::vector<double> rows_;       // fixed values' linear rows, lr_.count each
-  std::vector<Interval> root_h_fixed_, root_h_poly_;
   LinearRange lr_;
   std::size_t rows_per_ = 1;       // powers of s_tau kept: min(order, linear_order), at least 1
   int top_ = 0;                    // min(order, linear_order): the linear symbols' highest degree
