@@ -43,11 +43,12 @@ ODES = {
 }
 
 
-def flow_problem(variables, odes, box, period, samples, step, order, model="tight") -> str:
+def flow_problem(variables, odes, box, period, samples, step, order, model="tight", precondition=False) -> str:
     return json.dumps({
         "format": "sdcp-problem/1", "variables": variables,
         "initial": {"mode": "m", "box": dict(zip(variables, box))}, "steps": samples,
-        "modes": {"m": {"update": [{"flow": {"odes": odes, "duration": period, "step": step, "order": order}}]}},
+        "modes": {"m": {"update": [{"flow": {"odes": odes, "duration": period, "step": step, "order": order,
+                                             "precondition": precondition}}]}},
         "options": {"model": model}})
 
 
@@ -64,9 +65,9 @@ def sample_points(box, n_random: int, rng) -> list[list[float]]:
     return corners + faces + inside
 
 
-def escapes_of(name: str, model: str, n_random: int, inner_times: int = 5, digits: int = 20) -> int:
+def escapes_of(name: str, model: str, n_random: int, inner_times: int = 5, digits: int = 20, precondition: bool = False) -> int:
     variables, odes, f, box, period, samples, step, order = ODES[name]
-    res = json.loads(_core.verify(flow_problem(variables, odes, box, period, samples, step, order, model), ".", 1))
+    res = json.loads(_core.verify(flow_problem(variables, odes, box, period, samples, step, order, model, precondition), ".", 1))
     assert res["status"] == "ok", res["subsets"][0]["error"]
     steps = res["steps"]
     rng = np.random.default_rng(11)
@@ -88,17 +89,21 @@ def escapes_of(name: str, model: str, n_random: int, inner_times: int = 5, digit
     return bad
 
 
-# one ODE in the default run, every one with -m slow (a long sweep)
+# one ODE in the default run, every one with -m slow (a long sweep); with and without
+# preconditioned steps (each step from the set's box, composed afterwards)
+@pytest.mark.parametrize("precondition", [False, True])
 @pytest.mark.parametrize("name", [n if n == "van der pol" else pytest.param(n, marks=pytest.mark.slow) for n in ODES])
-def test_no_high_precision_solution_escapes_the_flowpipe(name: str) -> None:
-    assert escapes_of(name, "tight", n_random=1) == 0, f"{name}: escapes"
+def test_no_high_precision_solution_escapes_the_flowpipe(name: str, precondition: bool) -> None:
+    assert escapes_of(name, "tight", n_random=1, precondition=precondition) == 0, f"{name}: escapes"
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("precondition", [False, True])
 @pytest.mark.parametrize("model", ["tight", "verisig"])
 @pytest.mark.parametrize("name", list(ODES))
-def test_no_high_precision_solution_escapes_the_flowpipe_long(name: str, model: str) -> None:
-    assert escapes_of(name, model, n_random=40, inner_times=11, digits=30) == 0, f"{name} ({model}): escapes"
+def test_no_high_precision_solution_escapes_the_flowpipe_long(name: str, model: str, precondition: bool) -> None:
+    assert escapes_of(name, model, n_random=40, inner_times=11, digits=30, precondition=precondition) == 0, \
+        f"{name} ({model}, precondition {precondition}): escapes"
 
 
 # -- closed loops with a flow item -------------------------------------------------------------
@@ -107,7 +112,7 @@ K1, K2, PERIOD, STEPS = 2.0, 3.0, 0.1, 12
 EDGES, ETA = [-1.0, 0.45, 0.55, 2.0], [0.02, 0.01, 0.03]
 
 
-def loop_problem(model: str, merge: str, subsets: int) -> str:
+def loop_problem(model: str, merge: str, subsets: int, precondition: bool = False) -> str:
     return json.dumps({
         "format": "sdcp-problem/1", "variables": ["x", "v"], "locals": ["y", "u"],
         "initial": {"mode": "m", "box": {"x": [0.4, 0.6], "v": [-0.1, 0.1]}, "split": {"x": subsets}},
@@ -115,7 +120,7 @@ def loop_problem(model: str, merge: str, subsets: int) -> str:
         "modes": {"m": {"update": [
             {"measure": "y", "expr": "x", "bound": {"kind": "region", "variable": "x", "edges": EDGES, "eta": ETA}},
             {"assign": "u", "expr": f"-{K1} * y - {K2} * v"},
-            {"flow": {"odes": {"x": "v", "v": "u"}, "duration": PERIOD, "step": 0.05, "order": 3}}]}},
+            {"flow": {"odes": {"x": "v", "v": "u"}, "duration": PERIOD, "step": 0.05, "order": 3, "precondition": precondition}}]}},
         "options": {"model": model, "merge": merge, "record_branches": True}})
 
 
@@ -137,10 +142,11 @@ def noise_scales(n: int, steps: int, rng) -> np.ndarray:
     return np.select([k == 0, k == 1, k == 2, k == 3], [extreme, s, one_sign, switched])
 
 
+@pytest.mark.parametrize("precondition", [False, True])
 @pytest.mark.parametrize("model, merge", [(m, p) for m in ("tight", "verisig") for p in ("none", "opp", "greedy", "join", "max")])
-def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str) -> None:
+def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str, precondition: bool) -> None:
     subsets = 4
-    res = json.loads(_core.verify(loop_problem(model, merge, subsets), ".", 2))
+    res = json.loads(_core.verify(loop_problem(model, merge, subsets, precondition), ".", 2))
     assert res["status"] in ("ok", "left_regions"), res["status"]
     rng = np.random.default_rng(5)
     n = 4000

@@ -241,6 +241,7 @@ BAD = [
     (lambda o: o["flow"].update(step=0.5), r"flow.step must be a number in \(0, period"),
     (lambda o: o["flow"].update(step="adaptive"), "needs a 'tolerance'"),
     (lambda o: o["flow"].update(order=1), r"flow.order must be an integer in \[2, 8\]"),
+    (lambda o: o["flow"].update(precondition="yes"), "flow.precondition must be true or false"),
     (lambda o: o["flow"].pop("step"), "'flow' must be"),
     (lambda o: o["controller"]["outputs"].append({"name": "u2"}), "maps 2 inputs to 1 outputs, but controller.inputs lists 2 and controller.outputs 2"),
     (lambda o: o["controller"].update(output="u"), "'outputs', or 'output' and 'saturation', not both"),
@@ -316,6 +317,10 @@ def test_adaptive_flow_steps_reach_the_engine_and_bad_ranges_are_refused() -> No
     system = System.from_json(loop(flow=flow))
     item = [i for i in system.problem(None, {"x": (0.9, 1.0), "v": (-0.1, 0.0)}, 1, 2)["modes"]["run"]["update"] if "flow" in i][0]
     assert item["flow"]["min_step"] == 0.01 and item["flow"]["max_step"] == 0.1
+    assert "precondition" not in item["flow"]  # the engine's default (adaptive: preconditioned)
+    item = [i for i in System.from_json(loop(flow={**flow, "precondition": False})).problem(
+        None, {"x": (0.9, 1.0), "v": (-0.1, 0.0)}, 1, 2)["modes"]["run"]["update"] if "flow" in i][0]
+    assert item["flow"]["precondition"] is False
     for bad, text in [({"min_step": 0.2, "max_step": 0.1}, "at most max_step"), ({"max_step": 0.3}, "max_step must be a number in"),
                       ({"step": 0.05, "tolerance": None, "min_step": 0.01}, "adaptive")]:
         f = {k: v for k, v in {**flow, **bad}.items() if v is not None}

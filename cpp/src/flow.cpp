@@ -93,7 +93,7 @@ std::vector<TaylorModel> polynomial(const Picard& P, const std::vector<TaylorMod
   std::vector<TaylorModel> start_rest(n), start_linear(n);
   bool linear_terms = false;
   for (std::size_t i = 0; i < n; ++i) {
-    start_poly[i].split_copy(LinearSymbols::first(), LinearSymbols::full(), start_rest[i], start_linear[i]);
+    start_poly[i].split_copy(LinearSymbols::scope(), start_rest[i], start_linear[i]);
     linear_terms = linear_terms || start_linear[i].degree() > 0;  // (its constant is 0)
   }
   std::vector<TaylorModel> p = linear_terms ? start_rest : start_poly;
@@ -221,6 +221,27 @@ std::optional<Step> validated_step(const FlowOde& ode, const std::vector<TaylorM
   }
 }
 
+// Preconditioning (FlowSettings::precondition): per variable, c + a r_i (r_i = symbol first + i) with
+// c, a the middle and radius of x_i's range, and r_i = (x_i - c) / a, a model whose values lie in
+// [-1, 1] (checked): the step from the box, composed with it, encloses the step from x. False when
+// a range is unbounded.
+bool precondition(const std::vector<TaylorModel>& x, std::uint32_t first, std::vector<TaylorModel>& box,
+                  std::vector<TaylorModel>& unbox) {
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const Interval r = x[i].range();
+    if (!r.is_finite()) return false;
+    const double c = r.mid();
+    TaylorModel d = x[i];
+    d.add_constant(Interval(-c));
+    const double a = rounding::add_up(rounding::mul_up(d.range().mag(), 1.0 + 0x1p-40), 1e-300);
+    d.scale(Interval(1.0) / Interval(a));
+    if (!Interval(-1.0, 1.0).contains(d.range())) return false;  // (not met: a is over the range)
+    box[i] = TaylorModel::symbol(first + static_cast<std::uint32_t>(i), c, a);
+    unbox[i] = std::move(d);
+  }
+  return true;
+}
+
 }  // namespace
 
 FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& values, const FlowSettings& st,
@@ -234,9 +255,14 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   res.hull.assign(x.size(), Interval(0.0));
   for (std::size_t i = 0; i < x.size(); ++i) res.hull[i] = x[i].range();
   const std::uint32_t tau = first_free_symbol;
-  std::uint32_t next = tau + 1;  // the next remainder symbol
+  // Preconditioned: the box symbols r_i = tau + 1 + i, at full order like time.
+  const auto boxes = static_cast<std::uint32_t>(st.precondition ? x.size() : 0);
+  const std::uint32_t first_remainder = tau + 1 + boxes;
+  std::uint32_t next = first_remainder;  // the next remainder symbol
   std::optional<LinearSymbols> linear;  // the remainder symbols linear (the engine's scope already does)
-  if (!LinearSymbols::active()) linear.emplace(tau + 1);
+  if (!LinearSymbols::active()) linear.emplace(first_remainder);
+  else if (boxes) linear.emplace(LinearSymbols::first(), tau, boxes + 1);
+  std::vector<TaylorModel> from = x, unbox(boxes);  // preconditioned: a step's start, and r = unbox(x)
   const double stop = st.duration.hi();  // the last step ends here, its length taken as the real one
   double t = 0.0, h = std::min(st.step, stop);
   // The last step's own remainder growth, a quarter over: the next step's first guess (any guess
@@ -262,6 +288,11 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       if (!lr.split(values[v], (*held)[v], row.data())) held.reset();
   }
   while (t < stop) {
+    if (boxes && !precondition(x, tau + 1, from, unbox)) {
+      res.error = "the set is unbounded at t = " + std::to_string(t);
+      return res;
+    }
+    const std::vector<TaylorModel>& start = boxes ? from : x;
     std::optional<Step> s, whole;  // whole: the step tried before the halving under way
     double tried = h;
     int halvings = 0;
@@ -272,7 +303,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       // The real length of [t, end], enclosed (the difference of doubles may round; the last
       // step ends at the real duration).
       const Interval w = ((end == stop ? st.duration : Interval(end)) - Interval(t)) * Interval(0.5);
-      s = validated_step(ode, values, held ? &*held : nullptr, x, st, tau, w, tried == growth_for ? &growth : nullptr);
+      s = validated_step(ode, values, held ? &*held : nullptr, start, st, tau, w, tried == growth_for ? &growth : nullptr);
       if (whole && (!s || 2.0 * s->remainder_width > kPay * whole->remainder_width)) {  // halving did not pay
         s = std::move(whole);
         tried *= 2.0;
@@ -300,19 +331,20 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     double end = std::min(t + tried, stop);
     if (stop - end < 1e-9 * st.step) end = stop;
     for (std::size_t i = 0; i < x.size(); ++i)
-      growth[i] = rounding::add_up(1.25 * std::max(0.0, s->remainder[i].mag() - x[i].remainder().mag()), 1e-300);
+      growth[i] = rounding::add_up(1.25 * std::max(0.0, s->remainder[i].mag() - start[i].remainder().mag()), 1e-300);
     growth_for = tried;
     std::vector<Interval> seg = s->box;
     for (std::size_t i = 0; i < x.size(); ++i) {
       res.hull[i] = hull(res.hull[i], seg[i]);
       x[i] = std::move(s->end[i]);
     }
+    if (boxes) x = TaylorModel::composed(x, tau + 1, unbox, st.order);
     if (st.remainder_symbols) {
       if (next - tau - 1 + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {
         // Over the budget: the half of the remainder symbols that weigh least (sum of |coefficient|
         // over the variables) go back into the remainders; the rest are renumbered densely.
         std::vector<std::pair<double, std::uint32_t>> weight;
-        for (std::uint32_t j = tau + 1; j < next; ++j) {
+        for (std::uint32_t j = first_remainder; j < next; ++j) {
           double sum = 0.0;
           for (const TaylorModel& m : x) sum += std::fabs(m.linear(j));
           weight.emplace_back(sum, j);
@@ -326,7 +358,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
         std::vector<std::uint32_t> kept;
         for (std::size_t k = drop; k < weight.size(); ++k) kept.push_back(weight[k].second);
         std::sort(kept.begin(), kept.end());
-        next = tau + 1;
+        next = first_remainder;
         for (std::uint32_t j : kept) map[j] = next++;
         for (std::size_t k = 0; k < drop; ++k) map[weight[k].second] = 0;  // no longer referenced
         for (TaylorModel& m : x) m.renumber(map);
@@ -346,11 +378,11 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     const bool grow = (halvings == 0 && s->remainder_width < 0.1 * st.tolerance) || climb;
     h = st.adaptive && grow ? std::min({2.0 * tried, 64.0 * st.step, st.max_step}) : st.adaptive ? tried : st.step;
   }
-  // The remainder symbols move down over the time symbol: first_free_symbol, ...
+  // The remainder symbols move down over the time and box symbols: first_free_symbol, ...
   std::vector<std::uint32_t> map(next);
-  for (std::uint32_t j = 0; j < next; ++j) map[j] = j < tau ? j : j == tau ? tau : j - 1;
+  for (std::uint32_t j = 0; j < next; ++j) map[j] = j < first_remainder ? std::min(j, tau) : j - (first_remainder - tau);
   for (TaylorModel& m : x) m.renumber(map);
-  res.new_symbols = next - tau - 1;
+  res.new_symbols = next - first_remainder;
   res.end = std::move(x);
   res.ok = true;
   return res;

@@ -12,8 +12,8 @@ namespace sdcp::flow_detail {
 LinearRange LinearRange::of(const std::vector<TaylorModel>& a, const std::vector<TaylorModel>& b) {
   LinearRange r;
   if (!LinearSymbols::active()) return r;
-  r.first = LinearSymbols::first();
-  r.full = LinearSymbols::full();
+  r.scope = LinearSymbols::scope();
+  r.first = r.scope.first;
   std::uint32_t span = 0;
   for (const TaylorModel& t : a) span = std::max(span, t.symbol_span());
   for (const TaylorModel& t : b) span = std::max(span, t.symbol_span());
@@ -23,7 +23,7 @@ LinearRange LinearRange::of(const std::vector<TaylorModel>& a, const std::vector
 
 bool LinearRange::split(const TaylorModel& t, TaylorModel& h, double* row) const {
   thread_local TaylorModel n;
-  t.split_copy(first, full, h, n);
+  t.split_copy(scope, h, n);
   if (!n.high().empty()) return false;
   const auto& lin = n.linear();
   for (std::size_t j = first; j < lin.size(); ++j) {

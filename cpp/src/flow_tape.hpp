@@ -39,9 +39,10 @@
 namespace sdcp::flow_detail {
 
 // The linear symbols of this thread's LinearSymbols scope that some model uses: dense index j is
-// symbol first + j (the `full` symbol's index stays 0).
+// symbol first + j (the full-order symbols' indices stay 0).
 struct LinearRange {
-  std::uint32_t first = UINT32_MAX, full = UINT32_MAX;
+  LinearScope scope;
+  std::uint32_t first = UINT32_MAX;
   std::size_t count = 0;
   static LinearRange of(const std::vector<TaylorModel>& a, const std::vector<TaylorModel>& b);
   // t = h + (the linear symbols' terms, into row[0 .. count)); false when one of them is in a term

@@ -420,7 +420,7 @@ void check_reads(const Expr& e, const std::vector<bool>& defined, const Problem&
 // x' = f(x) over state variables, every other value held (the control over the period).
 void parse_flow(const json& j, const std::string& path, const Scope& scope, const std::vector<bool>& defined, Item& item) {
   if (!j.is_object()) fail(path, "must be an object with 'odes', 'duration' and 'step'");
-  check_keys(j, path, {"odes", "duration", "step", "tolerance", "min_step", "max_step", "order", "max_halvings"});
+  check_keys(j, path, {"odes", "duration", "step", "tolerance", "min_step", "max_step", "order", "max_halvings", "precondition"});
   const Problem& p = scope.p;
   const json& odes = need(j, "odes", path);
   if (!odes.is_object() || odes.empty()) fail(path + ".odes", "must be an object state variable -> derivative expression");
@@ -478,6 +478,13 @@ void parse_flow(const json& j, const std::string& path, const Scope& scope, cons
   // dependence on the initial state would go into the remainder (the flowpipe widens and soon fails).
   if (j.contains("order")) item.flow.order = static_cast<int>(integer(j.at("order"), path + ".order", 2, kMaxOrder));
   if (j.contains("max_halvings")) item.flow.max_halvings = static_cast<int>(integer(j.at("max_halvings"), path + ".max_halvings", 0, 40));
+  // Preconditioned steps (FlowSettings::precondition): by default with adaptive steps, whose long
+  // steps they keep tight; fixed short steps are as tight without and cheaper.
+  item.flow.precondition = item.flow.adaptive;
+  if (j.contains("precondition")) {
+    if (!j.at("precondition").is_boolean()) fail(path + ".precondition", "must be true or false");
+    item.flow.precondition = j.at("precondition").get<bool>();
+  }
 }
 
 // The property: reach (a mode, or a box at a time), stay (a box and/or a half-space, in a time

@@ -5,6 +5,8 @@
 #include "linearise.hpp"
 
 #include <algorithm>
+#include <functional>
+#include <map>
 #include <stdexcept>
 
 namespace sdcp {
@@ -454,73 +456,70 @@ TaylorModel multiply(const TaylorModel& a, const TaylorModel& b, int order) {
 }
 
 namespace {
-thread_local std::uint32_t linear_first = UINT32_MAX, linear_full = UINT32_MAX;  // LinearSymbols
+thread_local LinearScope linear_scope;  // LinearSymbols
 }  // namespace
 
-LinearSymbols::LinearSymbols(std::uint32_t first, std::uint32_t full) : saved_first_(linear_first), saved_full_(linear_full) {
-  linear_first = first;
-  linear_full = full;
+LinearSymbols::LinearSymbols(std::uint32_t first, std::uint32_t full, std::uint32_t full_count) : saved_(linear_scope) {
+  linear_scope.first = first;
+  linear_scope.full = full;
+  linear_scope.full_end = full_count > UINT32_MAX - full ? UINT32_MAX : full + full_count;
 }
-LinearSymbols::~LinearSymbols() {
-  linear_first = saved_first_;
-  linear_full = saved_full_;
-}
-bool LinearSymbols::active() { return linear_first != UINT32_MAX; }
-std::uint32_t LinearSymbols::first() { return linear_first; }
-std::uint32_t LinearSymbols::full() { return linear_full; }
+LinearSymbols::~LinearSymbols() { linear_scope = saved_; }
+bool LinearSymbols::active() { return linear_scope.first != UINT32_MAX; }
+std::uint32_t LinearSymbols::first() { return linear_scope.first; }
+LinearScope LinearSymbols::scope() { return linear_scope; }
 
-bool TaylorModel::references(std::uint32_t first, std::uint32_t full) const {
-  for (std::size_t j = first; j < lin_.size(); ++j) if (lin_[j] != 0.0 && j != full) return true;
+bool TaylorModel::references(const LinearScope& scope) const {
+  for (std::size_t j = scope.first; j < lin_.size(); ++j)
+    if (lin_[j] != 0.0 && scope.linear(static_cast<std::uint32_t>(j))) return true;
   for (const auto& [m, c] : high_)
-    for (int i = 0; i < m.degree; ++i) {
-      const std::uint32_t x = m.sym[static_cast<std::size_t>(i)];
-      if (x >= first && x != full) return true;
-    }
+    for (int i = 0; i < m.degree; ++i)
+      if (scope.linear(m.sym[static_cast<std::size_t>(i)])) return true;
   return false;
 }
 
 namespace {
-// Whether m has a symbol kept linear (>= first, not full): LinearSymbols' test, one for all.
-bool over_linear(const Monomial& m, std::uint32_t first, std::uint32_t full) {
+// Whether m has a symbol kept linear: LinearSymbols' test, one for all.
+bool over_linear(const Monomial& m, const LinearScope& scope) {
   for (int i = m.degree - 1; i >= 0; --i) {  // sorted: the large symbols last
     const std::uint32_t x = m.sym[static_cast<std::size_t>(i)];
-    if (x < first) return false;
-    if (x != full) return true;
+    if (x < scope.first) return false;
+    if (scope.linear(x)) return true;
   }
   return false;
 }
 }  // namespace
 
-void TaylorModel::split_copy(std::uint32_t first, std::uint32_t full, TaylorModel& h, TaylorModel& n) const {
+void TaylorModel::split_copy(const LinearScope& scope, TaylorModel& h, TaylorModel& n) const {
   h.c0_ = c0_;
   h.rem_ = rem_;
   n.c0_ = 0.0;
   n.rem_ = Interval(0.0);
-  const std::size_t keep = std::min<std::size_t>(lin_.size(), first);
+  const std::size_t keep = std::min<std::size_t>(lin_.size(), scope.first);
   h.lin_.assign(lin_.begin(), lin_.begin() + static_cast<std::ptrdiff_t>(keep));
   n.lin_.assign(lin_.size(), 0.0);
   for (std::size_t j = keep; j < lin_.size(); ++j) {
-    if (j == full) h.set_lin(static_cast<std::uint32_t>(j), lin_[j]);
+    if (!scope.linear(static_cast<std::uint32_t>(j))) h.set_lin(static_cast<std::uint32_t>(j), lin_[j]);
     else n.lin_[j] = lin_[j];
   }
   h.high_.clear();
   n.high_.clear();
   for (const auto& t : high_) {
-    (over_linear(t.first, first, full) ? n : h).high_.append(t.first, t.second);  // in order: both stay sorted
+    (over_linear(t.first, scope) ? n : h).high_.append(t.first, t.second);  // in order: both stay sorted
   }
 }
 
 void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& r, FactorRanges* b_ranges) {
   if (&r == &a || &r == &b) throw std::logic_error("multiply_into: the output is a factor");
-  if (order >= 2 && linear_first < std::max(a.symbol_span(), b.symbol_span()) &&
-      (a.references(linear_first, linear_full) || b.references(linear_first, linear_full))) {
+  if (order >= 2 && linear_scope.first < std::max(a.symbol_span(), b.symbol_span()) &&
+      (a.references(linear_scope) || b.references(linear_scope))) {
     // a = aH + aN, b = bH + bN with aN, bN the terms over the linear symbols: ab = aH bH (full
     // order) + c_a bN + c_b aN (exact scalings) + the rest bounded by ranges (c: the constants).
     // (Per-thread parts, their storage reused: the product below has no linear symbol, so it
     // does not come back here.)
     thread_local TaylorModel aH, bH, aN, bN;
-    a.split_copy(linear_first, linear_full, aH, aN);
-    b.split_copy(linear_first, linear_full, bH, bN);
+    a.split_copy(linear_scope, aH, aN);
+    b.split_copy(linear_scope, bH, bN);
     {
       multiply_into(aH, bH, order, r, nullptr);  // no linear symbol left: the full product
       const Interval ra = aH.range() - Interval(aH.c0_), rb = bH.range() - Interval(bH.c0_);
@@ -875,7 +874,7 @@ TaylorModel& TaylorModel::integrate(std::uint32_t j, const Interval& w, int orde
     kept[p] += std::fabs(c);
     ++n_kept[p];
     // A term over a linear symbol (LinearSymbols) goes up only to linear_order.
-    if (m.degree + 1 > (over_linear(m, linear_first, linear_full) ? std::min(top, linear_order) : top)) {  // the term one degree up, bounded (|monomial| <= 1)
+    if (m.degree + 1 > (over_linear(m, linear_scope) ? std::min(top, linear_order) : top)) {  // the term one degree up, bounded (|monomial| <= 1)
       dropped[p] += std::fabs(c);
       ++n_dropped[p];
     } else {
@@ -1016,6 +1015,58 @@ TaylorModel& TaylorModel::fix_symbol(std::uint32_t j, double m) {
   high_.swap(kept);
   rem_ += Interval::symmetric(ledger.bound());
   return *this;
+}
+
+std::vector<TaylorModel> TaylorModel::composed(const std::vector<TaylorModel>& t, std::uint32_t first,
+                                               const std::vector<TaylorModel>& z, int order) {
+  const auto end = static_cast<std::uint32_t>(first + z.size());
+  const auto replaced = [&](std::uint32_t j) { return j >= first && j < end; };
+  // The products of z's, by the monomial of the replaced symbols (degree >= 2), each from the one
+  // without its last symbol.
+  std::map<Monomial, TaylorModel> products;
+  const std::function<const TaylorModel&(const Monomial&)> product = [&](const Monomial& m) -> const TaylorModel& {
+    if (m.degree == 1) return z[m.sym[0] - first];
+    if (auto it = products.find(m); it != products.end()) return it->second;
+    Monomial down = m;
+    const std::uint32_t last = down.sym[static_cast<std::size_t>(--down.degree)];
+    TaylorModel p = multiply(product(down), z[last - first], order);
+    return products.emplace(m, std::move(p)).first->second;
+  };
+  std::vector<TaylorModel> outs;
+  for (const TaylorModel& x : t) {
+    TaylorModel out;  // the terms without a replaced symbol, as they are
+    out.c0_ = x.c0_;
+    out.rem_ = x.rem_;
+    out.lin_ = x.lin_;
+    for (std::uint32_t j = first; j < end && j < x.lin_.size(); ++j) out.lin_[j] = 0.0;
+    std::vector<std::pair<Monomial, double>> over;  // the terms with one
+    for (const auto& [m, c] : x.high_) {
+      bool any = false;
+      for (int i = 0; i < m.degree; ++i) any = any || replaced(m.sym[static_cast<std::size_t>(i)]);
+      if (any) over.emplace_back(m, c);
+      else out.high_.append(m, c);  // in order: stays sorted
+    }
+    for (std::uint32_t j = first; j < end && j < x.lin_.size(); ++j)
+      if (x.lin_[j] != 0.0) out.axpy(x.lin_[j], z[j - first]);
+    for (const auto& [m, c] : over) {
+      Monomial mine, rest;  // the replaced symbols, the others
+      for (int i = 0; i < m.degree; ++i) {
+        const std::uint32_t s = m.sym[static_cast<std::size_t>(i)];
+        Monomial& to = replaced(s) ? mine : rest;
+        to.sym[static_cast<std::size_t>(to.degree++)] = s;
+      }
+      if (rest.degree == 0) {
+        out.axpy(c, product(mine));
+        continue;
+      }
+      TaylorModel r;
+      if (rest.degree == 1) r = TaylorModel::symbol(rest.sym[0], 0.0, 1.0);
+      else r.high_.append(rest, 1.0);
+      out.axpy(c, multiply(product(mine), r, order));
+    }
+    outs.push_back(std::move(out));
+  }
+  return outs;
 }
 
 TaylorModel& TaylorModel::substitute(std::uint32_t j, double m, double r) {

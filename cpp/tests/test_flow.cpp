@@ -212,14 +212,17 @@ TEST_CASE("flow: sampled solutions of nonlinear ODEs stay in every segment and t
       {"stiff-ish", {"x", "t"}, {"-50 * (x - cos(t))", "1"}, {Interval(0.9, 1.1), Interval(0.0)}, 0.5, 0.01, 5,
        [](const std::vector<long double>& x) { return std::vector<long double>{-50 * (x[0] - std::cos(x[1])), 1}; }},
   };
-  for (const Case& c : cases) {
-    CAPTURE(c.name);
-    FlowSettings st;
-    st.duration = Interval(c.duration);
-    st.step = c.step;
-    st.order = c.order;
-    CHECK(escapes(ode_of(c.vars, c.rhs), c.box, st, c.f, 200) == 0);
-  }
+  for (const Case& c : cases)
+    for (bool precondition : {false, true}) {
+      CAPTURE(c.name);
+      CAPTURE(precondition);
+      FlowSettings st;
+      st.duration = Interval(c.duration);
+      st.step = c.step;
+      st.order = c.order;
+      st.precondition = precondition;
+      CHECK(escapes(ode_of(c.vars, c.rhs), c.box, st, c.f, 200) == 0);
+    }
 }
 
 TEST_CASE("flow: remainder symbols keep long horizons tight (the wrapping effect)") {
@@ -311,6 +314,27 @@ TEST_CASE("flow: adaptive steps halve only while halving pays") {
   CHECK(escapes(ode, box, st, f, 12) == 0);
 }
 
+TEST_CASE("flow: preconditioned adaptive steps are long and tight") {
+  // The same setting (Flow*'s): from the set's box each step's remainder is the flow's own
+  // truncation, so the steps grow to the longest the tolerance allows, and the set's polynomial is
+  // truncated once a step (in the composition) instead of in every product.
+  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
+  FlowSettings st = adaptive(10.0, 1e-4, 4);
+  st.min_step = 0.002;
+  st.max_step = 0.1;
+  const std::vector<Interval> box = {Interval(1.1, 1.4), Interval(2.35, 2.45)};
+  const FlowResult plain = integrate_flow(ode, box_models(box), st, 2);
+  st.precondition = true;
+  const FlowResult r = integrate_flow(ode, box_models(box), st, 2);
+  REQUIRE(plain.ok);
+  REQUIRE(r.ok);
+  CHECK(r.times.size() < 250);  // plain: 670
+  for (std::size_t i = 0; i < 2; ++i) CHECK(r.end[i].range().width() < 0.8 * plain.end[i].range().width());
+  CHECK(r.end[0].symbol_span() <= 2 + r.new_symbols);  // the box symbols composed away, the rest renumbered
+  const Field f = [](const std::vector<long double>& x) { return std::vector<long double>{x[1], (1 - x[0] * x[0]) * x[1] - x[0]}; };
+  CHECK(escapes(ode, box, st, f, 40) == 0);
+}
+
 TEST_CASE("flow tape: which ODEs it takes") {
   const std::vector<std::string> vars = {"x", "y", "u"};
   const auto takes = [&](const std::vector<std::string>& rhs) {
@@ -335,6 +359,7 @@ struct HeldNoise {
   int order = 5;
   double step = 0.05;
   bool remainder_symbols = true;
+  bool precondition = false;
   HeldNoise() = default;
   HeldNoise(int o, double h) : order(o), step(h) {}
   FlowResult run(bool tape) const {
@@ -346,6 +371,7 @@ struct HeldNoise {
     st.order = order;
     st.tape = tape;
     st.remainder_symbols = remainder_symbols;
+    st.precondition = precondition;
     const LinearSymbols linear(2, 3);  // as the engine: u's symbol and the remainder symbols linear, time (3) full
     return integrate_flow(o, values, st, 3);
   }
@@ -408,11 +434,15 @@ int held_noise_escapes(const HeldNoise& h) {
 
 TEST_CASE("flow tape: sampled solutions with held noise stay in every segment and the end set") {
   for (int order : {2, 3, 4, 5})
-    for (double step : {0.05, 0.25}) {
-      CAPTURE(order);
-      CAPTURE(step);
-      CHECK(held_noise_escapes(HeldNoise(order, step)) == 0);
-    }
+    for (double step : {0.05, 0.25})
+      for (bool precondition : {false, true}) {
+        CAPTURE(order);
+        CAPTURE(step);
+        CAPTURE(precondition);
+        HeldNoise h(order, step);
+        h.precondition = precondition;
+        CHECK(held_noise_escapes(h) == 0);
+      }
 }
 
 TEST_CASE("flow tape: the same sets as every Picard pass in full") {
@@ -501,6 +531,7 @@ TEST_CASE("flow item: hostile settings are one clear error; a blow-up is flow_no
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "min_step": 0.01})").find("adaptive") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 9})").find("order") != std::string::npos);
   CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "order": 1})").find("must be in [2, 8]") != std::string::npos);
+  CHECK(error(R"({"odes": {"x": "1"}, "duration": 0.1, "step": 0.05, "precondition": 1})").find("precondition: must be true or false") != std::string::npos);
   const std::string blowup = R"([{"flow": {"odes": {"x": "x^2"}, "duration": 1, "step": 0.05, "max_halvings": 5}}])";
   std::string text = flow_problem(blowup, R"({"kind": "stay", "box": {"x": [0, 1e9]}})");
   text.replace(text.find("[1, 1.1]"), 8, "[10, 10]");

@@ -391,3 +391,39 @@ TEST_CASE("LinearSymbols: products keep the chosen symbols linear and stay enclo
   }
   CHECK(mixed.range().width() < 4 * full.range().width());
 }
+
+TEST_CASE("composed: the model at symbols replaced by models encloses it at every point they take") {
+  // phi over s0, s1 (kept), r2, r3 (replaced) and s5 (kept linear), with mixed terms (s0 r2,
+  // s0^2 r3, s1 s5); z over s0, s1, s4 and s5, with remainders, values inside [-1, 1].
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const LinearSymbols scope(5);
+  for (int trial = 0; trial < 40; ++trial) {
+    const auto sym = [&](std::uint32_t j, double r) { return TaylorModel::symbol(j, 0.0, r); };
+    TaylorModel phi = TaylorModel(Interval(u(rng))) + sym(2, 0.7 * u(rng)) + sym(3, 0.5 * u(rng)) + sym(1, 0.3 * u(rng)) + sym(5, 0.2);
+    phi += multiply(sym(0, u(rng)), sym(2, 1.0), 5);
+    phi += multiply(multiply(sym(0, u(rng)), sym(0, 1.0), 5), sym(3, 1.0), 5);
+    phi += multiply(multiply(sym(2, u(rng)), sym(2, 1.0), 5), sym(3, 1.0), 5);
+    phi += multiply(multiply(sym(3, 0.4 * u(rng)), sym(3, 1.0), 5), multiply(sym(3, 1.0), sym(2, 1.0), 5), 5);
+    phi.add_to_remainder(Interval(-1e-4, 3e-4));
+    std::vector<TaylorModel> z(2);
+    z[0] = sym(0, 0.3) + sym(4, 0.2) + multiply(sym(1, 0.2), sym(4, 1.0), 4) + sym(5, 0.05);
+    z[0].add_to_remainder(Interval(-0.01, 0.02));
+    z[1] = TaylorModel(Interval(0.1)) + multiply(sym(0, 0.4), sym(0, 1.0), 4) + sym(1, 0.3);
+    z[1].add_to_remainder(Interval::symmetric(0.01));
+    for (const TaylorModel& m : z) REQUIRE(Interval(-1.0, 1.0).contains(m.range()));
+    const TaylorModel c = TaylorModel::composed({phi}, 2, z, 4)[0];
+    for (const auto& [m, k] : c.high())
+      for (int i = 0; i < m.degree; ++i) CHECK((m.sym[static_cast<std::size_t>(i)] < 2 || m.sym[static_cast<std::size_t>(i)] == 4));
+    for (int k = 0; k < 50; ++k) {
+      std::vector<double> s = {u(rng), u(rng), 0.0, 0.0, u(rng), u(rng)};
+      if (k < 4) s[0] = s[1] = s[4] = s[5] = k % 2 ? 1.0 : -1.0;  // corners
+      std::vector<double> at = s;
+      for (std::size_t j = 0; j < 2; ++j) {
+        const Interval zv = z[j].eval(s);
+        at[2 + j] = zv.lo() + (zv.hi() - zv.lo()) * (k % 3 == 0 ? 0.0 : k % 3 == 1 ? 1.0 : 0.5 * (1 + u(rng)));
+      }
+      CHECK(c.eval(s).contains(phi.eval(at)));
+    }
+  }
+}

@@ -70,10 +70,11 @@ class Flow:
     max_halvings: int | None = None
     min_step: float | None = None  # adaptive: the step's range (the engine checks it)
     max_step: float | None = None
+    precondition: bool | None = None  # preconditioned steps (default: with adaptive steps)
 
     def to_problem(self) -> dict[str, Any]:
         item: dict[str, Any] = {"odes": dict(self.odes), "duration": self.period, "step": self.step}
-        for key in ("tolerance", "order", "max_halvings", "min_step", "max_step"):
+        for key in ("tolerance", "order", "max_halvings", "min_step", "max_step", "precondition"):
             if getattr(self, key) is not None:
                 item[key] = getattr(self, key)
         return {"flow": item}
@@ -265,10 +266,10 @@ def _outputs(c: dict, what: str) -> tuple[Output, ...]:
 
 
 def _flow(f: Any, variables: Sequence[str], disturbances: Sequence[str], what: str) -> Flow:
-    keys = {"odes", "period", "step", "tolerance", "order", "max_halvings", "min_step", "max_step"}
+    keys = {"odes", "period", "step", "tolerance", "order", "max_halvings", "min_step", "max_step", "precondition"}
     if not isinstance(f, dict) or not {"odes", "period", "step"} <= set(f) or not set(f) <= keys:
         raise InputError(f"{what}: 'flow' must be {{\"odes\": {{variable: expr}}, \"period\": T, \"step\": h or \"adaptive\"}} "
-                         f"(optional: tolerance, min_step, max_step, order, max_halvings)")
+                         f"(optional: tolerance, min_step, max_step, order, max_halvings, precondition)")
     if not isinstance(f["odes"], dict) or not f["odes"]:
         raise InputError(f"{what}: flow.odes must be a non-empty object {{state variable: derivative}}")
     odes = []
@@ -314,7 +315,10 @@ def _flow(f: Any, variables: Sequence[str], disturbances: Sequence[str], what: s
             steps[key] = v
     if steps.get("min_step", 0) > steps.get("max_step", period):
         raise InputError(f"{what}: flow.min_step must be at most max_step")
-    return Flow(tuple(odes), period, step, tol, **ints, **steps)
+    pre = f.get("precondition")
+    if pre is not None and not isinstance(pre, bool):
+        raise InputError(f"{what}: flow.precondition must be true or false, got {shown(pre)}")
+    return Flow(tuple(odes), period, step, tol, **ints, **steps, precondition=pre)
 
 
 _PROPERTY_KEYS = {"reach": {"kind", "mode", "box", "halfspace", "at"}, "stay": {"kind", "box", "halfspace", "over", "from", "to"},

@@ -60,6 +60,11 @@ struct FlowSettings {
   // small systems (BENCHMARKS.md). False: every Picard pass in full (the reference the tape's tests
   // compare with).
   bool tape = true;
+  // Preconditioned steps (Flow*'s scheme): each step integrates from the set's box, c + a r over
+  // fresh symbols r in [-1, 1], and composes its end with r = (x - c) / a. The step's Picard
+  // remainder is then the flow's own truncation only (the set's polynomial enters once a step, in
+  // the composition), so long steps stay tight: what adaptive steps need.
+  bool precondition = false;
 };
 
 struct FlowResult {

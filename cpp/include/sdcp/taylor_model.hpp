@@ -153,6 +153,13 @@ inline double RoundoffLedger::bound() const {  // inline: a few flops, called by
 
 // Ranges of a product's factor (multiply_into): its polynomial's, and each homogeneous part's (index
 // = degree), filled as a product needs them.
+// The symbols a LinearSymbols scope keeps linear: from `first` on, except the full-order ones in
+// [full, full_end) (a flow's time and its step's box symbols).
+struct LinearScope {
+  std::uint32_t first = UINT32_MAX, full = UINT32_MAX, full_end = UINT32_MAX;
+  bool linear(std::uint32_t j) const { return j >= first && (j < full || j >= full_end); }
+};
+
 struct FactorRanges {
   std::optional<Interval> poly;
   std::optional<std::array<Interval, kMaxOrder + 1>> parts;
@@ -220,6 +227,12 @@ class TaylorModel {
   TaylorModel& merge_symbols(const std::uint32_t* group, const double* lambda, std::size_t count, double Lambda);
   // Replace symbol j by (m + r s_j) (r >= 0): the model over the sub-box s_j in [m - r, m + r].
   TaylorModel& substitute(std::uint32_t j, double m, double r);
+  // The models t with symbols first .. first + z.size() - 1 replaced by the models z, to `order`
+  // (composition; each product of z's made once for all of t). Each z[k] must take its values in
+  // [-1, 1], the symbols' domain (the caller's duty: then each result encloses its function at
+  // every point z can take).
+  static std::vector<TaylorModel> composed(const std::vector<TaylorModel>& t, std::uint32_t first,
+                                           const std::vector<TaylorModel>& z, int order);
   // s_j := m (the same as substitute(j, m, 0), which calls it): no term references j after.
   TaylorModel& fix_symbol(std::uint32_t j, double m);
   // Renumber symbols: new index = map[old] (every referenced symbol must map to a valid index, and
@@ -251,11 +264,11 @@ class TaylorModel {
 
   friend void multiply_into(const TaylorModel& a, const TaylorModel& b, int order, TaylorModel& out,
                             FactorRanges* b_ranges);
-  // Whether a term references a symbol j >= first with j != full.
-  bool references(std::uint32_t first, std::uint32_t full) const;
+  // Whether a term references a symbol the scope keeps linear.
+  bool references(const LinearScope& scope) const;
   // Splits the model in one pass: n gets the terms over such a symbol, h the others and the
   // remainder (their storage reused; this model unchanged).
-  void split_copy(std::uint32_t first, std::uint32_t full, TaylorModel& h, TaylorModel& n) const;
+  void split_copy(const LinearScope& scope, TaylorModel& h, TaylorModel& n) const;
 
 // z[i] = b[i] + sum_j w(i, j) x[j] for every row i of w (x.size() == w.cols(), b.size() == w.rows()),
 // into z (resized to w.rows(); the buffers of its models are reused, so a warm caller allocates
@@ -289,16 +302,17 @@ void affine_map(const Eigen::MatrixXd& w, const std::vector<double>& b, const st
 // the square of the full-order symbols only. Sound for any range: only a truncation choice.
 class LinearSymbols {
  public:
-  explicit LinearSymbols(std::uint32_t first, std::uint32_t full = UINT32_MAX);
+  // [full, full + full_count): symbols from `first` on that keep the full order.
+  explicit LinearSymbols(std::uint32_t first, std::uint32_t full = UINT32_MAX, std::uint32_t full_count = 1);
   ~LinearSymbols();
   LinearSymbols(const LinearSymbols&) = delete;
   LinearSymbols& operator=(const LinearSymbols&) = delete;
   static bool active();  // whether a scope is alive on this thread
   static std::uint32_t first();  // this thread's scope's symbols (UINT32_MAX: none)
-  static std::uint32_t full();
+  static LinearScope scope();
 
  private:
-  std::uint32_t saved_first_, saved_full_;
+  LinearScope saved_;
 };
 
 inline TaylorModel operator+(TaylorModel a, const TaylorModel& b) { return a += b; }
