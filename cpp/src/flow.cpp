@@ -19,6 +19,11 @@ namespace {
 // as narrow or narrower (BENCHMARKS.md).
 constexpr double kPay = 0.9;
 
+// Preconditioned steps: the box symbols' smallest terms, summing to at most this fraction of the
+// step's remainder, are bounded (|r| <= 1) instead of composed. Lorenz adaptive at order 8 (3
+// variables: 164 products of the set's models a step) 3.5x fewer instructions, widths up 3e-5.
+constexpr double kNegligible = 0.01;
+
 // One integration step over a length in 2w (an interval: the real length is in it), time
 // t = w (1 + s_tau). Builds the Picard operator's image of the integrated variables' models `x`
 // (over the set's symbols and s_tau), the other values held at `values`.
@@ -338,7 +343,11 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       res.hull[i] = hull(res.hull[i], seg[i]);
       x[i] = std::move(s->end[i]);
     }
-    if (boxes) x = TaylorModel::composed(x, tau + 1, unbox, st.order);
+    if (boxes) {  // the end from the box, composed with r = unbox(x)
+      std::vector<double> negligible(x.size());
+      for (std::size_t i = 0; i < x.size(); ++i) negligible[i] = kNegligible * x[i].remainder().mag();
+      x = TaylorModel::composed(x, tau + 1, unbox, st.order, &negligible);
+    }
     if (st.remainder_symbols) {
       if (next - tau - 1 + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {
         // Over the budget: the half of the remainder symbols that weigh least (sum of |coefficient|

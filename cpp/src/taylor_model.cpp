@@ -1018,7 +1018,7 @@ TaylorModel& TaylorModel::fix_symbol(std::uint32_t j, double m) {
 }
 
 std::vector<TaylorModel> TaylorModel::composed(const std::vector<TaylorModel>& t, std::uint32_t first,
-                                               const std::vector<TaylorModel>& z, int order) {
+                                               const std::vector<TaylorModel>& z, int order, const std::vector<double>* negligible) {
   const auto end = static_cast<std::uint32_t>(first + z.size());
   const auto replaced = [&](std::uint32_t j) { return j >= first && j < end; };
   // The products of z's, by the monomial of the replaced symbols (degree >= 2), each from the one
@@ -1045,6 +1045,23 @@ std::vector<TaylorModel> TaylorModel::composed(const std::vector<TaylorModel>& t
       for (int i = 0; i < m.degree; ++i) any = any || replaced(m.sym[static_cast<std::size_t>(i)]);
       if (any) over.emplace_back(m, c);
       else out.high_.append(m, c);  // in order: stays sorted
+    }
+    if (negligible) {  // the smallest terms, |c| summing to at most the budget, bounded by |c| (|z| <= 1)
+      const double budget = (*negligible)[outs.size()];
+      std::vector<std::size_t> by(over.size());
+      for (std::size_t k = 0; k < by.size(); ++k) by[k] = k;
+      std::sort(by.begin(), by.end(), [&](std::size_t a, std::size_t b) { return std::fabs(over[a].second) < std::fabs(over[b].second); });
+      double sum = 0.0;
+      std::size_t dropped = 0;
+      while (dropped < by.size() && sum + std::fabs(over[by[dropped]].second) <= budget) sum += std::fabs(over[by[dropped++]].second);
+      if (dropped) {
+        std::vector<char> gone(over.size(), 0);
+        for (std::size_t k = 0; k < dropped; ++k) gone[by[k]] = 1;
+        std::vector<std::pair<Monomial, double>> kept;
+        for (std::size_t k = 0; k < over.size(); ++k) if (!gone[k]) kept.push_back(over[k]);
+        over.swap(kept);
+        out.rem_ += Interval::symmetric(inflate_sum(sum, dropped));
+      }
     }
     for (std::uint32_t j = first; j < end && j < x.lin_.size(); ++j)
       if (x.lin_[j] != 0.0) out.axpy(x.lin_[j], z[j - first]);

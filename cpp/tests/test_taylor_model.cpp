@@ -398,6 +398,7 @@ TEST_CASE("composed: the model at symbols replaced by models encloses it at ever
   std::mt19937_64 rng(17);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   const LinearSymbols scope(5);
+  int cheaper = 0;  // trials where the budget bounded a term
   for (int trial = 0; trial < 40; ++trial) {
     const auto sym = [&](std::uint32_t j, double r) { return TaylorModel::symbol(j, 0.0, r); };
     TaylorModel phi = TaylorModel(Interval(u(rng))) + sym(2, 0.7 * u(rng)) + sym(3, 0.5 * u(rng)) + sym(1, 0.3 * u(rng)) + sym(5, 0.2);
@@ -413,6 +414,10 @@ TEST_CASE("composed: the model at symbols replaced by models encloses it at ever
     z[1].add_to_remainder(Interval::symmetric(0.01));
     for (const TaylorModel& m : z) REQUIRE(Interval(-1.0, 1.0).contains(m.range()));
     const TaylorModel c = TaylorModel::composed({phi}, 2, z, 4)[0];
+    const std::vector<double> budget = {0.3};  // the smallest terms bounded instead
+    const TaylorModel cheap = TaylorModel::composed({phi}, 2, z, 4, &budget)[0];
+    CHECK(cheap.remainder().width() >= c.remainder().width());
+    cheaper += cheap.remainder().width() > c.remainder().width();
     for (const auto& [m, k] : c.high())
       for (int i = 0; i < m.degree; ++i) CHECK((m.sym[static_cast<std::size_t>(i)] < 2 || m.sym[static_cast<std::size_t>(i)] == 4));
     for (int k = 0; k < 50; ++k) {
@@ -424,6 +429,8 @@ TEST_CASE("composed: the model at symbols replaced by models encloses it at ever
         at[2 + j] = zv.lo() + (zv.hi() - zv.lo()) * (k % 3 == 0 ? 0.0 : k % 3 == 1 ? 1.0 : 0.5 * (1 + u(rng)));
       }
       CHECK(c.eval(s).contains(phi.eval(at)));
+      CHECK(cheap.eval(s).contains(phi.eval(at)));
     }
   }
+  CHECK(cheaper > 20);
 }

@@ -230,9 +230,11 @@ class TaylorModel {
   // The models t with symbols first .. first + z.size() - 1 replaced by the models z, to `order`
   // (composition; each product of z's made once for all of t). Each z[k] must take its values in
   // [-1, 1], the symbols' domain (the caller's duty: then each result encloses its function at
-  // every point z can take).
+  // every point z can take). negligible[i]: t[i]'s smallest terms over those symbols, their
+  // |coefficients| summing to at most it, go into the remainder instead (|z| <= 1).
   static std::vector<TaylorModel> composed(const std::vector<TaylorModel>& t, std::uint32_t first,
-                                           const std::vector<TaylorModel>& z, int order);
+                                           const std::vector<TaylorModel>& z, int order,
+                                           const std::vector<double>* negligible = nullptr);
   // s_j := m (the same as substitute(j, m, 0), which calls it): no term references j after.
   TaylorModel& fix_symbol(std::uint32_t j, double m);
   // Renumber symbols: new index = map[old] (every referenced symbol must map to a valid index, and
