@@ -4,12 +4,13 @@
    sin, a stiff-ish one with time as a state): points from the corners, faces and inside of the
    initial box are solved with mpmath's Taylor-series `odefun` (20 digits; 30 in the slow sweep); at each sampling
    instant the point must be in the set's box and, at times inside each period, in that period's
-   flowpipe box. 0 escapes, reported per ODE.
+   flowpipe box. 0 escapes, reported per ODE, with and without preconditioned steps.
 2. Closed loops with a flow item (both engine models, every merge policy, a region bound on a
    perceived position): the double integrator x' = v, v' = u with u = -k1 y - k2 v held over the
    period and y = x + w, w from the region of the true x. Its flow is solved exactly (a quadratic
    in t), so the reference needs no integrator; noise is extreme, uniform, one sign throughout or
-   one sign switch.
+   one sign switch. Fixed steps, preconditioned ones (each step from the set's box, composed
+   afterwards) and adaptive ones.
 Tolerance: 1e-12 for the float64 replay of the closed loop only.
 """
 
@@ -112,7 +113,11 @@ K1, K2, PERIOD, STEPS = 2.0, 3.0, 0.1, 12
 EDGES, ETA = [-1.0, 0.45, 0.55, 2.0], [0.02, 0.01, 0.03]
 
 
-def loop_problem(model: str, merge: str, subsets: int, precondition: bool = False) -> str:
+FLOWS = {"fixed": {"step": 0.05}, "preconditioned": {"step": 0.05, "precondition": True},
+         "adaptive": {"step": "adaptive", "tolerance": 1e-5}}  # adaptive: preconditioned by default
+
+
+def loop_problem(model: str, merge: str, subsets: int, flow: str = "fixed") -> str:
     return json.dumps({
         "format": "sdcp-problem/1", "variables": ["x", "v"], "locals": ["y", "u"],
         "initial": {"mode": "m", "box": {"x": [0.4, 0.6], "v": [-0.1, 0.1]}, "split": {"x": subsets}},
@@ -120,7 +125,7 @@ def loop_problem(model: str, merge: str, subsets: int, precondition: bool = Fals
         "modes": {"m": {"update": [
             {"measure": "y", "expr": "x", "bound": {"kind": "region", "variable": "x", "edges": EDGES, "eta": ETA}},
             {"assign": "u", "expr": f"-{K1} * y - {K2} * v"},
-            {"flow": {"odes": {"x": "v", "v": "u"}, "duration": PERIOD, "step": 0.05, "order": 3, "precondition": precondition}}]}},
+            {"flow": {"odes": {"x": "v", "v": "u"}, "duration": PERIOD, "order": 3, **FLOWS[flow]}}]}},
         "options": {"model": model, "merge": merge, "record_branches": True}})
 
 
@@ -142,11 +147,11 @@ def noise_scales(n: int, steps: int, rng) -> np.ndarray:
     return np.select([k == 0, k == 1, k == 2, k == 3], [extreme, s, one_sign, switched])
 
 
-@pytest.mark.parametrize("precondition", [False, True])
+@pytest.mark.parametrize("flow", list(FLOWS))
 @pytest.mark.parametrize("model, merge", [(m, p) for m in ("tight", "verisig") for p in ("none", "opp", "greedy", "join", "max")])
-def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str, precondition: bool) -> None:
+def test_no_closed_loop_trajectory_escapes_a_flow_loop(model: str, merge: str, flow: str) -> None:
     subsets = 4
-    res = json.loads(_core.verify(loop_problem(model, merge, subsets, precondition), ".", 2))
+    res = json.loads(_core.verify(loop_problem(model, merge, subsets, flow), ".", 2))
     assert res["status"] in ("ok", "left_regions"), res["status"]
     rng = np.random.default_rng(5)
     n = 4000

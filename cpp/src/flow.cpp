@@ -349,7 +349,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
       x = TaylorModel::composed(x, tau + 1, unbox, st.order, &negligible);
     }
     if (st.remainder_symbols) {
-      if (next - tau - 1 + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {
+      if (next - first_remainder + x.size() > static_cast<std::size_t>(st.max_remainder_symbols)) {
         // Over the budget: the half of the remainder symbols that weigh least (sum of |coefficient|
         // over the variables) go back into the remainders; the rest are renumbered densely.
         std::vector<std::pair<double, std::uint32_t>> weight;
@@ -387,7 +387,8 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
     const bool grow = (halvings == 0 && s->remainder_width < 0.1 * st.tolerance) || climb;
     h = st.adaptive && grow ? std::min({2.0 * tried, 64.0 * st.step, st.max_step}) : st.adaptive ? tried : st.step;
   }
-  // The remainder symbols move down over the time and box symbols: first_free_symbol, ...
+  // The remainder symbols move down over the time and box symbols (no model references those):
+  // first_free_symbol, ...
   std::vector<std::uint32_t> map(next);
   for (std::uint32_t j = 0; j < next; ++j) map[j] = j < first_remainder ? std::min(j, tau) : j - (first_remainder - tau);
   for (TaylorModel& m : x) m.renumber(map);
