@@ -393,6 +393,9 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   for (std::uint32_t j = 0; j < next; ++j) map[j] = j < first_remainder ? std::min(j, tau) : j - (first_remainder - tau);
   for (TaylorModel& m : x) m.renumber(map);
   res.new_symbols = next - first_remainder;
+  // The box at the end: each range over the halves of its three most nonlinear symbols (Lorenz
+  // T = 1 at order 8: 0.2-0.6 % narrower than one range; once a flow, a few substitutions).
+  for (const TaylorModel& m : x) res.end_box.push_back(m.range_split(3));
   res.end = std::move(x);
   res.ok = true;
   return res;

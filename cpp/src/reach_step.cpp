@@ -301,7 +301,7 @@ void SubsetEngine::apply_flow(Branch& b, const Item& it, std::size_t i) {
     m.truncate(o_.order);
     if (tight()) m.symbolize_remainder(b.add_symbol(symbol_id(step_, i, b.seq++)));
     b.values[v] = std::move(m);
-    b.known[v] = Interval::entire();
+    b.known[v] = r.end_box[k];  // the end model's range over halves of its symbols (the true value is in it)
   }
   auto join = [n](std::vector<Interval>& into, const std::vector<Interval>& x) {
     if (into.empty()) into = x;

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <functional>
 #include <map>
+#include <optional>
 #include <stdexcept>
 
 namespace sdcp {
@@ -333,6 +334,27 @@ Interval TaylorModel::poly_range() const {
 }
 
 Interval TaylorModel::range() const { return poly_range() + rem_; }
+
+Interval TaylorModel::range_split(int split) const {
+  std::map<std::uint32_t, double> weight;
+  for (const auto& [m, c] : high_)
+    for (int i = 0; i < m.degree; ++i)
+      if (i == 0 || m.sym[static_cast<std::size_t>(i)] != m.sym[static_cast<std::size_t>(i - 1)]) weight[m.sym[static_cast<std::size_t>(i)]] += std::fabs(c);
+  std::vector<std::pair<double, std::uint32_t>> by;
+  for (const auto& [j, w] : weight) by.emplace_back(-w, j);
+  std::sort(by.begin(), by.end());
+  const std::size_t k = std::min<std::size_t>(by.size(), static_cast<std::size_t>(std::max(split, 0)));
+  Interval out = range();
+  if (k == 0) return out;
+  std::optional<Interval> halves;
+  for (std::size_t cell = 0; cell < (std::size_t{1} << k); ++cell) {
+    TaylorModel t = *this;
+    for (std::size_t i = 0; i < k; ++i) t.substitute(by[i].second, (cell >> i) & 1 ? 0.5 : -0.5, 0.5);  // s_j = +-0.5 + 0.5 t_j
+    const Interval r = t.range();
+    halves = halves ? hull(*halves, r) : r;
+  }
+  return intersect(out, *halves);  // both enclose the range
+}
 
 Interval TaylorModel::eval(const std::vector<double>& s) const {
   Interval acc(c0_);

@@ -87,6 +87,7 @@ int escapes(const FlowOde& ode, const std::vector<Interval>& box, const FlowSett
       at.drop_symbols_from(static_cast<std::uint32_t>(n));  // the remainder symbols over [-1, 1]
       const Interval e = at.eval(s);
       if (!(e.lo() - 1e-13 <= x[i] && x[i] <= e.hi() + 1e-13)) ++bad;
+      if (!(r.end_box[i].lo() - 1e-13 <= x[i] && x[i] <= r.end_box[i].hi() + 1e-13)) ++bad;
     }
   }
   return bad;

@@ -434,3 +434,27 @@ TEST_CASE("composed: the model at symbols replaced by models encloses it at ever
   }
   CHECK(cheaper > 20);
 }
+
+TEST_CASE("range_split: the range over halves of the most nonlinear symbols holds every value, within range()") {
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int narrower = 0;
+  for (int trial = 0; trial < 60; ++trial) {
+    TaylorModel a = random_model(rng, 4, 4);
+    a += multiply(multiply(TaylorModel::symbol(1, 0.2, 0.5), TaylorModel::symbol(2, -0.1, 0.4), 4), TaylorModel::symbol(1, 0.0, 0.3 * u(rng)), 4);
+    const Interval whole = a.range();
+    for (int split : {0, 1, 3, 8}) {
+      const Interval r = a.range_split(split);
+      CHECK(whole.contains(r));
+      if (split == 0) CHECK(r == whole);
+      if (split == 3) narrower += r.width() < whole.width();
+      for (int k = 0; k < 40; ++k) {
+        std::vector<double> s = random_point(rng, 4);
+        if (k < 16) for (std::size_t j = 0; j < 4; ++j) s[j] = (k >> j) & 1 ? 1.0 : -1.0;  // corners
+        const Interval v = a.eval(s);
+        CHECK(r.contains(Interval(v.lo() + (v.hi() - v.lo()) * (k % 2))));  // the value with the remainder at an end
+      }
+    }
+  }
+  CHECK(narrower > 30);
+}

@@ -71,6 +71,7 @@ struct FlowResult {
   bool ok = false;
   std::string error;                     // when not ok: what failed, and when
   std::vector<TaylorModel> end;          // the integrated variables' models at t = duration
+  std::vector<Interval> end_box;         // per integrated variable: its box at t = duration (range_split)
   std::vector<Interval> hull;            // per integrated variable: the box of the whole flowpipe
   std::vector<std::vector<Interval>> segments;  // per integration step, per variable: its box
   std::vector<double> times;             // per integration step: its end time

@@ -187,6 +187,10 @@ class TaylorModel {
   // Enclosure of the range over the symbol box (polynomial bound + remainder).
   Interval range() const;
   Interval poly_range() const;
+  // The range over the halves of its `split` symbols in the higher terms that weigh most (sum of
+  // |coefficient| of the terms with them): the hull of 2^k sub-box ranges, the cross terms of
+  // those symbols bounded on each half, so no wider than range() and often narrower.
+  Interval range_split(int split) const;
   // Value enclosure at a point s of the symbol box (for tests).
   Interval eval(const std::vector<double>& s) const;
   // Number of symbols the model may reference (1 + highest index used).
