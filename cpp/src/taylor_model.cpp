@@ -335,6 +335,12 @@ Interval TaylorModel::poly_range() const {
 
 Interval TaylorModel::range() const { return poly_range() + rem_; }
 
+namespace {
+// range_split splits only when the split symbols' higher terms could take off more than this
+// fraction of the width (ACC: the end models are nearly linear; 18 % of its instructions).
+constexpr double kSplitPays = 1e-3;
+}  // namespace
+
 Interval TaylorModel::range_split(int split) const {
   std::map<std::uint32_t, double> weight;
   for (const auto& [m, c] : high_)
@@ -345,7 +351,9 @@ Interval TaylorModel::range_split(int split) const {
   std::sort(by.begin(), by.end());
   const std::size_t k = std::min<std::size_t>(by.size(), static_cast<std::size_t>(std::max(split, 0)));
   Interval out = range();
-  if (k == 0) return out;
+  double high = 0.0;  // what splitting can take off the width is at most twice the split terms' sum
+  for (std::size_t i = 0; i < k; ++i) high -= by[i].first;
+  if (k == 0 || !(2.0 * high > kSplitPays * out.width())) return out;
   std::optional<Interval> halves;
   for (std::size_t cell = 0; cell < (std::size_t{1} << k); ++cell) {
     TaylorModel t = *this;
