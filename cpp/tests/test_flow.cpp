@@ -299,40 +299,28 @@ TEST_CASE("flow: adaptive steps keep each remainder within the tolerance") {
   }
 }
 
-TEST_CASE("flow: adaptive steps halve only while halving pays") {
-  // Van der Pol from a wide box at order 4: from t = 6 on the remainder is the set's own
+TEST_CASE("flow: adaptive steps on Flow*'s Van der Pol halve only while halving pays; preconditioned ones are long and tight") {
+  // A wide box at order 4. Without preconditioning, from t = 6 on the remainder is the set's own
   // truncation, over the tolerance at any step; halving on regardless sat at the floor (1810
-  // steps); the whole step is taken instead, and the flowpipe still holds the solutions.
+  // steps); the whole step is taken instead. From the set's box (preconditioned) each step's
+  // remainder is the flow's own truncation, so the steps grow to the longest the tolerance allows,
+  // and the set's polynomial is truncated once a step (in the composition), not in every product.
   const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
   FlowSettings st = adaptive(10.0, 1e-4, 4);
   st.min_step = 0.002;
   st.max_step = 0.1;
   const std::vector<Interval> box = {Interval(1.1, 1.4), Interval(2.35, 2.45)};
-  const FlowResult r = integrate_flow(ode, box_models(box), st, 2);
-  REQUIRE(r.ok);
-  CHECK(r.times.size() < 900);
   const Field f = [](const std::vector<long double>& x) { return std::vector<long double>{x[1], (1 - x[0] * x[0]) * x[1] - x[0]}; };
-  CHECK(escapes(ode, box, st, f, 12) == 0);
-}
-
-TEST_CASE("flow: preconditioned adaptive steps are long and tight") {
-  // The same setting (Flow*'s): from the set's box each step's remainder is the flow's own
-  // truncation, so the steps grow to the longest the tolerance allows, and the set's polynomial is
-  // truncated once a step (in the composition) instead of in every product.
-  const FlowOde ode = ode_of({"x", "y"}, {"y", "(1 - x^2) * y - x"});
-  FlowSettings st = adaptive(10.0, 1e-4, 4);
-  st.min_step = 0.002;
-  st.max_step = 0.1;
-  const std::vector<Interval> box = {Interval(1.1, 1.4), Interval(2.35, 2.45)};
   const FlowResult plain = integrate_flow(ode, box_models(box), st, 2);
+  REQUIRE(plain.ok);
+  CHECK(plain.times.size() < 900);
+  CHECK(escapes(ode, box, st, f, 12) == 0);
   st.precondition = true;
   const FlowResult r = integrate_flow(ode, box_models(box), st, 2);
-  REQUIRE(plain.ok);
   REQUIRE(r.ok);
   CHECK(r.times.size() < 250);  // plain: 670
   for (std::size_t i = 0; i < 2; ++i) CHECK(r.end[i].range().width() < 0.8 * plain.end[i].range().width());
   CHECK(r.end[0].symbol_span() <= 2 + r.new_symbols);  // the box symbols composed away, the rest renumbered
-  const Field f = [](const std::vector<long double>& x) { return std::vector<long double>{x[1], (1 - x[0] * x[0]) * x[1] - x[0]}; };
   CHECK(escapes(ode, box, st, f, 40) == 0);
 }
 
