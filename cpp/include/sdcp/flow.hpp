@@ -63,7 +63,8 @@ struct FlowSettings {
   // Preconditioned steps (Flow*'s scheme): each step integrates from the set's box, c + a r over
   // fresh symbols r in [-1, 1], and composes its end with r = (x - c) / a. The step's Picard
   // remainder is then the flow's own truncation only (the set's polynomial enters once a step, in
-  // the composition), so long steps stay tight: what adaptive steps need.
+  // the composition), so long steps stay tight: what adaptive steps need (the problem format's
+  // default with adaptive steps).
   bool precondition = false;
 };
 
