@@ -267,7 +267,7 @@ FlowResult integrate_flow(const FlowOde& ode, const std::vector<TaylorModel>& va
   std::optional<LinearSymbols> linear;  // the remainder symbols linear (the engine's scope already does)
   if (!LinearSymbols::active()) linear.emplace(first_remainder);
   else if (boxes) linear.emplace(LinearSymbols::first(), tau, boxes + 1);
-  std::vector<TaylorModel> from = x, unbox(boxes);  // preconditioned: a step's start, and r = unbox(x)
+  std::vector<TaylorModel> from(boxes), unbox(boxes);  // preconditioned: a step's start (the box), and r = unbox(x)
   const double stop = st.duration.hi();  // the last step ends here, its length taken as the real one
   double t = 0.0, h = std::min(st.step, stop);
   // The last step's own remainder growth, a quarter over: the next step's first guess (any guess
